@@ -1,0 +1,113 @@
+"""Component dtypes and resource types shared by the systems.
+
+Small components are rows of structured numpy arrays (one table per component):
+
+* ``terrain_noise``: what the heightmap generator reads; changing it regenerates the heightmap;
+* ``terrain_shape``: how the heightmap becomes a mesh; changing it rebuilds the mesh only;
+* ``camera``: pose, lens and the matrices derived from them;
+* ``light``: kind, direction or position, ambient term.
+
+Large components are arrays owned by an entity (``heightmap``, ``materials``, ``mesh``,
+``vertex_colors``, ``triangle_colors``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+TERRAIN_NOISE = np.dtype([
+    ("generated", np.bool_),  # False: the heightmap was loaded from a file
+    ("size", np.int32),
+    ("seed", np.int64),
+    ("grid", np.int32),
+    ("octaves", np.int32),
+    ("persistence", np.float64),
+    ("lacunarity", np.float64),
+])
+
+TERRAIN_SHAPE = np.dtype([
+    ("max_height", np.float64),
+    ("cell_size", np.float64),
+    ("detail", np.int32),
+])
+
+CAMERA = np.dtype([
+    ("position", np.float64, 3),
+    ("target", np.float64, 3),
+    ("up", np.float64, 3),
+    ("fov_y", np.float64),
+    ("near", np.float64),
+    ("far", np.float64),
+    ("auto_position", np.bool_),  # frame the terrain once its mesh exists
+    ("auto_target", np.bool_),
+    ("view_from_world", np.float64, (4, 4)),
+    ("clip_from_view", np.float64, (4, 4)),
+])
+
+LIGHT = np.dtype([
+    ("kind", np.int8),  # systems.shading.LIGHT_DIRECTIONAL or LIGHT_POINT
+    ("direction", np.float64, 3),
+    ("position", np.float64, 3),
+    ("auto_position", np.bool_),
+    ("ambient", np.float64),
+])
+
+MATERIAL_BAND = np.dtype([
+    ("name", "U32"),
+    ("up_to", np.float32),
+    ("color", np.float32, 3),
+    ("kd", np.float32),
+    ("ks", np.float32),
+    ("shininess", np.float32),
+])
+
+
+@dataclass
+class Scene:
+    """The entity ids of the scene's fixed cast."""
+
+    terrain: int
+    camera: int
+    light: int
+
+
+@dataclass
+class RenderSettings:
+    width: int
+    height: int
+    shading: str
+    background: tuple[int, int, int]
+
+
+@dataclass
+class InputState:
+    """What the user did since the last frame, written by the input system (or a test)."""
+
+    orbit_dx: float = 0.0  # pixels dragged with the orbit button
+    orbit_dy: float = 0.0
+    zoom_steps: float = 0.0  # wheel notches, positive towards the scene
+    quit: bool = False
+    resize: tuple[int, int] | None = None
+    keys_pressed: list[int] = field(default_factory=list)
+
+    def clear(self) -> None:
+        self.orbit_dx = self.orbit_dy = self.zoom_steps = 0.0
+        self.resize = None
+        self.keys_pressed.clear()
+
+
+@dataclass
+class Clock:
+    """Wall-clock time of the app, advanced once per frame."""
+
+    time_s: float = 0.0
+    dt_s: float = 0.0
+
+
+def materials_array(bands: list[dict]) -> np.ndarray:
+    out = np.zeros(len(bands), MATERIAL_BAND)
+    for i, b in enumerate(bands):
+        out[i] = (b["name"], b["up_to"], b["color"], b["kd"], b["ks"], b["shininess"])
+    return out

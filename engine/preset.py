@@ -1,0 +1,369 @@
+"""Presets: the schema (one place), loading with ``yaml.safe_load``, ``--set`` overrides.
+
+A preset is a mapping of sections. Every key has a default, so an empty file is a valid preset.
+Unknown keys, wrong types and out-of-range values raise :class:`PresetError` naming the file,
+the key path, what was expected and what was given.
+
+The result of :func:`load_preset` is a plain nested dict with every key filled in.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import PresetError, ReliefError
+
+# Largest terrain we accept: 4097² samples is 16.8 M vertices, about 1 GB of mesh buffers.
+MAX_TERRAIN_SIZE = 4097
+MAX_IMAGE_SIZE = 8192
+
+
+@dataclass(frozen=True)
+class Field:
+    """One preset key: its kind, default, bounds and meaning.
+
+    kind is one of ``int``, ``float``, ``bool``, ``str``, ``enum``, ``vec3``, ``color``,
+    ``path``. ``lo``/``hi`` bound numbers (``open_lo``/``open_hi`` exclude the bound).
+    """
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    open_lo: bool = False
+    open_hi: bool = False
+    choices: tuple[str, ...] = ()
+    nullable: bool = False
+
+    def expected(self) -> str:
+        if self.kind == "enum":
+            text = "one of " + ", ".join(self.choices)
+        elif self.kind == "vec3":
+            text = "a list of 3 finite numbers [x, y, z]"
+        elif self.kind == "color":
+            text = "a list of 3 integers [r, g, b] from 0 to 255"
+        elif self.kind == "path":
+            text = "a file path"
+        elif self.kind in ("int", "float"):
+            text = "an integer" if self.kind == "int" else "a number"
+            lo = None if self.lo is None else ("(" if self.open_lo else "[") + _num(self.lo)
+            hi = None if self.hi is None else _num(self.hi) + (")" if self.open_hi else "]")
+            if lo and hi:
+                text += f" in {lo}, {hi}"
+            elif lo:
+                text += " > " + _num(self.lo) if self.open_lo else " >= " + _num(self.lo)
+            elif hi:
+                text += " < " + _num(self.hi) if self.open_hi else " <= " + _num(self.hi)
+        else:
+            text = {"bool": "true or false", "str": "a string"}[self.kind]
+        return text + (" or null" if self.nullable else "")
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else str(x)
+
+
+DEFAULT_MATERIALS: list[dict[str, Any]] = [
+    {"name": "water", "up_to": 0.30, "color": [38, 84, 170], "kd": 0.7, "ks": 0.6, "shininess": 64.0},
+    {"name": "sand", "up_to": 0.33, "color": [194, 178, 128], "kd": 0.8, "ks": 0.05, "shininess": 8.0},
+    {"name": "grass", "up_to": 0.60, "color": [70, 140, 60], "kd": 0.8, "ks": 0.05, "shininess": 8.0},
+    {"name": "rock", "up_to": 0.82, "color": [128, 120, 112], "kd": 0.8, "ks": 0.1, "shininess": 16.0},
+    {"name": "snow", "up_to": 1.00, "color": [245, 245, 250], "kd": 0.9, "ks": 0.3, "shininess": 32.0},
+]
+
+MATERIAL_FIELDS: dict[str, Field] = {
+    "name": Field("str", "band", "label shown in the panel and exports"),
+    "up_to": Field("float", 1.0, "upper edge of the band in normalised height", 0.0, 1.0),
+    "color": Field("color", [128, 128, 128], "base colour, sRGB bytes"),
+    "kd": Field("float", 0.8, "diffuse reflectivity", 0.0, 4.0),
+    "ks": Field("float", 0.1, "specular reflectivity", 0.0, 4.0),
+    "shininess": Field("float", 16.0, "specular exponent", 0.0, 10000.0, open_lo=True),
+}
+
+SCHEMA: dict[str, dict[str, Field]] = {
+    "terrain": {
+        "size": Field("int", 257, "samples per side of a generated map", 2, MAX_TERRAIN_SIZE),
+        "seed": Field("int", 1, "noise seed; the same seed gives the same terrain", 0, 2**31 - 1),
+        "generator": Field("enum", "perlin", "heightmap generator", choices=("perlin",)),
+        "grid": Field("int", 4, "Perlin grid cells across the map at the base octave", 1, 1024),
+        "octaves": Field("int", 6, "number of noise octaves summed (fBm)", 1, 16),
+        "persistence": Field("float", 0.5, "amplitude factor from one octave to the next", 0.0, 1.0),
+        "lacunarity": Field("float", 2.0, "frequency factor from one octave to the next", 1.0, 8.0),
+        "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
+        "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
+        "detail": Field("int", 1, "mesh step: use every n-th sample", 1, 64),
+        "heightmap": Field("path", None, "PNG heightmap (relative to the preset file); replaces generation", nullable=True),
+    },
+    "camera": {
+        "position": Field("vec3", None, "eye position; null frames the whole terrain", nullable=True),
+        "target": Field("vec3", None, "point looked at; null is the terrain's centre", nullable=True),
+        "up": Field("vec3", [0.0, 1.0, 0.0], "up direction"),
+        "fov_y": Field("float", 60.0, "vertical field of view, degrees", 1.0, 179.0),
+        "near": Field("float", 0.5, "near clipping distance", 0.0, 1e6, open_lo=True),
+        "far": Field("float", 5000.0, "far clipping distance (must exceed near)", 0.0, 1e9, open_lo=True),
+    },
+    "light": {
+        "type": Field("enum", "directional", "light kind", choices=("directional", "point")),
+        "direction": Field("vec3", [-0.6, -0.5, -0.4], "direction the light travels (directional)"),
+        "position": Field("vec3", None, "light position (point lights; null puts it above the terrain)", nullable=True),
+        "ambient": Field("float", 0.18, "ambient term of the shading formula", 0.0, 1.0),
+    },
+    "render": {
+        "width": Field("int", 800, "frame width in pixels", 1, MAX_IMAGE_SIZE),
+        "height": Field("int", 600, "frame height in pixels", 1, MAX_IMAGE_SIZE),
+        "shading": Field("enum", "gouraud", "shading model", choices=("flat", "gouraud")),
+        "background": Field("color", [135, 180, 225], "sky colour behind the terrain"),
+    },
+}
+
+TOP_LEVEL: dict[str, Field] = {
+    "description": Field("str", "", "one line shown by `relief presets`"),
+}
+SECTIONS = (*SCHEMA, "materials")
+
+
+def defaults() -> dict[str, Any]:
+    """The effective preset of an empty file."""
+    out: dict[str, Any] = {k: copy.deepcopy(f.default) for k, f in TOP_LEVEL.items()}
+    for section, fields in SCHEMA.items():
+        out[section] = {k: copy.deepcopy(f.default) for k, f in fields.items()}
+    out["materials"] = copy.deepcopy(DEFAULT_MATERIALS)
+    return out
+
+
+# -- value checks ------------------------------------------------------------------------------
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_value(f: Field, value: Any, source: str, key: str) -> Any:
+    """Validate one value against its field; return it normalised (floats as float)."""
+    fail = PresetError(source, key, f.expected(), value)
+    if value is None:
+        if f.nullable:
+            return None
+        raise fail
+    kind = f.kind
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise fail
+        return value
+    if kind in ("str", "path"):
+        if not isinstance(value, str) or (kind == "path" and not value.strip()):
+            raise fail
+        return value
+    if kind == "enum":
+        if value not in f.choices:
+            raise fail
+        return value
+    if kind in ("int", "float"):
+        if kind == "int" and not (isinstance(value, int) and not isinstance(value, bool)):
+            if not (_is_number(value) and float(value).is_integer()):
+                raise fail
+            value = int(value)
+        if not _is_number(value) or not math.isfinite(value):
+            raise fail
+        if f.lo is not None and (value < f.lo or (f.open_lo and value == f.lo)):
+            raise fail
+        if f.hi is not None and (value > f.hi or (f.open_hi and value == f.hi)):
+            raise fail
+        return int(value) if kind == "int" else float(value)
+    if kind == "vec3":
+        if not (isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)):
+            raise fail
+        if not all(math.isfinite(v) for v in value):
+            raise fail
+        return [float(v) for v in value]
+    if kind == "color":
+        ok = isinstance(value, list) and len(value) == 3
+        ok = ok and all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 255 for v in value)
+        if not ok:
+            raise fail
+        return [int(v) for v in value]
+    raise AssertionError(f"unknown field kind {kind}")
+
+
+def _unknown(source: str, key: str, name: str, known: list[str]) -> PresetError:
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return PresetError(source, key, "one of " + ", ".join(known) + hint, name)
+
+
+def _check_mapping(value: Any, source: str, key: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise PresetError(source, key, "a mapping of keys to values", value)
+    for k in value:
+        if not isinstance(k, str):
+            raise PresetError(source, key, "string keys", k)
+    return value
+
+
+def _validate_materials(value: Any, source: str) -> list[dict[str, Any]]:
+    if not isinstance(value, list) or not value:
+        raise PresetError(source, "materials", "a non-empty list of bands", value)
+    if len(value) > 16:
+        raise PresetError(source, "materials", "at most 16 bands", f"{len(value)} bands")
+    bands = []
+    for i, band in enumerate(value):
+        key = f"materials.{i}"
+        band = _check_mapping(band, source, key)
+        out = {}
+        for name in band:
+            if name not in MATERIAL_FIELDS:
+                raise _unknown(source, f"{key}.{name}", name, list(MATERIAL_FIELDS))
+        for name, f in MATERIAL_FIELDS.items():
+            if name in band:
+                out[name] = check_value(f, band[name], source, f"{key}.{name}")
+            elif name == "name":
+                out[name] = f"band{i}"
+            else:
+                out[name] = copy.deepcopy(f.default)
+        bands.append(out)
+    return bands
+
+
+def validate(doc: Any, source: str, base_dir: Path | None = None) -> dict[str, Any]:
+    """Check a parsed preset document and return the effective preset (defaults filled in).
+
+    ``base_dir`` resolves a relative ``terrain.heightmap`` path (the preset file's folder).
+    """
+    if doc is None:
+        doc = {}
+    doc = _check_mapping(doc, source, "")
+    out = defaults()
+    for name, value in doc.items():
+        if name in TOP_LEVEL:
+            out[name] = check_value(TOP_LEVEL[name], value, source, name)
+        elif name == "materials":
+            out["materials"] = _validate_materials(value, source)
+        elif name in SCHEMA:
+            section = _check_mapping(value, source, name)
+            for key, v in section.items():
+                if key not in SCHEMA[name]:
+                    raise _unknown(source, f"{name}.{key}", key, list(SCHEMA[name]))
+                out[name][key] = check_value(SCHEMA[name][key], v, source, f"{name}.{key}")
+        else:
+            raise _unknown(source, name, name, [*TOP_LEVEL, *SECTIONS])
+    _cross_checks(out, source)
+    hm = out["terrain"]["heightmap"]
+    if hm is not None and base_dir is not None and not Path(hm).is_absolute():
+        out["terrain"]["heightmap"] = str((base_dir / hm).resolve())
+    return out
+
+
+def _cross_checks(p: dict[str, Any], source: str) -> None:
+    cam = p["camera"]
+    if cam["far"] <= cam["near"]:
+        raise PresetError(source, "camera.far", f"a number > camera.near ({cam['near']})", cam["far"])
+    if not any(cam["up"]):
+        raise PresetError(source, "camera.up", "a non-zero vector", cam["up"])
+    if cam["position"] is not None and cam["target"] is not None and cam["position"] == cam["target"]:
+        raise PresetError(source, "camera.target", "a point different from camera.position", cam["target"])
+    if not any(p["light"]["direction"]):
+        raise PresetError(source, "light.direction", "a non-zero vector", p["light"]["direction"])
+    t = p["terrain"]
+    if t["heightmap"] is None and t["detail"] >= t["size"]:
+        raise PresetError(source, "terrain.detail", f"a step smaller than terrain.size ({t['size']})", t["detail"])
+
+
+# -- files and overrides -----------------------------------------------------------------------
+class _Loader(yaml.SafeLoader):
+    """safe_load with a guard against alias bombs (billion laughs)."""
+
+    _MAX_NODES = 200_000
+
+    def compose_document(self):  # type: ignore[override]
+        node = super().compose_document()
+        count = 0
+        stack = [node]
+        while stack:
+            n = stack.pop()
+            count += 1
+            if count > self._MAX_NODES:
+                raise yaml.YAMLError(f"document expands to more than {self._MAX_NODES} nodes")
+            if isinstance(n, yaml.MappingNode):
+                for k, v in n.value:
+                    stack.extend((k, v))
+            elif isinstance(n, yaml.SequenceNode):
+                stack.extend(n.value)
+        return node
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    try:
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader derives from SafeLoader
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ReliefError(f"{source}: YAML syntax error{where}: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise ReliefError(f"{source}: invalid YAML: {exc}") from None
+
+
+def load_preset_file(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ReliefError(f"{path}: cannot read preset: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ReliefError(f"{path}: preset is not UTF-8 text (bad byte at offset {exc.start})") from None
+    return validate(parse_yaml(text, str(path)), str(path), path.parent)
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """``key.path=value`` → (path parts, YAML value)."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ReliefError(f"--set {item!r}: expected KEY=VALUE, for example terrain.seed=7")
+    value = parse_yaml(text, f"--set {key}") if text.strip() else None
+    return key.split("."), value
+
+
+def apply_overrides(preset: dict[str, Any], items: list[str], source: str) -> dict[str, Any]:
+    """Apply ``--set`` items to an effective preset and re-validate it.
+
+    ``source`` names the preset in errors raised by cross-field checks.
+    """
+    out = copy.deepcopy(preset)
+    for item in items:
+        parts, value = parse_override(item)
+        key = ".".join(parts)
+        head = parts[0]
+        if head in TOP_LEVEL and len(parts) == 1:
+            out[head] = check_value(TOP_LEVEL[head], value, "--set", key)
+        elif head == "materials":
+            if len(parts) == 1:
+                out["materials"] = _validate_materials(value, "--set")
+                continue
+            try:
+                index = int(parts[1])
+                band = out["materials"][index]
+            except (ValueError, IndexError):
+                raise PresetError("--set", key, f"a band index from 0 to {len(out['materials']) - 1}", parts[1]) from None
+            if len(parts) != 3 or parts[2] not in MATERIAL_FIELDS:
+                name = parts[2] if len(parts) > 2 else ""
+                raise _unknown("--set", key, name, list(MATERIAL_FIELDS))
+            band[parts[2]] = check_value(MATERIAL_FIELDS[parts[2]], value, "--set", key)
+        elif head in SCHEMA:
+            if len(parts) != 2 or parts[1] not in SCHEMA[head]:
+                name = parts[1] if len(parts) > 1 else ""
+                raise _unknown("--set", key, name, list(SCHEMA[head]))
+            out[head][parts[1]] = check_value(SCHEMA[head][parts[1]], value, "--set", key)
+            if key == "terrain.heightmap" and value is not None:
+                out[head][parts[1]] = str(Path(value).resolve())
+        else:
+            raise _unknown("--set", key, head, [*TOP_LEVEL, *SECTIONS])
+    _cross_checks(out, source)
+    return out

@@ -1,0 +1,91 @@
+"""Camera and projection matrices, column-vector convention (``clip = M @ world``).
+
+``view_from_world`` equals ``gluLookAt`` and ``clip_from_view`` equals ``gluPerspective``, so the
+image matches OpenGL's: screen x to the right, y up, no mirroring.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    if not np.isfinite(n) or n == 0.0:
+        raise ValueError(f"cannot normalise vector {v.tolist()}")
+    return v / n
+
+
+def look_at(position, target, up) -> np.ndarray:
+    """The ``gluLookAt`` matrix (4x4 float64).
+
+    If ``up`` is parallel to the view direction, a perpendicular up is chosen instead of
+    producing NaNs (a camera looking straight down with ``up = +y`` is a common case).
+    """
+    eye = np.asarray(position, dtype=np.float64)
+    f = _normalize(np.asarray(target, dtype=np.float64) - eye)
+    u = np.asarray(up, dtype=np.float64)
+    s = np.cross(f, u)
+    if np.linalg.norm(s) < 1e-9 * max(1.0, float(np.linalg.norm(u))):
+        # Degenerate up: use the world axis least aligned with the view direction.
+        axis = np.zeros(3)
+        axis[int(np.argmin(np.abs(f)))] = 1.0
+        s = np.cross(f, axis)
+    s = _normalize(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3] = s
+    m[1, :3] = u
+    m[2, :3] = -f
+    m[:3, 3] = -m[:3, :3] @ eye
+    return m
+
+
+def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    """The ``gluPerspective`` matrix (4x4 float64)."""
+    if not (0.0 < fov_y_deg < 180.0):
+        raise ValueError(f"fov_y must be in (0, 180) degrees, got {fov_y_deg}")
+    if not (0.0 < near < far):
+        raise ValueError(f"need 0 < near < far, got near={near}, far={far}")
+    if aspect <= 0.0:
+        raise ValueError(f"aspect must be positive, got {aspect}")
+    f = 1.0 / np.tan(np.radians(fov_y_deg) / 2.0)
+    m = np.zeros((4, 4))
+    m[0, 0] = f / aspect
+    m[1, 1] = f
+    m[2, 2] = (far + near) / (near - far)
+    m[2, 3] = 2.0 * far * near / (near - far)
+    m[3, 2] = -1.0
+    return m
+
+
+def frustum_planes(clip_from_world: np.ndarray) -> np.ndarray:
+    """The six planes (a, b, c, d) of the view frustum, ``a*x + b*y + c*z + d >= 0`` inside.
+
+    Gribb–Hartmann extraction from the rows of ``clip_from_world``; order: left, right,
+    bottom, top, near, far. Planes are normalised so ``d`` is a distance.
+    """
+    m = np.asarray(clip_from_world, dtype=np.float64)
+    r0, r1, r2, r3 = m
+    planes = np.array([r3 + r0, r3 - r0, r3 + r1, r3 - r1, r3 + r2, r3 - r2])
+    norms = np.linalg.norm(planes[:, :3], axis=1, keepdims=True)
+    return planes / np.where(norms == 0.0, 1.0, norms)
+
+
+def orbit_position(target, distance: float, yaw: float, pitch: float) -> np.ndarray:
+    """A point ``distance`` from ``target`` at ``yaw`` (around +y, radians from +z towards +x)
+    and ``pitch`` (radians above the horizontal)."""
+    cp = np.cos(pitch)
+    offset = np.array([np.sin(yaw) * cp, np.sin(pitch), np.cos(yaw) * cp]) * distance
+    return np.asarray(target, dtype=np.float64) + offset
+
+
+def orbit_angles(position, target) -> tuple[float, float, float]:
+    """Inverse of :func:`orbit_position`: ``(distance, yaw, pitch)``."""
+    d = np.asarray(position, dtype=np.float64) - np.asarray(target, dtype=np.float64)
+    dist = float(np.linalg.norm(d))
+    if dist == 0.0:
+        return 0.0, 0.0, 0.0
+    pitch = float(np.arcsin(np.clip(d[1] / dist, -1.0, 1.0)))
+    yaw = float(np.arctan2(d[0], d[2]))
+    return dist, yaw, pitch
