@@ -1,0 +1,1 @@
+"""Built-in presets (``presets/*.yaml``) and sample heightmaps (``heightmaps/``)."""

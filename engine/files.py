@@ -1,0 +1,164 @@
+"""Files in and out: atomic writes, heightmap PNGs (8- and 16-bit grayscale), frame PNGs.
+
+Heightmap values are linear: an 8-bit pixel ``v`` is ``v / 255``, a 16-bit one ``v / 65535``;
+image row 0 is heightmap row 0. Loaded heightmaps keep their values (no re-normalisation).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from .errors import ReliefError
+from .preset import MAX_IMAGE_SIZE
+
+
+def check_writable(path: str | Path) -> Path:
+    """Fail early (before any work) if ``path`` cannot be an output file."""
+    path = Path(path)
+    if path.is_dir():
+        raise ReliefError(f"{path}: is a directory, expected a file name")
+    if not path.parent.is_dir():
+        raise ReliefError(f"{path}: folder {path.parent} does not exist")
+    return path
+
+
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+    """Write a file through ``write(fileobj)`` into a temporary file beside ``path``, then
+    rename it over ``path``: an interrupted write never destroys the previous file."""
+    path = check_writable(path)
+    folder = path.parent
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise ReliefError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        _remove_quietly(tmp)
+        raise ReliefError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
+    return path
+
+
+def _remove_quietly(path: str) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _save_image(path: str | Path, image: Image.Image) -> Path:
+    return atomic_write(path, lambda f: image.save(f, format="PNG"))
+
+
+def save_rgb_png(path: str | Path, pixels: np.ndarray) -> Path:
+    """Save an ``(H, W, 3) uint8`` frame as PNG, atomically."""
+    if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) uint8 array, got {pixels.shape} {pixels.dtype}")
+    return _save_image(path, Image.fromarray(np.ascontiguousarray(pixels), "RGB"))
+
+
+def save_heightmap_png(path: str | Path, heights: np.ndarray, bits: int = 16) -> Path:
+    """Save a heightmap in [0, 1] as an 8- or 16-bit grayscale PNG, atomically."""
+    if bits not in (8, 16):
+        raise ReliefError(f"--bits: expected 8 or 16, got {bits}")
+    h = np.clip(np.asarray(heights, np.float64), 0.0, 1.0)
+    if bits == 16:
+        data = np.rint(h * 65535.0).astype("<u2")
+        image = Image.frombytes("I;16", (h.shape[1], h.shape[0]), data.tobytes())
+    else:
+        image = Image.fromarray(np.rint(h * 255.0).astype(np.uint8), "L")
+    return _save_image(path, image)
+
+
+_DECODE_ERRORS = (UnidentifiedImageError, OSError, SyntaxError, ValueError,
+                  Image.DecompressionBombWarning, Image.DecompressionBombError)
+
+
+def _open_image(path: Path, data: bytes) -> Image.Image:
+    """Open (not decode) an image, refusing sizes beyond MAX_IMAGE_SIZE from the header."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        try:
+            image = Image.open(io.BytesIO(data))
+        except _DECODE_ERRORS as exc:
+            raise ReliefError(f"{path}: not a readable image: {exc}") from None
+    w, h = image.size
+    if w > MAX_IMAGE_SIZE or h > MAX_IMAGE_SIZE:
+        raise ReliefError(f"{path}: heightmap is {w}x{h} pixels; the limit is {MAX_IMAGE_SIZE} on a side")
+    return image
+
+
+def image_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) from an image's header, without decoding it."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+    except OSError as exc:
+        raise ReliefError(f"{path}: cannot read heightmap: {exc.strerror or exc}") from None
+    return _open_image(path, head).size
+
+
+def load_heightmap_png(path: str | Path) -> np.ndarray:
+    """Load a grayscale PNG heightmap as ``(H, W) float32`` in [0, 1].
+
+    Accepts 8-bit (``L``), 16-bit (``I;16``, or ``I`` within 0–65535) and RGB(A) images whose
+    three channels are equal. Refuses colour and palette images, images smaller than 2×2, and
+    images larger than :data:`~engine.preset.MAX_IMAGE_SIZE` on a side before decoding them.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ReliefError(f"{path}: cannot read heightmap: {exc.strerror or exc}") from None
+    image = _open_image(path, data)
+    w, h = image.size
+    if w < 2 or h < 2:
+        raise ReliefError(f"{path}: heightmap is {w}x{h} pixels; it needs at least 2x2")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            image.load()
+    except _DECODE_ERRORS as exc:
+        raise ReliefError(f"{path}: not a readable image: {exc}") from None
+    if image.format != "PNG":
+        raise ReliefError(f"{path}: expected a PNG heightmap, got {image.format or 'an unknown'} image")
+    return _image_to_heights(image, path)
+
+
+def _image_to_heights(image: Image.Image, path: Path) -> np.ndarray:
+    mode = image.mode
+    if mode == "L":
+        return (np.asarray(image, np.float32) / np.float32(255.0)).astype(np.float32)
+    if mode in ("I;16", "I;16B", "I;16L"):
+        a = np.asarray(image).astype(np.float64)
+        return (a / 65535.0).astype(np.float32)
+    if mode == "I":
+        a = np.asarray(image)
+        if a.min() < 0 or a.max() > 65535:
+            raise ReliefError(f"{path}: 32-bit integer image with values outside 0..65535")
+        return (a.astype(np.float64) / 65535.0).astype(np.float32)
+    if mode in ("RGB", "RGBA", "LA"):
+        a = np.asarray(image)
+        if mode == "LA":
+            return (a[..., 0].astype(np.float32) / np.float32(255.0)).astype(np.float32)
+        if np.array_equal(a[..., 0], a[..., 1]) and np.array_equal(a[..., 0], a[..., 2]):
+            return (a[..., 0].astype(np.float32) / np.float32(255.0)).astype(np.float32)
+        raise ReliefError(f"{path}: heightmap is a colour ({mode}) image; expected grayscale")
+    raise ReliefError(f"{path}: unsupported image mode {mode}; expected 8- or 16-bit grayscale")

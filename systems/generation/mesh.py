@@ -1,0 +1,179 @@
+"""Terrain mesh from a heightmap: positions, normals, material bands, triangles, chunks.
+
+Conventions (DESIGN.md): sample (r, c) sits at ``x = c * cell``, ``z = r * cell``,
+``y = h[r, c] * max_height``; cell (r, c) is split along the diagonal (r, c)–(r+1, c+1) into
+the triangles (r, c)(r+1, c+1)(r, c+1) and (r, c)(r+1, c)(r+1, c+1), both wound so their
+normal points to +y (counter-clockwise seen from above) and both starting at (r, c).
+
+Triangles are ordered by square chunks of ``CHUNK`` cells; each chunk has a world-space
+bounding box, so the renderer can cull whole chunks against the view frustum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import prange
+
+from engine.jit import kernel, parallel_kernel
+
+CHUNK = 16  # cells per chunk side: 512 triangles, small enough to cull tightly
+
+
+@dataclass
+class Mesh:
+    """The terrain's mesh buffers (all C-contiguous).
+
+    Attributes
+    ----------
+    rows, cols : int
+        Vertex grid shape (after the ``detail`` step).
+    world_pos : (N, 3) float32
+    normals : (N, 3) float32, unit length
+    heights : (N,) float32, normalised height of each vertex
+    band : (N,) int32, material band index of each vertex
+    triangles : (T, 3) int32, vertex indices, front faces counter-clockwise seen from above
+    chunk_start, chunk_end : (K,) int32, the triangle range of each chunk
+    chunk_min, chunk_max : (K, 3) float32, each chunk's bounding box
+    """
+
+    rows: int
+    cols: int
+    world_pos: np.ndarray
+    normals: np.ndarray
+    heights: np.ndarray
+    band: np.ndarray
+    triangles: np.ndarray
+    chunk_start: np.ndarray
+    chunk_end: np.ndarray
+    chunk_min: np.ndarray
+    chunk_max: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    def n_triangles(self) -> int:
+        return int(self.triangles.shape[0])
+
+    @property
+    def n_chunks(self) -> int:
+        return int(self.chunk_start.shape[0])
+
+
+@parallel_kernel
+def _positions_normals_kernel(h, spacing, max_height, world_pos, normals):
+    rows, cols = h.shape
+    for r_ in prange(rows):
+        r = np.int64(r_)  # prange indices may be unsigned; the border arithmetic needs signed
+        for c in range(cols):
+            i = r * cols + c
+            world_pos[i, 0] = np.float32(c * spacing)
+            world_pos[i, 1] = np.float32(h[r, c] * max_height)
+            world_pos[i, 2] = np.float32(r * spacing)
+            # Central differences of world heights, one-sided at the borders.
+            c0 = c - 1 if c > 0 else c
+            c1 = c + 1 if c < cols - 1 else c
+            r0 = r - 1 if r > 0 else r
+            r1 = r + 1 if r < rows - 1 else r
+            dydx = (np.float64(h[r, c1]) - h[r, c0]) * max_height / ((c1 - c0) * spacing)
+            dydz = (np.float64(h[r1, c]) - h[r0, c]) * max_height / ((r1 - r0) * spacing)
+            inv = 1.0 / np.sqrt(dydx * dydx + 1.0 + dydz * dydz)
+            normals[i, 0] = np.float32(-dydx * inv)
+            normals[i, 1] = np.float32(inv)
+            normals[i, 2] = np.float32(-dydz * inv)
+
+
+@kernel
+def _triangles_kernel(rows, cols, chunk, world_pos, triangles, chunk_start, chunk_end, chunk_min, chunk_max):
+    cells_r = rows - 1
+    cells_c = cols - 1
+    n_cr = (cells_r + chunk - 1) // chunk
+    n_cc = (cells_c + chunk - 1) // chunk
+    t = 0
+    k = 0
+    for cr in range(n_cr):
+        for cc in range(n_cc):
+            chunk_start[k] = t
+            r_lo = cr * chunk
+            r_hi = min(r_lo + chunk, cells_r)
+            c_lo = cc * chunk
+            c_hi = min(c_lo + chunk, cells_c)
+            for r in range(r_lo, r_hi):
+                for c in range(c_lo, c_hi):
+                    a = r * cols + c
+                    b = a + 1
+                    d = a + cols
+                    e = d + 1
+                    triangles[t, 0] = a
+                    triangles[t, 1] = e
+                    triangles[t, 2] = b
+                    triangles[t + 1, 0] = a
+                    triangles[t + 1, 1] = d
+                    triangles[t + 1, 2] = e
+                    t += 2
+            chunk_end[k] = t
+            for axis in range(3):
+                lo = np.inf
+                hi = -np.inf
+                for r in range(r_lo, r_hi + 1):
+                    for c in range(c_lo, c_hi + 1):
+                        v = world_pos[r * cols + c, axis]
+                        lo = min(lo, v)
+                        hi = max(hi, v)
+                chunk_min[k, axis] = lo
+                chunk_max[k, axis] = hi
+            k += 1
+
+
+def assign_bands(heights: np.ndarray, up_to: np.ndarray) -> np.ndarray:
+    """Material band of each height: the first band with ``h <= up_to``, else the last."""
+    up_to = np.asarray(up_to, np.float32)
+    band = np.full(heights.shape, len(up_to) - 1, np.int32)
+    for i in range(len(up_to) - 1, -1, -1):  # earlier bands overwrite later ones
+        band[heights <= up_to[i]] = i
+    return band
+
+
+def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, up_to: np.ndarray) -> Mesh:
+    """Mesh ``h[::detail, ::detail]`` (DESIGN.md triangulation and normals).
+
+    Parameters
+    ----------
+    h : (R, C) float32 normalised heightmap
+    detail : int, mesh step (1 = every sample)
+    cell_size : float, world distance between neighbouring samples of ``h``
+    max_height : float, world height of ``h = 1``
+    up_to : (B,) float, upper edge of each material band
+    """
+    sub = np.ascontiguousarray(h[::detail, ::detail], dtype=np.float32)
+    rows, cols = sub.shape
+    if rows < 2 or cols < 2:
+        raise ValueError(f"a {h.shape} heightmap at detail {detail} has fewer than 2x2 vertices")
+    n = rows * cols
+    world_pos = np.empty((n, 3), np.float32)
+    normals = np.empty((n, 3), np.float32)
+    _positions_normals_kernel(sub, float(cell_size) * detail, float(max_height), world_pos, normals)
+    n_chunks = ((rows - 2) // CHUNK + 1) * ((cols - 2) // CHUNK + 1)
+    triangles = np.empty((2 * (rows - 1) * (cols - 1), 3), np.int32)
+    chunk_start = np.empty(n_chunks, np.int32)
+    chunk_end = np.empty(n_chunks, np.int32)
+    chunk_min = np.empty((n_chunks, 3), np.float32)
+    chunk_max = np.empty((n_chunks, 3), np.float32)
+    _triangles_kernel(rows, cols, CHUNK, world_pos, triangles, chunk_start, chunk_end, chunk_min, chunk_max)
+    heights = sub.ravel()
+    return Mesh(
+        rows=rows,
+        cols=cols,
+        world_pos=world_pos,
+        normals=normals,
+        heights=heights,
+        band=assign_bands(heights, up_to),
+        triangles=triangles,
+        chunk_start=chunk_start,
+        chunk_end=chunk_end,
+        chunk_min=chunk_min,
+        chunk_max=chunk_max,
+    )
