@@ -1,0 +1,175 @@
+"""Building a world from a preset and running it, headless or in a window."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from systems.camera import camera_control_system, camera_system, light_system
+from systems.generation import heightmap_system, mesh_system
+from systems.raster import RasterBuffers, raster_system, vertex_system
+from systems.shading import LIGHT_DIRECTIONAL, LIGHT_POINT, shading_system
+
+from .components import (
+    CAMERA,
+    LIGHT,
+    TERRAIN_NOISE,
+    TERRAIN_SHAPE,
+    Clock,
+    InputState,
+    RenderSettings,
+    Scene,
+    materials_array,
+)
+from .files import load_heightmap_png
+from .schedule import FrameStats, Schedule
+from .world import World
+
+
+def build_world(preset: dict[str, Any]) -> World:
+    """A world holding the preset's terrain, camera and light, with every resource allocated.
+
+    A ``terrain.heightmap`` file is loaded here (errors are :class:`ReliefError`); generated
+    terrain is produced by the schedule's first run.
+    """
+    world = World()
+    for name, dtype in (("terrain_noise", TERRAIN_NOISE), ("terrain_shape", TERRAIN_SHAPE),
+                        ("camera", CAMERA), ("light", LIGHT)):
+        world.register_table(name, dtype)
+    for name in ("heightmap", "materials", "mesh", "vertex_colors", "triangle_colors"):
+        world.register_array(name)
+
+    t = preset["terrain"]
+    terrain = world.spawn()
+    world.insert(terrain, "terrain_noise", generated=t["heightmap"] is None, size=t["size"], seed=t["seed"],
+                 grid=t["grid"], octaves=t["octaves"], persistence=t["persistence"], lacunarity=t["lacunarity"])
+    world.insert(terrain, "terrain_shape", max_height=t["max_height"], cell_size=t["cell_size"], detail=t["detail"])
+    if t["heightmap"] is not None:
+        h = load_heightmap_png(t["heightmap"])
+        _check_detail(h, t["detail"])
+        world.insert(terrain, "heightmap", h)
+    world.insert(terrain, "materials", materials_array(preset["materials"]))
+
+    c = preset["camera"]
+    camera = world.spawn()
+    world.insert(camera, "camera",
+                 position=c["position"] if c["position"] is not None else [0.0, 0.0, 0.0],
+                 target=c["target"] if c["target"] is not None else [0.0, 0.0, 0.0],
+                 up=c["up"], fov_y=c["fov_y"], near=c["near"], far=c["far"],
+                 auto_position=c["position"] is None, auto_target=c["target"] is None)
+
+    lt = preset["light"]
+    light = world.spawn()
+    world.insert(light, "light", kind=LIGHT_POINT if lt["type"] == "point" else LIGHT_DIRECTIONAL,
+                 direction=lt["direction"],
+                 position=lt["position"] if lt["position"] is not None else [0.0, 0.0, 0.0],
+                 auto_position=lt["type"] == "point" and lt["position"] is None, ambient=lt["ambient"])
+
+    r = preset["render"]
+    world.insert_resource("scene", Scene(terrain=terrain, camera=camera, light=light))
+    world.insert_resource("settings", RenderSettings(r["width"], r["height"], r["shading"], tuple(r["background"])))
+    world.insert_resource("input", InputState())
+    world.insert_resource("clock", Clock())
+    world.insert_resource("frame_stats", FrameStats())
+    world.insert_resource("raster_buffers", RasterBuffers())
+    world.insert_resource("preset", preset)
+    return world
+
+
+def _check_detail(h: np.ndarray, detail: int) -> None:
+    from .errors import ReliefError
+
+    if min(h.shape) <= detail:
+        raise ReliefError(f"terrain.detail: a step of {detail} leaves fewer than 2x2 vertices of a {h.shape[1]}x{h.shape[0]} heightmap")
+
+
+def core_schedule() -> Schedule:
+    """Every stage but input and present: what a headless frame runs."""
+    s = Schedule()
+    s.add("update", camera_control_system)
+    s.add("generation", heightmap_system)
+    s.add("generation", mesh_system)
+    # Framing needs the mesh, and shading needs the framed camera: both after generation.
+    s.add("generation", camera_system)
+    s.add("generation", light_system)
+    s.add("shading", shading_system)
+    s.add("raster", vertex_system)
+    s.add("raster", raster_system)
+    return s
+
+
+def scene_heightmap(preset: dict[str, Any]) -> np.ndarray:
+    """The preset's heightmap (generated or loaded), ``(H, W) float32`` in [0, 1]."""
+    world = build_world(preset)
+    terrain = world.resource("scene").terrain
+    if not world.has(terrain, "heightmap"):
+        schedule = Schedule().add("generation", heightmap_system)
+        schedule.run(world)
+    return world.get(terrain, "heightmap")
+
+
+def render_frame(preset: dict[str, Any]) -> np.ndarray:
+    """One frame of ``preset``, headless: an ``(H, W, 3) uint8`` image."""
+    world = build_world(preset)
+    core_schedule().run(world)
+    return world.resource("framebuffer")
+
+
+def window_schedule() -> Schedule:
+    """The core schedule with the window's input and present stages."""
+    from systems.input import input_system
+    from systems.present import present_system
+
+    s = core_schedule()
+    s.add("input", input_system)
+    s.add("present", present_system)
+    return s
+
+
+def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str = "Relief") -> World:
+    """Explore ``preset`` in a resizable pygame window until Esc, the close button, or
+    ``max_frames`` frames (tests). Returns the world as it was at the end."""
+    import time
+
+    import pygame
+
+    from systems.present import Window
+
+    world = build_world(preset)
+    settings = world.resource("settings")
+    pygame.display.init()
+    pygame.font.init()
+    try:
+        pygame.display.set_caption(title)
+        screen = pygame.display.set_mode((settings.width, settings.height), pygame.RESIZABLE)
+        _splash(screen, "Preparing the renderer (the first launch compiles it, about 20 s)...")
+        world.insert_resource("window", Window())
+        schedule = window_schedule()
+        clock = world.resource("clock")
+        frames = 0
+        last = time.perf_counter()
+        while True:
+            now = time.perf_counter()
+            # Clamp dt so a stalled frame (a drag of the window, a regeneration) does not jump.
+            clock.dt_s = min(now - last, 0.1)
+            clock.time_s += clock.dt_s
+            last = now
+            schedule.run(world)
+            frames += 1
+            if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
+                break
+    finally:
+        pygame.quit()
+    return world
+
+
+def _splash(screen, text: str) -> None:
+    import pygame
+
+    screen.fill((30, 34, 40))
+    font = pygame.font.Font(None, 26)
+    label = font.render(text, True, (230, 230, 230))
+    screen.blit(label, label.get_rect(center=screen.get_rect().center))
+    pygame.display.flip()
+    pygame.event.pump()

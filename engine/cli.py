@@ -1,0 +1,213 @@
+"""The ``relief`` command line.
+
+Errors a user can cause exit with status 2 and one message on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+
+from .errors import ReliefError
+
+COMMANDS = ("explore", "render", "heightmap", "bench", "presets")
+
+SOURCE_HELP = ("a preset .yaml, a heightmap .png, or the name of a built-in preset "
+               "(see `relief presets`); default: the built-in default")
+
+
+def _add_scene_options(p: argparse.ArgumentParser, size: bool = True) -> None:
+    p.add_argument("source", nargs="?", metavar="SOURCE", help=SOURCE_HELP)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a preset key with a YAML value, e.g. --set terrain.seed=7 (repeatable)")
+    if size:
+        p.add_argument("--size", metavar="WxH", help="frame size in pixels, e.g. 1280x720")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="relief",
+        description="Generate 3D terrain and explore it, drawn by Relief's own CPU renderer. "
+                    "With no command, explores the built-in default preset in a window.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("explore", help="explore a scene in a window (drag: orbit, wheel: zoom, Esc: quit)",
+                       description="Open a resizable window on the scene. Left-drag orbits the camera, "
+                                   "the mouse wheel zooms, Esc or closing the window quits.")
+    _add_scene_options(p)
+    p.add_argument("--frames", type=int, default=None, help=argparse.SUPPRESS)  # tests: stop after N frames
+
+    p = sub.add_parser("render", help="render one frame to a PNG, headless",
+                       description="Render one frame of the scene without a window and write it as PNG.")
+    _add_scene_options(p)
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the PNG to write")
+
+    p = sub.add_parser("heightmap", help="write the scene's heightmap as a grayscale PNG",
+                       description="Write the scene's heightmap (generated or loaded) as a grayscale PNG.")
+    _add_scene_options(p, size=False)
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the PNG to write")
+    p.add_argument("--bits", type=int, choices=(8, 16), default=16,
+                   help="bits per sample: 16 (default, exact) or 8 (bands visibly)")
+
+    p = sub.add_parser("bench", help="time the systems of a scene, headless",
+                       description="Render the scene headless --frames times (after one warm-up frame "
+                                   "that includes JIT compilation or cache loading) and report median "
+                                   "per-frame and per-system milliseconds.")
+    _add_scene_options(p)
+    p.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+
+    sub.add_parser("presets", help="list the built-in presets",
+                   description="List the built-in presets with their descriptions.")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or (argv[0] not in COMMANDS and not argv[0].startswith("-")):
+        argv.insert(0, "explore")  # `relief` and `relief SOURCE` explore
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except ReliefError as exc:
+        print(f"relief: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("relief: interrupted", file=sys.stderr)
+        return 130
+
+
+def _scene(args: argparse.Namespace):
+    from .sources import parse_size, resolve
+
+    size = parse_size(args.size) if getattr(args, "size", None) else None
+    return resolve(args.source, args.overrides, size)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.command == "presets":
+        from .sources import builtin_presets, describe
+
+        presets = builtin_presets()
+        width = max(len(n) for n in presets)
+        for name, path in presets.items():
+            print(f"{name:<{width}}  {describe(path)}")
+        return 0
+    if args.command == "explore":
+        from .app import run_window
+
+        if args.frames is not None and args.frames < 1:
+            raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
+        run_window(_scene(args), max_frames=args.frames)
+        return 0
+    if args.command == "render":
+        from .app import render_frame
+        from .files import check_writable, save_rgb_png
+
+        check_writable(args.output)
+        out = save_rgb_png(args.output, render_frame(_scene(args)))
+        print(f"wrote {out}")
+        return 0
+    if args.command == "heightmap":
+        from .app import scene_heightmap
+        from .files import check_writable, save_heightmap_png
+
+        check_writable(args.output)
+        out = save_heightmap_png(args.output, scene_heightmap(_scene(args)), bits=args.bits)
+        if args.bits == 8:
+            print("relief: warning: 8-bit heightmaps have 256 levels and show terraces; use --bits 16",
+                  file=sys.stderr)
+        print(f"wrote {out}")
+        return 0
+    if args.command == "bench":
+        if args.frames < 1:
+            raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
+        report = bench(_scene(args), args.frames)
+        report["source"] = args.source or "default"
+        if args.json:
+            print(json.dumps(report, indent=2))
+        else:
+            _print_bench(report)
+        return 0
+    raise AssertionError(args.command)
+
+
+def bench(preset: dict, frames: int) -> dict:
+    """Time ``frames`` headless frames of ``preset`` whose camera changes every frame (so every
+    per-view system runs, as while exploring); generation runs once, in the warm-up frame."""
+    import numpy as np
+
+    from .app import build_world, core_schedule
+    from .jit import num_threads
+
+    t0 = time.perf_counter()
+    world = build_world(preset)
+    schedule = core_schedule()
+    schedule.run(world)
+    first_frame_ms = (time.perf_counter() - t0) * 1e3
+    stats = world.resource("frame_stats")
+    present = _OffscreenPresent(world)
+    frame_ms: list[float] = []
+    per_system: dict[str, list[float]] = {}
+    for _ in range(frames):
+        world.mark_changed("camera")
+        start = time.perf_counter()
+        schedule.run(world)
+        present_ms = present()
+        frame_ms.append((time.perf_counter() - start) * 1e3)
+        for name, ms in (*stats.systems_ms.items(), ("present", present_ms)):
+            per_system.setdefault(name, []).append(ms)
+    mesh = world.get(world.resource("scene").terrain, "mesh")
+    settings = world.resource("settings")
+    return {
+        "frame_ms": statistics.median(frame_ms),
+        "frame_ms_min": min(frame_ms),
+        "systems": {k: statistics.median(v) for k, v in per_system.items()},
+        "triangles": mesh.n_triangles,
+        "triangles_considered": stats.counters.get("triangles_considered", 0),
+        "covered_pixels": int(np.isfinite(world.resource("depth")).sum()),
+        "width": settings.width,
+        "height": settings.height,
+        "frames": frames,
+        "first_frame_ms": first_frame_ms,
+        "threads": num_threads(),
+    }
+
+
+class _OffscreenPresent:
+    """The present step without a window: blit the framebuffer into a display-format surface."""
+
+    def __init__(self, world) -> None:
+        import os
+
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        import pygame
+
+        from systems.present import wrap_framebuffer
+
+        fb = world.resource("framebuffer")
+        self._source = wrap_framebuffer(fb)
+        self._target = pygame.Surface((fb.shape[1], fb.shape[0]), depth=32)
+
+    def __call__(self) -> float:
+        t0 = time.perf_counter()
+        self._target.blit(self._source, (0, 0))
+        return (time.perf_counter() - t0) * 1e3
+
+
+def _print_bench(r: dict) -> None:
+    print(f"{r['source']}: {r['width']}x{r['height']}, {r['triangles']:,} triangles "
+          f"({r['triangles_considered']:,} in view), {r['threads']} threads, {r['frames']} frames")
+    print(f"  frame     {r['frame_ms']:8.2f} ms median  (min {r['frame_ms_min']:.2f})")
+    for name, ms in r["systems"].items():
+        print(f"  {name:<9} {ms:8.2f} ms")
+    print(f"  first frame (build + JIT or cache load): {r['first_frame_ms']:.0f} ms")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""What a SOURCE on the command line means: a built-in preset name, a preset file, a PNG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .errors import ReliefError
+from .files import image_size
+from .preset import apply_overrides, defaults, load_preset_file, parse_yaml, validate
+
+DEFAULT_PRESET = "default"
+
+
+def presets_dir() -> Path:
+    import assets
+
+    return Path(assets.__file__).resolve().parent / "presets"
+
+
+def builtin_presets() -> dict[str, Path]:
+    """Built-in preset names (file stems) and their files, sorted by name."""
+    return {p.stem: p for p in sorted(presets_dir().glob("*.yaml"))}
+
+
+def describe(path: Path) -> str:
+    doc = parse_yaml(path.read_text(encoding="utf-8"), str(path))
+    return str(doc.get("description", "")) if isinstance(doc, dict) else ""
+
+
+def heightmap_preset(png: Path) -> dict[str, Any]:
+    """The default preset over a heightmap file, with height and lens scaled to its size so that
+    its proportions match the default terrain's."""
+    base = defaults()
+    scale = (max(image_size(png)) - 1) / (base["terrain"]["size"] - 1)
+    doc = {"terrain": {"heightmap": str(png.resolve()),
+                       "max_height": base["terrain"]["max_height"] * scale},
+           "camera": {"far": base["camera"]["far"] * max(1.0, scale)}}
+    return validate(doc, str(png))
+
+
+def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[int, int] | None = None) -> dict[str, Any]:
+    """The effective preset for a SOURCE (None: the built-in default), ``--set`` items and a
+    ``--size``."""
+    if source is None:
+        source = DEFAULT_PRESET
+    builtins = builtin_presets()
+    path = Path(source)
+    if source in builtins and not path.exists():
+        preset, name = load_preset_file(builtins[source]), str(builtins[source])
+    elif path.suffix.lower() == ".png":
+        if not path.exists():
+            raise ReliefError(f"{source}: no such heightmap file")
+        preset, name = heightmap_preset(path), str(path)
+    elif path.suffix.lower() in (".yaml", ".yml"):
+        preset, name = load_preset_file(path), str(path)
+    else:
+        known = ", ".join(builtins)
+        raise ReliefError(f"{source}: expected a preset .yaml, a heightmap .png or a built-in preset ({known})")
+    if overrides:
+        preset = apply_overrides(preset, overrides, name)
+    if size is not None:
+        preset["render"]["width"], preset["render"]["height"] = size
+    return preset
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``800x600`` → (800, 600), each from 1 to 8192."""
+    from .preset import MAX_IMAGE_SIZE
+
+    w, sep, h = text.lower().partition("x")
+    try:
+        width, height = int(w), int(h)
+    except ValueError:
+        width = height = -1
+    if not sep or not (1 <= width <= MAX_IMAGE_SIZE and 1 <= height <= MAX_IMAGE_SIZE):
+        raise ReliefError(f"--size: expected WIDTHxHEIGHT with each from 1 to {MAX_IMAGE_SIZE}, got {text!r}")
+    return width, height

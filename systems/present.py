@@ -1,0 +1,68 @@
+"""Present: show the framebuffer in the pygame window, with the HUD.
+
+The framebuffer is wrapped once in a pygame Surface that shares its memory
+(``pygame.image.frombuffer``); each frame blits that surface to the window. A new wrapper is
+made only when the framebuffer is reallocated (the window was resized).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pygame
+
+from engine.world import World
+
+HUD_REFRESH_S = 0.5
+
+
+@dataclass
+class Window:
+    """The ``window`` resource: what the present system keeps between frames."""
+
+    frame_array: np.ndarray | None = None
+    frame_surface: pygame.Surface | None = None
+    font: pygame.font.Font | None = None
+    hud_surface: pygame.Surface | None = None
+    hud_frames: int = 0
+    hud_since: float = 0.0
+    fps: float = 0.0
+
+
+def wrap_framebuffer(framebuffer: np.ndarray) -> pygame.Surface:
+    """A Surface over the framebuffer's own memory: no copy, stays in sync with the array."""
+    if framebuffer.dtype != np.uint8 or framebuffer.ndim != 3 or not framebuffer.flags.c_contiguous:
+        raise ValueError("the framebuffer must be a C-contiguous (H, W, 3) uint8 array")
+    h, w, _ = framebuffer.shape
+    return pygame.image.frombuffer(framebuffer, (w, h), "RGB")
+
+
+def _hud_text(window: Window, world: World) -> str:
+    stats = world.resource("frame_stats")
+    tris = stats.counters.get("triangles_considered", 0)
+    return f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles"
+
+
+def present_system(world: World) -> None:
+    window: Window = world.resource("window")
+    framebuffer = world.resource("framebuffer")
+    if window.frame_array is not framebuffer:
+        window.frame_surface = wrap_framebuffer(framebuffer)
+        window.frame_array = framebuffer
+    screen = pygame.display.get_surface()
+    screen.blit(window.frame_surface, (0, 0))
+    now = time.perf_counter()
+    window.hud_frames += 1
+    if window.hud_surface is None or now - window.hud_since >= HUD_REFRESH_S:
+        if window.hud_since:
+            window.fps = window.hud_frames / (now - window.hud_since)
+        window.hud_frames = 0
+        window.hud_since = now
+        if window.font is None:
+            window.font = pygame.font.Font(None, 22)
+        window.hud_surface = window.font.render(_hud_text(window, world), True, (255, 255, 255), (0, 0, 0))
+        window.hud_surface.set_alpha(190)
+    screen.blit(window.hud_surface, (8, 8))
+    pygame.display.flip()

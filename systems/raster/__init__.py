@@ -1,0 +1,113 @@
+"""Rasterization: the vertex stage (transform, classify, cull chunks) and the triangle fill.
+
+Buffers live in the ``raster_buffers`` resource and are reallocated only when the mesh or the
+frame size changes; every frame reuses them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.jit import num_threads
+from engine.transform import frustum_planes
+from engine.world import World
+
+from .kernels import MAX_POLY, N_VARYING, cull_chunks_kernel, merge_kernel, raster_kernel, vertex_kernel
+
+__all__ = ["RasterBuffers", "vertex_system", "raster_system", "ensure_targets"]
+
+
+@dataclass
+class RasterBuffers:
+    n_vertices: int = -1
+    n_chunks: int = -1
+    clip: np.ndarray | None = None
+    screen: np.ndarray | None = None
+    inv_w: np.ndarray | None = None
+    outcode: np.ndarray | None = None
+    visible: np.ndarray | None = None
+    cum: np.ndarray | None = None
+    n_visible: int = 0
+    colors: np.ndarray | None = None
+    depths: np.ndarray | None = None
+    scratch: np.ndarray | None = None
+    empty_colors: np.ndarray | None = None
+
+    def fit_mesh(self, n_vertices: int, n_chunks: int) -> None:
+        if n_vertices != self.n_vertices:
+            self.clip = np.empty((n_vertices, 4), np.float32)
+            self.screen = np.empty((n_vertices, 2), np.int64)
+            self.inv_w = np.empty(n_vertices, np.float32)
+            self.outcode = np.empty(n_vertices, np.uint8)
+            self.n_vertices = n_vertices
+        if n_chunks != self.n_chunks:
+            self.visible = np.empty(n_chunks, np.int32)
+            self.cum = np.zeros(n_chunks + 1, np.int64)
+            self.n_chunks = n_chunks
+
+    def fit_frame(self, height: int, width: int, parts: int) -> None:
+        shape = (parts, height, width)
+        if self.depths is None or self.depths.shape != shape:
+            self.depths = np.empty(shape, np.float32)
+            self.colors = np.empty((*shape, 3), np.uint8)
+            self.scratch = np.empty((parts, 2, MAX_POLY, N_VARYING), np.float64)
+            self.empty_colors = np.zeros((1, 3), np.float32)
+
+
+def ensure_targets(world: World) -> None:
+    """(Re)allocate the framebuffer and depth buffer resources at the settings' size."""
+    settings = world.resource("settings")
+    shape = (settings.height, settings.width)
+    if not world.has_resource("framebuffer") or world.resource("framebuffer").shape[:2] != shape:
+        world.insert_resource("framebuffer", np.zeros((*shape, 3), np.uint8))
+        world.insert_resource("depth", np.full(shape, np.inf, np.float32))
+
+
+def vertex_system(world: World) -> None:
+    """Transform the mesh to clip space and find the chunks inside the view frustum."""
+    terrain = world.resource("scene").terrain
+    if not world.has(terrain, "mesh"):
+        return
+    mesh = world.get(terrain, "mesh")
+    settings = world.resource("settings")
+    buffers: RasterBuffers = world.resource("raster_buffers")
+    buffers.fit_mesh(mesh.n_vertices, mesh.n_chunks)
+    cam = world.resource("scene").camera
+    clip_from_world = world.get(cam, "camera", "clip_from_view") @ world.get(cam, "camera", "view_from_world")
+    vertex_kernel(mesh.world_pos, clip_from_world, settings.width, settings.height,
+                  buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
+    buffers.n_visible = cull_chunks_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
+                                           frustum_planes(clip_from_world), buffers.visible, buffers.cum)
+    stats = world.resource("frame_stats")
+    stats.counters["chunks_visible"] = int(buffers.n_visible)
+    stats.counters["triangles_considered"] = int(buffers.cum[buffers.n_visible])
+
+
+def raster_system(world: World) -> None:
+    """Fill the visible triangles into the framebuffer and depth buffer."""
+    ensure_targets(world)
+    settings = world.resource("settings")
+    framebuffer = world.resource("framebuffer")
+    depth = world.resource("depth")
+    buffers: RasterBuffers = world.resource("raster_buffers")
+    terrain = world.resource("scene").terrain
+    background = np.asarray(settings.background, np.int64)
+    if not world.has(terrain, "mesh") or buffers.clip is None:
+        framebuffer[:] = background.astype(np.uint8)
+        depth.fill(np.inf)
+        world.mark_changed("framebuffer")
+        return
+    mesh = world.get(terrain, "mesh")
+    buffers.fit_frame(settings.height, settings.width, max(1, num_threads()))
+    flat = settings.shading == "flat"
+    vertex_colors = world.get(terrain, "vertex_colors") if not flat else buffers.empty_colors
+    triangle_colors = world.get(terrain, "triangle_colors") if flat else buffers.empty_colors
+    cam = world.resource("scene").camera
+    raster_kernel(mesh.triangles, mesh.chunk_start, buffers.visible, buffers.n_visible, buffers.cum,
+                  buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode,
+                  vertex_colors, triangle_colors, flat, float(world.get(cam, "camera", "far")),
+                  buffers.colors, buffers.depths, buffers.scratch)
+    merge_kernel(buffers.colors, buffers.depths, background, framebuffer, depth)
+    world.mark_changed("framebuffer")

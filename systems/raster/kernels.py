@@ -1,0 +1,399 @@
+"""The rasterizer's numba kernels: vertex stage, chunk culling, triangle fill, merge.
+
+Coordinate spaces, in pipeline order (names as in tinyrenderer):
+
+``world_pos`` --(clip_from_world)--> ``clip`` (x, y, z, w) --(/w)--> ``ndc`` in [-1, 1]
+--(viewport)--> ``screen``: pixels, x to the right, y *down* (row 0 at the top), held in
+fixed point with ``SUBPIXEL_BITS`` fractional bits so edge functions are exact integers.
+
+Fill rule: a pixel is covered when its centre is strictly inside the triangle, or exactly on a
+top or left edge (Direct3D's rule). Edges shared by two triangles are therefore drawn exactly
+once: no cracks, no double-drawn pixels.
+
+Depth is the view-space distance ``w``, reconstructed per pixel from the screen-linear
+``1/w``; attributes are interpolated perspective-correctly (``attr/w`` is screen-linear).
+The depth buffer is cleared to +inf and a fragment wins with a strictly smaller depth.
+
+Threads never share a target: each part of the triangle list is drawn into its own colour and
+depth buffers, then :func:`merge_kernel` keeps the nearest fragment of each pixel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from engine.jit import inline_kernel, kernel, parallel_kernel
+
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+HALF_PIXEL = SUBPIXEL // 2
+
+# Guard band: vertices within GUARD * w of the centre are rasterised without x/y clipping;
+# beyond, triangles are clipped to the guard band so fixed-point screen coordinates stay small.
+GUARD = 4.0
+
+OUT_LEFT = 1
+OUT_RIGHT = 2
+OUT_BOTTOM = 4
+OUT_TOP = 8
+OUT_NEAR = 16
+OUT_FAR = 32
+OUT_GUARD = 64
+OUT_FRUSTUM = OUT_LEFT | OUT_RIGHT | OUT_BOTTOM | OUT_TOP | OUT_NEAR | OUT_FAR
+NEEDS_CLIP = OUT_NEAR | OUT_GUARD
+
+MAX_POLY = 16  # a triangle clipped by 5 planes has at most 8 vertices
+N_VARYING = 7  # clip x, y, z, w, r, g, b
+
+
+@parallel_kernel
+def vertex_kernel(world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
+    """Transform vertices to clip space, classify them, project the ones that need no clipping.
+
+    Parameters
+    ----------
+    world_pos : (N, 3) float32
+    clip_from_world : (4, 4) float64
+    width, height : int, target size in pixels
+    clip : (N, 4) float32, out
+    screen : (N, 2) int64, out: fixed-point pixel coordinates (valid where no NEEDS_CLIP bit)
+    inv_w : (N,) float32, out: 1 / w_clip (valid where no NEEDS_CLIP bit)
+    outcode : (N,) uint8, out: OUT_* bits
+    """
+    m = clip_from_world
+    for i in prange(world_pos.shape[0]):
+        x = np.float64(world_pos[i, 0])
+        y = np.float64(world_pos[i, 1])
+        z = np.float64(world_pos[i, 2])
+        cx = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3]
+        cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
+        cz = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3]
+        cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+        clip[i, 0] = cx
+        clip[i, 1] = cy
+        clip[i, 2] = cz
+        clip[i, 3] = cw
+        code = 0
+        if cx < -cw:
+            code |= OUT_LEFT
+        if cx > cw:
+            code |= OUT_RIGHT
+        if cy < -cw:
+            code |= OUT_BOTTOM
+        if cy > cw:
+            code |= OUT_TOP
+        if cz < -cw or not (cw > 0.0):
+            code |= OUT_NEAR
+        if cz > cw:
+            code |= OUT_FAR
+        g = GUARD * cw
+        if not (abs(cx) <= g and abs(cy) <= g):
+            code |= OUT_GUARD
+        outcode[i] = code
+        if (code & NEEDS_CLIP) == 0:
+            iw = 1.0 / cw
+            screen[i, 0] = np.int64(np.rint((cx * iw * 0.5 + 0.5) * width * SUBPIXEL))
+            screen[i, 1] = np.int64(np.rint((0.5 - cy * iw * 0.5) * height * SUBPIXEL))
+            inv_w[i] = iw
+        else:
+            screen[i, 0] = 0
+            screen[i, 1] = 0
+            inv_w[i] = 0.0
+
+
+@kernel
+def cull_chunks_kernel(chunk_min, chunk_max, chunk_start, chunk_end, planes, visible, cum):
+    """Keep the chunks whose bounding box is not wholly outside a frustum plane.
+
+    Writes the visible chunk ids to ``visible`` and the running triangle count to ``cum``
+    (``cum[k]`` triangles come before visible chunk ``k``); returns how many are visible.
+    """
+    n = 0
+    cum[0] = 0
+    for k in range(chunk_min.shape[0]):
+        inside = True
+        for p in range(planes.shape[0]):
+            a = planes[p, 0]
+            b = planes[p, 1]
+            c = planes[p, 2]
+            # The box corner furthest along the plane normal.
+            px = chunk_max[k, 0] if a >= 0.0 else chunk_min[k, 0]
+            py = chunk_max[k, 1] if b >= 0.0 else chunk_min[k, 1]
+            pz = chunk_max[k, 2] if c >= 0.0 else chunk_min[k, 2]
+            if a * px + b * py + c * pz + planes[p, 3] < 0.0:
+                inside = False
+                break
+        if inside:
+            visible[n] = k
+            cum[n + 1] = cum[n] + (chunk_end[k] - chunk_start[k])
+            n += 1
+    return n
+
+
+@inline_kernel
+def _owns_zero(ax, ay, bx, by):
+    # Top-left rule for an edge a -> b of a triangle with positive area in y-down coordinates:
+    # pixels exactly on the edge belong to it if it is a left edge (going up) or a top edge
+    # (horizontal, going right). Reversing the edge flips the answer, so of two triangles
+    # sharing an edge exactly one owns the pixels on it.
+    dy = by - ay
+    return dy < 0 or (dy == 0 and bx > ax)
+
+
+@inline_kernel
+def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
+                   r0, g0, b0, r1, g1, b1, r2, g2, b2,
+                   flat, far, color, depth):
+    """Fill one projected triangle (fixed-point screen vertices) into color/depth.
+
+    Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
+    coordinates); back faces and degenerate triangles are skipped.
+    """
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    if area >= 0:
+        return
+    # Swap vertices 1 and 2 so the area is positive and every edge function is >= 0 inside.
+    x1, x2 = x2, x1
+    y1, y2 = y2, y1
+    iw1, iw2 = iw2, iw1
+    r1, r2 = r2, r1
+    g1, g2 = g2, g1
+    b1, b2 = b2, b1
+    area = -area
+    height, width = depth.shape
+    min_x = min(x0, min(x1, x2))
+    max_x = max(x0, max(x1, x2))
+    min_y = min(y0, min(y1, y2))
+    max_y = max(y0, max(y1, y2))
+    # Pixels whose centres (i * SUBPIXEL + HALF_PIXEL) lie within the bounding box.
+    i_lo = max(0, (min_x - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    i_hi = min(width - 1, (max_x - HALF_PIXEL) >> SUBPIXEL_BITS)
+    j_lo = max(0, (min_y - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    j_hi = min(height - 1, (max_y - HALF_PIXEL) >> SUBPIXEL_BITS)
+    if i_lo > i_hi or j_lo > j_hi:
+        return
+    # Edge function of edge a->b at p: (bx - ax) * (py - ay) - (by - ay) * (px - ax).
+    # e0 is the edge opposite vertex 0 (1->2), so e0 / area is vertex 0's barycentric weight.
+    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
+    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
+    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
+    px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
+    py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
+    e0_row = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0
+    e1_row = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2) + bias1
+    e2_row = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0) + bias2
+    e0_dx = -(y2 - y1) * SUBPIXEL
+    e1_dx = -(y0 - y2) * SUBPIXEL
+    e2_dx = -(y1 - y0) * SUBPIXEL
+    e0_dy = (x2 - x1) * SUBPIXEL
+    e1_dy = (x0 - x2) * SUBPIXEL
+    e2_dy = (x1 - x0) * SUBPIXEL
+    inv_area = 1.0 / np.float64(area)
+    # attr / w at each vertex: screen-linear, so perspective-correct once divided by 1/w.
+    pr0 = r0 * iw0
+    pg0 = g0 * iw0
+    pb0 = b0 * iw0
+    pr1 = r1 * iw1
+    pg1 = g1 * iw1
+    pb1 = b1 * iw1
+    pr2 = r2 * iw2
+    pg2 = g2 * iw2
+    pb2 = b2 * iw2
+    for j in range(j_lo, j_hi + 1):
+        e0 = e0_row
+        e1 = e1_row
+        e2 = e2_row
+        for i in range(i_lo, i_hi + 1):
+            if (e0 | e1 | e2) >= 0:
+                w0 = (e0 - bias0) * inv_area
+                w1 = (e1 - bias1) * inv_area
+                w2 = (e2 - bias2) * inv_area
+                iw = w0 * iw0 + w1 * iw1 + w2 * iw2
+                z = 1.0 / iw
+                if z < depth[j, i] and z <= far:
+                    depth[j, i] = z
+                    if flat:
+                        r = r0
+                        g = g0
+                        b = b0
+                    else:
+                        r = (w0 * pr0 + w1 * pr1 + w2 * pr2) * z
+                        g = (w0 * pg0 + w1 * pg1 + w2 * pg2) * z
+                        b = (w0 * pb0 + w1 * pb1 + w2 * pb2) * z
+                    color[j, i, 0] = np.uint8(min(max(r, 0.0), 255.0) + 0.5)
+                    color[j, i, 1] = np.uint8(min(max(g, 0.0), 255.0) + 0.5)
+                    color[j, i, 2] = np.uint8(min(max(b, 0.0), 255.0) + 0.5)
+            e0 += e0_dx
+            e1 += e1_dx
+            e2 += e2_dx
+        e0_row += e0_dy
+        e1_row += e1_dy
+        e2_row += e2_dy
+
+
+@inline_kernel
+def _plane_distance(v, plane):
+    # Clip-space planes, inside where >= 0: 0 near (z + w), 1..4 the guard band.
+    x = v[0]
+    y = v[1]
+    w = v[3]
+    if plane == 0:
+        return v[2] + w
+    if plane == 1:
+        return GUARD * w - x
+    if plane == 2:
+        return GUARD * w + x
+    if plane == 3:
+        return GUARD * w - y
+    return GUARD * w + y
+
+
+@kernel
+def _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height, color, depth, scratch):
+    """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
+    clip space (Sutherland–Hodgman), then fan it into triangles and fill them."""
+    src = scratch[0]
+    dst = scratch[1]
+    for k in range(4):
+        src[0, k] = clip[i0, k]
+        src[1, k] = clip[i1, k]
+        src[2, k] = clip[i2, k]
+    for k in range(3):
+        src[0, 4 + k] = c0[k]
+        src[1, 4 + k] = c1[k]
+        src[2, 4 + k] = c2[k]
+    n = 3
+    for plane in range(5):
+        m = 0
+        for a in range(n):
+            b = a + 1 if a + 1 < n else 0
+            da = _plane_distance(src[a], plane)
+            db = _plane_distance(src[b], plane)
+            if da >= 0.0:
+                for k in range(N_VARYING):
+                    dst[m, k] = src[a, k]
+                m += 1
+            if (da >= 0.0) != (db >= 0.0):
+                t = da / (da - db)
+                for k in range(N_VARYING):
+                    dst[m, k] = src[a, k] + t * (src[b, k] - src[a, k])
+                m += 1
+        n = m
+        if n < 3:
+            return
+        src, dst = dst, src
+    # Project; the near plane keeps w >= near > 0 and the guard band keeps |x|, |y| <= GUARD w.
+    for a in range(n):
+        w = src[a, 3]
+        if not (w > 0.0):
+            return
+        iw = 1.0 / w
+        src[a, 0] = np.rint((src[a, 0] * iw * 0.5 + 0.5) * width * SUBPIXEL)
+        src[a, 1] = np.rint((0.5 - src[a, 1] * iw * 0.5) * height * SUBPIXEL)
+        src[a, 3] = iw
+    for a in range(1, n - 1):
+        b = a + 1
+        _fill_triangle(
+            np.int64(src[0, 0]), np.int64(src[0, 1]),
+            np.int64(src[a, 0]), np.int64(src[a, 1]),
+            np.int64(src[b, 0]), np.int64(src[b, 1]),
+            src[0, 3], src[a, 3], src[b, 3],
+            src[0, 4], src[0, 5], src[0, 6],
+            src[a, 4], src[a, 5], src[a, 6],
+            src[b, 4], src[b, 5], src[b, 6],
+            flat, far, color, depth,
+        )
+
+
+@parallel_kernel
+def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
+                  clip, screen, inv_w, outcode, vertex_color, triangle_color, flat, far,
+                  colors, depths, scratch):
+    """Draw the visible chunks' triangles into per-part buffers.
+
+    Parameters
+    ----------
+    triangles : (T, 3) int32
+    chunk_start : (K,) int32, first triangle of each chunk
+    visible : (K,) int32, visible chunk ids (first ``n_visible`` valid); cum : (K+1,) int64
+    clip, screen, inv_w, outcode : vertex-stage outputs (see :func:`vertex_kernel`)
+    vertex_color : (N, 3) float32, used when not ``flat``
+    triangle_color : (T, 3) float32, used when ``flat``
+    far : float, fragments further than this are dropped
+    colors : (P, H, W, 3) uint8 and depths : (P, H, W) float32, one pair per part, out
+    scratch : (P, 2, MAX_POLY, N_VARYING) float64, clipping workspace
+    """
+    n_parts = depths.shape[0]
+    height = depths.shape[1]
+    width = depths.shape[2]
+    total = cum[n_visible]
+    for p in prange(n_parts):
+        depth = depths[p]
+        color = colors[p]
+        depth[:, :] = np.inf
+        lo = total * p // n_parts
+        hi = total * (p + 1) // n_parts
+        for k in range(n_visible):
+            a = cum[k]
+            b = cum[k + 1]
+            if b <= lo or a >= hi:
+                continue
+            base = chunk_start[visible[k]] - a
+            for t in range(max(a, lo) + base, min(b, hi) + base):
+                i0 = triangles[t, 0]
+                i1 = triangles[t, 1]
+                i2 = triangles[t, 2]
+                o0 = outcode[i0]
+                o1 = outcode[i1]
+                o2 = outcode[i2]
+                if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
+                    continue
+                if flat:
+                    c0 = triangle_color[t]
+                    c1 = c0
+                    c2 = c0
+                else:
+                    c0 = vertex_color[i0]
+                    c1 = vertex_color[i1]
+                    c2 = vertex_color[i2]
+                if ((o0 | o1 | o2) & NEEDS_CLIP) == 0:
+                    _fill_triangle(
+                        screen[i0, 0], screen[i0, 1], screen[i1, 0], screen[i1, 1],
+                        screen[i2, 0], screen[i2, 1],
+                        np.float64(inv_w[i0]), np.float64(inv_w[i1]), np.float64(inv_w[i2]),
+                        np.float64(c0[0]), np.float64(c0[1]), np.float64(c0[2]),
+                        np.float64(c1[0]), np.float64(c1[1]), np.float64(c1[2]),
+                        np.float64(c2[0]), np.float64(c2[1]), np.float64(c2[2]),
+                        flat, far, color, depth,
+                    )
+                else:
+                    _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height,
+                                   color, depth, scratch[p])
+
+
+@parallel_kernel
+def merge_kernel(colors, depths, background, out_color, out_depth):
+    """Keep each pixel's nearest fragment over all parts; background where none."""
+    n_parts, height, width = depths.shape
+    bg0 = np.uint8(background[0])
+    bg1 = np.uint8(background[1])
+    bg2 = np.uint8(background[2])
+    for j in prange(height):
+        for i in range(width):
+            best = depths[0, j, i]
+            part = 0
+            for p in range(1, n_parts):
+                d = depths[p, j, i]
+                if d < best:
+                    best = d
+                    part = p
+            out_depth[j, i] = best
+            if best == np.inf:
+                out_color[j, i, 0] = bg0
+                out_color[j, i, 1] = bg1
+                out_color[j, i, 2] = bg2
+            else:
+                out_color[j, i, 0] = colors[part, j, i, 0]
+                out_color[j, i, 1] = colors[part, j, i, 1]
+                out_color[j, i, 2] = colors[part, j, i, 2]
