@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -116,6 +117,9 @@ def render_frame(preset: dict[str, Any]) -> np.ndarray:
     return world.resource("framebuffer")
 
 
+MAX_FPS = 144
+
+
 def window_schedule() -> Schedule:
     """The core schedule with the window's input and present stages."""
     from systems.input import input_system
@@ -127,9 +131,11 @@ def window_schedule() -> Schedule:
     return s
 
 
-def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str = "Relief") -> World:
+def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str = "Relief",
+               on_frame: Callable[[World, int], None] | None = None) -> World:
     """Explore ``preset`` in a resizable pygame window until Esc, the close button, or
-    ``max_frames`` frames (tests). Returns the world as it was at the end."""
+    ``max_frames`` frames. ``on_frame(world, n)`` runs after frame ``n`` (tests post events
+    from it). Returns the world as it was at the end."""
     import time
 
     import pygame
@@ -148,6 +154,7 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
         schedule = window_schedule()
         clock = world.resource("clock")
         frames = 0
+        pacer = pygame.time.Clock()
         last = time.perf_counter()
         while True:
             now = time.perf_counter()
@@ -157,8 +164,11 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
             last = now
             schedule.run(world)
             frames += 1
+            if on_frame is not None:
+                on_frame(world, frames)
             if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
                 break
+            pacer.tick(MAX_FPS)  # sleep off what is left of the frame: no busy loop when idle
     finally:
         pygame.quit()
     return world

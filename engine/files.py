@@ -41,6 +41,7 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     except OSError as exc:
         raise ReliefError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
+        os.chmod(tmp, _file_mode(path))
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -53,6 +54,17 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
         _remove_quietly(tmp)
         raise
     return path
+
+
+def _file_mode(path: Path) -> int:
+    """The permissions a replaced file keeps, or what a plain ``open`` would give a new one
+    (mkstemp's own 0600 would hide the file from other users)."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def _remove_quietly(path: str) -> None:
@@ -90,17 +102,28 @@ _DECODE_ERRORS = (UnidentifiedImageError, OSError, SyntaxError, ValueError,
                   Image.DecompressionBombWarning, Image.DecompressionBombError)
 
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _check_size(path: Path, w: int, h: int) -> None:
+    if w > MAX_IMAGE_SIZE or h > MAX_IMAGE_SIZE:
+        raise ReliefError(f"{path}: heightmap is {w}x{h} pixels; the limit is {MAX_IMAGE_SIZE} on a side")
+
+
 def _open_image(path: Path, data: bytes) -> Image.Image:
     """Open (not decode) an image, refusing sizes beyond MAX_IMAGE_SIZE from the header."""
+    if data.startswith(_PNG_SIGNATURE) and data[12:16] == b"IHDR":
+        # Read the size ourselves: Pillow's own bomb check would fire first with a vaguer message.
+        _check_size(path, int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big"))
     with warnings.catch_warnings():
         warnings.simplefilter("error", Image.DecompressionBombWarning)
         try:
             image = Image.open(io.BytesIO(data))
+        except UnidentifiedImageError:
+            raise ReliefError(f"{path}: not an image file (or a truncated one)") from None
         except _DECODE_ERRORS as exc:
             raise ReliefError(f"{path}: not a readable image: {exc}") from None
-    w, h = image.size
-    if w > MAX_IMAGE_SIZE or h > MAX_IMAGE_SIZE:
-        raise ReliefError(f"{path}: heightmap is {w}x{h} pixels; the limit is {MAX_IMAGE_SIZE} on a side")
+    _check_size(path, *image.size)
     return image
 
 

@@ -25,12 +25,27 @@ def terrain_bounds(world: World) -> tuple[np.ndarray, np.ndarray] | None:
     return mesh.chunk_min.min(axis=0).astype(np.float64), mesh.chunk_max.max(axis=0).astype(np.float64)
 
 
-def framing(lo: np.ndarray, hi: np.ndarray, fov_y_deg: float, median_y: float) -> tuple[np.ndarray, np.ndarray]:
-    """A three-quarter view that shows the whole box ``lo``–``hi``: (position, target)."""
+FRAME_MARGIN = 0.92  # the framed box reaches 92 % of the way to the frame's edges
+
+
+def framing(lo: np.ndarray, hi: np.ndarray, fov_y_deg: float, aspect: float, median_y: float) -> tuple[np.ndarray, np.ndarray]:
+    """A three-quarter view as close as it can be while the whole box ``lo``–``hi`` stays in
+    frame: (position, target)."""
     target = np.array([(lo[0] + hi[0]) / 2, median_y, (lo[2] + hi[2]) / 2])
-    radius = 0.5 * float(np.linalg.norm(hi - lo))
-    distance = 0.95 * radius / math.tan(math.radians(fov_y_deg) / 2)
-    return orbit_position(target, distance, DEFAULT_YAW, DEFAULT_PITCH), target
+    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    proj = perspective(fov_y_deg, aspect, 1e-3, 1e9)
+
+    def fits(distance: float) -> bool:
+        eye = orbit_position(target, distance, DEFAULT_YAW, DEFAULT_PITCH)
+        clip = corners @ (proj @ look_at(eye, target, (0.0, 1.0, 0.0))).T
+        return bool((clip[:, 3] > 0).all() and (np.abs(clip[:, :2]) <= FRAME_MARGIN * clip[:, 3:]).all())
+
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6)
+    near, far = 0.0, 4.0 * radius / math.tan(math.radians(min(fov_y_deg, 120.0)) / 2) + radius
+    for _ in range(50):  # bisection on the distance: fitting is monotonic along the view ray
+        mid = 0.5 * (near + far)
+        near, far = (near, mid) if fits(mid) else (mid, far)
+    return orbit_position(target, far, DEFAULT_YAW, DEFAULT_PITCH), target
 
 
 def camera_control_system(world: World) -> None:
@@ -60,7 +75,8 @@ def camera_system(world: World) -> None:
         if bounds is not None:
             mesh = world.get(world.resource("scene").terrain, "mesh")
             median_y = float(np.median(mesh.world_pos[:, 1]))
-            position, target = framing(*bounds, float(row["fov_y"]), median_y)
+            settings = world.resource("settings")
+            position, target = framing(*bounds, float(row["fov_y"]), settings.width / settings.height, median_y)
             if not row["auto_target"]:  # keep the given target, view it from the same offset
                 position = row["target"] + (position - target)
                 target = row["target"].copy()

@@ -16,7 +16,7 @@ from engine.world import World
 
 from .kernels import MAX_POLY, N_VARYING, cull_chunks_kernel, merge_kernel, raster_kernel, vertex_kernel
 
-__all__ = ["RasterBuffers", "vertex_system", "raster_system", "ensure_targets"]
+__all__ = ["RasterBuffers", "draw_triangles", "ensure_targets", "raster_system", "vertex_system"]
 
 
 @dataclass
@@ -70,6 +70,8 @@ def vertex_system(world: World) -> None:
     terrain = world.resource("scene").terrain
     if not world.has(terrain, "mesh"):
         return
+    if not world.changed("mesh", "camera", "settings"):
+        return  # the vertex stage's outputs are still valid
     mesh = world.get(terrain, "mesh")
     settings = world.resource("settings")
     buffers: RasterBuffers = world.resource("raster_buffers")
@@ -88,6 +90,8 @@ def vertex_system(world: World) -> None:
 def raster_system(world: World) -> None:
     """Fill the visible triangles into the framebuffer and depth buffer."""
     ensure_targets(world)
+    if not world.changed("framebuffer", "mesh", "camera", "settings", "vertex_colors", "triangle_colors"):
+        return  # nothing that the picture depends on changed: keep the last frame
     settings = world.resource("settings")
     framebuffer = world.resource("framebuffer")
     depth = world.resource("depth")
@@ -111,3 +115,43 @@ def raster_system(world: World) -> None:
                   buffers.colors, buffers.depths, buffers.scratch)
     merge_kernel(buffers.colors, buffers.depths, background, framebuffer, depth)
     world.mark_changed("framebuffer")
+
+
+def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndarray, clip_from_world: np.ndarray,
+                   width: int, height: int, *, flat: bool = False, far: float = np.inf, parts: int = 1,
+                   background=(0, 0, 0)) -> tuple[np.ndarray, np.ndarray]:
+    """Rasterize arbitrary triangles in one call (allocates: for tests, tools and students, not
+    for the per-frame path).
+
+    Parameters
+    ----------
+    world_pos : (N, 3) float32
+    triangles : (T, 3) int32, front faces counter-clockwise on screen (OpenGL's convention)
+    colors : (N, 3) float32 vertex colours, or (T, 3) with ``flat=True``
+    clip_from_world : (4, 4) float64
+    parts : int, how many independent buffers the triangles are split over (threads)
+
+    Returns
+    -------
+    color : (H, W, 3) uint8 and depth : (H, W) float32 (view distance, +inf where empty)
+    """
+    world_pos = np.ascontiguousarray(world_pos, np.float32)
+    triangles = np.ascontiguousarray(triangles, np.int32).reshape(-1, 3)
+    colors = np.ascontiguousarray(colors, np.float32)
+    n, t = len(world_pos), len(triangles)
+    clip = np.empty((n, 4), np.float32)
+    screen = np.empty((n, 2), np.int64)
+    inv_w = np.empty(n, np.float32)
+    outcode = np.empty(n, np.uint8)
+    vertex_kernel(world_pos, np.asarray(clip_from_world, np.float64), width, height, clip, screen, inv_w, outcode)
+    buffers = RasterBuffers()
+    buffers.fit_frame(height, width, parts)
+    empty = buffers.empty_colors
+    raster_kernel(triangles, np.zeros(1, np.int32), np.zeros(1, np.int32), 1 if t else 0,
+                  np.array([0, t], np.int64), clip, screen, inv_w, outcode,
+                  empty if flat else colors, colors if flat else empty, flat, float(far),
+                  buffers.colors, buffers.depths, buffers.scratch)
+    color = np.empty((height, width, 3), np.uint8)
+    depth = np.empty((height, width), np.float32)
+    merge_kernel(buffers.colors, buffers.depths, np.asarray(background, np.int64), color, depth)
+    return color, depth

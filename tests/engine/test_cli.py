@@ -1,0 +1,121 @@
+"""The command line: outputs, help, and every user mistake as status 2 with one clear line."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from engine.cli import COMMANDS, main
+
+SMALL = ["--set", "terrain.size=33", "--size", "64x48"]
+
+
+def run(args, capsys):
+    code = main(args)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_render_writes_a_png(tmp_path, capsys):
+    out = tmp_path / "frame.png"
+    code, stdout, _ = run(["render", *SMALL, "-o", str(out)], capsys)
+    assert code == 0 and str(out) in stdout
+    with Image.open(out) as im:
+        assert im.size == (64, 48) and im.mode == "RGB"
+
+
+def test_render_a_heightmap_png_source(tmp_path, capsys):
+    src = tmp_path / "h.png"
+    Image.fromarray((np.add.outer(np.arange(40), np.arange(40)) * 3).astype(np.uint8), "L").save(src)
+    code, _, _ = run(["render", str(src), "--size", "40x30", "-o", str(tmp_path / "f.png")], capsys)
+    assert code == 0 and (tmp_path / "f.png").exists()
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_heightmap_command(tmp_path, capsys, bits):
+    out = tmp_path / "h.png"
+    code, _, err = run(["heightmap", "--set", "terrain.size=33", "-o", str(out), "--bits", str(bits)], capsys)
+    assert code == 0
+    with Image.open(out) as im:
+        assert im.size == (33, 33)
+        assert im.mode == ("L" if bits == 8 else "I;16")
+    assert ("warning" in err) == (bits == 8)
+
+
+def test_presets_lists_builtins(capsys):
+    code, out, _ = run(["presets"], capsys)
+    assert code == 0
+    assert "default" in out and "usgs-real1" in out
+
+
+def test_bench_json_has_the_contract_keys(capsys):
+    code, out, _ = run(["bench", *SMALL, "--frames", "3", "--json"], capsys)
+    assert code == 0
+    report = json.loads(out)
+    for key in ("frame_ms", "systems", "triangles", "width", "height"):
+        assert key in report
+    assert report["triangles"] == 2 * 32 * 32 and (report["width"], report["height"]) == (64, 48)
+    assert {"raster", "shading", "vertex", "present"} <= set(report["systems"])
+    assert report["frame_ms"] > 0
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["render", "--set", "camera.fov_y=500", "-o", "{tmp}/x.png"], "camera.fov_y: expected a number in [1, 179], got 500"),
+        (["render", "--set", "terrain.sizee=3", "-o", "{tmp}/x.png"], "did you mean 'size'"),
+        (["render", "--set", "nonsense", "-o", "{tmp}/x.png"], "expected KEY=VALUE"),
+        (["render", "--size", "0x0", "-o", "{tmp}/x.png"], "--size: expected WIDTHxHEIGHT"),
+        (["render", "--size", "big", "-o", "{tmp}/x.png"], "--size: expected WIDTHxHEIGHT"),
+        (["render", "{tmp}/missing.yaml", "-o", "{tmp}/x.png"], "missing.yaml: cannot read preset"),
+        (["render", "{tmp}/missing.png", "-o", "{tmp}/x.png"], "no such heightmap file"),
+        (["render", "{tmp}/notes.txt", "-o", "{tmp}/x.png"], "expected a preset .yaml, a heightmap .png"),
+        (["render", "-o", "{tmp}/no/such/dir/x.png"], "does not exist"),
+        (["render", "-o", "{tmp}"], "is a directory"),
+        (["render", "{tmp}/bad.yaml", "-o", "{tmp}/x.png"], "bad.yaml: terrain.octaves: expected an integer in [1, 16], got 0"),
+        (["render", "{tmp}/fake.png", "-o", "{tmp}/x.png"], "fake.png: not an image file"),
+        (["bench", "--frames", "0"], "--frames: expected a positive integer"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(tmp_path, capsys, args, fragment):
+    (tmp_path / "bad.yaml").write_text("terrain:\n  octaves: 0\n")
+    (tmp_path / "fake.png").write_text("this is not a png")
+    (tmp_path / "notes.txt").write_text("hi")
+    code, _, err = run([a.replace("{tmp}", str(tmp_path)) for a in args], capsys)
+    assert code == 2
+    assert fragment in err
+    assert err.startswith("relief: error: ") and err.count("\n") == 1
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_failed_render_keeps_the_previous_output(tmp_path, capsys):
+    out = tmp_path / "x.png"
+    out.write_bytes(b"the previous frame")
+    code, _, _ = run(["render", "--set", "terrain.octaves=99", "-o", str(out)], capsys)
+    assert code == 2 and out.read_bytes() == b"the previous frame"
+
+
+def test_help_for_every_command(capsys):
+    for command in [[], *[[c] for c in COMMANDS]]:
+        with pytest.raises(SystemExit) as info:
+            main([*command, "--help"])
+        assert info.value.code == 0
+        out = capsys.readouterr().out
+        assert "usage: relief" in out
+
+
+def test_bad_option_is_status_2_from_argparse(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["render", "--bogus"])
+    assert info.value.code == 2
+
+
+def test_installed_entry_point_no_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "engine.cli", "render", "--set", "light.type=laser", "-o",
+                           str(tmp_path / "x.png")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "light.type: expected one of directional, point, got 'laser'" in proc.stderr

@@ -1,0 +1,160 @@
+import math
+
+import pytest
+import yaml
+from hypothesis import given
+from hypothesis import strategies as st
+
+from engine.errors import PresetError, ReliefError
+from engine.preset import SCHEMA, apply_overrides, defaults, load_preset_file, validate
+from engine.sources import builtin_presets, resolve
+
+
+def test_empty_document_is_the_defaults():
+    assert validate(None, "p.yaml") == defaults()
+    assert validate({}, "p.yaml") == defaults()
+
+
+def test_every_builtin_preset_loads():
+    names = builtin_presets()
+    assert "default" in names
+    for path in names.values():
+        preset = load_preset_file(path)
+        assert preset["description"], f"{path} has no description"
+
+
+@pytest.mark.parametrize(
+    ("doc", "key", "fragment"),
+    [
+        ({"terrain": {"sze": 3}}, "terrain.sze", "did you mean 'size'"),
+        ({"terain": {}}, "terain", "did you mean 'terrain'"),
+        ({"terrain": {"size": "big"}}, "terrain.size", "an integer in [2, 4097]"),
+        ({"terrain": {"size": 1}}, "terrain.size", "an integer in [2, 4097]"),
+        ({"terrain": {"size": True}}, "terrain.size", "an integer"),
+        ({"terrain": {"max_height": float("nan")}}, "terrain.max_height", "a number"),
+        ({"terrain": {"max_height": 0}}, "terrain.max_height", "(0, 100000]"),
+        ({"terrain": {"persistence": float("inf")}}, "terrain.persistence", "a number in [0, 1]"),
+        ({"camera": {"fov_y": 180}}, "camera.fov_y", "[1, 179]"),
+        ({"camera": {"position": [1, 2]}}, "camera.position", "a list of 3 finite numbers"),
+        ({"camera": {"near": 10, "far": 5}}, "camera.far", "a number > camera.near"),
+        ({"camera": {"up": [0, 0, 0]}}, "camera.up", "a non-zero vector"),
+        ({"light": {"type": "spot"}}, "light.type", "one of directional, point"),
+        ({"render": {"background": [0, 0, 256]}}, "render.background", "from 0 to 255"),
+        ({"render": {"shading": "phong"}}, "render.shading", "one of flat, gouraud"),
+        ({"materials": []}, "materials", "a non-empty list"),
+        ({"materials": [{"name": "x", "up_tp": 1}]}, "materials.0.up_tp", "did you mean 'up_to'"),
+        ({"materials": [{"kd": -1}]}, "materials.0.kd", "a number in [0, 4]"),
+        ({"terrain": []}, "terrain", "a mapping"),
+        ([1, 2], "", "a mapping"),
+    ],
+)
+def test_errors_name_file_key_expected_and_got(doc, key, fragment):
+    with pytest.raises(PresetError) as info:
+        validate(doc, "my.yaml")
+    err = info.value
+    assert err.key == key
+    assert fragment in str(err)
+    assert str(err).startswith(f"my.yaml: {key}" if key else "my.yaml")
+    assert "got" in str(err)
+
+
+def test_relative_heightmap_path_is_resolved_against_the_preset(tmp_path):
+    (tmp_path / "p.yaml").write_text("terrain: {heightmap: maps/h.png}\n")
+    preset = load_preset_file(tmp_path / "p.yaml")
+    assert preset["terrain"]["heightmap"] == str(tmp_path / "maps" / "h.png")
+
+
+def test_yaml_syntax_error_gives_line_and_column(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("terrain:\n  size: [1, 2\n")
+    with pytest.raises(ReliefError, match=r"bad\.yaml: YAML syntax error at line \d+, column \d+"):
+        load_preset_file(p)
+
+
+def test_non_utf8_and_missing_files(tmp_path):
+    p = tmp_path / "latin.yaml"
+    p.write_bytes(b"description: caf\xe9\n")
+    with pytest.raises(ReliefError, match="not UTF-8"):
+        load_preset_file(p)
+    with pytest.raises(ReliefError, match="cannot read preset"):
+        load_preset_file(tmp_path / "missing.yaml")
+
+
+def test_alias_bomb_is_refused(tmp_path):
+    lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    for i in range(1, 9):
+        prev = f"*a{i - 1}"
+        lines.append(f"a{i}: &a{i} [{', '.join([prev] * 10)}]")
+    p = tmp_path / "bomb.yaml"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ReliefError, match="more than"):
+        load_preset_file(p)
+
+
+def test_python_tags_are_not_executed(tmp_path):
+    p = tmp_path / "evil.yaml"
+    p.write_text("description: !!python/object/apply:os.system ['echo pwned']\n")
+    with pytest.raises(ReliefError):
+        load_preset_file(p)
+
+
+def test_overrides_apply_and_validate():
+    p = apply_overrides(defaults(), ["terrain.seed=7", "camera.position=[1, 2, 3]", "materials.0.up_to=0.1"], "x")
+    assert p["terrain"]["seed"] == 7
+    assert p["camera"]["position"] == [1.0, 2.0, 3.0]
+    assert p["materials"][0]["up_to"] == pytest.approx(0.1)
+    for bad, key in [("terrain.seed=-1", "terrain.seed"), ("camera.fvo_y=3", "camera.fvo_y"),
+                     ("materials.9.kd=1", "materials.9.kd"), ("nope=1", "nope")]:
+        with pytest.raises(PresetError) as info:
+            apply_overrides(defaults(), [bad], "x")
+        assert info.value.key == key and info.value.source == "--set"
+    with pytest.raises(ReliefError, match="KEY=VALUE"):
+        apply_overrides(defaults(), ["terrain.seed"], "x")
+
+
+def test_resolve_sources(tmp_path):
+    assert resolve(None) == load_preset_file(builtin_presets()["default"])
+    assert resolve(None, size=(64, 32))["render"]["width"] == 64
+    with pytest.raises(ReliefError, match="expected a preset .yaml"):
+        resolve("something.txt")
+    with pytest.raises(ReliefError, match="no such heightmap"):
+        resolve(str(tmp_path / "gone.png"))
+
+
+# -- any document: success or the project's error, never anything else ------------------------
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
+                    st.text(max_size=8))
+values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4), max_leaves=12)
+known_keys = st.sampled_from([f"{s}.{k}" for s, fields in SCHEMA.items() for k in fields])
+
+
+@st.composite
+def documents(draw):
+    doc = {}
+    for key in draw(st.lists(known_keys, max_size=6)):
+        section, name = key.split(".")
+        doc.setdefault(section, {})[name] = draw(values)
+    if draw(st.booleans()):
+        doc[draw(st.text(max_size=6))] = draw(values)
+    return doc
+
+
+@given(documents())
+def test_random_documents_load_or_raise_preset_errors(doc):
+    try:
+        out = validate(doc, "fuzz.yaml")
+    except ReliefError:
+        return
+    for fields_ in out.values():
+        if isinstance(fields_, dict):
+            for v in fields_.values():
+                assert not (isinstance(v, float) and not math.isfinite(v))
+
+
+@given(documents())
+def test_random_documents_survive_a_yaml_round_trip(doc):
+    text = yaml.safe_dump(doc)
+    try:
+        validate(yaml.safe_load(text), "fuzz.yaml")
+    except ReliefError:
+        pass

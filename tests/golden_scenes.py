@@ -1,0 +1,21 @@
+"""The scenes behind the golden images (shared by the test and tools/regen_golden.py)."""
+
+from engine.preset import apply_overrides
+from engine.sources import resolve
+
+SIZE = ["render.width=128", "render.height=96"]
+
+SCENES = {
+    "default_gouraud": ("default", []),
+    "default_flat": ("default", ["render.shading=flat"]),
+    "usgs_real1": ("usgs-real1", []),
+    "point_light_low_camera": ("default", [
+        "light.type=point", "light.position=[60, 70, 200]",
+        "camera.position=[128, 30, 200]", "camera.target=[128, 12, 60]", "camera.near=0.5",
+    ]),
+}
+
+
+def scene_preset(name: str) -> dict:
+    source, overrides = SCENES[name]
+    return apply_overrides(resolve(source), SIZE + overrides, name)

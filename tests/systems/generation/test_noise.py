@@ -1,0 +1,98 @@
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from systems.generation.noise import SINGLE_OCTAVE_BOUND, fbm, hash_u32, octave_tables, perlin, perlin_heightmap
+
+M = 0xFFFFFFFF
+
+
+def ref_hash(a, b, c):
+    h = (a * 0x27D4EB2F + b * 0x165667B1 + c * 0x9E3779B1 + 0x3C6EF372) & M
+    h ^= h >> 15
+    h = (h * 0x85EBCA77) & M
+    h ^= h >> 13
+    h = (h * 0xC2B2AE3D) & M
+    h ^= h >> 16
+    return h
+
+
+def ref_perlin(x, y, seed):
+    """Textbook 2-D Perlin noise, one point at a time, in plain Python."""
+    angles = [2 * np.pi * k / 16 for k in range(16)]
+
+    def grad(ix, iy, dx, dy):
+        g = ref_hash(ix, iy, seed) & 15
+        return np.cos(angles[g]) * dx + np.sin(angles[g]) * dy
+
+    def fade(t):
+        return t * t * t * (t * (t * 6 - 15) + 10)
+
+    ix, iy = int(np.floor(x)), int(np.floor(y))
+    fx, fy = x - ix, y - iy
+    n00, n10 = grad(ix, iy, fx, fy), grad(ix + 1, iy, fx - 1, fy)
+    n01, n11 = grad(ix, iy + 1, fx, fy - 1), grad(ix + 1, iy + 1, fx - 1, fy - 1)
+    u, v = fade(fx), fade(fy)
+    a, b = n00 + u * (n10 - n00), n01 + u * (n11 - n01)
+    return a + v * (b - a)
+
+
+def test_hash_matches_reference_including_negative_cells():
+    for a, b, c in [(0, 0, 0), (1, 2, 3), (-5, 7, 2**31), (2**40, -(2**33), 12345)]:
+        assert hash_u32(a, b, c) == ref_hash(a, b, c)
+
+
+def test_kernel_matches_reference_perlin():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-50, 50, 300)
+    y = rng.uniform(-50, 50, 300)
+    got = perlin(x, y, seed=99)
+    want = np.array([ref_perlin(a, b, 99) for a, b in zip(x, y)])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_noise_is_zero_on_lattice_and_within_its_bound():
+    ix, iy = np.meshgrid(np.arange(-20, 20), np.arange(-20, 20))
+    assert np.all(perlin(ix.astype(float), iy.astype(float), 4) == 0.0)
+    rng = np.random.default_rng(1)
+    v = perlin(rng.uniform(-1e3, 1e3, 200_000), rng.uniform(-1e3, 1e3, 200_000), 4)
+    assert np.abs(v).max() <= SINGLE_OCTAVE_BOUND + 1e-12
+    assert np.abs(v).max() > 0.5  # and it uses most of that range
+    assert abs(v.mean()) < 0.01
+
+
+def test_fbm_is_the_weighted_sum_of_octaves():
+    size, seed, grid, octaves, pers, lac = 17, 5, 3, 3, 0.5, 2.0
+    got = fbm(size, seed, grid, octaves, pers, lac)
+    freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, pers, lac)
+    c, r = np.meshgrid(np.arange(size), np.arange(size))
+    want = np.zeros((size, size))
+    for f, a, ox, oy, s in zip(freqs, amps, offx, offy, seeds):
+        k = f * grid / (size - 1)
+        want += a * perlin(c * k + ox, r * k + oy, int(s))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+@given(st.integers(0, 2**31 - 1), st.integers(1, 8), st.integers(1, 6))
+def test_heightmap_is_deterministic_and_normalised(seed, grid, octaves):
+    a = perlin_heightmap(33, seed, grid, octaves, 0.5, 2.0)
+    b = perlin_heightmap(33, seed, grid, octaves, 0.5, 2.0)
+    assert a.dtype == np.float32 and a.shape == (33, 33)
+    assert a.tobytes() == b.tobytes()  # bit-identical
+    assert a.min() == 0.0 and a.max() == 1.0
+
+
+def test_seeds_and_settings_change_the_terrain():
+    base = perlin_heightmap(65, 1, 4, 6, 0.5, 2.0)
+    assert not np.array_equal(base, perlin_heightmap(65, 2, 4, 6, 0.5, 2.0))
+    assert not np.array_equal(base, perlin_heightmap(65, 1, 5, 6, 0.5, 2.0))
+    # More grid cells make rougher terrain: larger mean slope.
+    smooth = np.abs(np.diff(perlin_heightmap(129, 3, 2, 1, 0.5, 2.0))).mean()
+    rough = np.abs(np.diff(perlin_heightmap(129, 3, 16, 1, 0.5, 2.0))).mean()
+    assert rough > 3 * smooth
+
+
+def test_bad_size_raises():
+    with pytest.raises(ValueError):
+        fbm(1, 0, 4, 1, 0.5, 2.0)

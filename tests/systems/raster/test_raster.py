@@ -1,0 +1,239 @@
+"""The rasterizer: tiny exact rasters, coverage properties, depth, interpolation, clipping."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from engine.transform import look_at, perspective
+from systems.raster import draw_triangles
+from systems.raster.kernels import SUBPIXEL
+
+W = H = 8
+# clip = (x, y, 0, z): with world (ndc_x * d, ndc_y * d, d) a vertex lands at its ndc at depth d.
+SCREEN = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 1, 0]])
+
+
+def at_pixels(pts, depth=1.0, width=W, height=H):
+    """World positions that project to pixel coordinates ``pts`` (x right, y down) at ``depth``."""
+    pts = np.asarray(pts, np.float64)
+    depth = np.broadcast_to(np.asarray(depth, np.float64), (len(pts),))
+    ndc_x = 2 * pts[:, 0] / width - 1
+    ndc_y = 1 - 2 * pts[:, 1] / height
+    return np.stack([ndc_x * depth, ndc_y * depth, depth], axis=1).astype(np.float32)
+
+
+def coverage(pts, tri=(0, 1, 2), width=W, height=H, **kw):
+    pos = at_pixels(pts, width=width, height=height)
+    _, depth = draw_triangles(pos, np.array([tri]), np.full((len(pts), 3), 255.0), SCREEN, width, height, **kw)
+    return np.isfinite(depth)
+
+
+def ref_coverage(pts, width=W, height=H):
+    """Slow reference: exact integer edge functions at pixel centres, top-left rule, front faces
+    only (counter-clockwise on screen)."""
+    p = [(int(round(x * SUBPIXEL)), int(round(y * SUBPIXEL))) for x, y in pts]
+    (x0, y0), (x1, y1), (x2, y2) = p
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    mask = np.zeros((height, width), bool)
+    if area >= 0:
+        return mask
+    v = [p[0], p[2], p[1]]  # clockwise in y-down numbers: positive area
+
+    def owns(a, b):
+        dy = b[1] - a[1]
+        return dy < 0 or (dy == 0 and b[0] > a[0])
+
+    for j in range(height):
+        for i in range(width):
+            px, py = i * SUBPIXEL + SUBPIXEL // 2, j * SUBPIXEL + SUBPIXEL // 2
+            inside = True
+            for a, b in ((v[1], v[2]), (v[2], v[0]), (v[0], v[1])):
+                e = (b[0] - a[0]) * (py - a[1]) - (b[1] - a[1]) * (px - a[0])
+                if e < 0 or (e == 0 and not owns(a, b)):
+                    inside = False
+            mask[j, i] = inside
+    return mask
+
+
+def test_hand_drawn_halves_of_a_square():
+    upper = coverage([(0, 0), (0, 8), (8, 0)])
+    lower = coverage([(8, 0), (0, 8), (8, 8)])
+    i, j = np.meshgrid(np.arange(8), np.arange(8))
+    # Centres on the shared diagonal (i + j = 7) belong to the lower-right triangle only.
+    assert np.array_equal(upper, i + j < 7)
+    assert np.array_equal(lower, i + j >= 7)
+    assert upper.sum() == 28 and lower.sum() == 36
+
+
+def test_a_small_triangle_exactly():
+    got = coverage([(1.0, 1.0), (2.5, 6.5), (6.5, 3.0)])
+    want = np.array([
+        [0, 0, 0, 0, 0, 0, 0, 0],
+        [0, 1, 0, 0, 0, 0, 0, 0],
+        [0, 1, 1, 1, 1, 0, 0, 0],
+        [0, 0, 1, 1, 1, 1, 0, 0],
+        [0, 0, 1, 1, 1, 0, 0, 0],
+        [0, 0, 1, 1, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 0, 0, 0],
+    ], bool)
+    assert np.array_equal(got, ref_coverage([(1.0, 1.0), (2.5, 6.5), (6.5, 3.0)]))
+    assert np.array_equal(got, want)
+
+
+def test_back_faces_and_degenerate_triangles_are_not_drawn():
+    assert coverage([(0, 0), (8, 0), (0, 8)]).sum() == 0  # clockwise on screen
+    assert coverage([(0, 0), (4, 4), (8, 8)]).sum() == 0
+
+
+subpixel = st.integers(-2 * SUBPIXEL, 10 * SUBPIXEL).map(lambda v: v / SUBPIXEL)
+point = st.tuples(subpixel, subpixel)
+
+
+@given(st.tuples(point, point, point))
+def test_kernel_matches_the_slow_reference(pts):
+    assert np.array_equal(coverage(list(pts)), ref_coverage(list(pts)))
+
+
+@st.composite
+def fans(draw):
+    """A convex polygon (sub-pixel vertices) fanned from an interior point."""
+    n = draw(st.integers(3, 9))
+    angles = sorted(draw(st.lists(st.floats(0, 2 * np.pi, exclude_max=True), min_size=n, max_size=n, unique=True)))
+    cx, cy = draw(st.floats(2.5, 5.5)), draw(st.floats(2.5, 5.5))
+    r = draw(st.floats(1.0, 6.0))
+    snap = lambda v: round(v * SUBPIXEL) / SUBPIXEL  # noqa: E731
+    ring = [(snap(cx + r * np.cos(a)), snap(cy - r * np.sin(a))) for a in angles]  # counter-clockwise on screen
+    centre = (snap(cx), snap(cy))
+    return centre, ring
+
+
+@given(fans())
+def test_shared_edges_cover_every_pixel_exactly_once(fan):
+    centre, ring = fan
+    total = np.zeros((H, W), int)
+    for k in range(len(ring)):
+        tri = [centre, ring[k], ring[(k + 1) % len(ring)]]
+        total += coverage(tri)
+    assert total.max() <= 1  # no pixel drawn twice
+    # No cracks: every pixel covered by the union (computed in one draw) is covered once.
+    pos = at_pixels([centre, *ring])
+    tris = np.array([[0, 1 + k, 1 + (k + 1) % len(ring)] for k in range(len(ring))])
+    _, depth = draw_triangles(pos, tris, np.full((len(pos), 3), 9.0), SCREEN, W, H)
+    assert np.array_equal(np.isfinite(depth), total == 1)
+
+
+def test_a_grid_mesh_has_no_cracks_or_overlaps():
+    rng = np.random.default_rng(5)
+    rows, cols, width, height = 9, 11, 64, 48
+    gx, gy = np.meshgrid(np.linspace(-3, width + 3, cols), np.linspace(-3, height + 3, rows))
+    gx += rng.uniform(-2, 2, gx.shape)
+    gy += rng.uniform(-2, 2, gy.shape)
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    total = np.zeros((height, width), int)
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
+            for tri in ((a, e, b), (a, d, e)):  # the terrain split, front-facing on screen
+                t = [tuple(pts[i]) for i in tri]
+                total += coverage(t, width=width, height=height)
+    assert total.min() == 1 and total.max() == 1
+
+
+@st.composite
+def layered(draw):
+    n = draw(st.integers(2, 6))
+    depths = draw(st.lists(st.integers(1, 1000), min_size=n, max_size=n, unique=True))
+    tris = []
+    for d in depths:
+        pts = draw(st.lists(point, min_size=3, max_size=3))
+        tris.append((pts, d))
+    return tris, draw(st.permutations(range(n)))
+
+
+@given(layered())
+def test_the_nearest_fragment_wins_whatever_the_order(case):
+    tris, order = case
+    pos, idx, col = [], [], []
+    for k, (pts, d) in enumerate(tris):
+        base = len(pos)
+        pos.extend(at_pixels(pts, depth=d / 10.0))
+        # Both windings, so every triangle is front-facing one way.
+        idx.extend([(base, base + 1, base + 2), (base, base + 2, base + 1)])
+        col.extend([(k * 40.0, 255.0 - k * 40.0, 7.0)] * 3)
+    pos, col = np.array(pos), np.array(col)
+    idx = np.array(idx)
+    c1, d1 = draw_triangles(pos, idx, col, SCREEN, W, H)
+    perm = np.concatenate([[2 * o, 2 * o + 1] for o in order])
+    c2, d2 = draw_triangles(pos, idx[perm], col, SCREEN, W, H)
+    c3, d3 = draw_triangles(pos, idx[perm], col, SCREEN, W, H, parts=2)
+    assert np.array_equal(c1, c2) and np.array_equal(d1, d2)
+    assert np.array_equal(c1, c3) and np.array_equal(d1, d3)
+    # And the depth is the minimum over the covering triangles.
+    want = np.full((H, W), np.inf)
+    for pts, d in tris:
+        cov = ref_coverage(pts) | ref_coverage([pts[0], pts[2], pts[1]])
+        want[cov] = np.minimum(want[cov], d / 10.0)
+    np.testing.assert_allclose(d1, want, rtol=1e-6)
+
+
+def test_perspective_correct_interpolation():
+    width, height = 64, 48
+    view = look_at([0, 3, 6], [0, 0, -4], [0, 1, 0])
+    proj = perspective(60, width / height, 0.1, 100)
+    m = proj @ view
+    # A floor quad from z = 2 to z = -20 whose red channel goes 0 -> 220 with z.
+    pos = np.array([[-10, 0, 2], [10, 0, 2], [10, 0, -20], [-10, 0, -20]], np.float32)
+    red = np.array([0, 0, 220, 220], np.float32)
+    col = np.stack([red, np.zeros(4), np.zeros(4)], axis=1)
+    color, depth = draw_triangles(pos, np.array([[0, 1, 2], [0, 2, 3]]), col, m, width, height)
+    inv = np.linalg.inv(m)
+    eye = np.array([0, 3, 6.0])
+    checked = 0
+    for j in range(0, height, 5):
+        for i in range(0, width, 5):
+            if not np.isfinite(depth[j, i]):
+                continue
+            ndc = np.array([(i + 0.5) / width * 2 - 1, 1 - (j + 0.5) / height * 2, 0.0, 1.0])
+            p = inv @ ndc
+            ray = p[:3] / p[3] - eye
+            t = -eye[1] / ray[1]  # hit the plane y = 0
+            hit = eye + t * ray
+            want_red = (2 - hit[2]) / 22 * 220
+            assert abs(int(color[j, i, 0]) - want_red) <= 1.0, (i, j)
+            view_depth = -(view @ np.array([*hit, 1.0]))[2]
+            assert depth[j, i] == pytest.approx(view_depth, rel=1e-4)
+            checked += 1
+    assert checked > 20
+
+
+def test_near_plane_clipping_keeps_the_part_in_front():
+    width, height = 40, 30
+    view = look_at([0, 1, 0], [0, 1, -1], [0, 1, 0])
+    m = perspective(90, width / height, 0.5, 100) @ view
+    # A floor triangle that reaches behind the camera.
+    pos = np.array([[-50, 0, 10], [50, 0, 10], [0, 0, -50]], np.float32)
+    color, depth = draw_triangles(pos, np.array([[0, 1, 2]]), np.full((3, 3), 100.0), m, width, height)
+    assert np.isfinite(depth[height - 1]).all()  # the floor fills the bottom row
+    assert not np.isfinite(depth[: height // 2 - 1]).any()  # nothing above the horizon
+    finite = depth[np.isfinite(depth)]
+    assert finite.min() >= 0.5 - 1e-4 and not np.isnan(depth).any()
+
+
+def test_a_huge_triangle_through_the_guard_band_fills_the_screen():
+    pts = [(-5000.0, -5000.0), (-5000.0, 9000.0), (9000.0, -5000.0)]
+    assert coverage(pts).all()
+
+
+def test_far_plane_drops_fragments():
+    assert coverage([(0, 0), (0, 8), (8, 0)], far=0.5).sum() == 0
+    assert coverage([(0, 0), (0, 8), (8, 0)], far=1.5).sum() == 28
+
+
+def test_flat_colours_are_exact():
+    pos = at_pixels([(0, 0), (0, 8), (8, 0)], depth=[1.0, 3.0, 7.0])
+    color, _ = draw_triangles(pos, np.array([[0, 1, 2]]), np.array([[12.4, 200.6, 99.5]]), SCREEN, W, H, flat=True)
+    covered = color[0, 0]
+    assert covered.tolist() == [12, 201, 100]
+    assert (color[np.array([[i + j < 7 for i in range(8)] for j in range(8)])] == covered).all()

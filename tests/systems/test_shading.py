@@ -1,0 +1,69 @@
+"""Shading kernels against a numpy transcription of the DESIGN.md formula."""
+
+import numpy as np
+import pytest
+
+from systems.shading import LIGHT_DIRECTIONAL, LIGHT_POINT, flat_kernel, gouraud_kernel, light_vector
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def ref_shade(p, n, base, kd, ks, shin, to_light, eye, ambient):
+    v = unit(eye - p)
+    ndl = np.sum(n * to_light, axis=-1)
+    h = unit(to_light + v)
+    diffuse = kd * np.maximum(0, ndl)
+    spec = np.where(ndl > 0, ks * np.maximum(0, np.sum(n * h, axis=-1)) ** shin, 0.0)
+    return np.clip(base * (ambient + diffuse)[:, None] + 255 * spec[:, None], 0, 255)
+
+
+@pytest.fixture
+def scene():
+    rng = np.random.default_rng(11)
+    n = 500
+    pos = rng.uniform(-20, 20, (n, 3)).astype(np.float32)
+    nrm = unit(rng.normal(size=(n, 3))).astype(np.float32)
+    band = rng.integers(0, 3, n).astype(np.int32)
+    color = np.array([[38, 84, 170], [70, 140, 60], [245, 245, 250]], np.float32)
+    kd = np.array([0.7, 0.8, 0.9], np.float32)
+    ks = np.array([0.6, 0.05, 0.3], np.float32)
+    shin = np.array([64, 8, 32], np.float32)
+    return pos, nrm, band, color, kd, ks, shin
+
+
+@pytest.mark.parametrize("kind", [LIGHT_DIRECTIONAL, LIGHT_POINT])
+def test_gouraud_matches_the_formula(scene, kind):
+    pos, nrm, band, color, kd, ks, shin = scene
+    eye = np.array([3.0, 40.0, -25.0])
+    light = light_vector(kind, np.array([-0.6, -0.5, -0.4]), np.array([10.0, 50.0, 5.0]))
+    out = np.empty((len(pos), 3), np.float32)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, kind, light, eye, 0.15, out)
+    p = pos.astype(np.float64)
+    to_light = np.broadcast_to(light, p.shape) if kind == LIGHT_DIRECTIONAL else unit(light - p)
+    want = ref_shade(p, nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band], to_light, eye, 0.15)
+    np.testing.assert_allclose(out, want, atol=1e-3)
+    # Surfaces turned away from the light get the ambient term only.
+    away = np.sum(nrm * to_light, axis=-1) <= 0
+    assert away.any()
+    np.testing.assert_allclose(out[away], np.clip(color[band][away] * 0.15, 0, 255), atol=1e-3)
+
+
+def test_flat_uses_face_normal_centroid_and_first_vertex_material(scene):
+    pos, _, band, color, kd, ks, shin = scene
+    tris = np.arange(len(pos) - len(pos) % 3, dtype=np.int32).reshape(-1, 3)
+    eye = np.array([0.0, 30.0, 30.0])
+    light = light_vector(LIGHT_DIRECTIONAL, np.array([0.2, -1.0, 0.1]), None)
+    out = np.empty((len(tris), 3), np.float32)
+    flat_kernel(pos, tris, band, color, kd, ks, shin, LIGHT_DIRECTIONAL, light, eye, 0.2, out)
+    p = pos.astype(np.float64)[tris]
+    n = unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
+    m = band[tris[:, 0]]
+    want = ref_shade(p.mean(axis=1), n, color[m], kd[m], ks[m], shin[m], np.broadcast_to(light, n.shape), eye, 0.2)
+    np.testing.assert_allclose(out, want, atol=1e-3)
+
+
+def test_light_vector_points_towards_a_directional_light():
+    np.testing.assert_allclose(light_vector(LIGHT_DIRECTIONAL, np.array([0, -2.0, 0]), None), [0, 1, 0])
+    np.testing.assert_allclose(light_vector(LIGHT_POINT, None, np.array([1, 2, 3.0])), [1, 2, 3])
