@@ -23,46 +23,47 @@ LIGHT_POINT = 1
 
 
 @inline_kernel
-def _shade(px, py, pz, nx, ny, nz, br, bg, bb, kd, ks, shininess, light_kind, light, eye, ambient, out, i):
+def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess,
+           light_kind, lx, ly, lz, ex, ey, ez, ambient, out, i):
+    """The formula for one point, in float32 (all scalar arguments are float32)."""
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
     if light_kind == LIGHT_POINT:
-        lx = light[0] - px
-        ly = light[1] - py
-        lz = light[2] - pz
+        lx = lx - px
+        ly = ly - py
+        lz = lz - pz
         ln = np.sqrt(lx * lx + ly * ly + lz * lz)
-        if ln > 0.0:
-            lx /= ln
-            ly /= ln
-            lz /= ln
-    else:
-        lx = light[0]
-        ly = light[1]
-        lz = light[2]
-    vx = eye[0] - px
-    vy = eye[1] - py
-    vz = eye[2] - pz
+        if ln > zero:
+            inv = one / ln
+            lx *= inv
+            ly *= inv
+            lz *= inv
+    vx = ex - px
+    vy = ey - py
+    vz = ez - pz
     vn = np.sqrt(vx * vx + vy * vy + vz * vz)
-    if vn > 0.0:
-        vx /= vn
-        vy /= vn
-        vz /= vn
+    if vn > zero:
+        inv = one / vn
+        vx *= inv
+        vy *= inv
+        vz *= inv
     ndl = nx * lx + ny * ly + nz * lz
-    diffuse = 0.0
-    specular = 0.0
-    if ndl > 0.0:
-        diffuse = kd * ndl
+    k = ambient
+    s = zero
+    if ndl > zero:
+        k += band_kd[m] * ndl
         hx = lx + vx
         hy = ly + vy
         hz = lz + vz
         hn = np.sqrt(hx * hx + hy * hy + hz * hz)
-        if hn > 0.0:
+        if hn > zero:
             ndh = (nx * hx + ny * hy + nz * hz) / hn
-            if ndh > 0.0:
-                specular = ks * ndh**shininess
-    k = ambient + diffuse
-    s = 255.0 * specular
-    out[i, 0] = np.float32(min(max(br * k + s, 0.0), 255.0))
-    out[i, 1] = np.float32(min(max(bg * k + s, 0.0), 255.0))
-    out[i, 2] = np.float32(min(max(bb * k + s, 0.0), 255.0))
+            if ndh > zero:
+                s = np.float32(255.0) * band_ks[m] * np.exp2(band_shininess[m] * np.log2(ndh))
+    top = np.float32(255.0)
+    out[i, 0] = min(max(band_color[m, 0] * k + s, zero), top)
+    out[i, 1] = min(max(band_color[m, 1] * k + s, zero), top)
+    out[i, 2] = min(max(band_color[m, 2] * k + s, zero), top)
 
 
 @parallel_kernel
@@ -81,13 +82,12 @@ def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_
     ambient : float
     out : (N, 3) float32
     """
+    lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
+    ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
+    amb = np.float32(ambient)
     for i in prange(world_pos.shape[0]):
-        m = band[i]
-        _shade(np.float64(world_pos[i, 0]), np.float64(world_pos[i, 1]), np.float64(world_pos[i, 2]),
-               np.float64(normals[i, 0]), np.float64(normals[i, 1]), np.float64(normals[i, 2]),
-               np.float64(band_color[m, 0]), np.float64(band_color[m, 1]), np.float64(band_color[m, 2]),
-               np.float64(band_kd[m]), np.float64(band_ks[m]), np.float64(band_shininess[m]),
-               light_kind, light, eye, ambient, out, i)
+        _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
+               band[i], band_color, band_kd, band_ks, band_shininess, light_kind, lx, ly, lz, ex, ey, ez, amb, out, i)
 
 
 @parallel_kernel
@@ -98,35 +98,31 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
     ``triangles`` is (T, 3) int32; ``out`` is (T, 3) float32; other arguments as in
     :func:`gouraud_kernel`.
     """
+    lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
+    ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
+    amb = np.float32(ambient)
+    third = np.float32(1.0 / 3.0)
     for t in prange(triangles.shape[0]):
         a = triangles[t, 0]
         b = triangles[t, 1]
         c = triangles[t, 2]
-        ax = np.float64(world_pos[a, 0])
-        ay = np.float64(world_pos[a, 1])
-        az = np.float64(world_pos[a, 2])
-        ux = world_pos[b, 0] - ax
-        uy = world_pos[b, 1] - ay
-        uz = world_pos[b, 2] - az
-        vx = world_pos[c, 0] - ax
-        vy = world_pos[c, 1] - ay
-        vz = world_pos[c, 2] - az
+        ax, ay, az = world_pos[a, 0], world_pos[a, 1], world_pos[a, 2]
+        ux, uy, uz = world_pos[b, 0] - ax, world_pos[b, 1] - ay, world_pos[b, 2] - az
+        vx, vy, vz = world_pos[c, 0] - ax, world_pos[c, 1] - ay, world_pos[c, 2] - az
         nx = uy * vz - uz * vy
         ny = uz * vx - ux * vz
         nz = ux * vy - uy * vx
         nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-        if nn > 0.0:
-            nx /= nn
-            ny /= nn
-            nz /= nn
-        px = (ax + world_pos[b, 0] + world_pos[c, 0]) / 3.0
-        py = (ay + world_pos[b, 1] + world_pos[c, 1]) / 3.0
-        pz = (az + world_pos[b, 2] + world_pos[c, 2]) / 3.0
-        m = band[a]
-        _shade(px, py, pz, nx, ny, nz,
-               np.float64(band_color[m, 0]), np.float64(band_color[m, 1]), np.float64(band_color[m, 2]),
-               np.float64(band_kd[m]), np.float64(band_ks[m]), np.float64(band_shininess[m]),
-               light_kind, light, eye, ambient, out, t)
+        if nn > np.float32(0.0):
+            inv = np.float32(1.0) / nn
+            nx *= inv
+            ny *= inv
+            nz *= inv
+        px = (ax + world_pos[b, 0] + world_pos[c, 0]) * third
+        py = (ay + world_pos[b, 1] + world_pos[c, 1]) * third
+        pz = (az + world_pos[b, 2] + world_pos[c, 2]) * third
+        _shade(px, py, pz, nx, ny, nz, band[a], band_color, band_kd, band_ks, band_shininess,
+               light_kind, lx, ly, lz, ex, ey, ez, amb, out, t)
 
 
 def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -153,7 +149,8 @@ def shading_system(world: World) -> None:
     kind = int(world.get(lt, "light", "kind"))
     light = light_vector(kind, world.get(lt, "light", "direction"), world.get(lt, "light", "position"))
     ambient = float(world.get(lt, "light", "ambient"))
-    args = (mesh.band, bands["color"], bands["kd"], bands["ks"], bands["shininess"], kind, light, eye, ambient)
+    args = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")),
+            kind, light, eye, ambient)
     if settings.shading == "flat":
         out = _buffer(world, terrain, "triangle_colors", (mesh.n_triangles, 3))
         flat_kernel(mesh.world_pos, mesh.triangles, *args, out)

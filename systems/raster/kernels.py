@@ -189,7 +189,8 @@ def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
     e0_dy = (x2 - x1) * SUBPIXEL
     e1_dy = (x0 - x2) * SUBPIXEL
     e2_dy = (x1 - x0) * SUBPIXEL
-    inv_area = 1.0 / np.float64(area)
+    inv_area = np.float32(1.0) / np.float32(area)
+    far32 = np.float32(far)
     # attr / w at each vertex: screen-linear, so perspective-correct once divided by 1/w.
     pr0 = r0 * iw0
     pg0 = g0 * iw0
@@ -206,13 +207,15 @@ def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
         e2 = e2_row
         for i in range(i_lo, i_hi + 1):
             if (e0 | e1 | e2) >= 0:
-                w0 = (e0 - bias0) * inv_area
-                w1 = (e1 - bias1) * inv_area
-                w2 = (e2 - bias2) * inv_area
+                w0 = np.float32(e0 - bias0) * inv_area
+                w1 = np.float32(e1 - bias1) * inv_area
+                w2 = np.float32(e2 - bias2) * inv_area
                 iw = w0 * iw0 + w1 * iw1 + w2 * iw2
-                z = 1.0 / iw
-                if z < depth[j, i] and z <= far:
+                z = np.float32(1.0) / iw
+                if z < depth[j, i] and z <= far32:
                     depth[j, i] = z
+                    # Weights are >= 0 and the vertex colours lie in [0, 255], so the
+                    # interpolated colour does too: no clamp needed before rounding.
                     if flat:
                         r = r0
                         g = g0
@@ -221,9 +224,9 @@ def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
                         r = (w0 * pr0 + w1 * pr1 + w2 * pr2) * z
                         g = (w0 * pg0 + w1 * pg1 + w2 * pg2) * z
                         b = (w0 * pb0 + w1 * pb1 + w2 * pb2) * z
-                    color[j, i, 0] = np.uint8(min(max(r, 0.0), 255.0) + 0.5)
-                    color[j, i, 1] = np.uint8(min(max(g, 0.0), 255.0) + 0.5)
-                    color[j, i, 2] = np.uint8(min(max(b, 0.0), 255.0) + 0.5)
+                    color[j, i, 0] = np.uint8(r + np.float32(0.5))
+                    color[j, i, 1] = np.uint8(g + np.float32(0.5))
+                    color[j, i, 2] = np.uint8(b + np.float32(0.5))
             e0 += e0_dx
             e1 += e1_dx
             e2 += e2_dx
@@ -298,10 +301,10 @@ def _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height, color
             np.int64(src[0, 0]), np.int64(src[0, 1]),
             np.int64(src[a, 0]), np.int64(src[a, 1]),
             np.int64(src[b, 0]), np.int64(src[b, 1]),
-            src[0, 3], src[a, 3], src[b, 3],
-            src[0, 4], src[0, 5], src[0, 6],
-            src[a, 4], src[a, 5], src[a, 6],
-            src[b, 4], src[b, 5], src[b, 6],
+            np.float32(src[0, 3]), np.float32(src[a, 3]), np.float32(src[b, 3]),
+            np.float32(src[0, 4]), np.float32(src[0, 5]), np.float32(src[0, 6]),
+            np.float32(src[a, 4]), np.float32(src[a, 5]), np.float32(src[a, 6]),
+            np.float32(src[b, 4]), np.float32(src[b, 5]), np.float32(src[b, 6]),
             flat, far, color, depth,
         )
 
@@ -361,10 +364,8 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
                     _fill_triangle(
                         screen[i0, 0], screen[i0, 1], screen[i1, 0], screen[i1, 1],
                         screen[i2, 0], screen[i2, 1],
-                        np.float64(inv_w[i0]), np.float64(inv_w[i1]), np.float64(inv_w[i2]),
-                        np.float64(c0[0]), np.float64(c0[1]), np.float64(c0[2]),
-                        np.float64(c1[0]), np.float64(c1[1]), np.float64(c1[2]),
-                        np.float64(c2[0]), np.float64(c2[1]), np.float64(c2[2]),
+                        inv_w[i0], inv_w[i1], inv_w[i2],
+                        c0[0], c0[1], c0[2], c1[0], c1[1], c1[2], c2[0], c2[1], c2[2],
                         flat, far, color, depth,
                     )
                 else:
