@@ -136,19 +136,32 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
     """Explore ``preset`` in a resizable pygame window until Esc, the close button, or
     ``max_frames`` frames. ``on_frame(world, n)`` runs after frame ``n`` (tests post events
     from it). Returns the world as it was at the end."""
+    import os
     import time
 
     import pygame
 
     from systems.present import Window
 
+    from .errors import ReliefError
+
     world = build_world(preset)
     settings = world.resource("settings")
-    pygame.display.init()
-    pygame.font.init()
     try:
+        pygame.display.init()
+        pygame.font.init()
+    except pygame.error as exc:
+        raise ReliefError(f"cannot open a window: {exc}") from None
+    try:
+        if pygame.display.get_driver() in ("offscreen", "dummy") and "SDL_VIDEODRIVER" not in os.environ:
+            # SDL fell back to an invisible display: better to say so than to run unseen.
+            raise ReliefError("no display to open a window on (is DISPLAY or WAYLAND_DISPLAY set?); "
+                              "`relief render` draws frames without one")
         pygame.display.set_caption(title)
-        screen = pygame.display.set_mode((settings.width, settings.height), pygame.RESIZABLE)
+        try:
+            screen = pygame.display.set_mode((settings.width, settings.height), pygame.RESIZABLE)
+        except pygame.error as exc:
+            raise ReliefError(f"cannot open a window: {exc}") from None
         _splash(screen, "Preparing the renderer (the first launch compiles it, about 20 s)...")
         world.insert_resource("window", Window())
         schedule = window_schedule()

@@ -119,3 +119,14 @@ def test_installed_entry_point_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert "light.type: expected one of directional, point, got 'laser'" in proc.stderr
+
+
+def test_explore_without_a_display_says_so_instead_of_running_unseen():
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("SDL_VIDEODRIVER", "DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-m", "engine.cli", "explore", "--set", "terrain.size=17"],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 2
+    assert "relief: error: no display to open a window on" in proc.stderr
+    assert "Traceback" not in proc.stderr
