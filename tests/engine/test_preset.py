@@ -158,3 +158,15 @@ def test_random_documents_survive_a_yaml_round_trip(doc):
         validate(yaml.safe_load(text), "fuzz.yaml")
     except ReliefError:
         pass
+
+
+def test_docs_presets_md_is_generated_from_the_schema():
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("gen_preset_docs", root / "tools" / "gen_preset_docs.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    current = (root / "docs" / "presets.md").read_text(encoding="utf-8")
+    assert current == gen.render(), "docs/presets.md is stale: run python tools/gen_preset_docs.py"
