@@ -23,6 +23,7 @@ from .components import (
     Scene,
     materials_array,
 )
+from .errors import ReliefError
 from .files import load_heightmap_png
 from .schedule import FrameStats, Schedule
 from .world import World
@@ -79,8 +80,6 @@ def build_world(preset: dict[str, Any]) -> World:
 
 
 def _check_detail(h: np.ndarray, detail: int) -> None:
-    from .errors import ReliefError
-
     if min(h.shape) <= detail:
         raise ReliefError(f"terrain.detail: a step of {detail} leaves fewer than 2x2 vertices of a {h.shape[1]}x{h.shape[0]} heightmap")
 
@@ -142,8 +141,6 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
     import pygame
 
     from systems.present import Window
-
-    from .errors import ReliefError
 
     world = build_world(preset)
     settings = world.resource("settings")
