@@ -112,29 +112,60 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "light": {
         "type": Field("enum", "directional", "light kind", choices=("directional", "point")),
-        "direction": Field("vec3", [-0.6, -0.5, -0.4], "direction the light travels (directional)"),
+        "direction": Field("vec3", [0.8, -0.5, -0.35], "direction the light travels (directional)"),
         "position": Field("vec3", None, "light position (point lights; null puts it above the terrain)", nullable=True),
-        "ambient": Field("float", 0.18, "ambient term of the shading formula", 0.0, 1.0),
+        "ambient": Field("float", 0.25, "ambient term of the shading formula", 0.0, 1.0),
+        "color": Field("color", [255, 255, 255], "light colour; scales the diffuse and specular terms (white: the plain formula)"),
+        "orbit": {
+            "enabled": Field("bool", False, "move the light around the terrain (Space toggles it in the window)"),
+            "period_s": Field("float", 12.0, "seconds per revolution", 0.0, 1e6, open_lo=True),
+            "elevation_deg": Field("float", 35.0, "height of the orbit: degrees above the horizon", -89.0, 89.0),
+            "centre": Field("vec3", None, "point the light circles; null is the terrain's centre", nullable=True),
+            "clockwise": Field("bool", False, "direction of travel, seen from above"),
+        },
     },
     "render": {
         "width": Field("int", 800, "frame width in pixels", 1, MAX_IMAGE_SIZE),
         "height": Field("int", 600, "frame height in pixels", 1, MAX_IMAGE_SIZE),
         "shading": Field("enum", "gouraud", "shading model", choices=("flat", "gouraud")),
         "background": Field("color", [135, 180, 225], "sky colour behind the terrain"),
+        "shadows": Field("bool", True, "cast shadows with a shadow map"),
+        "shadow_map": Field("int", 1024, "shadow map size in texels per side", 64, 8192),
+        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=("none", "pcf3", "pcf5")),
+    },
+    "animation": {
+        "camera_orbit": {
+            "enabled": Field("bool", False, "circle the camera around its target (demos and the window)"),
+            "period_s": Field("float", 30.0, "seconds per revolution", 0.0, 1e6, open_lo=True),
+            "clockwise": Field("bool", False, "direction of travel, seen from above"),
+        },
     },
 }
 
 TOP_LEVEL: dict[str, Field] = {
     "description": Field("str", "", "one line shown by `relief presets`"),
 }
-SECTIONS = (*SCHEMA, "materials")
+ROOT: dict[str, Any] = {**TOP_LEVEL, **SCHEMA}
+ROOT_KEYS = (*ROOT, "materials")
+
+
+def iter_fields(schema: dict[str, Any] = ROOT, prefix: str = ""):
+    """Every (dotted key, Field) of a schema, depth first, in declaration order."""
+    for name, f in schema.items():
+        key = f"{prefix}{name}"
+        if isinstance(f, dict):
+            yield from iter_fields(f, key + ".")
+        else:
+            yield key, f
+
+
+def _defaults(schema: dict[str, Any]) -> dict[str, Any]:
+    return {k: _defaults(f) if isinstance(f, dict) else copy.deepcopy(f.default) for k, f in schema.items()}
 
 
 def defaults() -> dict[str, Any]:
     """The effective preset of an empty file."""
-    out: dict[str, Any] = {k: copy.deepcopy(f.default) for k, f in TOP_LEVEL.items()}
-    for section, fields in SCHEMA.items():
-        out[section] = {k: copy.deepcopy(f.default) for k, f in fields.items()}
+    out = _defaults(ROOT)
     out["materials"] = copy.deepcopy(DEFAULT_MATERIALS)
     return out
 
@@ -230,28 +261,27 @@ def _validate_materials(value: Any, source: str) -> list[dict[str, Any]]:
     return bands
 
 
+def _validate_into(schema: dict[str, Any], doc: Any, out: dict[str, Any], source: str, prefix: str) -> None:
+    doc = _check_mapping(doc, source, prefix)
+    for name, value in doc.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if not prefix and name == "materials":
+            out["materials"] = _validate_materials(value, source)
+        elif name not in schema:
+            raise _unknown(source, key, name, list(ROOT_KEYS if not prefix else schema))
+        elif isinstance(schema[name], dict):
+            _validate_into(schema[name], value, out[name], source, key)
+        else:
+            out[name] = check_value(schema[name], value, source, key)
+
+
 def validate(doc: Any, source: str, base_dir: Path | None = None) -> dict[str, Any]:
     """Check a parsed preset document and return the effective preset (defaults filled in).
 
     ``base_dir`` resolves a relative ``terrain.heightmap`` path (the preset file's folder).
     """
-    if doc is None:
-        doc = {}
-    doc = _check_mapping(doc, source, "")
     out = defaults()
-    for name, value in doc.items():
-        if name in TOP_LEVEL:
-            out[name] = check_value(TOP_LEVEL[name], value, source, name)
-        elif name == "materials":
-            out["materials"] = _validate_materials(value, source)
-        elif name in SCHEMA:
-            section = _check_mapping(value, source, name)
-            for key, v in section.items():
-                if key not in SCHEMA[name]:
-                    raise _unknown(source, f"{name}.{key}", key, list(SCHEMA[name]))
-                out[name][key] = check_value(SCHEMA[name][key], v, source, f"{name}.{key}")
-        else:
-            raise _unknown(source, name, name, [*TOP_LEVEL, *SECTIONS])
+    _validate_into(ROOT, {} if doc is None else doc, out, source, "")
     _cross_checks(out, source)
     hm = out["terrain"]["heightmap"]
     if hm is not None and base_dir is not None and not Path(hm).is_absolute():
@@ -340,30 +370,36 @@ def apply_overrides(preset: dict[str, Any], items: list[str], source: str) -> di
     for item in items:
         parts, value = parse_override(item)
         key = ".".join(parts)
-        head = parts[0]
-        if head in TOP_LEVEL and len(parts) == 1:
-            out[head] = check_value(TOP_LEVEL[head], value, "--set", key)
-        elif head == "materials":
-            if len(parts) == 1:
-                out["materials"] = _validate_materials(value, "--set")
-                continue
-            try:
-                index = int(parts[1])
-                band = out["materials"][index]
-            except (ValueError, IndexError):
-                raise PresetError("--set", key, f"a band index from 0 to {len(out['materials']) - 1}", parts[1]) from None
-            if len(parts) != 3 or parts[2] not in MATERIAL_FIELDS:
-                name = parts[2] if len(parts) > 2 else ""
-                raise _unknown("--set", key, name, list(MATERIAL_FIELDS))
-            band[parts[2]] = check_value(MATERIAL_FIELDS[parts[2]], value, "--set", key)
-        elif head in SCHEMA:
-            if len(parts) != 2 or parts[1] not in SCHEMA[head]:
-                name = parts[1] if len(parts) > 1 else ""
-                raise _unknown("--set", key, name, list(SCHEMA[head]))
-            out[head][parts[1]] = check_value(SCHEMA[head][parts[1]], value, "--set", key)
-            if key == "terrain.heightmap" and value is not None:
-                out[head][parts[1]] = str(Path(value).resolve())
-        else:
-            raise _unknown("--set", key, head, [*TOP_LEVEL, *SECTIONS])
+        if parts[0] == "materials":
+            _override_material(out, parts, value, key)
+            continue
+        schema: Any = ROOT
+        target = out
+        for depth, part in enumerate(parts):
+            if not isinstance(schema, dict) or part not in schema:
+                known = list(ROOT_KEYS if depth == 0 else schema) if isinstance(schema, dict) else []
+                raise _unknown("--set", key, part, known)
+            if depth == len(parts) - 1:
+                if isinstance(schema[part], dict):  # a whole section: merge its keys
+                    _validate_into(schema[part], value, target[part], "--set", key)
+                else:
+                    target[part] = check_value(schema[part], value, "--set", key)
+            else:
+                schema, target = schema[part], target[part]
+        if key == "terrain.heightmap" and value is not None:
+            out["terrain"]["heightmap"] = str(Path(value).resolve())
     _cross_checks(out, source)
     return out
+
+
+def _override_material(out: dict[str, Any], parts: list[str], value: Any, key: str) -> None:
+    if len(parts) == 1:
+        out["materials"] = _validate_materials(value, "--set")
+        return
+    try:
+        band = out["materials"][int(parts[1])]
+    except (ValueError, IndexError):
+        raise PresetError("--set", key, f"a band index from 0 to {len(out['materials']) - 1}", parts[1]) from None
+    if len(parts) != 3 or parts[2] not in MATERIAL_FIELDS:
+        raise _unknown("--set", key, parts[2] if len(parts) > 2 else "", list(MATERIAL_FIELDS))
+    band[parts[2]] = check_value(MATERIAL_FIELDS[parts[2]], value, "--set", key)

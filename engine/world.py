@@ -67,7 +67,7 @@ class TableStore:
         self.entities[n] = entity
         self.data[n] = np.zeros((), dtype=self.dtype)
         for key, value in values.items():
-            self.data[n][key] = value
+            self._set(entity, key, value)
 
     def _remove(self, entity: int) -> None:
         row = self._row_of.pop(entity)
@@ -80,9 +80,21 @@ class TableStore:
         self.entities[last] = -1
 
     def get(self, entity: int, field_name: str) -> Any:
-        """A field of an entity's row; array fields are returned as views (read only by
-        convention: write through :meth:`World.set` so the change is recorded)."""
-        return self.data[self.row(entity)][field_name]
+        """A field of an entity's row (``"orbit.t0"`` reaches into a nested field); array
+        fields are views, read only by convention: write through :meth:`World.set` so the
+        change is recorded."""
+        record = self.data[self.row(entity)]
+        *path, last = field_name.split(".")
+        for part in path:
+            record = record[part]
+        return record[last]
+
+    def _set(self, entity: int, field_name: str, value: Any) -> None:
+        record = self.data[self.row(entity)]
+        *path, last = field_name.split(".")
+        for part in path:
+            record = record[part]
+        record[last] = value
 
     def column(self, field_name: str) -> np.ndarray:
         """One field over all live rows (a view)."""
@@ -183,9 +195,10 @@ class World:
         return self._arrays[name].items[entity]
 
     def set(self, entity: int, name: str, field_name: str, value: Any) -> None:
-        """Write one field of an entity's table row and record the change."""
+        """Write one field (dotted for nested fields) of an entity's table row and record
+        the change."""
         store = self._tables[name]
-        store.data[store.row(entity)][field_name] = value
+        store._set(entity, field_name, value)
         store.changed_tick = self.tick
 
     def replace(self, entity: int, name: str, value: Any) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from engine.preset import MATERIAL_FIELDS, SCHEMA, TOP_LEVEL, defaults  # noqa: E402
+from engine.preset import MATERIAL_FIELDS, SCHEMA, TOP_LEVEL, defaults, iter_fields  # noqa: E402
 
 HEADER = """# Preset reference
 
@@ -32,8 +32,8 @@ def _default(value) -> str:
 
 def _table(fields, prefix: str) -> list[str]:
     rows = ["| key | default | accepts | meaning |", "|---|---|---|---|"]
-    for name, f in fields.items():
-        rows.append(f"| `{prefix}{name}` | {_default(f.default)} | {f.expected()} | {f.doc} |")
+    for key, f in iter_fields(fields, prefix):
+        rows.append(f"| `{key}` | {_default(f.default)} | {f.expected()} | {f.doc} |")
     return rows
 
 

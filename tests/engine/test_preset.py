@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from engine.errors import PresetError, ReliefError
-from engine.preset import SCHEMA, apply_overrides, defaults, load_preset_file, validate
+from engine.preset import apply_overrides, defaults, iter_fields, load_preset_file, validate
 from engine.sources import builtin_presets, resolve
 
 
@@ -41,6 +41,10 @@ def test_every_builtin_preset_loads():
         ({"light": {"type": "spot"}}, "light.type", "one of directional, point"),
         ({"render": {"background": [0, 0, 256]}}, "render.background", "from 0 to 255"),
         ({"render": {"shading": "phong"}}, "render.shading", "one of flat, gouraud"),
+        ({"light": {"orbit": {"period_s": 0}}}, "light.orbit.period_s", "a number in (0, 1000000]"),
+        ({"light": {"orbit": {"enabeld": True}}}, "light.orbit.enabeld", "did you mean 'enabled'"),
+        ({"light": {"orbit": 3}}, "light.orbit", "a mapping"),
+        ({"render": {"shadow_filter": "soft"}}, "render.shadow_filter", "one of none, pcf3, pcf5"),
         ({"materials": []}, "materials", "a non-empty list"),
         ({"materials": [{"name": "x", "up_tp": 1}]}, "materials.0.up_tp", "did you mean 'up_to'"),
         ({"materials": [{"kd": -1}]}, "materials.0.kd", "a number in [0, 4]"),
@@ -99,12 +103,15 @@ def test_python_tags_are_not_executed(tmp_path):
 
 
 def test_overrides_apply_and_validate():
-    p = apply_overrides(defaults(), ["terrain.seed=7", "camera.position=[1, 2, 3]", "materials.0.up_to=0.1"], "x")
+    p = apply_overrides(defaults(), ["terrain.seed=7", "camera.position=[1, 2, 3]", "materials.0.up_to=0.1",
+                                     "light.orbit.enabled=true", "light.orbit={period_s: 3}"], "x")
+    assert p["light"]["orbit"]["enabled"] is True and p["light"]["orbit"]["period_s"] == 3.0
     assert p["terrain"]["seed"] == 7
     assert p["camera"]["position"] == [1.0, 2.0, 3.0]
     assert p["materials"][0]["up_to"] == pytest.approx(0.1)
     for bad, key in [("terrain.seed=-1", "terrain.seed"), ("camera.fvo_y=3", "camera.fvo_y"),
-                     ("materials.9.kd=1", "materials.9.kd"), ("nope=1", "nope")]:
+                     ("materials.9.kd=1", "materials.9.kd"), ("nope=1", "nope"),
+                     ("light.orbit.speed=2", "light.orbit.speed"), ("light.ambient.x=1", "light.ambient.x")]:
         with pytest.raises(PresetError) as info:
             apply_overrides(defaults(), [bad], "x")
         assert info.value.key == key and info.value.source == "--set"
@@ -125,15 +132,18 @@ def test_resolve_sources(tmp_path):
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
                     st.text(max_size=8))
 values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4), max_leaves=12)
-known_keys = st.sampled_from([f"{s}.{k}" for s, fields in SCHEMA.items() for k in fields])
+known_keys = st.sampled_from([key for key, _ in iter_fields() if "." in key])
 
 
 @st.composite
 def documents(draw):
     doc = {}
     for key in draw(st.lists(known_keys, max_size=6)):
-        section, name = key.split(".")
-        doc.setdefault(section, {})[name] = draw(values)
+        *sections, name = key.split(".")
+        node = doc
+        for section in sections:
+            node = node.setdefault(section, {})
+        node[name] = draw(values)
     if draw(st.booleans()):
         doc[draw(st.text(max_size=6))] = draw(values)
     return doc
