@@ -33,6 +33,20 @@ TERRAIN_SHAPE = np.dtype([
     ("detail", np.int32),
 ])
 
+# An orbit around a centre (a light's or the camera's): time-based, so the same clock gives the
+# same pose. It starts from wherever its owner is when it is switched on (no jump).
+ORBIT = np.dtype([
+    ("enabled", np.bool_),
+    ("period_s", np.float64),
+    ("clockwise", np.bool_),  # seen from above
+    ("elevation_deg", np.float64),  # lights only: the orbit's height above the horizon
+    ("centre", np.float64, 3),
+    ("auto_centre", np.bool_),  # centre on the terrain once its mesh exists
+    ("running", np.bool_),  # started: t0 and azimuth0 are valid
+    ("t0", np.float64),
+    ("azimuth0", np.float64),
+])
+
 CAMERA = np.dtype([
     ("position", np.float64, 3),
     ("target", np.float64, 3),
@@ -44,6 +58,7 @@ CAMERA = np.dtype([
     ("auto_target", np.bool_),
     ("view_from_world", np.float64, (4, 4)),
     ("clip_from_view", np.float64, (4, 4)),
+    ("orbit", ORBIT),  # animation.camera_orbit
 ])
 
 LIGHT = np.dtype([
@@ -52,6 +67,8 @@ LIGHT = np.dtype([
     ("position", np.float64, 3),
     ("auto_position", np.bool_),
     ("ambient", np.float64),
+    ("color", np.float64, 3),
+    ("orbit", ORBIT),
 ])
 
 MATERIAL_BAND = np.dtype([
@@ -79,6 +96,13 @@ class RenderSettings:
     height: int
     shading: str
     background: tuple[int, int, int]
+    shadows: bool = False
+    shadow_map: int = 1024
+    shadow_filter: str = "none"
+
+    @property
+    def pcf_radius(self) -> int:
+        return {"none": 0, "pcf3": 1, "pcf5": 2}[self.shadow_filter]
 
 
 @dataclass

@@ -4,10 +4,13 @@ For unit normal N, unit vector to the light L, unit vector to the eye V, H = nor
 
     diffuse  = kd * max(0, N·L)
     specular = ks * max(0, N·H) ** shininess      (0 where N·L <= 0)
-    rgb      = clamp(base_rgb * (ambient + diffuse) + 255 * specular, 0, 255)
+    lit      = clamp(base_rgb * (ambient + diffuse * c) + 255 * specular * c, 0, 255)
+    ambient  = clamp(base_rgb * ambient, 0, 255)        (the colour where the point is in shadow)
 
-A directional light's L is ``-normalize(direction)``; a point light's ``normalize(position - p)``.
-Colours are float32 in [0, 255]; the rasterizer interpolates and rounds them.
+``c`` is the light's colour over 255 per channel (white: the plain DESIGN.md formula). A
+directional light's L is ``-normalize(direction)``; a point light's ``normalize(position - p)``.
+Colours are float32 in [0, 255]; the rasterizer interpolates them and picks per pixel by its
+shadow test.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ LIGHT_POINT = 1
 
 @inline_kernel
 def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess,
-           light_kind, lx, ly, lz, ex, ey, ez, ambient, out, i):
+           light_kind, lx, ly, lz, light_color, ex, ey, ez, ambient, out, out_ambient, i):
     """The formula for one point, in float32 (all scalar arguments are float32)."""
     zero = np.float32(0.0)
     one = np.float32(1.0)
@@ -48,10 +51,10 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
         vy *= inv
         vz *= inv
     ndl = nx * lx + ny * ly + nz * lz
-    k = ambient
+    diffuse = zero
     s = zero
     if ndl > zero:
-        k += band_kd[m] * ndl
+        diffuse = band_kd[m] * ndl
         hx = lx + vx
         hy = ly + vy
         hz = lz + vz
@@ -61,14 +64,16 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
             if ndh > zero:
                 s = np.float32(255.0) * band_ks[m] * np.exp2(band_shininess[m] * np.log2(ndh))
     top = np.float32(255.0)
-    out[i, 0] = min(max(band_color[m, 0] * k + s, zero), top)
-    out[i, 1] = min(max(band_color[m, 1] * k + s, zero), top)
-    out[i, 2] = min(max(band_color[m, 2] * k + s, zero), top)
+    for ch in range(3):
+        base = band_color[m, ch]
+        c = light_color[ch]
+        out[i, ch] = min(max(base * (ambient + diffuse * c) + s * c, zero), top)
+        out_ambient[i, ch] = min(max(base * ambient, zero), top)
 
 
 @parallel_kernel
 def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_shininess,
-                   light_kind, light, eye, ambient, out):
+                   light_kind, light, light_color, eye, ambient, out, out_ambient):
     """Lit colour of every vertex.
 
     Parameters
@@ -78,24 +83,26 @@ def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_
     band_color : (B, 3) float32; band_kd, band_ks, band_shininess : (B,) float32
     light_kind : int, LIGHT_DIRECTIONAL or LIGHT_POINT
     light : (3,) float64, unit vector to the light (directional) or light position (point)
+    light_color : (3,) float32, light colour over 255
     eye : (3,) float64, camera position
     ambient : float
-    out : (N, 3) float32
+    out, out_ambient : (N, 3) float32, lit and ambient-only colours
     """
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
     for i in prange(world_pos.shape[0]):
         _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
-               band[i], band_color, band_kd, band_ks, band_shininess, light_kind, lx, ly, lz, ex, ey, ez, amb, out, i)
+               band[i], band_color, band_kd, band_ks, band_shininess, light_kind, lx, ly, lz, light_color,
+               ex, ey, ez, amb, out, out_ambient, i)
 
 
 @parallel_kernel
 def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_shininess,
-                light_kind, light, eye, ambient, out):
+                light_kind, light, light_color, eye, ambient, out, out_ambient):
     """Lit colour of every triangle: face normal, centroid, material of the first vertex.
 
-    ``triangles`` is (T, 3) int32; ``out`` is (T, 3) float32; other arguments as in
+    ``triangles`` is (T, 3) int32; ``out`` and ``out_ambient`` are (T, 3) float32; other arguments as in
     :func:`gouraud_kernel`.
     """
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
@@ -122,7 +129,7 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
         py = (ay + world_pos[b, 1] + world_pos[c, 1]) * third
         pz = (az + world_pos[b, 2] + world_pos[c, 2]) * third
         _shade(px, py, pz, nx, ny, nz, band[a], band_color, band_kd, band_ks, band_shininess,
-               light_kind, lx, ly, lz, ex, ey, ez, amb, out, t)
+               light_kind, lx, ly, lz, light_color, ex, ey, ez, amb, out, out_ambient, t)
 
 
 def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -134,39 +141,44 @@ def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.n
 
 
 def shading_system(world: World) -> None:
-    """Recompute vertex (or triangle) colours when the mesh, materials, light or camera changed."""
-    terrain = world.resource("scene").terrain
-    if not world.has(terrain, "mesh"):
+    """Recompute vertex (or triangle) colours, lit and ambient-only, when the mesh, materials,
+    light or camera changed."""
+    scene = world.resource("scene")
+    if not world.has(scene.terrain, "mesh"):
         return
-    settings = world.resource("settings")
     if not world.changed("mesh", "materials", "light", "camera", "settings"):
         return
-    mesh = world.get(terrain, "mesh")
-    bands = world.get(terrain, "materials")
-    cam = world.resource("scene").camera
-    eye = np.asarray(world.get(cam, "camera", "position"), np.float64)
-    lt = world.resource("scene").light
-    kind = int(world.get(lt, "light", "kind"))
-    light = light_vector(kind, world.get(lt, "light", "direction"), world.get(lt, "light", "position"))
-    ambient = float(world.get(lt, "light", "ambient"))
+    settings = world.resource("settings")
+    mesh = world.get(scene.terrain, "mesh")
+    bands = world.get(scene.terrain, "materials")
+    eye = np.asarray(world.get(scene.camera, "camera", "position"), np.float64)
+    kind = int(world.get(scene.light, "light", "kind"))
+    light = light_vector(kind, world.get(scene.light, "light", "direction"), world.get(scene.light, "light", "position"))
+    light_color = (np.asarray(world.get(scene.light, "light", "color"), np.float32) / np.float32(255.0))
+    ambient = float(world.get(scene.light, "light", "ambient"))
     args = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")),
-            kind, light, eye, ambient)
+            kind, light, light_color, eye, ambient)
     if settings.shading == "flat":
-        out = _buffer(world, terrain, "triangle_colors", (mesh.n_triangles, 3))
-        flat_kernel(mesh.world_pos, mesh.triangles, *args, out)
-        world.mark_changed("triangle_colors")
+        names = ("triangle_colors", "triangle_ambient")
+        flat_kernel(mesh.world_pos, mesh.triangles, *args, *_buffers(world, scene.terrain, names, mesh.n_triangles))
     else:
-        out = _buffer(world, terrain, "vertex_colors", (mesh.n_vertices, 3))
-        gouraud_kernel(mesh.world_pos, mesh.normals, *args, out)
-        world.mark_changed("vertex_colors")
+        names = ("vertex_colors", "vertex_ambient")
+        gouraud_kernel(mesh.world_pos, mesh.normals, *args, *_buffers(world, scene.terrain, names, mesh.n_vertices))
+    for name in names:
+        world.mark_changed(name)
 
 
-def _buffer(world: World, entity: int, name: str, shape: tuple[int, int]) -> np.ndarray:
-    if world.has(entity, name):
-        buf = world.get(entity, name)
-        if buf.shape == shape:
-            return buf
-        world.replace(entity, name, np.zeros(shape, np.float32))
-    else:
-        world.insert(entity, name, np.zeros(shape, np.float32))
-    return world.get(entity, name)
+def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[np.ndarray]:
+    """The entity's (n, 3) float32 colour arrays by name, (re)allocated when the count changes."""
+    out = []
+    for name in names:
+        if world.has(entity, name) and world.get(entity, name).shape == (n, 3):
+            out.append(world.get(entity, name))
+            continue
+        buf = np.zeros((n, 3), np.float32)
+        if world.has(entity, name):
+            world.replace(entity, name, buf)
+        else:
+            world.insert(entity, name, buf)
+        out.append(buf)
+    return out

@@ -6,7 +6,7 @@ frame size changes; every frame reuses them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -14,7 +14,16 @@ from engine.jit import num_threads
 from engine.transform import frustum_planes
 from engine.world import World
 
-from .kernels import MAX_POLY, N_VARYING, cull_chunks_kernel, merge_kernel, raster_kernel, vertex_kernel
+from .kernels import (
+    MAX_POLY,
+    N_CLIP,
+    N_VARY,
+    cull_chunks_kernel,
+    merge_kernel,
+    raster_kernel,
+    varyings_kernel,
+    vertex_kernel,
+)
 
 __all__ = ["RasterBuffers", "draw_triangles", "ensure_targets", "raster_system", "vertex_system"]
 
@@ -27,13 +36,21 @@ class RasterBuffers:
     screen: np.ndarray | None = None
     inv_w: np.ndarray | None = None
     outcode: np.ndarray | None = None
+    vary: np.ndarray | None = None
     visible: np.ndarray | None = None
     cum: np.ndarray | None = None
     n_visible: int = 0
     colors: np.ndarray | None = None
     depths: np.ndarray | None = None
-    scratch: np.ndarray | None = None
-    empty_colors: np.ndarray | None = None
+    poly: np.ndarray | None = None
+    p_screen: np.ndarray | None = None
+    p_inv_w: np.ndarray | None = None
+    p_vary: np.ndarray | None = None
+    # Stand-ins for arrays a mode does not use (numba wants an array of the right type).
+    no_colors: np.ndarray = field(default_factory=lambda: np.zeros((1, 3), np.float32))
+    no_shadow: tuple = field(default_factory=lambda: (np.full((1, 1), np.inf, np.float32),
+                                                      np.zeros((1, 4), np.float32),
+                                                      np.zeros((1, 1, 2), np.float32)))
 
     def fit_mesh(self, n_vertices: int, n_chunks: int) -> None:
         if n_vertices != self.n_vertices:
@@ -41,6 +58,7 @@ class RasterBuffers:
             self.screen = np.empty((n_vertices, 2), np.int64)
             self.inv_w = np.empty(n_vertices, np.float32)
             self.outcode = np.empty(n_vertices, np.uint8)
+            self.vary = np.zeros((n_vertices, N_VARY), np.float32)
             self.n_vertices = n_vertices
         if n_chunks != self.n_chunks:
             self.visible = np.empty(n_chunks, np.int32)
@@ -52,8 +70,24 @@ class RasterBuffers:
         if self.depths is None or self.depths.shape != shape:
             self.depths = np.empty(shape, np.float32)
             self.colors = np.empty((*shape, 3), np.uint8)
-            self.scratch = np.empty((parts, 2, MAX_POLY, N_VARYING), np.float64)
-            self.empty_colors = np.zeros((1, 3), np.float32)
+            self.poly = np.empty((parts, 2, MAX_POLY, N_CLIP), np.float64)
+            self.p_screen = np.empty((parts, MAX_POLY, 2), np.int64)
+            self.p_inv_w = np.empty((parts, MAX_POLY), np.float32)
+            self.p_vary = np.zeros((parts, MAX_POLY, N_VARY), np.float32)
+
+    def draw(self, triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
+             far: float) -> None:
+        """Premultiply the varyings and fill the visible triangles into the part buffers.
+        ``shadow`` is the light's ShadowMap, or None for no shadows."""
+        shadows = shadow is not None
+        shadow_map, light_tex, block = (shadow.depth, shadow.light_tex, shadow.block) if shadows else self.no_shadow
+        affine = shadow.affine if shadows else True
+        varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not flat, shadows, self.vary)
+        raster_kernel(triangles, chunk_start, self.visible, self.n_visible, self.cum,
+                      self.clip, self.screen, self.inv_w, self.outcode, self.vary, lit, ambient, light_tex,
+                      tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius, far,
+                      self.colors, self.depths,
+                      self.poly, self.p_screen, self.p_inv_w, self.p_vary)
 
 
 def ensure_targets(world: World) -> None:
@@ -90,29 +124,29 @@ def vertex_system(world: World) -> None:
 def raster_system(world: World) -> None:
     """Fill the visible triangles into the framebuffer and depth buffer."""
     ensure_targets(world)
-    if not world.changed("framebuffer", "mesh", "camera", "settings", "vertex_colors", "triangle_colors"):
+    if not world.changed("framebuffer", "mesh", "camera", "settings", "vertex_colors", "triangle_colors", "shadow"):
         return  # nothing that the picture depends on changed: keep the last frame
     settings = world.resource("settings")
     framebuffer = world.resource("framebuffer")
     depth = world.resource("depth")
     buffers: RasterBuffers = world.resource("raster_buffers")
-    terrain = world.resource("scene").terrain
+    scene = world.resource("scene")
     background = np.asarray(settings.background, np.int64)
-    if not world.has(terrain, "mesh") or buffers.clip is None:
+    if not world.has(scene.terrain, "mesh") or buffers.clip is None:
         framebuffer[:] = background.astype(np.uint8)
         depth.fill(np.inf)
         world.mark_changed("framebuffer")
         return
-    mesh = world.get(terrain, "mesh")
+    mesh = world.get(scene.terrain, "mesh")
     buffers.fit_frame(settings.height, settings.width, max(1, num_threads()))
     flat = settings.shading == "flat"
-    vertex_colors = world.get(terrain, "vertex_colors") if not flat else buffers.empty_colors
-    triangle_colors = world.get(terrain, "triangle_colors") if flat else buffers.empty_colors
-    cam = world.resource("scene").camera
-    raster_kernel(mesh.triangles, mesh.chunk_start, buffers.visible, buffers.n_visible, buffers.cum,
-                  buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode,
-                  vertex_colors, triangle_colors, flat, float(world.get(cam, "camera", "far")),
-                  buffers.colors, buffers.depths, buffers.scratch)
+    names = ("triangle_colors", "triangle_ambient") if flat else ("vertex_colors", "vertex_ambient")
+    colors = [world.get(scene.terrain, n) for n in names]
+    lit, ambient = (buffers.no_colors, buffers.no_colors) if flat else colors
+    tri_lit, tri_amb = colors if flat else (buffers.no_colors, buffers.no_colors)
+    shadow = world.get(scene.light, "shadow") if settings.shadows and world.has(scene.light, "shadow") else None
+    buffers.draw(mesh.triangles, mesh.chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow,
+                 settings.pcf_radius, float(world.get(scene.camera, "camera", "far")))
     merge_kernel(buffers.colors, buffers.depths, background, framebuffer, depth)
     world.mark_changed("framebuffer")
 
@@ -139,18 +173,17 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     triangles = np.ascontiguousarray(triangles, np.int32).reshape(-1, 3)
     colors = np.ascontiguousarray(colors, np.float32)
     n, t = len(world_pos), len(triangles)
-    clip = np.empty((n, 4), np.float32)
-    screen = np.empty((n, 2), np.int64)
-    inv_w = np.empty(n, np.float32)
-    outcode = np.empty(n, np.uint8)
-    vertex_kernel(world_pos, np.asarray(clip_from_world, np.float64), width, height, clip, screen, inv_w, outcode)
     buffers = RasterBuffers()
+    buffers.fit_mesh(n, 1)
     buffers.fit_frame(height, width, parts)
-    empty = buffers.empty_colors
-    raster_kernel(triangles, np.zeros(1, np.int32), np.zeros(1, np.int32), 1 if t else 0,
-                  np.array([0, t], np.int64), clip, screen, inv_w, outcode,
-                  empty if flat else colors, colors if flat else empty, flat, float(far),
-                  buffers.colors, buffers.depths, buffers.scratch)
+    vertex_kernel(world_pos, np.asarray(clip_from_world, np.float64), width, height,
+                  buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
+    buffers.visible[0] = 0
+    buffers.n_visible = 1 if t else 0
+    buffers.cum[:] = (0, t)
+    none = buffers.no_colors
+    buffers.draw(triangles, np.zeros(1, np.int32), none if flat else colors, none, colors if flat else none,
+                 none, flat, None, 0, float(far))
     color = np.empty((height, width, 3), np.uint8)
     depth = np.empty((height, width), np.float32)
     merge_kernel(buffers.colors, buffers.depths, np.asarray(background, np.int64), color, depth)

@@ -14,6 +14,12 @@ Depth is the view-space distance ``w``, reconstructed per pixel from the screen-
 ``1/w``; attributes are interpolated perspective-correctly (``attr/w`` is screen-linear).
 The depth buffer is cleared to +inf and a fragment wins with a strictly smaller depth.
 
+With shadows, each pixel also interpolates its position in the light's clip space, looks it up
+in the shadow map (with percentage-closer filtering over a (2r+1)² block of texels) and blends
+between the interpolated lit and ambient-only colours by the lit fraction. The light position
+is carried in homogeneous shadow-map texel coordinates (U, V, D, W), so a directional light
+(W = 1) needs no division per pixel.
+
 Threads never share a target: each part of the triangle list is drawn into its own colour and
 depth buffers, then :func:`merge_kernel` keeps the nearest fragment of each pixel.
 """
@@ -44,7 +50,14 @@ OUT_FRUSTUM = OUT_LEFT | OUT_RIGHT | OUT_BOTTOM | OUT_TOP | OUT_NEAR | OUT_FAR
 NEEDS_CLIP = OUT_NEAR | OUT_GUARD
 
 MAX_POLY = 16  # a triangle clipped by 5 planes has at most 8 vertices
-N_VARYING = 7  # clip x, y, z, w, r, g, b
+
+# Per-vertex varyings, premultiplied by 1/w so that they interpolate linearly on screen.
+V_LIT = 0  # lit colour (r, g, b)
+V_AMB = 3  # ambient-only colour (r, g, b), for pixels the shadow map hides
+V_LIGHT = 6  # homogeneous position on the shadow map: texel U, V, depth D, and W
+N_VARY = 10
+N_CLIP = 4 + N_VARY  # a clipped polygon's vertex: clip x, y, z, w, then the raw varyings
+
 
 
 @parallel_kernel
@@ -131,6 +144,24 @@ def cull_chunks_kernel(chunk_min, chunk_max, chunk_start, chunk_end, planes, vis
     return n
 
 
+@parallel_kernel
+def varyings_kernel(inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
+    """Premultiply each vertex's varyings by its 1/w (vertices that need clipping are skipped:
+    the clipper interpolates the raw values)."""
+    for i in prange(inv_w.shape[0]):
+        if (outcode[i] & NEEDS_CLIP) != 0:
+            continue
+        iw = inv_w[i]
+        if use_colors:
+            for k in range(3):
+                vary[i, V_LIT + k] = lit[i, k] * iw
+                if use_shadows:
+                    vary[i, V_AMB + k] = ambient[i, k] * iw
+        if use_shadows:
+            for k in range(4):
+                vary[i, V_LIGHT + k] = light_tex[i, k] * iw
+
+
 @inline_kernel
 def _owns_zero(ax, ay, bx, by):
     # Top-left rule for an edge a -> b of a triangle with positive area in y-down coordinates:
@@ -142,24 +173,63 @@ def _owns_zero(ax, ay, bx, by):
 
 
 @inline_kernel
-def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
-                   r0, g0, b0, r1, g1, b1, r2, g2, b2,
-                   flat, far, color, depth):
-    """Fill one projected triangle (fixed-point screen vertices) into color/depth.
+def shadow_factor(u, v, d, shadow_map, block, radius):
+    """Lit fraction of a point at shadow-map texel position (u, v) with light depth d: 1 lit,
+    0 hidden.
+
+    The shadow map holds biased depths in [0, 1]; texel (iu, iv) covers u in [iu, iu + 1).
+    Points outside the map are lit. ``radius`` r > 0 averages the test over (2r + 1)² texels
+    (percentage-closer filtering); ``block[..., 0]`` and ``block[..., 1]`` hold the map's min and
+    max over each such block, which settle the common cases (all lit, all hidden) in one lookup —
+    exactly, since every tap then agrees.
+    """
+    size = shadow_map.shape[0]
+    iu = np.int64(np.floor(u))
+    iv = np.int64(np.floor(v))
+    if radius == 0:
+        if iu < 0 or iv < 0 or iu >= size or iv >= size:
+            return np.float32(1.0)
+        return np.float32(1.0) if d <= shadow_map[iv, iu] else np.float32(0.0)
+    lit = 0
+    if iu - radius >= 0 and iv - radius >= 0 and iu + radius < size and iv + radius < size:
+        if d <= block[iv, iu, 0]:
+            return np.float32(1.0)
+        if d > block[iv, iu, 1]:
+            return np.float32(0.0)
+        for y in range(iv - radius, iv + radius + 1):  # inside the map: no bounds checks, no branches
+            for x in range(iu - radius, iu + radius + 1):
+                lit += np.int64(d <= shadow_map[y, x])
+    else:
+        for y in range(iv - radius, iv + radius + 1):
+            for x in range(iu - radius, iu + radius + 1):
+                if x < 0 or y < 0 or x >= size or y >= size or d <= shadow_map[y, x]:
+                    lit += 1
+    n = (2 * radius + 1) * (2 * radius + 1)
+    return np.float32(lit) / np.float32(n)
+
+
+@inline_kernel
+def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
+                   shadow_map, block, radius, far, color, depth):
+    """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
+    into color/depth. ``t`` indexes ``tri_lit``/``tri_amb`` when ``flat``.
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
     """
+    x0 = screen[a, 0]
+    y0 = screen[a, 1]
+    x1 = screen[b, 0]
+    y1 = screen[b, 1]
+    x2 = screen[c, 0]
+    y2 = screen[c, 1]
     area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
     if area >= 0:
         return
-    # Swap vertices 1 and 2 so the area is positive and every edge function is >= 0 inside.
+    # Swap vertices b and c so the area is positive and every edge function is >= 0 inside.
+    b, c = c, b
     x1, x2 = x2, x1
     y1, y2 = y2, y1
-    iw1, iw2 = iw2, iw1
-    r1, r2 = r2, r1
-    g1, g2 = g2, g1
-    b1, b2 = b2, b1
     area = -area
     height, width = depth.shape
     min_x = min(x0, min(x1, x2))
@@ -173,8 +243,8 @@ def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
     j_hi = min(height - 1, (max_y - HALF_PIXEL) >> SUBPIXEL_BITS)
     if i_lo > i_hi or j_lo > j_hi:
         return
-    # Edge function of edge a->b at p: (bx - ax) * (py - ay) - (by - ay) * (px - ax).
-    # e0 is the edge opposite vertex 0 (1->2), so e0 / area is vertex 0's barycentric weight.
+    # Edge function of edge p->q at s: (qx - px) * (sy - py) - (qy - py) * (sx - px).
+    # e0 is the edge opposite vertex a (b->c), so e0 / area is a's barycentric weight.
     bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
     bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
     bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
@@ -191,16 +261,11 @@ def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
     e2_dy = (x1 - x0) * SUBPIXEL
     inv_area = np.float32(1.0) / np.float32(area)
     far32 = np.float32(far)
-    # attr / w at each vertex: screen-linear, so perspective-correct once divided by 1/w.
-    pr0 = r0 * iw0
-    pg0 = g0 * iw0
-    pb0 = b0 * iw0
-    pr1 = r1 * iw1
-    pg1 = g1 * iw1
-    pb1 = b1 * iw1
-    pr2 = r2 * iw2
-    pg2 = g2 * iw2
-    pb2 = b2 * iw2
+    iw0 = inv_w[a]
+    iw1 = inv_w[b]
+    iw2 = inv_w[c]
+    one = np.float32(1.0)
+    rounding = np.float32(0.5)
     for j in range(j_lo, j_hi + 1):
         e0 = e0_row
         e1 = e1_row
@@ -211,22 +276,39 @@ def _fill_triangle(x0, y0, x1, y1, x2, y2, iw0, iw1, iw2,
                 w1 = np.float32(e1 - bias1) * inv_area
                 w2 = np.float32(e2 - bias2) * inv_area
                 iw = w0 * iw0 + w1 * iw1 + w2 * iw2
-                z = np.float32(1.0) / iw
+                z = one / iw
                 if z < depth[j, i] and z <= far32:
                     depth[j, i] = z
-                    # Weights are >= 0 and the vertex colours lie in [0, 255], so the
-                    # interpolated colour does too: no clamp needed before rounding.
-                    if flat:
-                        r = r0
-                        g = g0
-                        b = b0
-                    else:
-                        r = (w0 * pr0 + w1 * pr1 + w2 * pr2) * z
-                        g = (w0 * pg0 + w1 * pg1 + w2 * pg2) * z
-                        b = (w0 * pb0 + w1 * pb1 + w2 * pb2) * z
-                    color[j, i, 0] = np.uint8(r + np.float32(0.5))
-                    color[j, i, 1] = np.uint8(g + np.float32(0.5))
-                    color[j, i, 2] = np.uint8(b + np.float32(0.5))
+                    lit = one
+                    if shadows:
+                        k = V_LIGHT
+                        # Homogeneous texel position; with `affine` (directional light) W is 1.
+                        q = z
+                        if not affine:
+                            q = z / ((w0 * vary[a, k + 3] + w1 * vary[b, k + 3] + w2 * vary[c, k + 3]) * z)
+                        lit = shadow_factor(
+                            (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * q,
+                            (w0 * vary[a, k + 1] + w1 * vary[b, k + 1] + w2 * vary[c, k + 1]) * q,
+                            (w0 * vary[a, k + 2] + w1 * vary[b, k + 2] + w2 * vary[c, k + 2]) * q,
+                            shadow_map, block, radius)
+                    # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
+                    # too: no clamp needed before rounding.
+                    for ch in range(3):
+                        if flat:
+                            value = tri_lit[t, ch]
+                            if lit < one:
+                                value = tri_amb[t, ch] + lit * (value - tri_amb[t, ch])
+                        elif lit == one:
+                            k = V_LIT + ch
+                            value = (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * z
+                        else:
+                            k = V_AMB + ch
+                            value = (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * z
+                            if lit > np.float32(0.0):
+                                k = V_LIT + ch
+                                lit_value = (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * z
+                                value += lit * (lit_value - value)
+                        color[j, i, ch] = np.uint8(value + rounding)
             e0 += e0_dx
             e1 += e1_dx
             e2 += e2_dx
@@ -253,19 +335,25 @@ def _plane_distance(v, plane):
 
 
 @kernel
-def _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height, color, depth, scratch):
+def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                   shadow_map, block, radius, far, width, height, color, depth,
+                   poly, p_screen, p_inv_w, p_vary):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
-    clip space (Sutherland–Hodgman), then fan it into triangles and fill them."""
-    src = scratch[0]
-    dst = scratch[1]
-    for k in range(4):
-        src[0, k] = clip[i0, k]
-        src[1, k] = clip[i1, k]
-        src[2, k] = clip[i2, k]
-    for k in range(3):
-        src[0, 4 + k] = c0[k]
-        src[1, 4 + k] = c1[k]
-        src[2, 4 + k] = c2[k]
+    clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
+    rows ``p_*``, and fan it into triangles."""
+    src = poly[0]
+    dst = poly[1]
+    for row, v in enumerate((i0, i1, i2)):
+        for k in range(4):
+            src[row, k] = clip[v, k]
+        if not flat:
+            for k in range(3):
+                src[row, 4 + V_LIT + k] = lit[v, k]
+                if shadows:
+                    src[row, 4 + V_AMB + k] = ambient[v, k]
+        if shadows:
+            for k in range(4):
+                src[row, 4 + V_LIGHT + k] = light_tex[v, k]
     n = 3
     for plane in range(5):
         m = 0
@@ -274,13 +362,13 @@ def _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height, color
             da = _plane_distance(src[a], plane)
             db = _plane_distance(src[b], plane)
             if da >= 0.0:
-                for k in range(N_VARYING):
+                for k in range(N_CLIP):
                     dst[m, k] = src[a, k]
                 m += 1
             if (da >= 0.0) != (db >= 0.0):
-                t = da / (da - db)
-                for k in range(N_VARYING):
-                    dst[m, k] = src[a, k] + t * (src[b, k] - src[a, k])
+                tt = da / (da - db)
+                for k in range(N_CLIP):
+                    dst[m, k] = src[a, k] + tt * (src[b, k] - src[a, k])
                 m += 1
         n = m
         if n < 3:
@@ -292,27 +380,21 @@ def _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height, color
         if not (w > 0.0):
             return
         iw = 1.0 / w
-        src[a, 0] = np.rint((src[a, 0] * iw * 0.5 + 0.5) * width * SUBPIXEL)
-        src[a, 1] = np.rint((0.5 - src[a, 1] * iw * 0.5) * height * SUBPIXEL)
-        src[a, 3] = iw
+        p_screen[a, 0] = np.int64(np.rint((src[a, 0] * iw * 0.5 + 0.5) * width * SUBPIXEL))
+        p_screen[a, 1] = np.int64(np.rint((0.5 - src[a, 1] * iw * 0.5) * height * SUBPIXEL))
+        p_inv_w[a] = iw
+        for k in range(N_VARY):
+            p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
-        b = a + 1
-        _fill_triangle(
-            np.int64(src[0, 0]), np.int64(src[0, 1]),
-            np.int64(src[a, 0]), np.int64(src[a, 1]),
-            np.int64(src[b, 0]), np.int64(src[b, 1]),
-            np.float32(src[0, 3]), np.float32(src[a, 3]), np.float32(src[b, 3]),
-            np.float32(src[0, 4]), np.float32(src[0, 5]), np.float32(src[0, 6]),
-            np.float32(src[a, 4]), np.float32(src[a, 5]), np.float32(src[a, 6]),
-            np.float32(src[b, 4]), np.float32(src[b, 5]), np.float32(src[b, 6]),
-            flat, far, color, depth,
-        )
+        _fill_triangle(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
+                       shadow_map, block, radius, far, color, depth)
 
 
 @parallel_kernel
 def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
-                  clip, screen, inv_w, outcode, vertex_color, triangle_color, flat, far,
-                  colors, depths, scratch):
+                  clip, screen, inv_w, outcode, vary, lit, ambient, light_tex, tri_lit, tri_amb,
+                  flat, shadows, affine, shadow_map, block, radius, far, colors, depths,
+                  poly, p_screen, p_inv_w, p_vary):
     """Draw the visible chunks' triangles into per-part buffers.
 
     Parameters
@@ -321,11 +403,17 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
     chunk_start : (K,) int32, first triangle of each chunk
     visible : (K,) int32, visible chunk ids (first ``n_visible`` valid); cum : (K+1,) int64
     clip, screen, inv_w, outcode : vertex-stage outputs (see :func:`vertex_kernel`)
-    vertex_color : (N, 3) float32, used when not ``flat``
-    triangle_color : (T, 3) float32, used when ``flat``
+    vary : (N, N_VARY) float32, premultiplied varyings (see :func:`varyings_kernel`)
+    lit, ambient : (N, 3) float32 raw vertex colours; light_tex : (N, 4) float32, homogeneous
+        shadow-map texel position (U, V, D, W) of each vertex (for clipping)
+    tri_lit, tri_amb : (T, 3) float32 triangle colours, used when ``flat``
+    shadows : bool; affine : bool, W = 1 for every vertex (directional light);
+    shadow_map : (S, S) float32; block : (S, S, 2) float32, its min and max over each
+        (2 radius + 1)² block; radius : int, PCF radius (0: hard)
     far : float, fragments further than this are dropped
     colors : (P, H, W, 3) uint8 and depths : (P, H, W) float32, one pair per part, out
-    scratch : (P, 2, MAX_POLY, N_VARYING) float64, clipping workspace
+    poly, p_screen, p_inv_w, p_vary : per-part clipping scratch, (P, 2, MAX_POLY, N_CLIP)
+        float64, (P, MAX_POLY, 2) int64, (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
     """
     n_parts = depths.shape[0]
     height = depths.shape[1]
@@ -352,25 +440,13 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
                 o2 = outcode[i2]
                 if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
                     continue
-                if flat:
-                    c0 = triangle_color[t]
-                    c1 = c0
-                    c2 = c0
-                else:
-                    c0 = vertex_color[i0]
-                    c1 = vertex_color[i1]
-                    c2 = vertex_color[i2]
                 if ((o0 | o1 | o2) & NEEDS_CLIP) == 0:
-                    _fill_triangle(
-                        screen[i0, 0], screen[i0, 1], screen[i1, 0], screen[i1, 1],
-                        screen[i2, 0], screen[i2, 1],
-                        inv_w[i0], inv_w[i1], inv_w[i2],
-                        c0[0], c0[1], c0[2], c1[0], c1[1], c1[2], c2[0], c2[1], c2[2],
-                        flat, far, color, depth,
-                    )
+                    _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                                   shadow_map, block, radius, far, color, depth)
                 else:
-                    _clip_and_fill(clip, i0, i1, i2, c0, c1, c2, flat, far, width, height,
-                                   color, depth, scratch[p])
+                    _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
+                                   flat, shadows, affine, shadow_map, block, radius, far,
+                                   width, height, color, depth, poly[p], p_screen[p], p_inv_w[p], p_vary[p])
 
 
 @parallel_kernel

@@ -10,13 +10,17 @@ def unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def ref_shade(p, n, base, kd, ks, shin, to_light, eye, ambient):
+def ref_shade(p, n, base, kd, ks, shin, to_light, eye, ambient, light_color=(1.0, 1.0, 1.0)):
     v = unit(eye - p)
     ndl = np.sum(n * to_light, axis=-1)
     h = unit(to_light + v)
     diffuse = kd * np.maximum(0, ndl)
     spec = np.where(ndl > 0, ks * np.maximum(0, np.sum(n * h, axis=-1)) ** shin, 0.0)
-    return np.clip(base * (ambient + diffuse)[:, None] + 255 * spec[:, None], 0, 255)
+    c = np.asarray(light_color)
+    return np.clip(base * (ambient + diffuse[:, None] * c) + 255 * spec[:, None] * c, 0, 255)
+
+
+WHITE = np.ones(3, np.float32)
 
 
 @pytest.fixture
@@ -39,7 +43,8 @@ def test_gouraud_matches_the_formula(scene, kind):
     eye = np.array([3.0, 40.0, -25.0])
     light = light_vector(kind, np.array([-0.6, -0.5, -0.4]), np.array([10.0, 50.0, 5.0]))
     out = np.empty((len(pos), 3), np.float32)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, kind, light, eye, 0.15, out)
+    out_ambient = np.empty_like(out)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, kind, light, WHITE, eye, 0.15, out, out_ambient)
     p = pos.astype(np.float64)
     to_light = np.broadcast_to(light, p.shape) if kind == LIGHT_DIRECTIONAL else unit(light - p)
     want = ref_shade(p, nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band], to_light, eye, 0.15)
@@ -48,6 +53,20 @@ def test_gouraud_matches_the_formula(scene, kind):
     away = np.sum(nrm * to_light, axis=-1) <= 0
     assert away.any()
     np.testing.assert_allclose(out[away], np.clip(color[band][away] * 0.15, 0, 255), atol=1e-3)
+    np.testing.assert_allclose(out_ambient, np.clip(color[band] * 0.15, 0, 255), atol=1e-3)
+
+
+def test_light_colour_scales_diffuse_and_specular_only(scene):
+    pos, nrm, band, color, kd, ks, shin = scene
+    eye = np.array([3.0, 40.0, -25.0])
+    light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
+    warm = np.array([1.0, 0.6, 0.3], np.float32)
+    out = np.empty((len(pos), 3), np.float32)
+    out_ambient = np.empty_like(out)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, out, out_ambient)
+    want = ref_shade(pos.astype(np.float64), nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band],
+                     np.broadcast_to(light, pos.shape), eye, 0.15, warm)
+    np.testing.assert_allclose(out, want, atol=1e-3)
 
 
 def test_flat_uses_face_normal_centroid_and_first_vertex_material(scene):
@@ -56,7 +75,7 @@ def test_flat_uses_face_normal_centroid_and_first_vertex_material(scene):
     eye = np.array([0.0, 30.0, 30.0])
     light = light_vector(LIGHT_DIRECTIONAL, np.array([0.2, -1.0, 0.1]), None)
     out = np.empty((len(tris), 3), np.float32)
-    flat_kernel(pos, tris, band, color, kd, ks, shin, LIGHT_DIRECTIONAL, light, eye, 0.2, out)
+    flat_kernel(pos, tris, band, color, kd, ks, shin, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.2, out, np.empty_like(out))
     p = pos.astype(np.float64)[tris]
     n = unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
     m = band[tris[:, 0]]

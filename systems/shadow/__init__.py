@@ -1,0 +1,151 @@
+"""The shadow pass: a shadow map of the terrain from the light, rebuilt only when the light,
+the terrain or the shadow settings change. A still light costs nothing per frame.
+
+The shadow map is the light entity's ``shadow`` component (:class:`ShadowMap`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.jit import num_threads
+from engine.transform import look_at, perspective
+from engine.world import World
+from systems.camera import terrain_bounds
+from systems.shading import LIGHT_POINT
+
+from .kernels import BlockMinMax, light_vertex_kernel, min_merge_kernel, shadow_raster_kernel
+
+__all__ = ["ShadowMap", "directional_light_matrix", "orthographic", "point_light_matrix", "shadow_system"]
+
+SLOPE_FACTOR = 2.0  # texels of depth slope added per texel of filter reach (see _slope_factor)
+CONSTANT_BIAS = 2e-4  # in [0, 1] depth units
+MAX_POINT_FOV = 150.0  # degrees: a point light inside the terrain's box covers at most this
+
+
+@dataclass
+class ShadowMap:
+    """The light's shadow map and what the main pass needs to test against it."""
+
+    size: int
+    depth: np.ndarray  # (S, S) float32, biased depth in [0, 1]; +inf where nothing was drawn
+    light_from_world: np.ndarray = field(default_factory=lambda: np.eye(4))
+    affine: bool = True  # an orthographic (directional) light: W = 1 everywhere
+    light_tex: np.ndarray | None = None  # (N, 4) float32, each vertex's homogeneous (U, V, D, W)
+    block: np.ndarray | None = None  # (S, S, 2): the map's min and max over each PCF block
+    _block_filter: BlockMinMax | None = None
+    passes: int = 0  # how many times the pass has run (tests, statistics)
+    _parts: np.ndarray | None = None
+    _screen: np.ndarray | None = None
+    _depth_v: np.ndarray | None = None
+    _usable: np.ndarray | None = None
+
+    def fit(self, n_vertices: int, parts: int) -> None:
+        if self._parts is None or self._parts.shape != (parts, self.size, self.size):
+            self._parts = np.empty((parts, self.size, self.size), np.float32)
+            self.block = np.empty((self.size, self.size, 2), np.float32)
+        if self.light_tex is None or len(self.light_tex) != n_vertices:
+            self.light_tex = np.empty((n_vertices, 4), np.float32)
+            self._screen = np.empty((n_vertices, 2), np.int64)
+            self._depth_v = np.empty(n_vertices, np.float32)
+            self._usable = np.empty(n_vertices, np.bool_)
+
+
+def orthographic(left: float, right: float, bottom: float, top: float, near: float, far: float) -> np.ndarray:
+    """The ``glOrtho`` matrix (4x4 float64)."""
+    m = np.eye(4)
+    m[0, 0] = 2.0 / (right - left)
+    m[1, 1] = 2.0 / (top - bottom)
+    m[2, 2] = -2.0 / (far - near)
+    m[0, 3] = -(right + left) / (right - left)
+    m[1, 3] = -(top + bottom) / (top - bottom)
+    m[2, 3] = -(far + near) / (far - near)
+    return m
+
+
+def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def directional_light_matrix(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Light clip from world for a directional light: an orthographic box fitted tightly to the
+    bounding box ``lo``–``hi`` as seen along ``direction``."""
+    d = np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    centre = (lo + hi) / 2.0
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6)
+    view = look_at(centre - d * 2.0 * radius, centre, (0.0, 1.0, 0.0))
+    v = _corners(lo, hi) @ view.T
+    pad = 1e-3 * radius
+    return orthographic(v[:, 0].min() - pad, v[:, 0].max() + pad, v[:, 1].min() - pad, v[:, 1].max() + pad,
+                        -v[:, 2].max() - pad, -v[:, 2].min() + pad) @ view
+
+
+def point_light_matrix(position: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Light clip from world for a point light: a perspective projection from ``position``
+    towards the box's centre, wide enough for the whole box (at most MAX_POINT_FOV)."""
+    position = np.asarray(position, np.float64)
+    centre = (lo + hi) / 2.0
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6)
+    if np.linalg.norm(centre - position) < 1e-9 * radius:
+        centre = centre - np.array([0.0, radius, 0.0])  # the light sits at the centre: look down
+    view = look_at(position, centre, (0.0, 1.0, 0.0))
+    v = _corners(lo, hi) @ view.T
+    dist = -v[:, 2]  # distance in front of the light
+    if (dist > 1e-6 * radius).all():
+        half = max(float(np.max(np.arctan2(np.abs(v[:, 0]), dist))), float(np.max(np.arctan2(np.abs(v[:, 1]), dist))))
+        fov = min(2.0 * math.degrees(half) * 1.02, MAX_POINT_FOV)
+        near = max(0.9 * float(dist.min()), 1e-3 * radius)
+    else:  # the light is inside the box: cover what a single frustum can
+        fov = MAX_POINT_FOV
+        near = 1e-3 * radius
+    far = max(1.05 * float(dist.max()), near * 2.0)
+    return perspective(fov, 1.0, near, far) @ view
+
+
+def _slope_factor(radius: int) -> float:
+    # A PCF tap `radius` texels away reads a depth up to `radius` texel-slopes nearer on a lit
+    # slope; the offset must cover it.
+    return SLOPE_FACTOR * (1 + radius)
+
+
+def shadow_system(world: World) -> None:
+    """Render the shadow map when the light, the terrain or the shadow settings changed."""
+    settings = world.resource("settings")
+    scene = world.resource("scene")
+    if not settings.shadows or not world.has(scene.terrain, "mesh"):
+        return
+    if not world.changed("light", "mesh", "settings"):
+        return
+    mesh = world.get(scene.terrain, "mesh")
+    lo, hi = terrain_bounds(world)
+    point = int(world.get(scene.light, "light", "kind")) == LIGHT_POINT
+    if point:
+        light_from_world = point_light_matrix(world.get(scene.light, "light", "position"), lo, hi)
+    else:
+        light_from_world = directional_light_matrix(world.get(scene.light, "light", "direction"), lo, hi)
+    if world.has(scene.light, "shadow") and world.get(scene.light, "shadow").size == settings.shadow_map:
+        shadow = world.get(scene.light, "shadow")
+    else:
+        shadow = ShadowMap(settings.shadow_map, np.full((settings.shadow_map,) * 2, np.inf, np.float32))
+        if world.has(scene.light, "shadow"):
+            world.replace(scene.light, "shadow", shadow)
+        else:
+            world.insert(scene.light, "shadow", shadow)
+    shadow.fit(mesh.n_vertices, max(1, num_threads()))
+    shadow.light_from_world = light_from_world
+    shadow.affine = not point
+    light_vertex_kernel(mesh.world_pos, light_from_world, shadow.size, shadow.light_tex, shadow._screen,
+                        shadow._depth_v, shadow._usable)
+    shadow_raster_kernel(mesh.triangles, shadow._screen, shadow._depth_v, shadow._usable,
+                         _slope_factor(settings.pcf_radius), CONSTANT_BIAS, shadow._parts)
+    min_merge_kernel(shadow._parts, shadow.depth)
+    if settings.pcf_radius > 0:
+        if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:
+            shadow._block_filter = BlockMinMax(shadow.size, settings.pcf_radius)
+        shadow._block_filter(shadow.depth, shadow.block)
+    shadow.passes += 1
+    world.mark_changed("shadow")
+    world.resource("frame_stats").counters["shadow_passes"] = shadow.passes

@@ -1,0 +1,205 @@
+"""Shadow pass kernels: the terrain's depth as seen from the light, into the shadow map.
+
+The light's clip space comes from an orthographic (directional light) or perspective (point
+light) projection fitted to the terrain. Depth is NDC z mapped to [0, 1], which is linear on the
+shadow map's screen for both projections, so the pass interpolates it with the same barycentric
+weights and exact fixed-point edge functions as the main pass.
+
+Each triangle's depth is pushed away from the light by a slope-scaled bias (like
+``glPolygonOffset(factor, units)``): the depth change across one texel, times ``slope_factor``,
+plus ``constant``. Lit slopes then pass their own shadow test (no acne), and the offset stays
+small where the surface faces the light, so shadows stay attached to what casts them.
+
+Only faces turned towards the light are drawn. The terrain is a heightfield: a ray from a point
+on it towards the light, once it leaves the surface, can only be blocked where it enters the
+surface again from above — through a face turned towards the light. (A point on a face turned
+away is unlit by its N·L anyway.) That halves the work when the light is low.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from engine.jit import inline_kernel, parallel_kernel
+from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, SUBPIXEL_BITS, _owns_zero
+
+MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
+
+
+@parallel_kernel
+def light_vertex_kernel(world_pos, light_from_world, size, light_tex, screen, depth, usable):
+    """Transform vertices to the light's clip space and onto the shadow map.
+
+    light_tex : (N, 4) float32 out, homogeneous texel position (U, V, D, W) for the main pass's
+        per-pixel test: texel (U / W, V / W), depth D / W in [0, 1]
+    screen : (N, 2) int64 out, fixed-point texel coordinates; depth : (N,) float32 out
+    usable : (N,) bool out, False behind the light or far outside the map
+    """
+    m = light_from_world
+    for i in prange(world_pos.shape[0]):
+        x = np.float64(world_pos[i, 0])
+        y = np.float64(world_pos[i, 1])
+        z = np.float64(world_pos[i, 2])
+        cx = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3]
+        cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
+        cz = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3]
+        cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+        light_tex[i, 0] = (cx * 0.5 + cw * 0.5) * size
+        light_tex[i, 1] = (cw * 0.5 - cy * 0.5) * size
+        light_tex[i, 2] = cz * 0.5 + cw * 0.5
+        light_tex[i, 3] = cw
+        ok = cw > 0.0 and cz >= -cw and abs(cx) <= GUARD * cw and abs(cy) <= GUARD * cw
+        usable[i] = ok
+        if ok:
+            iw = 1.0 / cw
+            screen[i, 0] = np.int64(np.rint((cx * iw * 0.5 + 0.5) * size * SUBPIXEL))
+            screen[i, 1] = np.int64(np.rint((0.5 - cy * iw * 0.5) * size * SUBPIXEL))
+            depth[i] = cz * iw * 0.5 + 0.5
+        else:
+            screen[i, 0] = 0
+            screen[i, 1] = 0
+            depth[i] = 1.0
+
+
+@inline_kernel
+def _fill_depth(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, target):
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    if area >= 0:
+        return  # turned away from the light (or degenerate): cannot be the first occluder
+    x1, x2 = x2, x1  # make the winding positive
+    y1, y2 = y2, y1
+    d1, d2 = d2, d1
+    area = -area
+    size_y, size_x = target.shape
+    i_lo = max(0, (min(x0, min(x1, x2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    i_hi = min(size_x - 1, (max(x0, max(x1, x2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    j_lo = max(0, (min(y0, min(y1, y2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    j_hi = min(size_y - 1, (max(y0, max(y1, y2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    if i_lo > i_hi or j_lo > j_hi:
+        return
+    inv_area = 1.0 / np.float64(area)
+    # Depth gradient per texel of the triangle's plane, for the slope-scaled offset.
+    ddx = ((d1 - d0) * (y2 - y0) - (d2 - d0) * (y1 - y0)) * inv_area * SUBPIXEL
+    ddy = ((d2 - d0) * (x1 - x0) - (d1 - d0) * (x2 - x0)) * inv_area * SUBPIXEL
+    offset = np.float32(min(slope_factor * max(abs(ddx), abs(ddy)), MAX_SLOPE_BIAS) + constant)
+    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
+    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
+    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
+    px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
+    py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
+    e0_row = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0
+    e1_row = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2) + bias1
+    e2_row = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0) + bias2
+    # The biased depth is a plane over the map: evaluate it at the first texel of each row and
+    # step it by one addition per texel.
+    d_row = (np.float64(e0_row - bias0) * d0 + np.float64(e1_row - bias1) * d1
+             + np.float64(e2_row - bias2) * d2) * inv_area + offset
+    step_x = np.float32(ddx)
+    step_y = ddy
+    for j in range(j_lo, j_hi + 1):
+        e0 = e0_row
+        e1 = e1_row
+        e2 = e2_row
+        d = np.float32(d_row)
+        for i in range(i_lo, i_hi + 1):
+            if (e0 | e1 | e2) >= 0 and d < target[j, i]:
+                target[j, i] = d
+            e0 -= (y2 - y1) * SUBPIXEL
+            e1 -= (y0 - y2) * SUBPIXEL
+            e2 -= (y1 - y0) * SUBPIXEL
+            d += step_x
+        e0_row += (x2 - x1) * SUBPIXEL
+        e1_row += (x0 - x2) * SUBPIXEL
+        e2_row += (x1 - x0) * SUBPIXEL
+        d_row += step_y
+
+
+@parallel_kernel
+def shadow_raster_kernel(triangles, screen, depth, usable, slope_factor, constant, parts):
+    """Draw every triangle's biased light-space depth; part p of the triangle list goes into
+    ``parts[p]`` ((P, S, S) float32, cleared here to +inf)."""
+    n_parts = parts.shape[0]
+    n = triangles.shape[0]
+    for p in prange(n_parts):
+        target = parts[p]
+        target[:, :] = np.inf
+        for t in range(n * p // n_parts, n * (p + 1) // n_parts):
+            a = triangles[t, 0]
+            b = triangles[t, 1]
+            c = triangles[t, 2]
+            if not (usable[a] and usable[b] and usable[c]):
+                continue  # behind a point light: cannot cast onto what the map covers
+            _fill_depth(screen[a, 0], screen[a, 1], depth[a], screen[b, 0], screen[b, 1], depth[b],
+                        screen[c, 0], screen[c, 1], depth[c], slope_factor, constant, target)
+
+
+@parallel_kernel
+def min_merge_kernel(parts, out):
+    """The nearest depth of every texel over all parts."""
+    n_parts, size_y, size_x = parts.shape
+    for j in prange(size_y):
+        for i in range(size_x):
+            d = parts[0, j, i]
+            for p in range(1, n_parts):
+                d = min(d, parts[p, j, i])
+            out[j, i] = d
+
+
+
+@parallel_kernel
+def _pad_kernel(depth, radius, padded):
+    size = depth.shape[0]
+    for j in prange(size):
+        for i in range(size):
+            padded[j + radius, i + radius] = depth[j, i]
+
+
+@parallel_kernel
+def _rows_kernel(padded, radius, rows_min, rows_max):
+    n, size = rows_min.shape
+    for j in prange(n):
+        for i in range(size):
+            lo = padded[j, i]
+            hi = lo
+            for k in range(1, 2 * radius + 1):
+                v = padded[j, i + k]
+                lo = v if v < lo else lo
+                hi = v if v > hi else hi
+            rows_min[j, i] = lo
+            rows_max[j, i] = hi
+
+
+@parallel_kernel
+def _cols_kernel(rows_min, rows_max, radius, block):
+    size = block.shape[0]
+    for j in prange(size):
+        for i in range(size):
+            lo = rows_min[j, i]
+            hi = rows_max[j, i]
+            for k in range(1, 2 * radius + 1):
+                a = rows_min[j + k, i]
+                b = rows_max[j + k, i]
+                lo = a if a < lo else lo
+                hi = b if b > hi else hi
+            block[j, i, 0] = lo
+            block[j, i, 1] = hi
+
+
+class BlockMinMax:
+    """Min and max of a shadow map over the (2r + 1)² block around each texel, texels outside
+    the map counting as +inf (lit): a separable pass over a copy padded with +inf, so the inner
+    loops have no bounds checks. Buffers are allocated once per map size and radius."""
+
+    def __init__(self, size: int, radius: int) -> None:
+        self.size = size
+        self.radius = radius
+        n = size + 2 * radius
+        self.padded = np.full((n, n), np.inf, np.float32)
+        self.rows_min = np.empty((n, size), np.float32)
+        self.rows_max = np.empty((n, size), np.float32)
+
+    def __call__(self, depth: np.ndarray, block: np.ndarray) -> None:
+        _pad_kernel(depth, self.radius, self.padded)
+        _rows_kernel(self.padded, self.radius, self.rows_min, self.rows_max)
+        _cols_kernel(self.rows_min, self.rows_max, self.radius, block)

@@ -1,0 +1,182 @@
+"""Shadows: geometric correctness on a box, no acne on lit slopes, change detection, PCF."""
+
+import numpy as np
+import pytest
+
+from engine.app import build_world, core_schedule
+from engine.files import save_heightmap_png
+from engine.preset import apply_overrides, defaults, validate
+from engine.transform import look_at, perspective
+from systems.shadow import directional_light_matrix, point_light_matrix
+
+SIZE = 101  # samples: x and z from 0 to 100
+BOX = (40, 50)  # the box covers samples 40..50 in rows and columns
+BOX_HEIGHT = 20.0
+PX = 100  # image side: about one pixel per cell
+GROUND = [200, 200, 200]
+ROOF = [200, 0, 0]
+
+
+def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE):
+    h = np.zeros((size, size), np.float32)
+    h[BOX[0]:BOX[1] + 1, BOX[0]:BOX[1] + 1] = 1.0
+    save_heightmap_png(tmp_path / "box.png", h, bits=16)
+    doc = {
+        "terrain": {"heightmap": str(tmp_path / "box.png"), "max_height": BOX_HEIGHT},
+        "materials": [
+            {"name": "ground", "up_to": 0.5, "color": GROUND, "kd": 0.8, "ks": 0.0},
+            {"name": "roof", "up_to": 1.0, "color": ROOF, "kd": 0.8, "ks": 0.0},
+        ],
+        "camera": {"position": [50, 400, 50], "target": [50, 0, 50], "up": [0, 0, -1], "fov_y": 14.25},
+        "light": {"ambient": 0.2, **light},
+        "render": {"width": PX, "height": PX, "shadows": True, "shadow_filter": shadow_filter, "shadow_map": 1024},
+    }
+    return validate(doc, "box test")
+
+
+def ground_points(world):
+    """World (x, z) of every pixel's ray hitting the plane y = 0."""
+    cam = world.resource("scene").camera
+    view = world.get(cam, "camera", "view_from_world")
+    proj = world.get(cam, "camera", "clip_from_view")
+    inv = np.linalg.inv(proj @ view)
+    j, i = np.mgrid[0:PX, 0:PX]
+    ndc = np.stack([(i + 0.5) / PX * 2 - 1, 1 - (j + 0.5) / PX * 2, np.zeros_like(i, float), np.ones_like(i, float)], -1)
+    far = ndc @ inv.T
+    far = far[..., :3] / far[..., 3:]
+    eye = world.get(cam, "camera", "position")
+    ray = far - eye
+    t = -eye[1] / ray[..., 1]
+    return eye + t[..., None] * ray
+
+
+def ref_shadowed(points, to_light):
+    """Does the segment from each ground point towards the light pass through the box?"""
+    lo = np.array([BOX[0], 0.0, BOX[0]])
+    hi = np.array([BOX[1], BOX_HEIGHT, BOX[1]])
+    hit = np.zeros(points.shape[:-1], bool)
+    for s in np.linspace(0.0, 1.0, 800):
+        q = points + s * to_light(points)
+        hit |= np.all((q > lo) & (q < hi), axis=-1)
+    return hit
+
+
+def shift_any(mask, r):
+    out = mask.copy()
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            out |= np.roll(np.roll(mask, dy, 0), dx, 1)
+    return out
+
+
+def check_shadow(world, to_light, tolerance=2):
+    frame = world.resource("framebuffer").astype(int)
+    gray = (frame[..., 0] == frame[..., 1]) & (frame[..., 1] == frame[..., 2])  # ground, not roof or walls
+    rendered = gray & (frame[..., 0] < 100)  # ambient-only ground is 40, lit ground is above 140
+    expected = ref_shadowed(ground_points(world), to_light)
+    assert expected.sum() > 100  # the scene does cast a sizeable shadow
+    inner = ~shift_any(~expected, tolerance)  # expected, at least `tolerance` pixels from its edge
+    outer = shift_any(expected, tolerance)
+    assert not (gray & inner & ~rendered).any(), "part of the shadow is missing"
+    assert not (rendered & ~outer).any(), "shadow where there should be none"
+    return rendered
+
+
+def render(preset):
+    world = build_world(preset)
+    core_schedule().run(world)
+    return world
+
+
+@pytest.mark.parametrize("direction", [[1.0, -1.0, 0.0], [-0.5, -0.8, 0.6]])
+def test_directional_shadow_of_a_box_matches_geometry(tmp_path, direction):
+    world = render(box_scene(tmp_path, {"type": "directional", "direction": direction}))
+    d = np.asarray(direction) / np.linalg.norm(direction)
+    check_shadow(world, lambda p: -d * 100.0)
+
+
+def test_point_light_shadow_of_a_box_matches_geometry(tmp_path):
+    light = np.array([20.0, 45.0, 38.0])
+    world = render(box_scene(tmp_path, {"type": "point", "position": light.tolist()}))
+    check_shadow(world, lambda p: light - p)
+
+
+def test_soft_shadows_have_penumbra_and_the_same_extent(tmp_path):
+    direction = [1.0, -1.0, 0.0]
+    d = np.asarray(direction) / np.linalg.norm(direction)
+    hard = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, "none"))
+    soft = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, "pcf5"))
+    check_shadow(soft, lambda p: -d * 100.0, tolerance=3)
+    levels_hard = set(np.unique(hard.resource("framebuffer")[..., 1]))
+    levels_soft = set(np.unique(soft.resource("framebuffer")[..., 1]))
+    assert len(levels_soft - levels_hard) >= 3  # in-between shades along the shadow's edges
+
+
+@pytest.mark.parametrize("light", [
+    {"type": "directional", "direction": [-1.0, -0.6, 0.0]},  # 31 degrees over the ramp's crest
+    {"type": "point", "position": [160.0, 50.0, 50.0]},
+])
+@pytest.mark.parametrize("shadow_filter", ["none", "pcf3", "pcf5"])
+def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter):
+    # A ramp rising towards +x, lit from +x: every point sees the light, none may be shadowed.
+    c = np.arange(SIZE, dtype=np.float32)
+    h = np.tile(0.1 + 0.8 * c / (SIZE - 1), (SIZE, 1))
+    save_heightmap_png(tmp_path / "ramp.png", h, bits=16)
+    preset = apply_overrides(defaults(), [
+        f"terrain.heightmap={tmp_path / 'ramp.png'}", "terrain.max_height=30",
+        "materials=[{name: g, up_to: 1.0, color: [200, 200, 200], kd: 0.8, ks: 0.0}]",
+        "render.width=120", "render.height=90", f"render.shadow_filter={shadow_filter}",
+        f"light={light}".replace("'", ""), "light.ambient=0.2",
+    ], "ramp")
+    world = render(preset)
+    frame = world.resource("framebuffer").astype(int)
+    terrain = np.isfinite(world.resource("depth"))
+    assert terrain.mean() > 0.2
+    shaded = terrain & (frame[..., 0] < 45)  # ambient only is 40; lit is far above
+    assert shaded.sum() == 0
+
+
+def test_static_light_skips_the_shadow_pass_and_a_moving_one_reruns_it(tmp_path):
+    world = build_world(box_scene(tmp_path, {"type": "directional", "direction": [1.0, -1.0, 0.0]}))
+    schedule = core_schedule()
+    schedule.run(world)
+    lt = world.resource("scene").light
+    shadow = world.get(lt, "shadow")
+    assert shadow.passes == 1
+    cam = world.resource("scene").camera
+    for _ in range(3):  # the camera moves, the light does not
+        world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([1.0, 0.0, 0.0]))
+        schedule.run(world)
+    assert shadow.passes == 1
+    world.set(lt, "light", "direction", [1.0, -1.2, 0.1])
+    schedule.run(world)
+    assert shadow.passes == 2
+
+
+def test_shadows_off_draws_no_shadow(tmp_path):
+    preset = box_scene(tmp_path, {"type": "directional", "direction": [1.0, -1.0, 0.0]})
+    preset["render"]["shadows"] = False
+    world = render(preset)
+    frame = world.resource("framebuffer").astype(int)
+    gray = (frame[..., 0] == frame[..., 1]) & (frame[..., 1] == frame[..., 2])
+    p = ground_points(world)
+    # Away from the box's walls (whose feet face away from the light on one side).
+    open_ground = ~np.all((p[..., [0, 2]] > BOX[0] - 2) & (p[..., [0, 2]] < BOX[1] + 2), axis=-1)
+    assert gray[open_ground].all()
+    assert not (open_ground & (frame[..., 0] < 100)).any()
+    assert not world.has(world.resource("scene").light, "shadow")
+
+
+def test_light_projections_cover_the_terrain():
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([100.0, 30.0, 60.0])
+    corners = np.array([[x, y, z, 1.0] for x in (0, 100) for y in (0, 30) for z in (0, 60)])
+    for m in (directional_light_matrix(np.array([-0.3, -1.0, 0.2]), lo, hi),
+              point_light_matrix(np.array([50.0, 120.0, 30.0]), lo, hi)):
+        clip = corners @ m.T
+        ndc = clip[:, :3] / clip[:, 3:]
+        assert (clip[:, 3] > 0).all()
+        assert (np.abs(ndc) <= 1.0 + 1e-9).all()
+    # Tight: the orthographic box touches the terrain's box on both sides.
+    ortho = directional_light_matrix(np.array([0.0, -1.0, 0.0]), lo, hi)
+    ndc = (corners @ ortho.T)[:, :2]
+    assert np.abs(ndc).max() > 0.99
