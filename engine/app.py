@@ -7,10 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from systems.camera import camera_control_system, camera_system, light_system
+from systems.camera import camera_control_system, camera_orbit_system, camera_system
 from systems.generation import heightmap_system, mesh_system
+from systems.light import light_controls_system, light_orbit_system, light_system
 from systems.raster import RasterBuffers, raster_system, vertex_system
 from systems.shading import LIGHT_DIRECTIONAL, LIGHT_POINT, shading_system
+from systems.shadow import shadow_system
 
 from .components import (
     CAMERA,
@@ -39,7 +41,8 @@ def build_world(preset: dict[str, Any]) -> World:
     for name, dtype in (("terrain_noise", TERRAIN_NOISE), ("terrain_shape", TERRAIN_SHAPE),
                         ("camera", CAMERA), ("light", LIGHT)):
         world.register_table(name, dtype)
-    for name in ("heightmap", "materials", "mesh", "vertex_colors", "triangle_colors"):
+    for name in ("heightmap", "materials", "mesh", "vertex_colors", "vertex_ambient", "triangle_colors",
+                 "triangle_ambient", "shadow"):
         world.register_array(name)
 
     t = preset["terrain"]
@@ -60,17 +63,28 @@ def build_world(preset: dict[str, Any]) -> World:
                  target=c["target"] if c["target"] is not None else [0.0, 0.0, 0.0],
                  up=c["up"], fov_y=c["fov_y"], near=c["near"], far=c["far"],
                  auto_position=c["position"] is None, auto_target=c["target"] is None)
+    cam_orbit = preset["animation"]["camera_orbit"]
+    for key in ("enabled", "period_s", "clockwise"):
+        world.set(camera, "camera", f"orbit.{key}", cam_orbit[key])
 
     lt = preset["light"]
     light = world.spawn()
     world.insert(light, "light", kind=LIGHT_POINT if lt["type"] == "point" else LIGHT_DIRECTIONAL,
                  direction=lt["direction"],
                  position=lt["position"] if lt["position"] is not None else [0.0, 0.0, 0.0],
-                 auto_position=lt["type"] == "point" and lt["position"] is None, ambient=lt["ambient"])
+                 auto_position=lt["type"] == "point" and lt["position"] is None, ambient=lt["ambient"],
+                 color=lt["color"])
+    orbit = lt["orbit"]
+    for key in ("enabled", "period_s", "clockwise", "elevation_deg"):
+        world.set(light, "light", f"orbit.{key}", orbit[key])
+    world.set(light, "light", "orbit.auto_centre", orbit["centre"] is None)
+    if orbit["centre"] is not None:
+        world.set(light, "light", "orbit.centre", orbit["centre"])
 
     r = preset["render"]
     world.insert_resource("scene", Scene(terrain=terrain, camera=camera, light=light))
-    world.insert_resource("settings", RenderSettings(r["width"], r["height"], r["shading"], tuple(r["background"])))
+    world.insert_resource("settings", RenderSettings(r["width"], r["height"], r["shading"], tuple(r["background"]),
+                                                     r["shadows"], r["shadow_map"], r["shadow_filter"]))
     world.insert_resource("input", InputState())
     world.insert_resource("clock", Clock())
     world.insert_resource("frame_stats", FrameStats())
@@ -87,12 +101,17 @@ def _check_detail(h: np.ndarray, detail: int) -> None:
 def core_schedule() -> Schedule:
     """Every stage but input and present: what a headless frame runs."""
     s = Schedule()
+    s.add("update", light_controls_system)
     s.add("update", camera_control_system)
+    s.add("update", camera_orbit_system)
+    s.add("update", light_orbit_system)
     s.add("generation", heightmap_system)
     s.add("generation", mesh_system)
-    # Framing needs the mesh, and shading needs the framed camera: both after generation.
+    # Framing and automatic placement need the mesh, and what follows needs them: both right
+    # after the mesh.
     s.add("generation", camera_system)
     s.add("generation", light_system)
+    s.add("shadow", shadow_system)
     s.add("shading", shading_system)
     s.add("raster", vertex_system)
     s.add("raster", raster_system)

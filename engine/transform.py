@@ -89,3 +89,11 @@ def orbit_angles(position, target) -> tuple[float, float, float]:
     pitch = float(np.arcsin(np.clip(d[1] / dist, -1.0, 1.0)))
     yaw = float(np.arctan2(d[0], d[2]))
     return dist, yaw, pitch
+
+
+def orbit_azimuth(orbit, time_s: float) -> float:
+    """Azimuth at ``time_s`` of an orbit record (engine.components.ORBIT) that started at
+    ``orbit['t0']`` from ``orbit['azimuth0']``. Azimuths are radians around +y from +z towards
+    +x, so counter-clockwise seen from above means a decreasing azimuth."""
+    turn = 2.0 * np.pi * (time_s - float(orbit["t0"])) / float(orbit["period_s"])
+    return float(orbit["azimuth0"]) + (turn if orbit["clockwise"] else -turn)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from engine.transform import look_at, orbit_angles, orbit_position, perspective
+from engine.transform import look_at, orbit_angles, orbit_azimuth, orbit_position, perspective
 from engine.world import World
 
 ORBIT_RADIANS_PER_PIXEL = 0.008
@@ -94,16 +94,19 @@ def camera_system(world: World) -> None:
     world.set(cam, "camera", "clip_from_view", clip_from_view)
 
 
-def light_system(world: World) -> None:
-    """Place a point light whose preset left its position automatic, above the terrain."""
-    lt = world.resource("scene").light
-    if not world.get(lt, "light", "auto_position") or not world.changed("mesh"):
-        return
-    bounds = terrain_bounds(world)
-    if bounds is None:
-        return
-    lo, hi = bounds
-    extent = float(max(hi[0] - lo[0], hi[2] - lo[2]))
-    position = np.array([(lo[0] + hi[0]) / 2, hi[1] + 0.5 * extent, (lo[2] + hi[2]) / 2])
-    world.set(lt, "light", "position", position)
-    world.set(lt, "light", "auto_position", False)
+def camera_orbit_system(world: World) -> None:
+    """Circle the camera around its target at constant distance and pitch
+    (``animation.camera_orbit``), driven by the clock."""
+    cam = world.resource("scene").camera
+    orbit = world.get(cam, "camera", "orbit")
+    if not orbit["enabled"] or world.get(cam, "camera", "auto_position") or world.get(cam, "camera", "auto_target"):
+        return  # an automatic camera is framed once the terrain exists; orbit from there
+    time_s = world.resource("clock").time_s
+    target = np.asarray(world.get(cam, "camera", "target"), np.float64)
+    distance, yaw, pitch = orbit_angles(world.get(cam, "camera", "position"), target)
+    if not orbit["running"]:
+        world.set(cam, "camera", "orbit.t0", time_s)
+        world.set(cam, "camera", "orbit.azimuth0", yaw)
+        world.set(cam, "camera", "orbit.running", True)
+        orbit = world.get(cam, "camera", "orbit")
+    world.set(cam, "camera", "position", orbit_position(target, distance, orbit_azimuth(orbit, time_s), pitch))

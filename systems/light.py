@@ -1,0 +1,107 @@
+"""The light: automatic placement, the orbit animation, "fix light at camera", the window keys.
+
+Orbits are time-based (the ``clock`` resource), so a given clock gives the same light: a demo
+rendered twice gives the same frames, and a slow frame in the window does not change the speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from engine.transform import orbit_angles, orbit_azimuth, orbit_position
+from engine.world import World
+
+from .camera import terrain_bounds
+from .shading import LIGHT_DIRECTIONAL, LIGHT_POINT
+
+KEY_TOGGLE_ORBIT = 32  # pygame.K_SPACE
+KEY_FIX_LIGHT = 108  # pygame.K_l
+
+
+def light_system(world: World) -> None:
+    """Place an automatic point light above the terrain, and centre an automatic orbit on it,
+    once the terrain's mesh exists."""
+    if not world.changed("mesh"):
+        return
+    lt = world.resource("scene").light
+    bounds = terrain_bounds(world)
+    if bounds is None:
+        return
+    lo, hi = bounds
+    if world.get(lt, "light", "auto_position"):
+        extent = float(max(hi[0] - lo[0], hi[2] - lo[2]))
+        position = np.array([(lo[0] + hi[0]) / 2, hi[1] + 0.5 * extent, (lo[2] + hi[2]) / 2])
+        world.set(lt, "light", "position", position)
+        world.set(lt, "light", "auto_position", False)
+    if world.get(lt, "light", "orbit.auto_centre"):
+        world.set(lt, "light", "orbit.centre", (lo + hi) / 2.0)
+        world.set(lt, "light", "orbit.auto_centre", False)
+
+
+def light_orbit_system(world: World) -> None:
+    """Move an orbiting light along its orbit at the clock's time."""
+    lt = world.resource("scene").light
+    orbit = world.get(lt, "light", "orbit")
+    if not orbit["enabled"]:
+        if orbit["running"]:
+            world.set(lt, "light", "orbit.running", False)
+        return
+    if orbit["auto_centre"] or world.get(lt, "light", "auto_position"):
+        return  # placed once the terrain exists (light_system); start from there
+    time_s = world.resource("clock").time_s
+    kind = int(world.get(lt, "light", "kind"))
+    centre = np.asarray(orbit["centre"], np.float64)
+    if kind == LIGHT_POINT:
+        offset = np.asarray(world.get(lt, "light", "position"), np.float64) - centre
+    else:
+        offset = -np.asarray(world.get(lt, "light", "direction"), np.float64)
+    if not orbit["running"]:
+        world.set(lt, "light", "orbit.t0", time_s)
+        world.set(lt, "light", "orbit.azimuth0", orbit_angles(offset, np.zeros(3))[1])
+        world.set(lt, "light", "orbit.running", True)
+        orbit = world.get(lt, "light", "orbit")
+    unit = orbit_position(np.zeros(3), 1.0, orbit_azimuth(orbit, time_s), math.radians(float(orbit["elevation_deg"])))
+    if kind == LIGHT_POINT:
+        radius = float(np.linalg.norm(offset)) or 1.0
+        world.set(lt, "light", "position", centre + radius * unit)
+    else:
+        world.set(lt, "light", "direction", -unit)
+
+
+def fix_light_at_camera(world: World) -> None:
+    """Put the light where the camera is: a point light at its position, a directional light
+    shining along its view direction."""
+    scene = world.resource("scene")
+    position = np.asarray(world.get(scene.camera, "camera", "position"), np.float64)
+    target = np.asarray(world.get(scene.camera, "camera", "target"), np.float64)
+    if int(world.get(scene.light, "light", "kind")) == LIGHT_POINT:
+        world.set(scene.light, "light", "position", position)
+    else:
+        world.set(scene.light, "light", "direction", target - position)
+    world.set(scene.light, "light", "orbit.running", False)  # an orbit restarts from here
+
+
+def light_controls_system(world: World) -> None:
+    """Space toggles the light orbit; L fixes the light at the camera."""
+    keys = world.resource("input").keys_pressed
+    if not keys:
+        return
+    lt = world.resource("scene").light
+    for key in keys:
+        if key == KEY_TOGGLE_ORBIT:
+            world.set(lt, "light", "orbit.enabled", not world.get(lt, "light", "orbit.enabled"))
+        elif key == KEY_FIX_LIGHT:
+            world.set(lt, "light", "orbit.enabled", False)
+            fix_light_at_camera(world)
+
+
+__all__ = [
+    "LIGHT_DIRECTIONAL",
+    "LIGHT_POINT",
+    "fix_light_at_camera",
+    "light_controls_system",
+    "light_orbit_system",
+    "light_system",
+]
