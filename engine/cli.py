@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from .errors import ReliefError
 
-COMMANDS = ("explore", "render", "heightmap", "bench", "presets")
+COMMANDS = ("explore", "render", "demo", "heightmap", "bench", "presets")
 
 SOURCE_HELP = ("a preset .yaml, a heightmap .png, or the name of a built-in preset "
                "(see `relief presets`); default: the built-in default")
@@ -47,6 +47,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the PNG to write")
 
+    p = sub.add_parser("demo", help="render a light-orbit animation to a GIF, an APNG or a folder of PNGs",
+                       description="Render the light circling the terrain (and the camera too, if the preset "
+                                   "sets animation.camera_orbit), headless, on a simulated clock: the same "
+                                   "preset gives the same frames. The output's name picks the format: "
+                                   "OUT.gif, OUT.png / OUT.apng (animated PNG), or a folder name for "
+                                   "numbered PNGs.")
+    _add_scene_options(p)
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="OUT.gif, OUT.png, OUT.apng or a folder")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames to render (default: one full light orbit, light.orbit.period_s x fps)")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second of the animation (default 20)")
+
     p = sub.add_parser("heightmap", help="write the scene's heightmap as a grayscale PNG",
                        description="Write the scene's heightmap (generated or loaded) as a grayscale PNG.")
     _add_scene_options(p, size=False)
@@ -61,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(p)
     p.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--moving-light", action="store_true",
+                   help="turn the light a little every frame, so the shadow pass runs every frame")
 
     sub.add_parser("presets", help="list the built-in presets",
                    description="List the built-in presets with their descriptions.")
@@ -113,6 +127,14 @@ def _run(args: argparse.Namespace) -> int:
         out = save_rgb_png(args.output, render_frame(_scene(args)))
         print(f"wrote {out}")
         return 0
+    if args.command == "demo":
+        from .demo import default_frames, write_demo
+
+        preset = _scene(args)
+        frames = args.frames if args.frames is not None else default_frames(preset, args.fps)
+        out = write_demo(preset, args.output, frames, args.fps)
+        print(f"wrote {out} ({frames} frames at {args.fps:g} fps)")
+        return 0
     if args.command == "heightmap":
         from .app import scene_heightmap
         from .files import check_writable, save_heightmap_png
@@ -127,7 +149,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "bench":
         if args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
-        report = bench(_scene(args), args.frames)
+        report = bench(_scene(args), args.frames, moving_light=args.moving_light)
         report["source"] = args.source or "default"
         if args.json:
             print(json.dumps(report, indent=2))
@@ -137,31 +159,58 @@ def _run(args: argparse.Namespace) -> int:
     raise AssertionError(args.command)
 
 
-def bench(preset: dict, frames: int) -> dict:
-    """Time ``frames`` headless frames of ``preset`` whose camera changes every frame (so every
-    per-view system runs, as while exploring); generation runs once, in the warm-up frame."""
+class BenchScene:
+    """A headless world to time frame by frame (also used by tools/bench_shadows.py, which
+    interleaves several scenes in one process so that their ratio is fair)."""
+
+    def __init__(self, preset: dict, moving_light: bool = False) -> None:
+        from .app import build_world, core_schedule
+
+        t0 = time.perf_counter()
+        self.world = build_world(preset)
+        self.schedule = core_schedule()
+        self.schedule.run(self.world)
+        self.first_frame_ms = (time.perf_counter() - t0) * 1e3
+        self.present = _OffscreenPresent(self.world)
+        self.moving_light = moving_light
+        self.frame_ms: list[float] = []
+        self.per_system: dict[str, list[float]] = {}
+
+    def frame(self) -> float:
+        """One frame whose camera (and, with moving_light, light) changed: every per-view system
+        runs, as while exploring. Returns its milliseconds."""
+        import numpy as np
+
+        world = self.world
+        world.mark_changed("camera")
+        if self.moving_light:
+            lt = world.resource("scene").light
+            c, s = np.cos(0.01), np.sin(0.01)  # turn the light 0.57 degrees around +y
+            d = world.get(lt, "light", "direction")
+            world.set(lt, "light", "direction", [c * d[0] + s * d[2], d[1], -s * d[0] + c * d[2]])
+        start = time.perf_counter()
+        self.schedule.run(world)
+        present_ms = self.present()
+        ms = (time.perf_counter() - start) * 1e3
+        self.frame_ms.append(ms)
+        for name, t in (*world.resource("frame_stats").systems_ms.items(), ("present", present_ms)):
+            self.per_system.setdefault(name, []).append(t)
+        return ms
+
+
+def bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
+    """Time ``frames`` headless frames of ``preset`` (see :class:`BenchScene`); generation runs
+    once, in the warm-up frame, whose time (with JIT compilation or cache loading) is reported
+    apart as ``first_frame_ms``."""
     import numpy as np
 
-    from .app import build_world, core_schedule
     from .jit import num_threads
 
-    t0 = time.perf_counter()
-    world = build_world(preset)
-    schedule = core_schedule()
-    schedule.run(world)
-    first_frame_ms = (time.perf_counter() - t0) * 1e3
-    stats = world.resource("frame_stats")
-    present = _OffscreenPresent(world)
-    frame_ms: list[float] = []
-    per_system: dict[str, list[float]] = {}
+    scene = BenchScene(preset, moving_light)
     for _ in range(frames):
-        world.mark_changed("camera")
-        start = time.perf_counter()
-        schedule.run(world)
-        present_ms = present()
-        frame_ms.append((time.perf_counter() - start) * 1e3)
-        for name, ms in (*stats.systems_ms.items(), ("present", present_ms)):
-            per_system.setdefault(name, []).append(ms)
+        scene.frame()
+    world, frame_ms, per_system, first_frame_ms = scene.world, scene.frame_ms, scene.per_system, scene.first_frame_ms
+    stats = world.resource("frame_stats")
     mesh = world.get(world.resource("scene").terrain, "mesh")
     settings = world.resource("settings")
     return {
@@ -176,6 +225,8 @@ def bench(preset: dict, frames: int) -> dict:
         "frames": frames,
         "first_frame_ms": first_frame_ms,
         "threads": num_threads(),
+        "shadows": bool(settings.shadows),
+        "moving_light": moving_light,
     }
 
 
@@ -201,8 +252,10 @@ class _OffscreenPresent:
 
 
 def _print_bench(r: dict) -> None:
+    light = "moving light" if r["moving_light"] else "still light"
+    shadows = f"shadows, {light}" if r["shadows"] else "no shadows"
     print(f"{r['source']}: {r['width']}x{r['height']}, {r['triangles']:,} triangles "
-          f"({r['triangles_considered']:,} in view), {r['threads']} threads, {r['frames']} frames")
+          f"({r['triangles_considered']:,} in view), {shadows}, {r['threads']} threads, {r['frames']} frames")
     print(f"  frame     {r['frame_ms']:8.2f} ms median  (min {r['frame_ms_min']:.2f})")
     for name, ms in r["systems"].items():
         print(f"  {name:<9} {ms:8.2f} ms")

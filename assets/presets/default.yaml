@@ -17,10 +17,15 @@ camera:
   fov_y: 60
 light:
   type: directional
-  direction: [-0.6, -0.5, -0.4]
-  ambient: 0.18
+  direction: [0.8, -0.5, -0.35]   # the direction the light travels: from the left, a little behind
+  ambient: 0.25
+  color: [255, 255, 255]
+  orbit: {enabled: false, period_s: 12.0, elevation_deg: 35.0, clockwise: false}   # Space toggles it
 render:
   width: 800
   height: 600
   shading: gouraud
   background: [135, 180, 225]
+  shadows: true
+  shadow_map: 1024
+  shadow_filter: pcf3

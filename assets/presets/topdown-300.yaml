@@ -12,3 +12,6 @@ camera:
 render:
   width: 800
   height: 600
+  shadows: true
+  shadow_map: 1024      # as in the source document
+  shadow_filter: none   # hard shadows, as in the source document

@@ -1,0 +1,117 @@
+"""Scripted demos: a light-orbit animation (and a camera orbit, if the preset asks), headless,
+written as an animated GIF, an APNG, or a folder of numbered PNGs.
+
+Frames are rendered on a simulated clock (frame k at k / fps seconds), so the same preset gives
+the same frames, byte for byte.
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from .app import build_world, core_schedule
+from .errors import ReliefError
+from .files import atomic_write, check_writable, save_rgb_png
+
+FORMATS = {".gif": "GIF", ".png": "PNG", ".apng": "PNG"}
+
+
+def output_kind(path: str | Path) -> str:
+    """``GIF``, ``PNG`` (animated) or ``folder``, from the output's name."""
+    path = Path(path)
+    if str(path).endswith(("/", "\\")) or path.is_dir() or path.suffix == "":
+        return "folder"
+    if path.suffix.lower() in FORMATS:
+        return FORMATS[path.suffix.lower()]
+    raise ReliefError(f"{path}: expected an output ending in .gif, .png or .apng, or a folder name")
+
+
+def default_frames(preset: dict[str, Any], fps: float) -> int:
+    """One full revolution of the light: a seamless loop."""
+    return max(1, round(preset["light"]["orbit"]["period_s"] * fps))
+
+
+def demo_frames(preset: dict[str, Any], frames: int, fps: float) -> Iterator[np.ndarray]:
+    """Yield ``frames`` frames (views of one buffer: copy what you keep) with the light orbit
+    switched on."""
+    preset = copy.deepcopy(preset)
+    preset["light"]["orbit"]["enabled"] = True
+    world = build_world(preset)
+    schedule = core_schedule()
+    clock = world.resource("clock")
+    schedule.run(world)  # builds the terrain and places automatic cameras and lights at t = 0
+    for k in range(frames):
+        clock.time_s = k / fps
+        schedule.run(world)
+        yield world.resource("framebuffer")
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown only on a terminal."""
+
+    def __init__(self, total: int, label: str, stream=None) -> None:
+        self.total = total
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.start = time.perf_counter()
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * done / self.total)
+        rate = done / max(time.perf_counter() - self.start, 1e-9)
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} "
+                          f"{rate:5.1f} frames/s")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def write_demo(preset: dict[str, Any], output: str | Path, frames: int, fps: float, progress: bool = True) -> Path:
+    """Render the demo and write it to ``output`` (format by name); every file is atomic."""
+    if not (frames >= 1):
+        raise ReliefError(f"--frames: expected a positive integer, got {frames}")
+    if not (0 < fps <= 100):
+        raise ReliefError(f"--fps: expected a number in (0, 100], got {fps}")
+    kind = output_kind(output)
+    output = Path(output)
+    if kind == "folder":
+        if not output.parent.is_dir():
+            raise ReliefError(f"{output}: folder {output.parent} does not exist")
+        output.mkdir(exist_ok=True)
+    else:
+        check_writable(output)
+    bar = Progress(frames, "rendering") if progress else None
+    kept: list[Image.Image] = []
+    for k, frame in enumerate(demo_frames(preset, frames, fps)):
+        if kind == "folder":
+            save_rgb_png(output / f"frame_{k:04d}.png", frame)
+        elif kind == "GIF":
+            # One palette per frame, no dithering: deterministic and free of crawling noise.
+            kept.append(Image.fromarray(frame, "RGB").quantize(256, method=Image.Quantize.MEDIANCUT,
+                                                                   dither=Image.Dither.NONE))
+        else:
+            kept.append(Image.fromarray(frame.copy(), "RGB"))
+        if bar is not None:
+            bar.update(k + 1)
+    if bar is not None:
+        bar.close()
+    if kind != "folder":
+        duration = round(1000.0 / fps)
+        first, rest = kept[0], kept[1:]
+        atomic_write(output, lambda f: first.save(f, format=kind, save_all=True, append_images=rest,
+                                                  duration=duration, loop=0))
+    return output
