@@ -9,6 +9,9 @@ SCENES = {
     "default_gouraud": ("default", []),
     "default_flat": ("default", ["render.shading=flat"]),
     "usgs_real1": ("usgs-real1", []),
+    "shadows_hard_low_sun": ("default", ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]"]),
+    "shadows_soft_point_light": ("default", ["render.shadow_filter=pcf5", "light.type=point",
+                                             "light.position=[20, 70, 128]"]),
     "point_light_low_camera": ("default", [
         "light.type=point", "light.position=[60, 70, 200]",
         "camera.position=[128, 30, 200]", "camera.target=[128, 12, 60]", "camera.near=0.5",
