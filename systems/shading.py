@@ -26,30 +26,26 @@ LIGHT_POINT = 1
 
 
 @inline_kernel
+def _unit_towards(ax, ay, az, px, py, pz):
+    """The unit vector from p towards a (zero if they coincide), float32."""
+    x = ax - px
+    y = ay - py
+    z = az - pz
+    n = np.sqrt(x * x + y * y + z * z)
+    if n > np.float32(0.0):
+        inv = np.float32(1.0) / n
+        return x * inv, y * inv, z * inv
+    return x, y, z
+
+
+@inline_kernel
 def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess,
            light_kind, lx, ly, lz, light_color, ex, ey, ez, ambient, out, out_ambient, i):
     """The formula for one point, in float32 (all scalar arguments are float32)."""
     zero = np.float32(0.0)
-    one = np.float32(1.0)
     if light_kind == LIGHT_POINT:
-        lx = lx - px
-        ly = ly - py
-        lz = lz - pz
-        ln = np.sqrt(lx * lx + ly * ly + lz * lz)
-        if ln > zero:
-            inv = one / ln
-            lx *= inv
-            ly *= inv
-            lz *= inv
-    vx = ex - px
-    vy = ey - py
-    vz = ez - pz
-    vn = np.sqrt(vx * vx + vy * vy + vz * vz)
-    if vn > zero:
-        inv = one / vn
-        vx *= inv
-        vy *= inv
-        vz *= inv
+        lx, ly, lz = _unit_towards(lx, ly, lz, px, py, pz)
+    vx, vy, vz = _unit_towards(ex, ey, ez, px, py, pz)
     ndl = nx * lx + ny * ly + nz * lz
     diffuse = zero
     s = zero

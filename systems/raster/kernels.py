@@ -60,6 +60,18 @@ N_CLIP = 4 + N_VARY  # a clipped polygon's vertex: clip x, y, z, w, then the raw
 
 
 
+@inline_kernel
+def transform_point(m, world_pos, i):
+    """``m @ (x, y, z, 1)`` for row i of a (N, 3) float32 array, in float64."""
+    x = np.float64(world_pos[i, 0])
+    y = np.float64(world_pos[i, 1])
+    z = np.float64(world_pos[i, 2])
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3],
+            m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3])
+
+
 @parallel_kernel
 def vertex_kernel(world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
     """Transform vertices to clip space, classify them, project the ones that need no clipping.
@@ -74,15 +86,8 @@ def vertex_kernel(world_pos, clip_from_world, width, height, clip, screen, inv_w
     inv_w : (N,) float32, out: 1 / w_clip (valid where no NEEDS_CLIP bit)
     outcode : (N,) uint8, out: OUT_* bits
     """
-    m = clip_from_world
     for i in prange(world_pos.shape[0]):
-        x = np.float64(world_pos[i, 0])
-        y = np.float64(world_pos[i, 1])
-        z = np.float64(world_pos[i, 2])
-        cx = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3]
-        cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
-        cz = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3]
-        cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+        cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
         clip[i, 0] = cx
         clip[i, 1] = cy
         clip[i, 2] = cz
@@ -173,6 +178,36 @@ def _owns_zero(ax, ay, bx, by):
 
 
 @inline_kernel
+def pixel_bounds(x0, y0, x1, y1, x2, y2, width, height):
+    """The pixels (i_lo..i_hi, j_lo..j_hi) whose centres (i * SUBPIXEL + HALF_PIXEL) lie in the
+    fixed-point triangle's bounding box, clipped to the target; empty when lo > hi."""
+    i_lo = max(0, (min(x0, min(x1, x2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    i_hi = min(width - 1, (max(x0, max(x1, x2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    j_lo = max(0, (min(y0, min(y1, y2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    j_hi = min(height - 1, (max(y0, max(y1, y2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    return i_lo, i_hi, j_lo, j_hi
+
+
+@inline_kernel
+def edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo):
+    """Top-left biases and edge functions at pixel (i_lo, j_lo) of a positive-area triangle.
+
+    The edge function of edge p->q at s is (qx - px) * (sy - py) - (qy - py) * (sx - px); e0 is
+    the edge opposite vertex 0 (1->2), so e0 / area is vertex 0's barycentric weight. Each
+    biased value is >= 0 exactly where the pixel is covered.
+    """
+    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
+    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
+    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
+    px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
+    py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
+    e0 = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0
+    e1 = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2) + bias1
+    e2 = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0) + bias2
+    return bias0, bias1, bias2, e0, e1, e2
+
+
+@inline_kernel
 def shadow_factor(u, v, d, shadow_map, block, radius):
     """Lit fraction of a point at shadow-map texel position (u, v) with light depth d: 1 lit,
     0 hidden.
@@ -232,27 +267,10 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     y1, y2 = y2, y1
     area = -area
     height, width = depth.shape
-    min_x = min(x0, min(x1, x2))
-    max_x = max(x0, max(x1, x2))
-    min_y = min(y0, min(y1, y2))
-    max_y = max(y0, max(y1, y2))
-    # Pixels whose centres (i * SUBPIXEL + HALF_PIXEL) lie within the bounding box.
-    i_lo = max(0, (min_x - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
-    i_hi = min(width - 1, (max_x - HALF_PIXEL) >> SUBPIXEL_BITS)
-    j_lo = max(0, (min_y - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
-    j_hi = min(height - 1, (max_y - HALF_PIXEL) >> SUBPIXEL_BITS)
+    i_lo, i_hi, j_lo, j_hi = pixel_bounds(x0, y0, x1, y1, x2, y2, width, height)
     if i_lo > i_hi or j_lo > j_hi:
         return
-    # Edge function of edge p->q at s: (qx - px) * (sy - py) - (qy - py) * (sx - px).
-    # e0 is the edge opposite vertex a (b->c), so e0 / area is a's barycentric weight.
-    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
-    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
-    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
-    px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
-    py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
-    e0_row = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0
-    e1_row = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2) + bias1
-    e2_row = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0) + bias2
+    bias0, bias1, bias2, e0_row, e1_row, e2_row = edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo)
     e0_dx = -(y2 - y1) * SUBPIXEL
     e1_dx = -(y0 - y2) * SUBPIXEL
     e2_dx = -(y1 - y0) * SUBPIXEL

@@ -22,7 +22,7 @@ import numpy as np
 from numba import prange
 
 from engine.jit import inline_kernel, parallel_kernel
-from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, SUBPIXEL_BITS, _owns_zero
+from systems.raster.kernels import GUARD, SUBPIXEL, edge_setup, pixel_bounds, transform_point
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 
@@ -36,15 +36,8 @@ def light_vertex_kernel(world_pos, light_from_world, size, light_tex, screen, de
     screen : (N, 2) int64 out, fixed-point texel coordinates; depth : (N,) float32 out
     usable : (N,) bool out, False behind the light or far outside the map
     """
-    m = light_from_world
     for i in prange(world_pos.shape[0]):
-        x = np.float64(world_pos[i, 0])
-        y = np.float64(world_pos[i, 1])
-        z = np.float64(world_pos[i, 2])
-        cx = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3]
-        cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
-        cz = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3]
-        cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+        cx, cy, cz, cw = transform_point(light_from_world, world_pos, i)
         light_tex[i, 0] = (cx * 0.5 + cw * 0.5) * size
         light_tex[i, 1] = (cw * 0.5 - cy * 0.5) * size
         light_tex[i, 2] = cz * 0.5 + cw * 0.5
@@ -72,10 +65,7 @@ def _fill_depth(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, targ
     d1, d2 = d2, d1
     area = -area
     size_y, size_x = target.shape
-    i_lo = max(0, (min(x0, min(x1, x2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
-    i_hi = min(size_x - 1, (max(x0, max(x1, x2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
-    j_lo = max(0, (min(y0, min(y1, y2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
-    j_hi = min(size_y - 1, (max(y0, max(y1, y2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    i_lo, i_hi, j_lo, j_hi = pixel_bounds(x0, y0, x1, y1, x2, y2, size_x, size_y)
     if i_lo > i_hi or j_lo > j_hi:
         return
     inv_area = 1.0 / np.float64(area)
@@ -83,14 +73,7 @@ def _fill_depth(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, targ
     ddx = ((d1 - d0) * (y2 - y0) - (d2 - d0) * (y1 - y0)) * inv_area * SUBPIXEL
     ddy = ((d2 - d0) * (x1 - x0) - (d1 - d0) * (x2 - x0)) * inv_area * SUBPIXEL
     offset = np.float32(min(slope_factor * max(abs(ddx), abs(ddy)), MAX_SLOPE_BIAS) + constant)
-    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
-    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
-    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
-    px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
-    py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
-    e0_row = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0
-    e1_row = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2) + bias1
-    e2_row = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0) + bias2
+    bias0, bias1, bias2, e0_row, e1_row, e2_row = edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo)
     # The biased depth is a plane over the map: evaluate it at the first texel of each row and
     # step it by one addition per texel.
     d_row = (np.float64(e0_row - bias0) * d0 + np.float64(e1_row - bias1) * d1
