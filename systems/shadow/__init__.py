@@ -17,7 +17,7 @@ from engine.world import World
 from systems.camera import terrain_bounds
 from systems.shading import LIGHT_POINT
 
-from .kernels import BlockMinMax, light_vertex_kernel, min_merge_kernel, shadow_raster_kernel
+from .kernels import BlockMinMax, chunk_rows_kernel, light_vertex_kernel, shadow_raster_kernel
 
 __all__ = ["ShadowMap", "directional_light_matrix", "orthographic", "point_light_matrix", "shadow_system"]
 
@@ -38,14 +38,13 @@ class ShadowMap:
     block: np.ndarray | None = None  # (S, S, 2): the map's min and max over each PCF block
     _block_filter: BlockMinMax | None = None
     passes: int = 0  # how many times the pass has run (tests, statistics)
-    _parts: np.ndarray | None = None
     _screen: np.ndarray | None = None
     _depth_v: np.ndarray | None = None
     _usable: np.ndarray | None = None
+    _chunk_rows: np.ndarray | None = None
 
-    def fit(self, n_vertices: int, parts: int) -> None:
-        if self._parts is None or self._parts.shape != (parts, self.size, self.size):
-            self._parts = np.empty((parts, self.size, self.size), np.float32)
+    def fit(self, n_vertices: int) -> None:
+        if self.block is None:
             self.block = np.empty((self.size, self.size, 2), np.float32)
         if self.light_tex is None or len(self.light_tex) != n_vertices:
             self.light_tex = np.empty((n_vertices, 4), np.float32)
@@ -134,14 +133,17 @@ def shadow_system(world: World) -> None:
             world.replace(scene.light, "shadow", shadow)
         else:
             world.insert(scene.light, "shadow", shadow)
-    shadow.fit(mesh.n_vertices, max(1, num_threads()))
+    shadow.fit(mesh.n_vertices)
     shadow.light_from_world = light_from_world
     shadow.affine = not point
     light_vertex_kernel(mesh.world_pos, light_from_world, shadow.size, shadow.light_tex, shadow._screen,
                         shadow._depth_v, shadow._usable)
-    shadow_raster_kernel(mesh.triangles, shadow._screen, shadow._depth_v, shadow._usable,
-                         _slope_factor(settings.pcf_radius), CONSTANT_BIAS, shadow._parts)
-    min_merge_kernel(shadow._parts, shadow.depth)
+    if shadow._chunk_rows is None or len(shadow._chunk_rows) != mesh.n_chunks:
+        shadow._chunk_rows = np.empty((mesh.n_chunks, 2), np.int64)
+    chunk_rows_kernel(mesh.chunk_min, mesh.chunk_max, light_from_world, shadow.size, shadow._chunk_rows)
+    shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._screen,
+                         shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius), CONSTANT_BIAS,
+                         max(1, num_threads()), shadow.depth)
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:
             shadow._block_filter = BlockMinMax(shadow.size, settings.pcf_radius)

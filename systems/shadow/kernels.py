@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, parallel_kernel
-from systems.raster.kernels import GUARD, SUBPIXEL, edge_setup, pixel_bounds, transform_point
+from engine.jit import inline_kernel, kernel, parallel_kernel
+from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, edge_setup, pixel_bounds, transform_point
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 
@@ -98,36 +98,67 @@ def _fill_depth(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, targ
         d_row += step_y
 
 
-@parallel_kernel
-def shadow_raster_kernel(triangles, screen, depth, usable, slope_factor, constant, parts):
-    """Draw every triangle's biased light-space depth; part p of the triangle list goes into
-    ``parts[p]`` ((P, S, S) float32, cleared here to +inf)."""
-    n_parts = parts.shape[0]
-    n = triangles.shape[0]
-    for p in prange(n_parts):
-        target = parts[p]
-        target[:, :] = np.inf
-        for t in range(n * p // n_parts, n * (p + 1) // n_parts):
-            a = triangles[t, 0]
-            b = triangles[t, 1]
-            c = triangles[t, 2]
-            if not (usable[a] and usable[b] and usable[c]):
-                continue  # behind a point light: cannot cast onto what the map covers
-            _fill_depth(screen[a, 0], screen[a, 1], depth[a], screen[b, 0], screen[b, 1], depth[b],
-                        screen[c, 0], screen[c, 1], depth[c], slope_factor, constant, target)
+@kernel
+def chunk_rows_kernel(chunk_min, chunk_max, light_from_world, size, rows):
+    """The fixed-point row range ``rows[k] = (lo, hi)`` of the shadow map that chunk k's
+    bounding box can reach (the whole map if part of the box is behind the light)."""
+    m = light_from_world
+    for k in range(chunk_min.shape[0]):
+        lo = np.inf
+        hi = -np.inf
+        for corner in range(8):
+            x = chunk_max[k, 0] if corner & 1 else chunk_min[k, 0]
+            y = chunk_max[k, 1] if corner & 2 else chunk_min[k, 1]
+            z = chunk_max[k, 2] if corner & 4 else chunk_min[k, 2]
+            cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
+            cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+            if not (cw > 0.0):
+                lo = -np.inf
+                hi = np.inf
+                break
+            v = (0.5 - cy / cw * 0.5) * size * SUBPIXEL
+            lo = min(lo, v)
+            hi = max(hi, v)
+        rows[k, 0] = np.int64(max(lo, -1e15)) - SUBPIXEL
+        rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
 
 
 @parallel_kernel
-def min_merge_kernel(parts, out):
-    """The nearest depth of every texel over all parts."""
-    n_parts, size_y, size_x = parts.shape
-    for j in prange(size_y):
-        for i in range(size_x):
-            d = parts[0, j, i]
-            for p in range(1, n_parts):
-                d = min(d, parts[p, j, i])
-            out[j, i] = d
+def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, screen, depth, usable,
+                         slope_factor, constant, n_bands, target):
+    """Draw every triangle's biased light-space depth into ``target`` ((S, S) float32, cleared
+    here to +inf).
 
+    The map is split into ``n_bands`` bands of rows, one per thread: each thread clears its band
+    and draws every triangle that reaches it, clipped to it, skipping whole chunks whose
+    ``chunk_rows`` miss it. Threads never write the same texel, and there is no per-thread copy
+    of the map to clear and merge.
+    """
+    size = target.shape[0]
+    for p in prange(n_bands):
+        lo = size * p // n_bands
+        hi = size * (p + 1) // n_bands
+        band = target[lo:hi]
+        band[:, :] = np.inf
+        shift = np.int64(lo) * SUBPIXEL
+        row_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
+        row_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
+        for k in range(chunk_start.shape[0]):
+            if chunk_rows[k, 1] < row_lo or chunk_rows[k, 0] > row_hi:
+                continue
+            for t in range(chunk_start[k], chunk_end[k]):
+                a = triangles[t, 0]
+                b = triangles[t, 1]
+                c = triangles[t, 2]
+                ya = screen[a, 1]
+                yb = screen[b, 1]
+                yc = screen[c, 1]
+                if max(ya, max(yb, yc)) < row_lo or min(ya, min(yb, yc)) > row_hi:
+                    continue  # misses this band
+                if not (usable[a] and usable[b] and usable[c]):
+                    continue  # behind a point light: cannot cast onto what the map covers
+                _fill_depth(screen[a, 0], ya - shift, depth[a], screen[b, 0], yb - shift, depth[b],
+                            screen[c, 0], yc - shift, depth[c], slope_factor, constant, band)
 
 
 @parallel_kernel
