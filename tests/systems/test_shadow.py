@@ -6,7 +6,6 @@ import pytest
 from engine.app import build_world, core_schedule
 from engine.files import save_heightmap_png
 from engine.preset import apply_overrides, defaults, validate
-from engine.transform import look_at, perspective
 from systems.shadow import directional_light_matrix, point_light_matrix
 
 SIZE = 101  # samples: x and z from 0 to 100

@@ -48,7 +48,7 @@ def test_kernel_matches_reference_perlin():
     x = rng.uniform(-50, 50, 300)
     y = rng.uniform(-50, 50, 300)
     got = perlin(x, y, seed=99)
-    want = np.array([ref_perlin(a, b, 99) for a, b in zip(x, y)])
+    want = np.array([ref_perlin(a, b, 99) for a, b in zip(x, y, strict=True)])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
@@ -68,7 +68,7 @@ def test_fbm_is_the_weighted_sum_of_octaves():
     freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, pers, lac)
     c, r = np.meshgrid(np.arange(size), np.arange(size))
     want = np.zeros((size, size))
-    for f, a, ox, oy, s in zip(freqs, amps, offx, offy, seeds):
+    for f, a, ox, oy, s in zip(freqs, amps, offx, offy, seeds, strict=True):
         k = f * grid / (size - 1)
         want += a * perlin(c * k + ox, r * k + oy, int(s))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
