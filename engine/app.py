@@ -26,7 +26,7 @@ from .components import (
     materials_array,
 )
 from .errors import ReliefError
-from .files import load_heightmap_png
+from .heightmaps import load_heightmap
 from .schedule import FrameStats, Schedule
 from .world import World
 
@@ -51,7 +51,7 @@ def build_world(preset: dict[str, Any]) -> World:
                  grid=t["grid"], octaves=t["octaves"], persistence=t["persistence"], lacunarity=t["lacunarity"])
     world.insert(terrain, "terrain_shape", max_height=t["max_height"], cell_size=t["cell_size"], detail=t["detail"])
     if t["heightmap"] is not None:
-        h = load_heightmap_png(t["heightmap"])
+        h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
         _check_detail(h, t["detail"])
         world.insert(terrain, "heightmap", h)
     world.insert(terrain, "materials", materials_array(preset["materials"]))
@@ -126,6 +126,14 @@ def scene_heightmap(preset: dict[str, Any]) -> np.ndarray:
         schedule = Schedule().add("generation", heightmap_system)
         schedule.run(world)
     return world.get(terrain, "heightmap")
+
+
+def scene_mesh(preset: dict[str, Any]):
+    """The preset's terrain mesh and material bands (generation only, no rendering)."""
+    world = build_world(preset)
+    Schedule().add("generation", heightmap_system).add("generation", mesh_system).run(world)
+    terrain = world.resource("scene").terrain
+    return world.get(terrain, "mesh"), world.get(terrain, "materials")
 
 
 def render_frame(preset: dict[str, Any]) -> np.ndarray:

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from .errors import ReliefError
 
-COMMANDS = ("explore", "render", "demo", "heightmap", "bench", "presets")
+COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets")
 
 SOURCE_HELP = ("a preset .yaml, a heightmap .png, or the name of a built-in preset "
                "(see `relief presets`); default: the built-in default")
@@ -59,12 +59,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames to render (default: one full light orbit, light.orbit.period_s x fps)")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second of the animation (default 20)")
 
-    p = sub.add_parser("heightmap", help="write the scene's heightmap as a grayscale PNG",
-                       description="Write the scene's heightmap (generated or loaded) as a grayscale PNG.")
-    _add_scene_options(p, size=False)
-    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the PNG to write")
-    p.add_argument("--bits", type=int, choices=(8, 16), default=16,
-                   help="bits per sample: 16 (default, exact) or 8 (bands visibly)")
+    for name, what in (("heightmap", "the scene's heightmap"), ("export", "the scene's heightmap or mesh")):
+        kinds = ".png, .tif, .r16/.raw, .npy" + (", or .obj (mesh, with an .mtl)" if name == "export" else "")
+        p = sub.add_parser(name, help=f"write {what} ({kinds})",
+                           description=f"Write {what} (generated or loaded) in the format the output's "
+                                       f"extension names: {kinds}. PNG and TIFF are 16-bit grayscale, "
+                                       ".r16/.raw 16-bit little-endian samples without a header (as Unity and "
+                                       "Unreal import them), .npy float32.")
+        _add_scene_options(p, size=False)
+        p.add_argument("-o", "--output", required=True, metavar="OUT", help="the file to write")
+        p.add_argument("--bits", type=int, choices=(8, 16), default=16,
+                       help="PNG only: 16 bits per sample (default, exact) or 8 (bands visibly)")
+        p.add_argument("--flip-y", action="store_true",
+                       help="reverse the rows (for engines that put heightmap row 0 at the bottom)")
 
     p = sub.add_parser("bench", help="time the systems of a scene, headless",
                        description="Render the scene headless --frames times (after one warm-up frame "
@@ -135,16 +142,19 @@ def _run(args: argparse.Namespace) -> int:
         out = write_demo(preset, args.output, frames, args.fps)
         print(f"wrote {out} ({frames} frames at {args.fps:g} fps)")
         return 0
-    if args.command == "heightmap":
-        from .app import scene_heightmap
-        from .files import check_writable, save_heightmap_png
+    if args.command in ("heightmap", "export"):
+        from .export import export
+        from .heightmaps import is_heightmap
 
-        check_writable(args.output)
-        out = save_heightmap_png(args.output, scene_heightmap(_scene(args)), bits=args.bits)
+        if args.command == "heightmap" and not is_heightmap(args.output):
+            raise ReliefError(f"{args.output}: expected a heightmap output (.png, .tif, .r16, .raw, .npy); "
+                              "meshes are written by `relief export`")
+        written = export(_scene(args), args.output, bits=args.bits, flip_y=args.flip_y)
         if args.bits == 8:
             print("relief: warning: 8-bit heightmaps have 256 levels and show terraces; use --bits 16",
                   file=sys.stderr)
-        print(f"wrote {out}")
+        for out in written:
+            print(f"wrote {out}")
         return 0
     if args.command == "bench":
         if args.frames < 1:

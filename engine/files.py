@@ -85,19 +85,6 @@ def save_rgb_png(path: str | Path, pixels: np.ndarray) -> Path:
     return _save_image(path, Image.fromarray(np.ascontiguousarray(pixels), "RGB"))
 
 
-def save_heightmap_png(path: str | Path, heights: np.ndarray, bits: int = 16) -> Path:
-    """Save a heightmap in [0, 1] as an 8- or 16-bit grayscale PNG, atomically."""
-    if bits not in (8, 16):
-        raise ReliefError(f"--bits: expected 8 or 16, got {bits}")
-    h = np.clip(np.asarray(heights, np.float64), 0.0, 1.0)
-    if bits == 16:
-        data = np.rint(h * 65535.0).astype("<u2")
-        image = Image.frombytes("I;16", (h.shape[1], h.shape[0]), data.tobytes())
-    else:
-        image = Image.fromarray(np.rint(h * 255.0).astype(np.uint8), "L")
-    return _save_image(path, image)
-
-
 _DECODE_ERRORS = (UnidentifiedImageError, OSError, SyntaxError, ValueError,
                   Image.DecompressionBombWarning, Image.DecompressionBombError)
 
@@ -138,12 +125,13 @@ def image_size(path: str | Path) -> tuple[int, int]:
     return _open_image(path, head).size
 
 
-def load_heightmap_png(path: str | Path) -> np.ndarray:
-    """Load a grayscale PNG heightmap as ``(H, W) float32`` in [0, 1].
+def load_heightmap_image(path: str | Path, luminance: bool = False) -> np.ndarray:
+    """Load a grayscale PNG or TIFF heightmap as ``(H, W) float32`` in [0, 1].
 
     Accepts 8-bit (``L``), 16-bit (``I;16``, or ``I`` within 0–65535) and RGB(A) images whose
-    three channels are equal. Refuses colour and palette images, images smaller than 2×2, and
-    images larger than :data:`~engine.preset.MAX_IMAGE_SIZE` on a side before decoding them.
+    three channels are equal; other colour images only with ``luminance`` (their luma, 8-bit).
+    Refuses palette images, images smaller than 2×2, and images larger than
+    :data:`~engine.preset.MAX_IMAGE_SIZE` on a side before decoding them.
     """
     path = Path(path)
     try:
@@ -160,12 +148,12 @@ def load_heightmap_png(path: str | Path) -> np.ndarray:
             image.load()
     except _DECODE_ERRORS as exc:
         raise ReliefError(f"{path}: not a readable image: {exc}") from None
-    if image.format != "PNG":
-        raise ReliefError(f"{path}: expected a PNG heightmap, got {image.format or 'an unknown'} image")
-    return _image_to_heights(image, path)
+    if image.format not in ("PNG", "TIFF"):
+        raise ReliefError(f"{path}: expected a PNG or TIFF heightmap, got {image.format or 'an unknown'} image")
+    return _image_to_heights(image, path, luminance)
 
 
-def _image_to_heights(image: Image.Image, path: Path) -> np.ndarray:
+def _image_to_heights(image: Image.Image, path: Path, luminance: bool) -> np.ndarray:
     mode = image.mode
     if mode == "L":
         return (np.asarray(image, np.float32) / np.float32(255.0)).astype(np.float32)
@@ -179,9 +167,11 @@ def _image_to_heights(image: Image.Image, path: Path) -> np.ndarray:
         return (a.astype(np.float64) / 65535.0).astype(np.float32)
     if mode in ("RGB", "RGBA", "LA"):
         a = np.asarray(image)
-        if mode == "LA":
+        gray = mode == "LA" or (np.array_equal(a[..., 0], a[..., 1]) and np.array_equal(a[..., 0], a[..., 2]))
+        if gray:
             return (a[..., 0].astype(np.float32) / np.float32(255.0)).astype(np.float32)
-        if np.array_equal(a[..., 0], a[..., 1]) and np.array_equal(a[..., 0], a[..., 2]):
-            return (a[..., 0].astype(np.float32) / np.float32(255.0)).astype(np.float32)
-        raise ReliefError(f"{path}: heightmap is a colour ({mode}) image; expected grayscale")
+        if luminance:
+            return (np.asarray(image.convert("L"), np.float32) / np.float32(255.0)).astype(np.float32)
+        raise ReliefError(f"{path}: heightmap is a colour ({mode}) image; expected grayscale "
+                          "(--luminance uses its brightness)")
     raise ReliefError(f"{path}: unsupported image mode {mode}; expected 8- or 16-bit grayscale")

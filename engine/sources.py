@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ReliefError
-from .files import image_size
+from .heightmaps import heightmap_size, is_heightmap
 from .preset import apply_overrides, defaults, load_preset_file, parse_yaml, validate
 
 DEFAULT_PRESET = "default"
@@ -28,15 +28,15 @@ def describe(path: Path) -> str:
     return str(doc.get("description", "")) if isinstance(doc, dict) else ""
 
 
-def heightmap_preset(png: Path) -> dict[str, Any]:
+def heightmap_preset(path: Path) -> dict[str, Any]:
     """The default preset over a heightmap file, with height and lens scaled to its size so that
     its proportions match the default terrain's."""
     base = defaults()
-    scale = (max(image_size(png)) - 1) / (base["terrain"]["size"] - 1)
-    doc = {"terrain": {"heightmap": str(png.resolve()),
+    scale = (max(heightmap_size(path)) - 1) / (base["terrain"]["size"] - 1)
+    doc = {"terrain": {"heightmap": str(path.resolve()),
                        "max_height": base["terrain"]["max_height"] * scale},
            "camera": {"far": base["camera"]["far"] * max(1.0, scale)}}
-    return validate(doc, str(png))
+    return validate(doc, str(path))
 
 
 def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[int, int] | None = None) -> dict[str, Any]:
@@ -48,7 +48,7 @@ def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[
     path = Path(source)
     if source in builtins and not path.exists():
         preset, name = load_preset_file(builtins[source]), str(builtins[source])
-    elif path.suffix.lower() == ".png":
+    elif is_heightmap(path):
         if not path.exists():
             raise ReliefError(f"{source}: no such heightmap file")
         preset, name = heightmap_preset(path), str(path)
@@ -56,7 +56,8 @@ def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[
         preset, name = load_preset_file(path), str(path)
     else:
         known = ", ".join(builtins)
-        raise ReliefError(f"{source}: expected a preset .yaml, a heightmap .png or a built-in preset ({known})")
+        raise ReliefError(f"{source}: expected a preset .yaml, a heightmap (.png, .tif, .r16, .raw, .npy) "
+                          f"or a built-in preset ({known})")
     if overrides:
         preset = apply_overrides(preset, overrides, name)
     if size is not None:

@@ -72,7 +72,7 @@ def test_bench_json_has_the_contract_keys(capsys):
         (["render", "--size", "big", "-o", "{tmp}/x.png"], "--size: expected WIDTHxHEIGHT"),
         (["render", "{tmp}/missing.yaml", "-o", "{tmp}/x.png"], "missing.yaml: cannot read preset"),
         (["render", "{tmp}/missing.png", "-o", "{tmp}/x.png"], "no such heightmap file"),
-        (["render", "{tmp}/notes.txt", "-o", "{tmp}/x.png"], "expected a preset .yaml, a heightmap .png"),
+        (["render", "{tmp}/notes.txt", "-o", "{tmp}/x.png"], "expected a preset .yaml, a heightmap (.png, .tif"),
         (["render", "-o", "{tmp}/no/such/dir/x.png"], "does not exist"),
         (["render", "-o", "{tmp}"], "is a directory"),
         (["render", "{tmp}/bad.yaml", "-o", "{tmp}/x.png"], "bad.yaml: terrain.octaves: expected an integer in [1, 16], got 0"),

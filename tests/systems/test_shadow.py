@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from engine.app import build_world, core_schedule
-from engine.files import save_heightmap_png
+from engine.heightmaps import save_heightmap
 from engine.preset import apply_overrides, defaults, validate
 from systems.shadow import directional_light_matrix, point_light_matrix
 
@@ -19,7 +19,7 @@ ROOF = [200, 0, 0]
 def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE):
     h = np.zeros((size, size), np.float32)
     h[BOX[0]:BOX[1] + 1, BOX[0]:BOX[1] + 1] = 1.0
-    save_heightmap_png(tmp_path / "box.png", h, bits=16)
+    save_heightmap(tmp_path / "box.png", h, bits=16)
     doc = {
         "terrain": {"heightmap": str(tmp_path / "box.png"), "max_height": BOX_HEIGHT},
         "materials": [
@@ -120,7 +120,7 @@ def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter):
     # A ramp rising towards +x, lit from +x: every point sees the light, none may be shadowed.
     c = np.arange(SIZE, dtype=np.float32)
     h = np.tile(0.1 + 0.8 * c / (SIZE - 1), (SIZE, 1))
-    save_heightmap_png(tmp_path / "ramp.png", h, bits=16)
+    save_heightmap(tmp_path / "ramp.png", h, bits=16)
     preset = apply_overrides(defaults(), [
         f"terrain.heightmap={tmp_path / 'ramp.png'}", "terrain.max_height=30",
         "materials=[{name: g, up_to: 1.0, color: [200, 200, 200], kd: 0.8, ks: 0.0}]",

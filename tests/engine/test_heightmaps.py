@@ -1,0 +1,87 @@
+"""Heightmap formats in and out: exact round trips, engine layouts, clear refusals."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from engine.errors import ReliefError
+from engine.heightmaps import heightmap_size, load_heightmap, save_heightmap
+
+
+@pytest.fixture
+def levels():
+    rng = np.random.default_rng(8)
+    return rng.integers(0, 65536, size=(33, 33))
+
+
+@pytest.mark.parametrize("suffix", [".png", ".tif", ".tiff", ".r16", ".raw"])
+def test_16_bit_formats_round_trip_exactly(tmp_path, levels, suffix):
+    h = (levels / 65535.0).astype(np.float32)
+    path = save_heightmap(tmp_path / f"h{suffix}", h)
+    back = load_heightmap(path)
+    assert back.dtype == np.float32 and back.shape == h.shape
+    assert np.array_equal(np.rint(back.astype(np.float64) * 65535).astype(np.int64), levels)
+    assert heightmap_size(path) == (33, 33)
+
+
+def test_npy_round_trip_is_exact_float32(tmp_path):
+    h = np.random.default_rng(1).random((20, 30)).astype(np.float32)
+    path = save_heightmap(tmp_path / "h.npy", h)
+    assert np.array_equal(load_heightmap(path), h)
+    assert heightmap_size(path) == (30, 20)
+
+
+def test_raw_is_headerless_little_endian_and_flip_y_reverses_rows(tmp_path, levels):
+    h = (levels / 65535.0).astype(np.float32)
+    path = save_heightmap(tmp_path / "h.r16", h, flip_y=True)
+    data = np.frombuffer(path.read_bytes(), "<u2").reshape(33, 33)
+    assert path.stat().st_size == 33 * 33 * 2
+    assert np.array_equal(data, levels[::-1])
+    assert np.array_equal(load_heightmap(path, flip_y=True), h)
+
+
+def test_tiff_is_16_bit_for_an_independent_reader(tmp_path, levels):
+    path = save_heightmap(tmp_path / "h.tif", (levels / 65535.0).astype(np.float32))
+    with Image.open(path) as im:
+        assert im.format == "TIFF" and im.mode.startswith("I;16")
+        assert np.array_equal(np.asarray(im).astype(np.int64), levels)
+
+
+def test_colour_images_need_luminance(tmp_path):
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    rgb[..., 0] = 200
+    Image.fromarray(rgb, "RGB").save(tmp_path / "c.png")
+    with pytest.raises(ReliefError, match="colour"):
+        load_heightmap(tmp_path / "c.png")
+    lum = load_heightmap(tmp_path / "c.png", luminance=True)
+    assert lum[0, 0] == pytest.approx(round(200 * 0.299) / 255, abs=1 / 255)
+
+
+@pytest.mark.parametrize(("name", "content", "fragment"), [
+    ("odd.r16", b"\x00" * 10, "match no square"),
+    ("tiny.raw", b"\x00" * 2, "match no square"),
+    ("pickle.npy", None, "not a readable .npy"),
+    ("range.npy", np.array([[0.0, 2.0], [0.5, 0.1]]), "must lie in [0, 1]"),
+    ("nan.npy", np.array([[0.0, np.nan], [0.5, 0.1]]), "NaN"),
+    ("flat.npy", np.zeros(5), "2-D array"),
+    ("text.npy", np.array([["a", "b"], ["c", "d"]]), "numeric"),
+])
+def test_bad_heightmaps_are_refused(tmp_path, name, content, fragment):
+    path = tmp_path / name
+    if content is None:
+        np.save(path, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        np.save(path, content)
+    with pytest.raises(ReliefError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        load_heightmap(path)
+
+
+def test_output_errors(tmp_path):
+    with pytest.raises(ReliefError, match="expected a heightmap output"):
+        save_heightmap(tmp_path / "h.jpg", np.zeros((2, 2)))
+    with pytest.raises(ReliefError, match="only PNG output has an 8-bit form"):
+        save_heightmap(tmp_path / "h.r16", np.zeros((2, 2)), bits=8)
+    with pytest.raises(ReliefError, match="RAW heightmaps are square"):
+        save_heightmap(tmp_path / "h.r16", np.zeros((2, 3)))
