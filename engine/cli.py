@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from .errors import ReliefError
 
-COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets")
+COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets", "preset")
 
 SOURCE_HELP = ("a preset .yaml, a heightmap .png, or the name of a built-in preset "
                "(see `relief presets`); default: the built-in default")
@@ -85,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("presets", help="list the built-in presets",
                    description="List the built-in presets with their descriptions.")
+
+    p = sub.add_parser("preset", help="show a preset with every default filled in",
+                       description="Print the effective preset of SOURCE (defaults filled in, --set applied) "
+                                   "as YAML that loads back to the same scene.")
+    p.add_argument("action", choices=("show",), help="show: print the effective preset")
+    _add_scene_options(p, size=False)
     return parser
 
 
@@ -118,6 +124,11 @@ def _run(args: argparse.Namespace) -> int:
         width = max(len(n) for n in presets)
         for name, path in presets.items():
             print(f"{name:<{width}}  {describe(path)}")
+        return 0
+    if args.command == "preset":
+        from .preset import dump_preset
+
+        print(dump_preset(_scene(args)), end="")
         return 0
     if args.command == "explore":
         from .app import run_window

@@ -406,3 +406,20 @@ def _override_material(out: dict[str, Any], parts: list[str], value: Any, key: s
     if len(parts) != 3 or parts[2] not in MATERIAL_FIELDS:
         raise _unknown("--set", key, parts[2] if len(parts) > 2 else "", list(MATERIAL_FIELDS))
     band[parts[2]] = check_value(MATERIAL_FIELDS[parts[2]], value, "--set", key)
+
+
+def dump_preset(preset: dict[str, Any]) -> str:
+    """The effective preset as YAML (keys in schema order) that :func:`validate` loads back to
+    the same preset. Paths are absolute, so it loads the same from any folder."""
+    return yaml.dump(preset, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block mappings, and lists of plain values on one line ([x, y, z], [r, g, b])."""
+
+    def represent_list(self, data):
+        flow = all(not isinstance(v, (list, dict)) for v in data)
+        return self.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _Dumper.represent_list)

@@ -180,3 +180,13 @@ def test_docs_presets_md_is_generated_from_the_schema():
     spec.loader.exec_module(gen)
     current = (root / "docs" / "presets.md").read_text(encoding="utf-8")
     assert current == gen.render(), "docs/presets.md is stale: run python tools/gen_preset_docs.py"
+
+
+@pytest.mark.parametrize("name", sorted(builtin_presets()))
+def test_preset_show_loads_back_to_the_same_preset(tmp_path, capsys, name):
+    from engine.cli import main
+
+    assert main(["preset", "show", name, "--set", "terrain.seed=5"]) == 0
+    text = capsys.readouterr().out
+    (tmp_path / "shown.yaml").write_text(text)
+    assert load_preset_file(tmp_path / "shown.yaml") == resolve(name, ["terrain.seed=5"])
