@@ -49,7 +49,8 @@ def build_world(preset: dict[str, Any]) -> World:
     terrain = world.spawn()
     world.insert(terrain, "terrain_noise", generated=t["heightmap"] is None, size=t["size"], seed=t["seed"],
                  grid=t["grid"], octaves=t["octaves"], persistence=t["persistence"], lacunarity=t["lacunarity"])
-    world.insert(terrain, "terrain_shape", max_height=t["max_height"], cell_size=t["cell_size"], detail=t["detail"])
+    world.insert(terrain, "terrain_shape", max_height=t["max_height"], cell_size=t["cell_size"], detail=t["detail"],
+                 water_level=-1.0 if t["water_level"] is None else t["water_level"])
     if t["heightmap"] is not None:
         h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
         _check_detail(h, t["detail"])

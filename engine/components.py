@@ -31,6 +31,7 @@ TERRAIN_SHAPE = np.dtype([
     ("max_height", np.float64),
     ("cell_size", np.float64),
     ("detail", np.int32),
+    ("water_level", np.float64),  # -1: none
 ])
 
 # An orbit around a centre (a light's or the camera's): time-based, so the same clock gives the

@@ -1,14 +1,13 @@
 """The scenes behind the golden images (shared by the test and tools/regen_golden.py)."""
 
 from engine.preset import apply_overrides
-from engine.sources import resolve
+from engine.sources import builtin_presets, resolve
 
 SIZE = ["render.width=128", "render.height=96"]
 
 SCENES = {
     "default_gouraud": ("default", []),
     "default_flat": ("default", ["render.shading=flat"]),
-    "usgs_real1": ("usgs-real1", []),
     "shadows_hard_low_sun": ("default", ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]"]),
     "shadows_soft_point_light": ("default", ["render.shadow_filter=pcf5", "light.type=point",
                                              "light.position=[20, 70, 128]"]),
@@ -17,6 +16,10 @@ SCENES = {
         "camera.position=[128, 30, 200]", "camera.target=[128, 12, 60]", "camera.near=0.5",
     ]),
 }
+
+
+# A thumbnail of every built-in preset, so a change to any of them shows up in review.
+SCENES.update({f"preset_{name}": (name, []) for name in builtin_presets() if name != "default"})
 
 
 def scene_preset(name: str) -> dict:

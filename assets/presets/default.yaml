@@ -11,6 +11,7 @@ terrain:
   max_height: 40.0
   cell_size: 1.0
   detail: 1
+  water_level: 0.30   # below this the surface is drawn as a flat lake
 camera:
   position: null      # null: frame the whole terrain
   target: null        # null: the terrain's centre

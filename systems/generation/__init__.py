@@ -39,9 +39,10 @@ def mesh_system(world: World) -> None:
         return
     shape = world.table("terrain_shape").data[world.table("terrain_shape").row(terrain)]
     bands = world.get(terrain, "materials")
+    water = float(shape["water_level"])
     mesh = build_mesh(
         world.get(terrain, "heightmap"), int(shape["detail"]), float(shape["cell_size"]),
-        float(shape["max_height"]), np.asarray(bands["up_to"], np.float32),
+        float(shape["max_height"]), np.asarray(bands["up_to"], np.float32), None if water < 0 else water,
     )
     if world.has(terrain, "mesh"):
         world.replace(terrain, "mesh", mesh)

@@ -137,7 +137,8 @@ def assign_bands(heights: np.ndarray, up_to: np.ndarray) -> np.ndarray:
     return band
 
 
-def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, up_to: np.ndarray) -> Mesh:
+def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, up_to: np.ndarray,
+               water_level: float | None = None) -> Mesh:
     """Mesh ``h[::detail, ::detail]`` (DESIGN.md triangulation and normals).
 
     Parameters
@@ -147,6 +148,8 @@ def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, 
     cell_size : float, world distance between neighbouring samples of ``h``
     max_height : float, world height of ``h = 1``
     up_to : (B,) float, upper edge of each material band
+    water_level : float or None, normalised height below which the surface is a flat water
+        plane (the bands still follow the true height, so deep and shallow water differ)
     """
     sub = np.ascontiguousarray(h[::detail, ::detail], dtype=np.float32)
     rows, cols = sub.shape
@@ -155,7 +158,8 @@ def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, 
     n = rows * cols
     world_pos = np.empty((n, 3), np.float32)
     normals = np.empty((n, 3), np.float32)
-    _positions_normals_kernel(sub, float(cell_size) * detail, float(max_height), world_pos, normals)
+    surface = sub if water_level is None else np.maximum(sub, np.float32(water_level))
+    _positions_normals_kernel(surface, float(cell_size) * detail, float(max_height), world_pos, normals)
     n_chunks = ((rows - 2) // CHUNK + 1) * ((cols - 2) // CHUNK + 1)
     triangles = np.empty((2 * (rows - 1) * (cols - 1), 3), np.int32)
     chunk_start = np.empty(n_chunks, np.int32)

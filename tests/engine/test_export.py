@@ -8,7 +8,7 @@ from engine.app import scene_heightmap, scene_mesh
 from engine.cli import main
 from engine.export import quads
 from engine.heightmaps import load_heightmap
-from engine.preset import apply_overrides, defaults
+from engine.sources import resolve
 
 SMALL = ["--set", "terrain.size=17"]
 
@@ -32,7 +32,7 @@ def test_obj_loads_in_trimesh_with_materials_and_normals(tmp_path, capsys):
     scene = trimesh.load(out, group_material=True, process=False)
     meshes = list(scene.geometry.values()) if isinstance(scene, trimesh.Scene) else [scene]
     assert sum(len(m.faces) for m in meshes) == 2 * 16 * 16  # each quad read as two triangles
-    mesh, bands = scene_mesh(apply_overrides(defaults(), ["terrain.size=17"], "t"))
+    mesh, bands = scene_mesh(resolve(None, ["terrain.size=17"]))  # what the CLI exported
     lo = np.min([m.vertices.min(axis=0) for m in meshes], axis=0)
     hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
     np.testing.assert_allclose(lo, mesh.world_pos.min(axis=0), atol=1e-4)
@@ -46,7 +46,7 @@ def test_obj_loads_in_trimesh_with_materials_and_normals(tmp_path, capsys):
 def test_export_heightmaps(tmp_path, capsys, suffix):
     out = tmp_path / f"h{suffix}"
     assert main(["export", *SMALL, "-o", str(out)]) == 0
-    want = scene_heightmap(apply_overrides(defaults(), ["terrain.size=17"], "t"))
+    want = scene_heightmap(resolve(None, ["terrain.size=17"]))
     got = load_heightmap(out)
     np.testing.assert_allclose(got, want, atol=0.5 / 65535 + 1e-7)
 

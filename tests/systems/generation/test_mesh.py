@@ -59,3 +59,19 @@ def test_bands_first_match_wins_and_above_all_takes_the_last():
     up_to = np.array([0.3, 0.6, 0.5], np.float32)  # out of order on purpose: list order rules
     h = np.array([0.0, 0.3, 0.31, 0.55, 0.6, 0.7], np.float32)
     assert assign_bands(h, up_to).tolist() == [0, 0, 1, 1, 1, 2]
+
+
+def test_water_level_flattens_the_surface_but_not_the_bands():
+    h = np.linspace(0.0, 1.0, 25, dtype=np.float32).reshape(5, 5)
+    up_to = np.array([0.2, 0.4, 1.0], np.float32)
+    dry = build_mesh(h, 1, 1.0, 10.0, up_to)
+    wet = build_mesh(h, 1, 1.0, 10.0, up_to, water_level=0.4)
+    below = h.ravel() < 0.4
+    assert np.allclose(wet.world_pos[below, 1], 4.0)
+    assert np.array_equal(wet.world_pos[~below], dry.world_pos[~below])
+    assert np.array_equal(wet.band, dry.band)  # deep and shallow water keep their bands
+    basin = np.full((5, 5), 0.1, np.float32)
+    basin[:, 4] = 0.9
+    normals = build_mesh(basin, 1, 1.0, 10.0, up_to, water_level=0.4).normals.reshape(5, 5, 3)
+    assert np.allclose(normals[1:4, 1:3], [0, 1, 0])  # every neighbour under water: a flat surface
+    assert normals[2, 3, 0] < 0  # the shore rises towards +x
