@@ -72,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="PNG only: 16 bits per sample (default, exact) or 8 (bands visibly)")
         p.add_argument("--flip-y", action="store_true",
                        help="reverse the rows (for engines that put heightmap row 0 at the bottom)")
+        if name == "export":
+            p.add_argument("--map", choices=("height", "splat", "normal"), default="height",
+                           help="with a .png output: the heightmap (default), a material splat map "
+                                "(RGBA, one channel per band, weights summing to 255) or a normal map")
 
     p = sub.add_parser("bench", help="time the systems of a scene, headless",
                        description="Render the scene headless --frames times (after one warm-up frame "
@@ -160,7 +164,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.command == "heightmap" and not is_heightmap(args.output):
             raise ReliefError(f"{args.output}: expected a heightmap output (.png, .tif, .r16, .raw, .npy); "
                               "meshes are written by `relief export`")
-        written = export(_scene(args), args.output, bits=args.bits, flip_y=args.flip_y)
+        written = export(_scene(args), args.output, bits=args.bits, flip_y=args.flip_y,
+                         kind=getattr(args, "map", "height"))
         if args.bits == 8:
             print("relief: warning: 8-bit heightmaps have 256 levels and show terraces; use --bits 16",
                   file=sys.stderr)

@@ -1,5 +1,9 @@
 """Exporting the terrain: heightmap files (see :mod:`engine.heightmaps`) and meshes.
 
+Binary glTF 2.0 (``.glb``, written with pygltflib): indexed triangles with positions, normals and
+vertex colours (each band's colour, converted from sRGB to glTF's linear values), one mesh, one
+rough non-metallic material.
+
 Wavefront OBJ: one vertex and one normal per heightmap sample (after the ``detail`` step), one
 quad per cell — wound counter-clockwise seen from above, so the faces point up — grouped by
 the material band of the cell's first vertex (r, c), with an ``.mtl`` beside it holding each
@@ -19,7 +23,7 @@ from .errors import ReliefError
 from .files import atomic_write, check_writable
 from .heightmaps import SUFFIXES, save_heightmap
 
-MESH_SUFFIXES = (".obj",)
+MESH_SUFFIXES = (".obj", ".glb")
 EXPORT_SUFFIXES = (*SUFFIXES, *MESH_SUFFIXES)
 
 
@@ -69,12 +73,119 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray) -> tuple[Path, Path]:
     return path, mtl_path
 
 
-def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y: bool = False) -> list[Path]:
-    """Export the preset's terrain to ``output`` in the format its extension names."""
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, np.float64) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def write_glb(path: str | Path, mesh, bands: np.ndarray) -> Path:
+    """Write ``mesh`` as a binary glTF 2.0 file."""
+    import pygltflib as g
+
+    path = check_writable(path)
+    positions = np.ascontiguousarray(mesh.world_pos, np.float32)
+    normals = np.ascontiguousarray(mesh.normals, np.float32)
+    colors = _srgb_to_linear(np.asarray(bands["color"], np.float64))[mesh.band].astype(np.float32)
+    indices = np.ascontiguousarray(mesh.triangles, np.uint32).ravel()
+    blobs = [positions.tobytes(), normals.tobytes(), colors.tobytes(), indices.tobytes()]
+    offsets = np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).tolist()
+    views = [g.BufferView(buffer=0, byteOffset=offsets[k], byteLength=len(blobs[k]),
+                          target=g.ELEMENT_ARRAY_BUFFER if k == 3 else g.ARRAY_BUFFER) for k in range(4)]
+    n = len(positions)
+    accessors = [
+        g.Accessor(bufferView=0, componentType=g.FLOAT, count=n, type=g.VEC3,
+                   min=positions.min(axis=0).tolist(), max=positions.max(axis=0).tolist()),
+        g.Accessor(bufferView=1, componentType=g.FLOAT, count=n, type=g.VEC3),
+        g.Accessor(bufferView=2, componentType=g.FLOAT, count=n, type=g.VEC3),
+        g.Accessor(bufferView=3, componentType=g.UNSIGNED_INT, count=len(indices), type=g.SCALAR),
+    ]
+    gltf = g.GLTF2(
+        asset=g.Asset(generator="Relief", version="2.0"),
+        scene=0,
+        scenes=[g.Scene(nodes=[0])],
+        nodes=[g.Node(mesh=0, name="terrain")],
+        meshes=[g.Mesh(name="terrain", primitives=[g.Primitive(
+            attributes=g.Attributes(POSITION=0, NORMAL=1, COLOR_0=2), indices=3, material=0)])],
+        materials=[g.Material(name="terrain", pbrMetallicRoughness=g.PbrMetallicRoughness(
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=0.9))],
+        accessors=accessors,
+        bufferViews=views,
+        buffers=[g.Buffer(byteLength=offsets[-1])],
+    )
+    gltf.set_binary_blob(b"".join(blobs))
+    data = gltf.save_to_bytes()
+    return atomic_write(path, lambda f: f.write(b"".join(data) if isinstance(data, list) else data))
+
+
+MAPS = ("height", "splat", "normal")
+
+
+def splat_images(heights: np.ndarray, up_to: np.ndarray) -> list[np.ndarray]:
+    """Material weights per heightmap pixel, four bands per ``(H, W, 4) uint8`` RGBA image:
+    255 in the channel of the pixel's band (the renderer's rule), 0 elsewhere, so the weights of
+    every pixel sum to 255."""
+    from systems.generation.mesh import assign_bands
+
+    band = assign_bands(np.asarray(heights, np.float32), up_to)
+    n_images = (len(up_to) + 3) // 4
+    out = []
+    for k in range(n_images):
+        image = np.zeros((*heights.shape, 4), np.uint8)
+        for ch in range(4):
+            image[..., ch][band == 4 * k + ch] = 255
+        out.append(image)
+    return out
+
+
+def normal_image(heights: np.ndarray, cell_size: float, max_height: float) -> np.ndarray:
+    """A tangent-space normal map ``(H, W, 3) uint8`` (OpenGL convention: red +x = +column,
+    green +y = towards image row 0, blue out of the surface), ``round((n + 1) / 2 * 255)``."""
+    from systems.generation.mesh import surface_normals
+
+    n = surface_normals(heights, cell_size, max_height)
+    tangent = np.stack([n[..., 0], -n[..., 2], n[..., 1]], axis=-1)
+    return np.rint((tangent + 1.0) * 127.5).astype(np.uint8)
+
+
+def _save_png(path: Path, pixels: np.ndarray, mode: str) -> Path:
+    from PIL import Image
+
+    image = Image.fromarray(np.ascontiguousarray(pixels), mode)
+    return atomic_write(path, lambda f: image.save(f, format="PNG"))
+
+
+def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
+    """A splat or normal map, aligned pixel for pixel with the heightmap, as PNG. Splat maps of
+    more than four bands continue in ``OUT.1.png``, ``OUT.2.png`` …"""
+    from .app import scene_heightmap
+
+    if output.suffix.lower() != ".png":
+        raise ReliefError(f"{output}: --map {kind} writes PNG; name the output .png")
+    heights = scene_heightmap(preset)
+    t = preset["terrain"]
+    if kind == "normal":
+        return [_save_png(output, normal_image(heights, t["cell_size"], t["max_height"]), "RGB")]
+    up_to = np.array([b["up_to"] for b in preset["materials"]], np.float32)
+    written = []
+    for k, image in enumerate(splat_images(heights, up_to)):
+        path = output if k == 0 else output.with_name(f"{output.stem}.{k}{output.suffix}")
+        written.append(_save_png(path, image, "RGBA"))
+    return written
+
+
+def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y: bool = False,
+           kind: str = "height") -> list[Path]:
+    """Export the preset's terrain to ``output`` in the format its extension names (``kind``
+    picks a splat or normal map instead of the heightmap, as PNG)."""
     from .app import scene_heightmap, scene_mesh
 
     output = Path(output)
     suffix = output.suffix.lower()
+    if kind != "height":
+        check_writable(output)
+        if flip_y or bits != 16:
+            raise ReliefError("--flip-y and --bits apply to heightmap outputs, not to --map " + kind)
+        return write_map(preset, output, kind)
     if suffix not in EXPORT_SUFFIXES:
         raise ReliefError(f"{output}: expected an output ending in {', '.join(EXPORT_SUFFIXES)}")
     check_writable(output)
@@ -82,5 +193,7 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
         if flip_y or bits != 16:
             raise ReliefError("--flip-y and --bits apply to heightmap outputs, not to meshes")
         mesh, bands = scene_mesh(preset)
+        if suffix == ".glb":
+            return [write_glb(output, mesh, bands)]
         return list(write_obj(output, mesh, bands))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]

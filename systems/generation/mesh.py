@@ -128,6 +128,17 @@ def _triangles_kernel(rows, cols, chunk, world_pos, triangles, chunk_start, chun
             k += 1
 
 
+def surface_normals(h: np.ndarray, spacing: float, max_height: float) -> np.ndarray:
+    """Unit normals ``(H, W, 3) float32`` of heightmap ``h`` (DESIGN.md: central differences of
+    world heights, one-sided at the borders), without building a mesh."""
+    h = np.ascontiguousarray(h, np.float32)
+    n = h.shape[0] * h.shape[1]
+    world_pos = np.empty((n, 3), np.float32)
+    normals = np.empty((n, 3), np.float32)
+    _positions_normals_kernel(h, float(spacing), float(max_height), world_pos, normals)
+    return normals.reshape(h.shape[0], h.shape[1], 3)
+
+
 def assign_bands(heights: np.ndarray, up_to: np.ndarray) -> np.ndarray:
     """Material band of each height: the first band with ``h <= up_to``, else the last."""
     up_to = np.asarray(up_to, np.float32)

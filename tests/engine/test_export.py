@@ -62,3 +62,58 @@ def test_heightmap_formats_as_source(tmp_path, capsys):
     assert main(["export", *SMALL, "-o", str(tmp_path / "h.r16")]) == 0
     assert main(["render", str(tmp_path / "h.r16"), "--size", "32x24", "-o", str(tmp_path / "f.png")]) == 0
     assert (tmp_path / "f.png").exists()
+
+
+def test_glb_loads_in_trimesh_with_normals_and_vertex_colours(tmp_path, capsys):
+    out = tmp_path / "terrain.glb"
+    assert main(["export", *SMALL, "-o", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"glTF"
+    scene = trimesh.load(out, process=False)
+    (m,) = scene.geometry.values()
+    mesh, bands = scene_mesh(resolve(None, ["terrain.size=17"]))
+    assert m.vertices.shape == (17 * 17, 3) and len(m.faces) == 2 * 16 * 16
+    # glTF is y-up like Relief: the same coordinates come back.
+    np.testing.assert_allclose(m.vertices, mesh.world_pos, atol=1e-5)
+    np.testing.assert_allclose(m.vertex_normals, mesh.normals, atol=1e-4)
+    colors = np.asarray(m.visual.vertex_attributes["color"], np.float64)
+    base = np.asarray(bands["color"], np.float64)[mesh.band] / 255.0
+    linear = np.where(base <= 0.04045, base / 12.92, ((base + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(colors, linear, atol=1e-5)
+
+
+def test_splat_map_weights_sum_to_255_and_follow_the_bands(tmp_path, capsys):
+    from PIL import Image
+
+    from systems.generation.mesh import assign_bands
+
+    out = tmp_path / "splat.png"
+    assert main(["export", *SMALL, "--map", "splat", "-o", str(out)]) == 0
+    preset = resolve(None, ["terrain.size=17"])
+    n_bands = len(preset["materials"])
+    files = [out] + [tmp_path / f"splat.{k}.png" for k in range(1, (n_bands + 3) // 4)]
+    weights = np.concatenate([np.asarray(Image.open(f).convert("RGBA")).astype(int) for f in files], axis=-1)
+    assert weights.shape[:2] == (17, 17)  # pixel for pixel with the heightmap
+    assert (weights.sum(axis=-1) == 255).all()
+    up_to = np.array([b["up_to"] for b in preset["materials"]], np.float32)
+    assert np.array_equal(weights.argmax(axis=-1), assign_bands(scene_heightmap(preset), up_to))
+
+
+def test_normal_map_decodes_to_the_surface_normals(tmp_path, capsys):
+    from PIL import Image
+
+    from systems.generation.mesh import surface_normals
+
+    out = tmp_path / "normal.png"
+    assert main(["export", *SMALL, "--map", "normal", "-o", str(out)]) == 0
+    rgb = np.asarray(Image.open(out)).astype(np.float64)
+    assert rgb.shape == (17, 17, 3)
+    t = rgb / 127.5 - 1.0
+    preset = resolve(None, ["terrain.size=17"])
+    n = surface_normals(scene_heightmap(preset), preset["terrain"]["cell_size"], preset["terrain"]["max_height"])
+    np.testing.assert_allclose(t, np.stack([n[..., 0], -n[..., 2], n[..., 1]], axis=-1), atol=1.0 / 127)
+    assert (t[..., 2] > 0).all()  # every normal points out of the surface
+
+
+def test_maps_need_png(tmp_path, capsys):
+    assert main(["export", *SMALL, "--map", "normal", "-o", str(tmp_path / "n.tif")]) == 2
+    assert "writes PNG" in capsys.readouterr().err
