@@ -44,54 +44,114 @@ def build_world(preset: dict[str, Any]) -> World:
     for name in ("heightmap", "materials", "mesh", "vertex_colors", "vertex_ambient", "triangle_colors",
                  "triangle_ambient", "shadow"):
         world.register_array(name)
-
-    t = preset["terrain"]
-    terrain = world.spawn()
-    world.insert(terrain, "terrain_noise", generated=t["heightmap"] is None, size=t["size"], seed=t["seed"],
-                 grid=t["grid"], octaves=t["octaves"], persistence=t["persistence"], lacunarity=t["lacunarity"])
-    world.insert(terrain, "terrain_shape", max_height=t["max_height"], cell_size=t["cell_size"], detail=t["detail"],
-                 water_level=-1.0 if t["water_level"] is None else t["water_level"])
-    if t["heightmap"] is not None:
-        h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
-        _check_detail(h, t["detail"])
-        world.insert(terrain, "heightmap", h)
-    world.insert(terrain, "materials", materials_array(preset["materials"]))
-
-    c = preset["camera"]
-    camera = world.spawn()
-    world.insert(camera, "camera",
-                 position=c["position"] if c["position"] is not None else [0.0, 0.0, 0.0],
-                 target=c["target"] if c["target"] is not None else [0.0, 0.0, 0.0],
-                 up=c["up"], fov_y=c["fov_y"], near=c["near"], far=c["far"],
-                 auto_position=c["position"] is None, auto_target=c["target"] is None)
-    cam_orbit = preset["animation"]["camera_orbit"]
-    for key in ("enabled", "period_s", "clockwise"):
-        world.set(camera, "camera", f"orbit.{key}", cam_orbit[key])
-
-    lt = preset["light"]
-    light = world.spawn()
-    world.insert(light, "light", kind=LIGHT_POINT if lt["type"] == "point" else LIGHT_DIRECTIONAL,
-                 direction=lt["direction"],
-                 position=lt["position"] if lt["position"] is not None else [0.0, 0.0, 0.0],
-                 auto_position=lt["type"] == "point" and lt["position"] is None, ambient=lt["ambient"],
-                 color=lt["color"])
-    orbit = lt["orbit"]
-    for key in ("enabled", "period_s", "clockwise", "elevation_deg"):
-        world.set(light, "light", f"orbit.{key}", orbit[key])
-    world.set(light, "light", "orbit.auto_centre", orbit["centre"] is None)
-    if orbit["centre"] is not None:
-        world.set(light, "light", "orbit.centre", orbit["centre"])
-
+    terrain, camera, light = world.spawn(), world.spawn(), world.spawn()
+    world.insert(terrain, "terrain_noise")
+    world.insert(terrain, "terrain_shape")
+    world.insert(camera, "camera")
+    world.insert(light, "light")
     r = preset["render"]
     world.insert_resource("scene", Scene(terrain=terrain, camera=camera, light=light))
-    world.insert_resource("settings", RenderSettings(r["width"], r["height"], r["shading"], tuple(r["background"]),
-                                                     r["shadows"], r["shadow_map"], r["shadow_filter"]))
+    world.insert_resource("settings", RenderSettings(r["width"], r["height"], r["shading"], tuple(r["background"])))
     world.insert_resource("input", InputState())
     world.insert_resource("clock", Clock())
     world.insert_resource("frame_stats", FrameStats())
     world.insert_resource("raster_buffers", RasterBuffers())
-    world.insert_resource("preset", preset)
+    apply_preset(world, preset)
     return world
+
+
+_NOISE_KEYS = ("size", "seed", "grid", "octaves", "persistence", "lacunarity")
+_SOURCE_KEYS = ("heightmap", "flip_y", "luminance")
+_SHAPE_KEYS = ("max_height", "cell_size", "detail", "water_level")
+
+
+def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] | None = None) -> None:
+    """Write ``preset`` into the world's components; with ``previous`` (the preset the world
+    holds now), only what differs, so that a new light does not regenerate the terrain and a
+    new terrain does not move the camera. The frame size is the window's once it exists.
+
+    Everything that can fail (reading a heightmap file) happens before anything is written: on
+    an error the world is unchanged.
+    """
+    scene = world.resource("scene")
+    terrain, camera, light = scene.terrain, scene.camera, scene.light
+    t = preset["terrain"]
+
+    def differs(*path: str) -> bool:
+        if previous is None:
+            return True
+        a, b = preset, previous
+        for key in path:
+            a, b = a[key], b[key]
+        return a != b
+
+    reload_source = any(differs("terrain", k) for k in _SOURCE_KEYS)
+    h = None
+    if t["heightmap"] is not None and (reload_source or differs("terrain", "detail")):
+        h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
+        _check_detail(h, t["detail"])
+
+    if reload_source or any(differs("terrain", k) for k in _NOISE_KEYS):
+        world.set(terrain, "terrain_noise", "generated", t["heightmap"] is None)
+        for key in _NOISE_KEYS:
+            world.set(terrain, "terrain_noise", key, t[key])
+    if h is not None:
+        if world.has(terrain, "heightmap"):
+            world.replace(terrain, "heightmap", h)
+        else:
+            world.insert(terrain, "heightmap", h)
+    if any(differs("terrain", k) for k in _SHAPE_KEYS):
+        for key in ("max_height", "cell_size", "detail"):
+            world.set(terrain, "terrain_shape", key, t[key])
+        world.set(terrain, "terrain_shape", "water_level", -1.0 if t["water_level"] is None else t["water_level"])
+    if differs("materials"):
+        if world.has(terrain, "materials"):
+            world.replace(terrain, "materials", materials_array(preset["materials"]))
+        else:
+            world.insert(terrain, "materials", materials_array(preset["materials"]))
+
+    c = preset["camera"]
+    if differs("camera"):
+        world.set(camera, "camera", "position", c["position"] if c["position"] is not None else [0.0, 0.0, 0.0])
+        world.set(camera, "camera", "target", c["target"] if c["target"] is not None else [0.0, 0.0, 0.0])
+        for key in ("up", "fov_y", "near", "far"):
+            world.set(camera, "camera", key, c[key])
+        world.set(camera, "camera", "auto_position", c["position"] is None)
+        world.set(camera, "camera", "auto_target", c["target"] is None)
+        world.set(camera, "camera", "orbit.running", False)
+        if previous is not None and (c["position"] is None or c["target"] is None):
+            world.mark_changed("mesh")  # re-frame now, not at the next terrain change
+    if differs("animation"):
+        for key in ("enabled", "period_s", "clockwise"):
+            world.set(camera, "camera", f"orbit.{key}", preset["animation"]["camera_orbit"][key])
+
+    lt = preset["light"]
+    if differs("light"):
+        world.set(light, "light", "kind", LIGHT_POINT if lt["type"] == "point" else LIGHT_DIRECTIONAL)
+        world.set(light, "light", "direction", lt["direction"])
+        world.set(light, "light", "position", lt["position"] if lt["position"] is not None else [0.0, 0.0, 0.0])
+        world.set(light, "light", "auto_position", lt["type"] == "point" and lt["position"] is None)
+        world.set(light, "light", "ambient", lt["ambient"])
+        world.set(light, "light", "color", lt["color"])
+        orbit = lt["orbit"]
+        for key in ("enabled", "period_s", "clockwise", "elevation_deg"):
+            world.set(light, "light", f"orbit.{key}", orbit[key])
+        world.set(light, "light", "orbit.auto_centre", orbit["centre"] is None)
+        if orbit["centre"] is not None:
+            world.set(light, "light", "orbit.centre", orbit["centre"])
+        world.set(light, "light", "orbit.running", False)
+        if previous is not None and (lt["position"] is None or orbit["centre"] is None):
+            world.mark_changed("mesh")  # place the automatic light now
+
+    r = preset["render"]
+    if differs("render"):
+        settings = world.resource("settings")
+        if previous is None:
+            settings.width, settings.height = r["width"], r["height"]
+        settings.shading, settings.background = r["shading"], tuple(r["background"])
+        settings.shadows, settings.shadow_map, settings.shadow_filter = r["shadows"], r["shadow_map"], r["shadow_filter"]
+        world.mark_changed("settings")
+    world.insert_resource("preset", preset)
 
 
 def _check_detail(h: np.ndarray, detail: int) -> None:
@@ -159,10 +219,11 @@ def window_schedule() -> Schedule:
 
 
 def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str = "Relief",
-               on_frame: Callable[[World, int], None] | None = None) -> World:
+               on_frame: Callable[[World, int], None] | None = None, watch=None) -> World:
     """Explore ``preset`` in a resizable pygame window until Esc, the close button, or
     ``max_frames`` frames. ``on_frame(world, n)`` runs after frame ``n`` (tests post events
-    from it). Returns the world as it was at the end."""
+    from it). ``watch`` (a :class:`systems.reload.PresetWatch`) reloads the preset file when it
+    changes. Returns the world as it was at the end."""
     import os
     import time
 
@@ -190,6 +251,11 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
         _splash(screen, "Preparing the renderer (the first launch compiles it, about 20 s)...")
         world.insert_resource("window", Window())
         schedule = window_schedule()
+        if watch is not None:
+            from systems.reload import preset_reload_system
+
+            world.insert_resource("preset_watch", watch)
+            schedule.add("input", preset_reload_system)
         clock = world.resource("clock")
         frames = 0
         pacer = pygame.time.Clock()

@@ -139,7 +139,16 @@ def _run(args: argparse.Namespace) -> int:
 
         if args.frames is not None and args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
-        run_window(_scene(args), max_frames=args.frames)
+        from .sources import watched_file
+
+        preset = _scene(args)
+        path = watched_file(args.source)
+        watch = None
+        if path is not None:
+            from systems.reload import PresetWatch
+
+            watch = PresetWatch(path, list(args.overrides))
+        run_window(preset, max_frames=args.frames, watch=watch)
         return 0
     if args.command == "render":
         from .app import render_frame

@@ -100,8 +100,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
         "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
         "detail": Field("int", 1, "mesh step: use every n-th sample", 1, 64),
-        "water_level": Field("float", None, "normalised height below which the surface is drawn as flat water "
-                             "(the heightmap keeps its values); null for none", 0.0, 1.0, nullable=True),
+        "water_level": Field("float", 0.30, "normalised height below which the surface is drawn as flat water "
+                             "(the heightmap keeps its values; the default matches the default water band); "
+                             "null for none", 0.0, 1.0, nullable=True),
         "heightmap": Field("path", None, "heightmap file (.png, .tif, .r16/.raw, .npy; relative to the preset file); "
                            "replaces generation", nullable=True),
         "flip_y": Field("bool", False, "reverse the heightmap file's rows (for engines whose row 0 is at the bottom)"),

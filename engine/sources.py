@@ -77,3 +77,16 @@ def parse_size(text: str) -> tuple[int, int]:
     if not sep or not (1 <= width <= MAX_IMAGE_SIZE and 1 <= height <= MAX_IMAGE_SIZE):
         raise ReliefError(f"--size: expected WIDTHxHEIGHT with each from 1 to {MAX_IMAGE_SIZE}, got {text!r}")
     return width, height
+
+
+def watched_file(source: str | None) -> Path | None:
+    """The preset file behind a SOURCE (None for a heightmap), for live reload."""
+    if source is None:
+        source = DEFAULT_PRESET
+    path = Path(source)
+    if path.suffix.lower() in (".yaml", ".yml") and path.exists():
+        return path.resolve()
+    builtins = builtin_presets()
+    if source in builtins and not path.exists():
+        return builtins[source]
+    return None

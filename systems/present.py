@@ -7,8 +7,9 @@ made only when the framebuffer is reallocated (the window was resized).
 
 from __future__ import annotations
 
+import textwrap
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pygame
@@ -26,6 +27,8 @@ class Window:
     frame_surface: pygame.Surface | None = None
     font: pygame.font.Font | None = None
     hud_surface: pygame.Surface | None = None
+    error_text: str | None = None
+    error_surfaces: list[pygame.Surface] = field(default_factory=list)
     hud_frames: int = 0
     hud_since: float = 0.0
     fps: float = 0.0
@@ -65,4 +68,22 @@ def present_system(world: World) -> None:
         window.hud_surface = window.font.render(_hud_text(window, world), True, (255, 255, 255), (0, 0, 0))
         window.hud_surface.set_alpha(190)
     screen.blit(window.hud_surface, (8, 8))
+    _draw_error(window, world, screen)
     pygame.display.flip()
+
+
+def _draw_error(window: Window, world: World, screen: pygame.Surface) -> None:
+    """The refused preset edit, if any, in a red box at the bottom of the window."""
+    error = world.resource("preset_watch").error if world.has_resource("preset_watch") else None
+    if error != window.error_text:
+        window.error_text = error
+        window.error_surfaces = []
+        if error:
+            width = max(20, screen.get_width() // 9)  # characters a line, roughly
+            text = f"preset not reloaded: {error}"
+            lines = textwrap.wrap(text, width)[:6]
+            window.error_surfaces = [window.font.render(line, True, (255, 255, 255), (150, 20, 20)) for line in lines]
+    y = screen.get_height() - 8 - 20 * len(window.error_surfaces)
+    for surface in window.error_surfaces:
+        screen.blit(surface, (8, y))
+        y += 20

@@ -1,5 +1,5 @@
 description: Rolling desert dunes and rock outcrops under a hot, low sun
-terrain: {size: 257, seed: 7, grid: 7, octaves: 4, persistence: 0.35, lacunarity: 2.3, max_height: 22.0}
+terrain: {size: 257, seed: 7, grid: 7, octaves: 4, persistence: 0.35, lacunarity: 2.3, max_height: 22.0, water_level: null}
 materials:
   - {name: salt flat, up_to: 0.15, color: [226, 214, 190], kd: 0.85, ks: 0.15, shininess: 16}
   - {name: sand, up_to: 0.62, color: [214, 170, 104], kd: 0.9, ks: 0.04, shininess: 8}

@@ -2,6 +2,7 @@ description: Demo - a low, warm sun circling the real USGS terrain (relief demo 
 terrain:
   heightmap: ../heightmaps/usgs_ned_real1_512.png
   max_height: 60.0
+  water_level: null
 materials:
   - {name: valley, up_to: 0.25, color: [104, 132, 76], kd: 0.85, ks: 0.03, shininess: 8}
   - {name: forest, up_to: 0.55, color: [66, 104, 54], kd: 0.85, ks: 0.04, shininess: 8}

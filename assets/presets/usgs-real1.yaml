@@ -2,6 +2,7 @@ description: Real terrain, a USGS National Elevation Dataset sample (512 x 512)
 terrain:
   heightmap: ../heightmaps/usgs_ned_real1_512.png
   max_height: 60.0
+  water_level: null   # no water band: keep every valley floor
 materials:
   - {name: valley, up_to: 0.25, color: [96, 128, 72], kd: 0.8, ks: 0.03, shininess: 8}
   - {name: forest, up_to: 0.55, color: [62, 100, 52], kd: 0.8, ks: 0.04, shininess: 8}

@@ -21,7 +21,7 @@ def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE):
     h[BOX[0]:BOX[1] + 1, BOX[0]:BOX[1] + 1] = 1.0
     save_heightmap(tmp_path / "box.png", h, bits=16)
     doc = {
-        "terrain": {"heightmap": str(tmp_path / "box.png"), "max_height": BOX_HEIGHT},
+        "terrain": {"heightmap": str(tmp_path / "box.png"), "max_height": BOX_HEIGHT, "water_level": None},
         "materials": [
             {"name": "ground", "up_to": 0.5, "color": GROUND, "kd": 0.8, "ks": 0.0},
             {"name": "roof", "up_to": 1.0, "color": ROOF, "kd": 0.8, "ks": 0.0},
@@ -122,7 +122,7 @@ def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter):
     h = np.tile(0.1 + 0.8 * c / (SIZE - 1), (SIZE, 1))
     save_heightmap(tmp_path / "ramp.png", h, bits=16)
     preset = apply_overrides(defaults(), [
-        f"terrain.heightmap={tmp_path / 'ramp.png'}", "terrain.max_height=30",
+        f"terrain.heightmap={tmp_path / 'ramp.png'}", "terrain.max_height=30", "terrain.water_level=null",
         "materials=[{name: g, up_to: 1.0, color: [200, 200, 200], kd: 0.8, ks: 0.0}]",
         "render.width=120", "render.height=90", f"render.shadow_filter={shadow_filter}",
         f"light={light}".replace("'", ""), "light.ambient=0.2",
