@@ -173,5 +173,5 @@ def _image_to_heights(image: Image.Image, path: Path, luminance: bool) -> np.nda
         if luminance:
             return (np.asarray(image.convert("L"), np.float32) / np.float32(255.0)).astype(np.float32)
         raise ReliefError(f"{path}: heightmap is a colour ({mode}) image; expected grayscale "
-                          "(--luminance uses its brightness)")
+                          "(terrain.luminance: true uses its brightness)")
     raise ReliefError(f"{path}: unsupported image mode {mode}; expected 8- or 16-bit grayscale")
