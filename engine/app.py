@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from systems.camera import camera_control_system, camera_orbit_system, camera_system
+from systems.controls import controls_system
 from systems.generation import heightmap_system, mesh_system
 from systems.light import light_controls_system, light_orbit_system, light_system
 from systems.raster import RasterBuffers, raster_system, vertex_system
@@ -20,6 +21,7 @@ from .components import (
     TERRAIN_NOISE,
     TERRAIN_SHAPE,
     Clock,
+    Controls,
     InputState,
     RenderSettings,
     Scene,
@@ -56,6 +58,7 @@ def build_world(preset: dict[str, Any]) -> World:
     world.insert_resource("clock", Clock())
     world.insert_resource("frame_stats", FrameStats())
     world.insert_resource("raster_buffers", RasterBuffers())
+    world.insert_resource("controls", Controls())
     apply_preset(world, preset)
     return world
 
@@ -63,6 +66,21 @@ def build_world(preset: dict[str, Any]) -> World:
 _NOISE_KEYS = ("size", "seed", "grid", "octaves", "persistence", "lacunarity")
 _SOURCE_KEYS = ("heightmap", "flip_y", "luminance")
 _SHAPE_KEYS = ("max_height", "cell_size", "detail", "water_level")
+
+
+def apply_camera(world: World, c: dict[str, Any], reframe: bool = True) -> None:
+    """Put the camera where the preset's ``camera`` section says (an automatic camera is framed
+    on the terrain in this frame when ``reframe``, else once the terrain exists)."""
+    camera = world.resource("scene").camera
+    world.set(camera, "camera", "position", c["position"] if c["position"] is not None else [0.0, 0.0, 0.0])
+    world.set(camera, "camera", "target", c["target"] if c["target"] is not None else [0.0, 0.0, 0.0])
+    for key in ("up", "fov_y", "near", "far"):
+        world.set(camera, "camera", key, c[key])
+    world.set(camera, "camera", "auto_position", c["position"] is None)
+    world.set(camera, "camera", "auto_target", c["target"] is None)
+    world.set(camera, "camera", "orbit.running", False)
+    if reframe and (c["position"] is None or c["target"] is None):
+        world.mark_changed("mesh")  # re-frame now, not at the next terrain change
 
 
 def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] | None = None) -> None:
@@ -110,17 +128,8 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         else:
             world.insert(terrain, "materials", materials_array(preset["materials"]))
 
-    c = preset["camera"]
     if differs("camera"):
-        world.set(camera, "camera", "position", c["position"] if c["position"] is not None else [0.0, 0.0, 0.0])
-        world.set(camera, "camera", "target", c["target"] if c["target"] is not None else [0.0, 0.0, 0.0])
-        for key in ("up", "fov_y", "near", "far"):
-            world.set(camera, "camera", key, c[key])
-        world.set(camera, "camera", "auto_position", c["position"] is None)
-        world.set(camera, "camera", "auto_target", c["target"] is None)
-        world.set(camera, "camera", "orbit.running", False)
-        if previous is not None and (c["position"] is None or c["target"] is None):
-            world.mark_changed("mesh")  # re-frame now, not at the next terrain change
+        apply_camera(world, preset["camera"], reframe=previous is not None)
     if differs("animation"):
         for key in ("enabled", "period_s", "clockwise"):
             world.set(camera, "camera", f"orbit.{key}", preset["animation"]["camera_orbit"][key])
@@ -162,6 +171,7 @@ def _check_detail(h: np.ndarray, detail: int) -> None:
 def core_schedule() -> Schedule:
     """Every stage but input and present: what a headless frame runs."""
     s = Schedule()
+    s.add("update", controls_system)
     s.add("update", light_controls_system)
     s.add("update", camera_control_system)
     s.add("update", camera_orbit_system)

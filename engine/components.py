@@ -110,17 +110,55 @@ class RenderSettings:
 class InputState:
     """What the user did since the last frame, written by the input system (or a test)."""
 
-    orbit_dx: float = 0.0  # pixels dragged with the orbit button
+    orbit_dx: float = 0.0  # pixels dragged with the orbit button (left)
     orbit_dy: float = 0.0
+    pan_dx: float = 0.0  # pixels dragged with the pan buttons (right or middle)
+    pan_dy: float = 0.0
+    look_dx: float = 0.0  # mouse motion in fly mode (the pointer is captured)
+    look_dy: float = 0.0
     zoom_steps: float = 0.0  # wheel notches, positive towards the scene
+    cursor: tuple[int, int] | None = None  # pointer position in pixels, if over the window
     quit: bool = False
     resize: tuple[int, int] | None = None
-    keys_pressed: list[int] = field(default_factory=list)
+    keys_pressed: list[int] = field(default_factory=list)  # pressed this frame
+    mods: list[int] = field(default_factory=list)  # modifier state of each press in keys_pressed
+    keys_down: set[int] = field(default_factory=set)  # held now (movement keys)
+    dropped: list[str] = field(default_factory=list)  # files dropped on the window
 
     def clear(self) -> None:
-        self.orbit_dx = self.orbit_dy = self.zoom_steps = 0.0
+        """Forget this frame's events; held keys and the cursor persist."""
+        self.orbit_dx = self.orbit_dy = self.pan_dx = self.pan_dy = 0.0
+        self.look_dx = self.look_dy = self.zoom_steps = 0.0
         self.resize = None
         self.keys_pressed.clear()
+        self.mods.clear()
+        self.dropped.clear()
+
+    def press(self, key: int, mod: int = 0) -> None:
+        """Record a key press (the input system's, or a test's)."""
+        self.keys_pressed.append(key)
+        self.mods.append(mod)
+
+    def pressed(self, key: int, mod: int = 0) -> bool:
+        """Was ``key`` pressed this frame with (at least) modifier ``mod`` (a KMOD_* mask)?"""
+        return any(k == key and (mod == 0 or m & mod) for k, m in zip(self.keys_pressed, self.mods, strict=True))
+
+
+@dataclass
+class Controls:
+    """The ``controls`` resource: the explorer's modes and what the HUD should say."""
+
+    fly: bool = False  # fly mode (WASD, mouse look) instead of orbiting
+    walk: bool = False  # in fly mode, keep a set height above the ground
+    walk_height: float = 2.0  # world units above the ground when walking
+    show_help: bool = False
+    show_systems: bool = False
+    message: str = ""  # shown in the HUD until message_until (clock time)
+    message_until: float = 0.0
+
+    def say(self, text: str, now: float, seconds: float = 4.0) -> None:
+        self.message = text
+        self.message_until = now + seconds
 
 
 @dataclass

@@ -48,21 +48,150 @@ def framing(lo: np.ndarray, hi: np.ndarray, fov_y_deg: float, aspect: float, med
     return orbit_position(target, far, DEFAULT_YAW, DEFAULT_PITCH), target
 
 
-def camera_control_system(world: World) -> None:
-    """Orbit (drag) and zoom (wheel) the camera around its target."""
-    inp = world.resource("input")
-    if inp.orbit_dx == 0 and inp.orbit_dy == 0 and inp.zoom_steps == 0:
-        return
+FLY_SPEED_PER_EXTENT = 0.12  # fly speed: this fraction of the terrain's extent per second
+FLY_FAST = 4.0  # with Shift
+LOOK_RADIANS_PER_PIXEL = 0.003
+MIN_CLEARANCE = 0.5  # world units the camera keeps above the ground
+
+# pygame key codes (SDL keycodes), so this module needs no pygame import.
+KEY_W, KEY_A, KEY_S, KEY_D, KEY_Q, KEY_E = (ord(c) for c in "wasdqe")
+KEYS_SHIFT = (1073742049, 1073742053)  # K_LSHIFT, K_RSHIFT
+
+
+def ground_height(mesh, x: float, z: float) -> float:
+    """The terrain surface's height at (x, z), bilinear over the mesh grid (-inf off the map)."""
+    spacing = float(mesh.world_pos[1, 0] - mesh.world_pos[0, 0]) if mesh.cols > 1 else 1.0
+    u, v = x / spacing, z / spacing
+    if not (0.0 <= u <= mesh.cols - 1 and 0.0 <= v <= mesh.rows - 1):
+        return -math.inf
+    c0, r0 = min(int(u), mesh.cols - 2), min(int(v), mesh.rows - 2)
+    fu, fv = u - c0, v - r0
+    y = mesh.world_pos[:, 1].reshape(mesh.rows, mesh.cols)
+    top = y[r0, c0] * (1 - fu) + y[r0, c0 + 1] * fu
+    bottom = y[r0 + 1, c0] * (1 - fu) + y[r0 + 1, c0 + 1] * fu
+    return float(top * (1 - fv) + bottom * fv)
+
+
+def _basis(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The camera's right, up and forward unit vectors in world space."""
+    view = look_at(position, target, up)
+    return view[0, :3], view[1, :3], -view[2, :3]
+
+
+def _point_under_cursor(world: World, cursor: tuple[int, int]) -> np.ndarray | None:
+    """The terrain point drawn at pixel ``cursor``, from the depth buffer (None over the sky)."""
+    if not world.has_resource("depth"):
+        return None
+    depth = world.resource("depth")
+    x, y = cursor
+    if not (0 <= y < depth.shape[0] and 0 <= x < depth.shape[1]) or not np.isfinite(depth[y, x]):
+        return None
     cam = world.resource("scene").camera
-    target = world.get(cam, "camera", "target").copy()
-    distance, yaw, pitch = orbit_angles(world.get(cam, "camera", "position"), target)
-    yaw -= inp.orbit_dx * ORBIT_RADIANS_PER_PIXEL
-    pitch = min(MAX_PITCH, max(MIN_PITCH, pitch + inp.orbit_dy * ORBIT_RADIANS_PER_PIXEL))
+    w = float(depth[y, x])  # view distance along the axis
+    clip_from_world = world.get(cam, "camera", "clip_from_view") @ world.get(cam, "camera", "view_from_world")
+    ndc = np.array([(x + 0.5) / depth.shape[1] * 2 - 1, 1 - (y + 0.5) / depth.shape[0] * 2, 0.0, 1.0])
+    far_point = np.linalg.inv(clip_from_world) @ ndc
+    far_point = far_point[:3] / far_point[3]
+    position = world.get(cam, "camera", "position")
+    ray = far_point - position
+    forward = _basis(position, world.get(cam, "camera", "target"), world.get(cam, "camera", "up"))[2]
+    return position + ray * (w / float(ray @ forward))
+
+
+def camera_control_system(world: World) -> None:
+    """Orbit (left drag), pan (right or middle drag), zoom to the cursor (wheel), or fly (WASD,
+    Q/E, mouse look) — time-based — and keep the camera above the ground."""
+    inp = world.resource("input")
+    controls = world.resource("controls") if world.has_resource("controls") else None
+    cam = world.resource("scene").camera
+    position = np.asarray(world.get(cam, "camera", "position"), np.float64).copy()
+    target = np.asarray(world.get(cam, "camera", "target"), np.float64).copy()
+    up = np.asarray(world.get(cam, "camera", "up"), np.float64)
     near = float(world.get(cam, "camera", "near"))
     far = float(world.get(cam, "camera", "far"))
-    distance = distance * ZOOM_FACTOR_PER_STEP**inp.zoom_steps
-    distance = min(max(distance, 4.0 * near), 0.5 * far)
-    world.set(cam, "camera", "position", orbit_position(target, distance, yaw, pitch))
+    mesh = world.get(world.resource("scene").terrain, "mesh") if world.has(world.resource("scene").terrain, "mesh") else None
+    moved = False
+
+    if controls is not None and controls.fly:
+        moved = _fly(world, inp, controls, mesh, position, target, up)
+    else:
+        if inp.orbit_dx or inp.orbit_dy:
+            distance, yaw, pitch = orbit_angles(position, target)
+            yaw -= inp.orbit_dx * ORBIT_RADIANS_PER_PIXEL
+            pitch = min(MAX_PITCH, max(MIN_PITCH, pitch + inp.orbit_dy * ORBIT_RADIANS_PER_PIXEL))
+            position = orbit_position(target, distance, yaw, pitch)
+            moved = True
+        if inp.pan_dx or inp.pan_dy:
+            right, cam_up, _ = _basis(position, target, up)
+            settings = world.resource("settings")
+            scale = 2.0 * float(np.linalg.norm(target - position)) * math.tan(
+                math.radians(float(world.get(cam, "camera", "fov_y"))) / 2) / settings.height
+            shift = (-inp.pan_dx * right + inp.pan_dy * cam_up) * scale  # the grabbed point follows the pointer
+            position, target = position + shift, target + shift
+            moved = True
+        if inp.zoom_steps:
+            factor = ZOOM_FACTOR_PER_STEP**inp.zoom_steps
+            anchor = _point_under_cursor(world, inp.cursor) if inp.cursor is not None else None
+            distance = float(np.linalg.norm(target - position))
+            new_distance = min(max(distance * factor, 4.0 * near), 0.5 * far)
+            factor = new_distance / distance
+            if anchor is None:
+                anchor = target
+            # Scale the camera rig about the anchor: the point under the cursor stays put.
+            position = anchor + (position - anchor) * factor
+            target = anchor + (target - anchor) * factor
+            moved = True
+    if not moved:
+        return
+    if mesh is not None:  # never below the ground
+        floor = ground_height(mesh, position[0], position[2]) + max(MIN_CLEARANCE, 2.0 * near)
+        if position[1] < floor:
+            target[1] += floor - position[1] if controls is not None and controls.fly else 0.0
+            position[1] = floor
+    world.set(cam, "camera", "position", position)
+    world.set(cam, "camera", "target", target)
+
+
+def _fly(world: World, inp, controls, mesh, position: np.ndarray, target: np.ndarray, up: np.ndarray) -> bool:
+    """Mouse look and WASD / Q-E movement, scaled by the frame's clamped dt; edits in place."""
+    moved = False
+    distance = max(float(np.linalg.norm(target - position)), 1e-6)
+    if inp.look_dx or inp.look_dy:
+        _, yaw, pitch = orbit_angles(target, position)  # the direction we look in
+        yaw -= inp.look_dx * LOOK_RADIANS_PER_PIXEL
+        pitch = min(MAX_PITCH, max(-MAX_PITCH, pitch - inp.look_dy * LOOK_RADIANS_PER_PIXEL))
+        target[:] = orbit_position(position, distance, yaw, pitch)
+        moved = True
+    keys = inp.keys_down
+    step = np.zeros(3)
+    right, _, forward = _basis(position, target, up)
+    flat_forward = np.array([forward[0], 0.0, forward[2]])
+    if np.linalg.norm(flat_forward) > 1e-9:
+        flat_forward /= np.linalg.norm(flat_forward)
+    ahead = flat_forward if controls.walk else forward
+    for key, direction in ((KEY_W, ahead), (KEY_S, -ahead), (KEY_D, right), (KEY_A, -right)):
+        if key in keys:
+            step += direction
+    if not controls.walk:
+        step[1] += (KEY_E in keys) - (KEY_Q in keys)
+    if np.any(step):
+        extent = 100.0
+        if mesh is not None:
+            extent = float(np.ptp(mesh.chunk_min[:, 0].tolist() + mesh.chunk_max[:, 0].tolist()))
+        speed = FLY_SPEED_PER_EXTENT * max(extent, 1.0) * (FLY_FAST if any(k in keys for k in KEYS_SHIFT) else 1.0)
+        delta = step / np.linalg.norm(step) * speed * world.resource("clock").dt_s
+        position += delta
+        target += delta
+        moved = True
+    if controls.walk and mesh is not None:
+        ground = ground_height(mesh, position[0], position[2])
+        if np.isfinite(ground):
+            lift = ground + controls.walk_height - position[1]
+            if abs(lift) > 1e-9:
+                position[1] += lift
+                target[1] += lift
+                moved = True
+    return moved
 
 
 def camera_system(world: World) -> None:

@@ -7,27 +7,46 @@ import pygame
 from engine.world import World
 
 ORBIT_BUTTON = 0  # left mouse button, index into event.buttons
+PAN_BUTTONS = (1, 2)  # middle and right
 
 
 def input_system(world: World) -> None:
     inp = world.resource("input")
+    fly = world.has_resource("controls") and world.resource("controls").fly
     inp.clear()
     for event in pygame.event.get():
         if event.type == pygame.QUIT:
             inp.quit = True
         elif event.type == pygame.KEYDOWN:
             if event.key == pygame.K_ESCAPE:
-                inp.quit = True
+                if fly:  # Esc leaves fly mode first, so a captured pointer is never a trap
+                    inp.press(pygame.K_f)
+                else:
+                    inp.quit = True
             else:
-                inp.keys_pressed.append(event.key)
+                inp.press(event.key, event.mod)
+                inp.keys_down.add(event.key)
+        elif event.type == pygame.KEYUP:
+            inp.keys_down.discard(event.key)
         elif event.type == pygame.MOUSEMOTION:
-            if event.buttons[ORBIT_BUTTON]:
+            inp.cursor = tuple(event.pos)
+            if fly:
+                inp.look_dx += event.rel[0]
+                inp.look_dy += event.rel[1]
+            elif event.buttons[ORBIT_BUTTON]:
                 inp.orbit_dx += event.rel[0]
                 inp.orbit_dy += event.rel[1]
+            elif any(event.buttons[b] for b in PAN_BUTTONS):
+                inp.pan_dx += event.rel[0]
+                inp.pan_dy += event.rel[1]
         elif event.type == pygame.MOUSEWHEEL:
             inp.zoom_steps += getattr(event, "precise_y", event.y)
         elif event.type == pygame.VIDEORESIZE:
             inp.resize = (max(1, event.w), max(1, event.h))
+        elif event.type == pygame.DROPFILE:
+            inp.dropped.append(event.file)
+        elif event.type == pygame.WINDOWFOCUSLOST:
+            inp.keys_down.clear()  # a key released in another window must not stay held
     if inp.resize is not None:
         settings = world.resource("settings")
         if (settings.width, settings.height) != inp.resize:

@@ -29,6 +29,10 @@ class Window:
     hud_surface: pygame.Surface | None = None
     error_text: str | None = None
     error_surfaces: list[pygame.Surface] = field(default_factory=list)
+    captured: bool = False  # the pointer is captured (fly mode)
+    help_surface: pygame.Surface | None = None
+    message_text: str = ""
+    message_surface: pygame.Surface | None = None
     hud_frames: int = 0
     hud_since: float = 0.0
     fps: float = 0.0
@@ -45,7 +49,28 @@ def wrap_framebuffer(framebuffer: np.ndarray) -> pygame.Surface:
 def _hud_text(window: Window, world: World) -> str:
     stats = world.resource("frame_stats")
     tris = stats.counters.get("triangles_considered", 0)
-    return f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles"
+    controls = world.resource("controls")
+    mode = ("walk" if controls.walk else "fly") if controls.fly else "orbit"
+    text = f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles   {mode}   H: help"
+    if controls.show_systems:
+        busy = [(name, ms) for name, ms in stats.systems_ms.items() if ms >= 0.05]
+        text += "   |   " + "  ".join(f"{name} {ms:.1f}" for name, ms in busy)
+    return text
+
+
+def _help_surface(font: pygame.font.Font) -> pygame.Surface:
+    from systems.controls import HELP
+
+    keys = [font.render(key, True, (255, 230, 150)) for key, _ in HELP]
+    whats = [font.render(what, True, (255, 255, 255)) for _, what in HELP]
+    column = max(k.get_width() for k in keys) + 24
+    width = column + max(w.get_width() for w in whats) + 24
+    surface = pygame.Surface((width, 22 * len(HELP) + 16), pygame.SRCALPHA)
+    surface.fill((0, 0, 0, 185))
+    for k, (key, what) in enumerate(zip(keys, whats, strict=True)):
+        surface.blit(key, (12, 8 + 22 * k))
+        surface.blit(what, (column, 8 + 22 * k))
+    return surface
 
 
 def present_system(world: World) -> None:
@@ -68,6 +93,22 @@ def present_system(world: World) -> None:
         window.hud_surface = window.font.render(_hud_text(window, world), True, (255, 255, 255), (0, 0, 0))
         window.hud_surface.set_alpha(190)
     screen.blit(window.hud_surface, (8, 8))
+    controls = world.resource("controls")
+    if controls.fly != window.captured:  # capture the pointer for mouse look, release it after
+        window.captured = controls.fly
+        pygame.event.set_grab(controls.fly)
+        pygame.mouse.set_visible(not controls.fly)
+        pygame.mouse.set_relative_mode(controls.fly)
+    if controls.message and world.resource("clock").time_s < controls.message_until:
+        if controls.message != window.message_text:
+            window.message_text = controls.message
+            window.message_surface = window.font.render(controls.message, True, (255, 255, 255), (20, 60, 110))
+        screen.blit(window.message_surface, (8, 34))
+    if controls.show_help:
+        if window.help_surface is None:
+            window.help_surface = _help_surface(pygame.font.Font(None, 22))
+        rect = window.help_surface.get_rect(center=screen.get_rect().center)
+        screen.blit(window.help_surface, rect)
     _draw_error(window, world, screen)
     pygame.display.flip()
 

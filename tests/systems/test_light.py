@@ -84,7 +84,7 @@ def test_fix_light_at_camera_key_for_both_light_types():
         scene = world.resource("scene")
         shadow = world.get(scene.light, "shadow")
         passes = shadow.passes
-        world.resource("input").keys_pressed.append(KEY_FIX_LIGHT)
+        world.resource("input").press(KEY_FIX_LIGHT)
         run_at(world, schedule, 0.0)
         cam_pos = world.get(scene.camera, "camera", "position")
         forward = world.get(scene.camera, "camera", "target") - cam_pos
