@@ -220,10 +220,12 @@ MAX_FPS = 144
 def window_schedule() -> Schedule:
     """The core schedule with the window's input and present stages."""
     from systems.input import input_system
+    from systems.panel import panel_system
     from systems.present import present_system
 
     s = core_schedule()
     s.add("input", input_system)
+    s.add("update", panel_system)
     s.add("present", present_system)
     return s
 
@@ -260,6 +262,11 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
             raise ReliefError(f"cannot open a window: {exc}") from None
         _splash(screen, "Preparing the renderer (the first launch compiles it, about 20 s)...")
         world.insert_resource("window", Window())
+        import pygame_gui
+
+        from systems.panel import Panel
+
+        world.insert_resource("panel", Panel(pygame_gui.UIManager((settings.width, settings.height))))
         schedule = window_schedule()
         if watch is not None:
             from systems.reload import preset_reload_system

@@ -124,6 +124,7 @@ class InputState:
     mods: list[int] = field(default_factory=list)  # modifier state of each press in keys_pressed
     keys_down: set[int] = field(default_factory=set)  # held now (movement keys)
     dropped: list[str] = field(default_factory=list)  # files dropped on the window
+    drag_in_view: bool = True  # the current mouse drag began over the 3D view (not the panel)
 
     def clear(self) -> None:
         """Forget this frame's events; held keys and the cursor persist."""

@@ -5,6 +5,7 @@
 | F or Tab | fly mode on / off (WASD move, mouse look, Q / E down / up, Shift faster) |
 | G | walk: in fly mode, keep a set height above the ground |
 | R | reset the view to the preset's camera |
+| P | show / hide the parameter panel (systems/panel.py) |
 | H or F1 | show / hide the controls overlay |
 | T | show / hide per-system milliseconds in the HUD |
 | Ctrl+S | save the heightmap as a 16-bit PNG |
@@ -42,6 +43,7 @@ HELP = [
     ("R", "reset the view"),
     ("Space", "light orbit on / off"),
     ("L", "fix the light at the camera"),
+    ("P", "parameter panel"),
     ("T", "per-system milliseconds"),
     ("Ctrl+S / F12 / Ctrl+P", "save heightmap / screenshot / preset"),
     ("drop a file", "open a heightmap or a preset"),

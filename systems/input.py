@@ -13,8 +13,16 @@ PAN_BUTTONS = (1, 2)  # middle and right
 def input_system(world: World) -> None:
     inp = world.resource("input")
     fly = world.has_resource("controls") and world.resource("controls").fly
+    panel = world.resource("panel") if world.has_resource("panel") else None
     inp.clear()
     for event in pygame.event.get():
+        if event.type == pygame.MOUSEBUTTONDOWN:  # before the panel may take the click
+            over_panel = panel is not None and panel.visible and event.pos[0] >= world.resource("settings").width
+            inp.drag_in_view = not over_panel
+        if panel is not None and not fly:
+            panel.handle(event)
+            if panel.visible and panel.manager.process_events(event):
+                continue  # the panel took it: a slider drag must not orbit the camera
         if event.type == pygame.QUIT:
             inp.quit = True
         elif event.type == pygame.KEYDOWN:
@@ -33,6 +41,8 @@ def input_system(world: World) -> None:
             if fly:
                 inp.look_dx += event.rel[0]
                 inp.look_dy += event.rel[1]
+            elif not inp.drag_in_view:
+                pass  # a drag that began on the panel belongs to the panel
             elif event.buttons[ORBIT_BUTTON]:
                 inp.orbit_dx += event.rel[0]
                 inp.orbit_dy += event.rel[1]
@@ -48,7 +58,21 @@ def input_system(world: World) -> None:
         elif event.type == pygame.WINDOWFOCUSLOST:
             inp.keys_down.clear()  # a key released in another window must not stay held
     if inp.resize is not None:
-        settings = world.resource("settings")
-        if (settings.width, settings.height) != inp.resize:
-            settings.width, settings.height = inp.resize
-            world.mark_changed("settings")
+        if panel is not None:
+            from systems.panel import layout
+
+            panel.manager.set_window_resolution(inp.resize)
+            if panel.visible:
+                panel.build(world.resource("preset"), inp.resize)
+            layout(world, inp.resize)
+        else:
+            settings = world.resource("settings")
+            if (settings.width, settings.height) != inp.resize:
+                settings.width, settings.height = inp.resize
+                world.mark_changed("settings")
+    shortcut = pygame.KMOD_CTRL | pygame.KMOD_META  # Ctrl+P saves a preset instead
+    if panel is not None and not fly and any(
+            k == pygame.K_p and not m & shortcut for k, m in zip(inp.keys_pressed, inp.mods, strict=True)):
+        from systems.panel import toggle_panel
+
+        toggle_panel(world)

@@ -110,6 +110,11 @@ def present_system(world: World) -> None:
         rect = window.help_surface.get_rect(center=screen.get_rect().center)
         screen.blit(window.help_surface, rect)
     _draw_error(window, world, screen)
+    if world.has_resource("panel"):
+        panel = world.resource("panel")
+        panel.manager.update(world.resource("clock").dt_s)
+        if panel.visible:
+            panel.manager.draw_ui(screen)
     pygame.display.flip()
 
 

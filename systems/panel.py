@@ -1,0 +1,213 @@
+"""The parameter panel (P): sliders and buttons over the preset, drawn with pygame_gui.
+
+Every control edits one preset value; the edited preset goes through ``apply_preset`` like a
+reloaded file, so only what depends on the change is rebuilt (a light slider never regenerates
+the terrain). Dragging a slider applies at most once a frame.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import random
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pygame
+import pygame_gui
+from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel
+
+from engine.errors import ReliefError
+from engine.world import World
+
+PANEL_WIDTH = 320
+ROW = 28
+LABEL_WIDTH = 140
+
+# (label, preset key, low, high, integer?)
+SLIDERS: list[tuple[str, str, float, float, bool]] = [
+    ("map size", "terrain.size", 17, 1025, True),
+    ("seed", "terrain.seed", 0, 9999, True),
+    ("grid nodes", "terrain.grid", 1, 32, True),
+    ("octaves", "terrain.octaves", 1, 10, True),
+    ("persistence", "terrain.persistence", 0.1, 0.9, False),
+    ("lacunarity", "terrain.lacunarity", 1.5, 3.0, False),
+    ("max height", "terrain.max_height", 5.0, 150.0, False),
+    ("detail", "terrain.detail", 1, 8, True),
+    ("water level", "terrain.water_level", 0.0, 0.7, False),
+    ("light azimuth", "light:azimuth", 0.0, 360.0, False),
+    ("light elevation", "light:elevation", 2.0, 88.0, False),
+    ("ambient", "light.ambient", 0.0, 0.8, False),
+]
+CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
+    ("light", "light.type", ("directional", "point")),
+    ("shading", "render.shading", ("gouraud", "flat")),
+    ("shadows", "render.shadow_filter", ("pcf3", "pcf5", "none", "off")),
+]
+BUTTONS = ("new seed", "light orbit", "fix light at camera")
+
+
+def get_key(preset: dict[str, Any], key: str) -> Any:
+    if key.startswith("light:"):
+        d = -np.asarray(preset["light"]["direction"], float)
+        d /= np.linalg.norm(d)
+        if key == "light:azimuth":
+            return math.degrees(math.atan2(d[0], d[2])) % 360.0
+        return math.degrees(math.asin(max(-1.0, min(1.0, d[1]))))
+    node = preset
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def set_key(preset: dict[str, Any], key: str, value: Any) -> None:
+    """Write one panel value into a preset (the light's azimuth and elevation become its
+    direction; the shadows menu's "off" turns shadows off)."""
+    if key.startswith("light:"):
+        azimuth = get_key(preset, "light:azimuth")
+        elevation = get_key(preset, "light:elevation")
+        if key == "light:azimuth":
+            azimuth = value
+        else:
+            elevation = value
+        a, e = math.radians(azimuth), math.radians(elevation)
+        preset["light"]["direction"] = [-math.cos(e) * math.sin(a), -math.sin(e), -math.cos(e) * math.cos(a)]
+        return
+    if key == "render.shadow_filter":
+        preset["render"]["shadows"] = value != "off"
+        if value == "off":
+            return
+    *path, last = key.split(".")
+    node = preset
+    for part in path:
+        node = node[part]
+    node[last] = value
+
+
+@dataclass
+class Panel:
+    """The ``panel`` resource: the UI manager, its widgets and the edit waiting to be applied."""
+
+    manager: pygame_gui.UIManager
+    visible: bool = False
+    sliders: dict[Any, tuple[str, bool, UILabel, str]] = field(default_factory=dict)
+    menus: dict[Any, str] = field(default_factory=dict)
+    buttons: dict[Any, str] = field(default_factory=dict)
+    container: UIPanel | None = None
+    pending: dict[str, Any] = field(default_factory=dict)
+    actions: list[str] = field(default_factory=list)
+
+    def build(self, preset: dict[str, Any], window_size: tuple[int, int]) -> None:
+        """(Re)create the widgets at the window's right edge, showing ``preset``'s values."""
+        if self.container is not None:
+            self.container.kill()
+        self.sliders.clear()
+        self.menus.clear()
+        self.buttons.clear()
+        w, h = window_size
+        self.container = UIPanel(pygame.Rect(w - PANEL_WIDTH, 0, PANEL_WIDTH, h), manager=self.manager)
+        y = 6
+        inner = PANEL_WIDTH - 16
+        for label, key, lo, hi, integer in SLIDERS:
+            value = get_key(preset, key)
+            if value is None:
+                value = lo
+            text = UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), _label(label, value, integer), manager=self.manager,
+                           container=self.container)
+            slider = UIHorizontalSlider(pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 4),
+                                        float(min(max(value, lo), hi)), (lo, hi),
+                                        manager=self.manager, container=self.container)
+            self.sliders[slider] = (key, integer, text, label)
+            y += ROW
+        for label, key, options in CHOICES:
+            UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 2), label, manager=self.manager, container=self.container)
+            current = get_key(preset, key)
+            if key == "render.shadow_filter" and not preset["render"]["shadows"]:
+                current = "off"
+            menu = UIDropDownMenu(list(options), current if current in options else options[0],
+                                  pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 2),
+                                  manager=self.manager, container=self.container)
+            self.menus[menu] = key
+            y += ROW + 2
+        for label in BUTTONS:
+            button = UIButton(pygame.Rect(6, y, inner - 4, ROW - 2), label, manager=self.manager, container=self.container)
+            self.buttons[button] = label
+            y += ROW + 2
+        if not self.visible:
+            self.container.hide()
+
+    def handle(self, event: pygame.event.Event) -> None:
+        """Record what a pygame_gui event asks for (applied by :func:`panel_system`)."""
+        if event.type == pygame_gui.UI_HORIZONTAL_SLIDER_MOVED and event.ui_element in self.sliders:
+            key, integer, text, label = self.sliders[event.ui_element]
+            value = int(round(event.value)) if integer else float(event.value)
+            text.set_text(_label(label, value, integer))
+            self.pending[key] = value
+        elif event.type == pygame_gui.UI_DROP_DOWN_MENU_CHANGED and event.ui_element in self.menus:
+            self.pending[self.menus[event.ui_element]] = event.text
+        elif event.type == pygame_gui.UI_BUTTON_PRESSED and event.ui_element in self.buttons:
+            self.actions.append(self.buttons[event.ui_element])
+
+
+def _label(label: str, value: Any, integer: bool) -> str:
+    return f"{label}: {value}" if integer else f"{label}: {value:.2f}"
+
+
+def layout(world: World, window_size: tuple[int, int]) -> None:
+    """Size the render to the window, less the panel when it is open."""
+    settings = world.resource("settings")
+    panel = world.resource("panel") if world.has_resource("panel") else None
+    w, h = max(1, window_size[0]), max(1, window_size[1])
+    if panel is not None and panel.visible:
+        w = max(1, w - PANEL_WIDTH)
+    if (settings.width, settings.height) != (w, h):
+        settings.width, settings.height = w, h
+        world.mark_changed("settings")
+
+
+def toggle_panel(world: World) -> None:
+    panel: Panel = world.resource("panel")
+    panel.visible = not panel.visible
+    if panel.visible:
+        panel.build(world.resource("preset"), pygame.display.get_surface().get_size())
+    elif panel.container is not None:
+        panel.container.hide()
+    layout(world, pygame.display.get_surface().get_size())
+
+
+def panel_system(world: World) -> None:
+    """Apply the panel's edits and button presses."""
+    from engine.app import apply_preset
+    from systems.light import fix_light_at_camera
+
+    panel: Panel = world.resource("panel")
+    if not panel.pending and not panel.actions:
+        return
+    scene = world.resource("scene")
+    controls = world.resource("controls")
+    now = world.resource("clock").time_s
+    previous = world.resource("preset")
+    preset = copy.deepcopy(previous)
+    for key, value in panel.pending.items():
+        set_key(preset, key, value)
+    panel.pending.clear()
+    for action in panel.actions:
+        if action == "new seed":
+            preset["terrain"]["seed"] = random.randrange(0, 10000)
+            for slider, (key, *_rest) in panel.sliders.items():
+                if key == "terrain.seed":
+                    slider.set_current_value(preset["terrain"]["seed"])
+    try:
+        apply_preset(world, preset, previous=previous)
+    except ReliefError as exc:
+        controls.say(f"not applied: {exc}", now, 8.0)
+    if "light orbit" in panel.actions:  # like Space: the light starts or stops where it is
+        world.set(scene.light, "light", "orbit.enabled", not bool(world.get(scene.light, "light", "orbit.enabled")))
+    if "fix light at camera" in panel.actions:
+        world.set(scene.light, "light", "orbit.enabled", False)
+        fix_light_at_camera(world)
+    panel.actions.clear()
+
+
+__all__ = ["PANEL_WIDTH", "Panel", "get_key", "layout", "panel_system", "set_key", "toggle_panel"]

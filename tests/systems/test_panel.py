@@ -1,0 +1,61 @@
+"""The parameter panel: it opens beside the view, its sliders edit the scene, it owns its clicks."""
+
+import numpy as np
+import pygame
+import pygame_gui
+import pytest
+
+from engine.app import run_window
+from engine.preset import apply_overrides, defaults
+from systems.panel import PANEL_WIDTH, get_key, set_key
+
+
+def small():
+    return apply_overrides(defaults(), ["terrain.size=65", "render.width=640", "render.height=600",
+                                        "render.shadow_map=128"], "test")
+
+
+def slider(world, key):
+    return next(s for s, (k, *_rest) in world.resource("panel").sliders.items() if k == key)
+
+
+def test_light_angles_round_trip_through_the_direction():
+    preset = defaults()
+    set_key(preset, "light:azimuth", 120.0)
+    set_key(preset, "light:elevation", 30.0)
+    assert get_key(preset, "light:azimuth") == pytest.approx(120.0)
+    assert get_key(preset, "light:elevation") == pytest.approx(30.0)
+    set_key(preset, "render.shadow_filter", "off")
+    assert preset["render"]["shadows"] is False
+
+
+def test_panel_opens_edits_and_keeps_its_clicks():
+    log = {}
+
+    def post(kind, **attrs):
+        pygame.event.post(pygame.event.Event(kind, **attrs))
+
+    def on_frame(world, n):
+        scene = world.resource("scene")
+        log[n] = dict(width=world.resource("settings").width, visible=world.resource("panel").visible,
+                      heights=world.get(scene.terrain, "heightmap"),
+                      direction=world.get(scene.light, "light", "direction").copy(),
+                      camera=world.get(scene.camera, "camera", "position").copy())
+        if n == 1:
+            post(pygame.KEYDOWN, key=pygame.K_p, mod=0, unicode="p", scancode=19)
+        elif n == 2:
+            post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "terrain.seed"), value=4321.0)
+        elif n == 3:
+            post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "light:azimuth"), value=200.0)
+        elif n == 4:  # a drag over the panel must not orbit the camera
+            x = world.resource("settings").width + PANEL_WIDTH // 2
+            post(pygame.MOUSEBUTTONDOWN, pos=(x, 300), button=1)
+            post(pygame.MOUSEMOTION, pos=(x + 40, 300), rel=(40, 0), buttons=(1, 0, 0))
+            post(pygame.MOUSEBUTTONUP, pos=(x + 40, 300), button=1)
+
+    run_window(small(), max_frames=6, on_frame=on_frame)
+    assert log[1]["width"] == 640 and log[2]["width"] == 640 - PANEL_WIDTH and log[2]["visible"]
+    assert not np.array_equal(log[3]["heights"], log[2]["heights"])  # the seed slider regenerated
+    assert log[4]["heights"] is log[3]["heights"]  # the light slider did not
+    assert not np.allclose(log[4]["direction"], log[3]["direction"])
+    np.testing.assert_allclose(log[6]["camera"], log[4]["camera"])  # no orbit from the panel drag
