@@ -22,7 +22,7 @@ from engine.errors import ReliefError
 from engine.world import World
 
 PANEL_WIDTH = 320
-ROW = 28
+ROW = 25
 LABEL_WIDTH = 140
 
 # (label, preset key, low, high, integer?)
@@ -57,7 +57,7 @@ def get_key(preset: dict[str, Any], key: str) -> Any:
         return math.degrees(math.asin(max(-1.0, min(1.0, d[1]))))
     node = preset
     for part in key.split("."):
-        node = node[part]
+        node = node[int(part)] if part.isdigit() else node[part]
     return node
 
 
@@ -81,7 +81,7 @@ def set_key(preset: dict[str, Any], key: str, value: Any) -> None:
     *path, last = key.split(".")
     node = preset
     for part in path:
-        node = node[part]
+        node = node[int(part)] if part.isdigit() else node[part]
     node[last] = value
 
 
@@ -109,7 +109,10 @@ class Panel:
         self.container = UIPanel(pygame.Rect(w - PANEL_WIDTH, 0, PANEL_WIDTH, h), manager=self.manager)
         y = 6
         inner = PANEL_WIDTH - 16
-        for label, key, lo, hi, integer in SLIDERS:
+        # The material band edges follow the preset's bands (the last band takes everything above).
+        bands = [(f"{b['name'][:12]} up to", f"materials.{i}.up_to", 0.0, 1.0, False)
+                 for i, b in enumerate(preset["materials"][:-1])]
+        for label, key, lo, hi, integer in [*SLIDERS, *bands]:
             value = get_key(preset, key)
             if value is None:
                 value = lo

@@ -59,3 +59,9 @@ def test_panel_opens_edits_and_keeps_its_clicks():
     assert log[4]["heights"] is log[3]["heights"]  # the light slider did not
     assert not np.allclose(log[4]["direction"], log[3]["direction"])
     np.testing.assert_allclose(log[6]["camera"], log[4]["camera"])  # no orbit from the panel drag
+
+
+def test_band_edges_are_panel_keys():
+    preset = defaults()
+    set_key(preset, "materials.1.up_to", 0.45)
+    assert get_key(preset, "materials.1.up_to") == 0.45 and preset["materials"][1]["up_to"] == 0.45
