@@ -175,9 +175,8 @@ def _fly(world: World, inp, controls, mesh, position: np.ndarray, target: np.nda
     if not controls.walk:
         step[1] += (KEY_E in keys) - (KEY_Q in keys)
     if np.any(step):
-        extent = 100.0
-        if mesh is not None:
-            extent = float(np.ptp(mesh.chunk_min[:, 0].tolist() + mesh.chunk_max[:, 0].tolist()))
+        bounds = terrain_bounds(world)
+        extent = 100.0 if bounds is None else float(bounds[1][0] - bounds[0][0])
         speed = FLY_SPEED_PER_EXTENT * max(extent, 1.0) * (FLY_FAST if any(k in keys for k in KEYS_SHIFT) else 1.0)
         delta = step / np.linalg.norm(step) * speed * world.resource("clock").dt_s
         position += delta
