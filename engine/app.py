@@ -164,8 +164,16 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
 
 
 def _check_detail(h: np.ndarray, detail: int) -> None:
+    from .preset import MAX_TERRAIN_SIZE, terrain_memory
+
     if min(h.shape) <= detail:
         raise ReliefError(f"terrain.detail: a step of {detail} leaves fewer than 2x2 vertices of a {h.shape[1]}x{h.shape[0]} heightmap")
+    vertices = (-(-h.shape[0] // detail)) * (-(-h.shape[1] // detail))
+    if vertices > MAX_TERRAIN_SIZE**2:
+        need = int(np.ceil(np.sqrt(vertices / MAX_TERRAIN_SIZE**2) * detail))
+        raise ReliefError(f"terrain.detail: a {h.shape[1]}x{h.shape[0]} heightmap at detail {detail} makes "
+                          f"{vertices:,} vertices ({terrain_memory(vertices)}); the limit is {MAX_TERRAIN_SIZE}² — "
+                          f"use terrain.detail: {need} or more")
 
 
 def core_schedule() -> Schedule:

@@ -20,8 +20,17 @@ import yaml
 
 from .errors import PresetError, ReliefError
 
-# Largest terrain we accept: 4097² samples is 16.8 M vertices, about 1 GB of mesh buffers.
+# What one mesh vertex costs across the systems' buffers, in bytes: position, normal (24), height
+# and band (8), two triangles' indices (24), lit and ambient colours (24), vertex stage (clip,
+# screen, 1/w, outcode: 37), varyings (40), shadow-map coordinates (37), noise in float64 (8).
+BYTES_PER_SAMPLE = 202
+# Largest terrain we accept: 4097² samples is 16.8 M vertices, about 3.4 GB of buffers.
 MAX_TERRAIN_SIZE = 4097
+
+
+def terrain_memory(samples: int) -> str:
+    """What a terrain of ``samples`` vertices needs, for error messages."""
+    return f"about {samples * BYTES_PER_SAMPLE / 2**30:.1f} GB"
 MAX_IMAGE_SIZE = 8192
 
 
@@ -42,6 +51,7 @@ class Field:
     open_hi: bool = False
     choices: tuple[str, ...] = ()
     nullable: bool = False
+    explain: Any = None  # optional: value -> why it is refused, appended to the expectation
 
     def expected(self) -> str:
         if self.kind == "enum":
@@ -90,7 +100,9 @@ MATERIAL_FIELDS: dict[str, Field] = {
 
 SCHEMA: dict[str, dict[str, Field]] = {
     "terrain": {
-        "size": Field("int", 257, "samples per side of a generated map", 2, MAX_TERRAIN_SIZE),
+        "size": Field("int", 257, "samples per side of a generated map", 2, MAX_TERRAIN_SIZE,
+                      explain=lambda n: f"a {int(n)}² terrain would need {terrain_memory(int(n) ** 2)}; "
+                                        f"{MAX_TERRAIN_SIZE}² needs {terrain_memory(MAX_TERRAIN_SIZE ** 2)}"),
         "seed": Field("int", 1, "noise seed; the same seed gives the same terrain", 0, 2**31 - 1),
         "generator": Field("enum", "perlin", "heightmap generator", choices=("perlin",)),
         "grid": Field("int", 4, "Perlin grid cells across the map at the base octave", 1, 1024),
@@ -183,7 +195,10 @@ def _is_number(v: Any) -> bool:
 
 def check_value(f: Field, value: Any, source: str, key: str) -> Any:
     """Validate one value against its field; return it normalised (floats as float)."""
-    fail = PresetError(source, key, f.expected(), value)
+    expected = f.expected()
+    if f.explain is not None and _is_number(value) and math.isfinite(value) and f.hi is not None and value > f.hi:
+        expected += f" ({f.explain(value)})"
+    fail = PresetError(source, key, expected, value)
     if value is None:
         if f.nullable:
             return None
@@ -339,6 +354,9 @@ def parse_yaml(text: str, source: str) -> Any:
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        if isinstance(exc, yaml.constructor.ConstructorError):
+            raise ReliefError(f"{source}: unsupported YAML tag{where}: presets hold plain values only "
+                              f"({exc.problem})") from None
         raise ReliefError(f"{source}: YAML syntax error{where}: {exc.problem}") from None
     except yaml.YAMLError as exc:
         raise ReliefError(f"{source}: invalid YAML: {exc}") from None

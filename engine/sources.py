@@ -32,7 +32,10 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
     """The default preset over a heightmap file, with height and lens scaled to its size so that
     its proportions match the default terrain's."""
     base = defaults()
-    scale = (max(heightmap_size(path)) - 1) / (base["terrain"]["size"] - 1)
+    w, h = heightmap_size(path)
+    if w < 2 or h < 2:
+        raise ReliefError(f"{path}: heightmap is {w}x{h} pixels; it needs at least 2x2")
+    scale = (max(w, h) - 1) / (base["terrain"]["size"] - 1)
     doc = {"terrain": {"heightmap": str(path.resolve()),
                        "max_height": base["terrain"]["max_height"] * scale},
            "camera": {"far": base["camera"]["far"] * max(1.0, scale)}}

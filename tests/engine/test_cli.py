@@ -78,6 +78,7 @@ def test_bench_json_has_the_contract_keys(capsys):
         (["render", "{tmp}/bad.yaml", "-o", "{tmp}/x.png"], "bad.yaml: terrain.octaves: expected an integer in [1, 16], got 0"),
         (["render", "{tmp}/fake.png", "-o", "{tmp}/x.png"], "fake.png: not an image file"),
         (["bench", "--frames", "0"], "--frames: expected a positive integer"),
+        (["render", "{tmp}/one.png", "-o", "{tmp}/x.png"], "one.png: heightmap is 1x1 pixels; it needs at least 2x2"),
         (["render", "{tmp}/nomap.yaml", "-o", "{tmp}/x.png"], "gone.png: cannot read heightmap"),
         (["render", "{tmp}/colour.yaml", "-o", "{tmp}/x.png"], "terrain.luminance: true uses its brightness"),
     ],
@@ -86,6 +87,7 @@ def test_user_errors_exit_2_with_one_line(tmp_path, capsys, args, fragment):
     (tmp_path / "bad.yaml").write_text("terrain:\n  octaves: 0\n")
     (tmp_path / "fake.png").write_text("this is not a png")
     (tmp_path / "notes.txt").write_text("hi")
+    Image.fromarray(np.zeros((1, 1), np.uint8)).save(tmp_path / "one.png")
     (tmp_path / "nomap.yaml").write_text("terrain: {heightmap: gone.png}\n")
     rgb = np.zeros((4, 4, 3), np.uint8)
     rgb[..., 0] = 255

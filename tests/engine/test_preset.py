@@ -98,7 +98,7 @@ def test_alias_bomb_is_refused(tmp_path):
 def test_python_tags_are_not_executed(tmp_path):
     p = tmp_path / "evil.yaml"
     p.write_text("description: !!python/object/apply:os.system ['echo pwned']\n")
-    with pytest.raises(ReliefError):
+    with pytest.raises(ReliefError, match="unsupported YAML tag at line 1"):
         load_preset_file(p)
 
 
