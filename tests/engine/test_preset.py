@@ -190,3 +190,26 @@ def test_preset_show_loads_back_to_the_same_preset(tmp_path, capsys, name):
     text = capsys.readouterr().out
     (tmp_path / "shown.yaml").write_text(text)
     assert load_preset_file(tmp_path / "shown.yaml") == resolve(name, ["terrain.seed=5"])
+
+
+@pytest.mark.parametrize("key", [key for key, _ in iter_fields() if "." in key])
+def test_every_key_refuses_a_wrong_type(key):
+    *sections, name = key.split(".")
+    doc: dict = {}
+    node = doc
+    for section in sections:
+        node = node.setdefault(section, {})
+    node[name] = {"not": "a value"}  # no key takes a mapping
+    with pytest.raises(PresetError) as info:
+        validate(doc, "p.yaml")
+    assert info.value.key == key
+
+
+@given(st.text(alphabet=st.characters(codec="utf-8"), max_size=120))
+def test_random_yaml_text_loads_or_raises_relief_error(text):
+    from engine.preset import parse_yaml
+
+    try:
+        validate(parse_yaml(text, "fuzz.yaml"), "fuzz.yaml")
+    except ReliefError:
+        pass
