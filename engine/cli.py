@@ -36,9 +36,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("explore", help="explore a scene in a window (drag: orbit, wheel: zoom, Esc: quit)",
-                       description="Open a resizable window on the scene. Left-drag orbits the camera, "
-                                   "the mouse wheel zooms, Esc or closing the window quits.")
+    p = sub.add_parser("explore", help="explore a scene in a window (H in the window lists the controls)",
+                       description="Open a resizable window on the scene. Left-drag orbits the camera, right-drag "
+                                   "pans, the wheel zooms, F flies, P opens the parameter panel, H lists every "
+                                   "control; Esc or closing the window quits. A preset file is reloaded when it "
+                                   "changes on disk.")
     _add_scene_options(p)
     p.add_argument("--frames", type=int, default=None, help=argparse.SUPPRESS)  # tests: stop after N frames
 
@@ -60,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=20.0, help="frames per second of the animation (default 20)")
 
     for name, what in (("heightmap", "the scene's heightmap"), ("export", "the scene's heightmap or mesh")):
-        kinds = ".png, .tif, .r16/.raw, .npy" + (", or .obj (mesh, with an .mtl)" if name == "export" else "")
+        kinds = ".png, .tif, .r16/.raw, .npy" + (", a mesh as .obj (with an .mtl) or .glb, or with --map a "
+                                                 "splat or normal map" if name == "export" else "")
         p = sub.add_parser(name, help=f"write {what} ({kinds})",
                            description=f"Write {what} (generated or loaded) in the format the output's "
                                        f"extension names: {kinds}. PNG and TIFF are 16-bit grayscale, "
