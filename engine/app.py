@@ -10,6 +10,7 @@ import numpy as np
 from systems.camera import camera_control_system, camera_orbit_system, camera_system
 from systems.controls import controls_system
 from systems.generation import heightmap_system, mesh_system
+from systems.generation.noise import FRACTALS
 from systems.light import light_controls_system, light_orbit_system, light_system
 from systems.raster import RasterBuffers, raster_system, vertex_system
 from systems.shading import LIGHT_DIRECTIONAL, LIGHT_POINT, shading_system
@@ -109,10 +110,14 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
         _check_detail(h, t["detail"])
 
-    if reload_source or any(differs("terrain", k) for k in _NOISE_KEYS):
+    if reload_source or any(differs("terrain", k) for k in (*_NOISE_KEYS, "fractal", "warp", "tileable")):
         world.set(terrain, "terrain_noise", "generated", t["heightmap"] is None)
         for key in _NOISE_KEYS:
             world.set(terrain, "terrain_noise", key, t[key])
+        world.set(terrain, "terrain_noise", "fractal", FRACTALS.index(t["fractal"]))
+        world.set(terrain, "terrain_noise", "warp_strength", t["warp"]["strength"])
+        world.set(terrain, "terrain_noise", "warp_frequency", t["warp"]["frequency"])
+        world.set(terrain, "terrain_noise", "tileable", t["tileable"])
     if h is not None:
         if world.has(terrain, "heightmap"):
             world.replace(terrain, "heightmap", h)

@@ -25,6 +25,10 @@ TERRAIN_NOISE = np.dtype([
     ("octaves", np.int32),
     ("persistence", np.float64),
     ("lacunarity", np.float64),
+    ("fractal", np.int8),  # index into systems.generation.noise.FRACTALS
+    ("warp_strength", np.float64),
+    ("warp_frequency", np.float64),
+    ("tileable", np.bool_),
 ])
 
 TERRAIN_SHAPE = np.dtype([

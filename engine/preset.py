@@ -109,6 +109,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "octaves": Field("int", 6, "number of noise octaves summed (fBm)", 1, 16),
         "persistence": Field("float", 0.5, "amplitude factor from one octave to the next", 0.0, 1.0),
         "lacunarity": Field("float", 2.0, "frequency factor from one octave to the next", 1.0, 8.0),
+        "fractal": Field("enum", "fbm", "how octaves combine: fbm (smooth sum), ridged (sharp crests), "
+                         "billow (rounded, puffy)", choices=("fbm", "ridged", "billow")),
+        "warp": {
+            "strength": Field("float", 0.0, "domain warping: how far samples are pushed, as a fraction of the map",
+                              0.0, 1.0),
+            "frequency": Field("float", 2.0, "domain warping: noise cells across the map", 0.1, 64.0),
+        },
+        "tileable": Field("bool", False, "make the map repeat seamlessly (cell counts are rounded to whole numbers)"),
         "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
         "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
         "detail": Field("int", 1, "mesh step: use every n-th sample", 1, 64),

@@ -7,7 +7,7 @@ import numpy as np
 from engine.world import World
 
 from .mesh import Mesh, build_mesh
-from .noise import perlin_heightmap
+from .noise import FRACTALS, perlin_heightmap
 
 __all__ = ["Mesh", "build_mesh", "perlin_heightmap", "heightmap_system", "mesh_system"]
 
@@ -22,7 +22,8 @@ def heightmap_system(world: World) -> None:
         return
     h = perlin_heightmap(
         int(row["size"]), int(row["seed"]), int(row["grid"]), int(row["octaves"]),
-        float(row["persistence"]), float(row["lacunarity"]),
+        float(row["persistence"]), float(row["lacunarity"]), FRACTALS[int(row["fractal"])],
+        float(row["warp_strength"]), float(row["warp_frequency"]), bool(row["tileable"]),
     )
     if world.has(terrain, "heightmap"):
         world.replace(terrain, "heightmap", h)

@@ -50,19 +50,32 @@ def _fade(t):
 
 @inline_kernel
 def _perlin(x, y, seed, gx, gy):
+    return _perlin_periodic(x, y, seed, 0, gx, gy)
+
+
+@inline_kernel
+def _perlin_periodic(x, y, seed, period, gx, gy):
+    """Perlin noise whose lattice repeats every ``period`` cells in x and y (0: never)."""
     x0 = np.floor(x)
     y0 = np.floor(y)
     fx = x - x0
     fy = y - y0
     ix = np.int64(x0)
     iy = np.int64(y0)
+    ix1 = ix + 1
+    iy1 = iy + 1
+    if period > 0:
+        ix = ix % period
+        iy = iy % period
+        ix1 = ix1 % period
+        iy1 = iy1 % period
     g = _hash3(ix, iy, seed) & (N_GRADIENTS - 1)
     n00 = gx[g] * fx + gy[g] * fy
-    g = _hash3(ix + 1, iy, seed) & (N_GRADIENTS - 1)
+    g = _hash3(ix1, iy, seed) & (N_GRADIENTS - 1)
     n10 = gx[g] * (fx - 1.0) + gy[g] * fy
-    g = _hash3(ix, iy + 1, seed) & (N_GRADIENTS - 1)
+    g = _hash3(ix, iy1, seed) & (N_GRADIENTS - 1)
     n01 = gx[g] * fx + gy[g] * (fy - 1.0)
-    g = _hash3(ix + 1, iy + 1, seed) & (N_GRADIENTS - 1)
+    g = _hash3(ix1, iy1, seed) & (N_GRADIENTS - 1)
     n11 = gx[g] * (fx - 1.0) + gy[g] * (fy - 1.0)
     u = _fade(fx)
     v = _fade(fy)
@@ -77,15 +90,49 @@ def _perlin_points_kernel(x, y, seed, gx, gy, out):
         out[i] = _perlin(x[i], y[i], seed, gx, gy)
 
 
+FRACTALS = ("fbm", "ridged", "billow")
+FBM, RIDGED, BILLOW = 0, 1, 2
+
+
 @parallel_kernel
-def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, gx, gy, out):
+def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode,
+                warp, warp_freq, warp_seeds, warp_period, gx, gy, out):
+    """Fractal noise over a rows x cols map; ``scale`` is base-octave lattice cells per sample.
+
+    Octave o samples the lattice at ``freqs[o]`` times the base frequency, offset by
+    (offx[o], offy[o]), repeating every ``periods[o]`` cells (0: never). ``mode`` FBM sums the
+    octaves, BILLOW sums 2|n| - 1, RIDGED sums (1 - |n|)² (n scaled to [-1, 1]). ``warp`` > 0
+    first displaces each sample by ``warp`` base cells times a noise of ``warp_freq`` cells per
+    base cell (domain warping).
+    """
     n_oct = freqs.shape[0]
+    inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
     for r in prange(rows):
         for c in range(cols):
+            bx = c * scale
+            by = r * scale
+            if warp > 0.0:
+                wx = _perlin_periodic(bx * warp_freq + 0.5, by * warp_freq + 0.5, warp_seeds[0], warp_period, gx, gy)
+                wy = _perlin_periodic(bx * warp_freq + 0.5, by * warp_freq + 0.5, warp_seeds[1], warp_period, gx, gy)
+                bx += warp * wx * inv_bound
+                by += warp * wy * inv_bound
             acc = 0.0
             for o in range(n_oct):
-                f = freqs[o] * scale
-                acc += amps[o] * _perlin(c * f + offx[o], r * f + offy[o], seeds[o], gx, gy)
+                if warp > 0.0:
+                    x = bx * freqs[o] + offx[o]
+                    y = by * freqs[o] + offy[o]
+                else:  # the same arithmetic as before warping existed: bit-identical maps
+                    f = freqs[o] * scale
+                    x = c * f + offx[o]
+                    y = r * f + offy[o]
+                n = _perlin_periodic(x, y, seeds[o], periods[o], gx, gy)
+                if mode == FBM:
+                    acc += amps[o] * n
+                elif mode == BILLOW:
+                    acc += amps[o] * (2.0 * abs(n) * inv_bound - 1.0)
+                else:
+                    ridge = 1.0 - abs(n) * inv_bound
+                    acc += amps[o] * ridge * ridge
             out[r, c] = acc
 
 
@@ -125,17 +172,41 @@ def octave_tables(seed: int, octaves: int, persistence: float, lacunarity: float
     return freqs, amps, offx, offy, seeds
 
 
-def fbm(size: int, seed: int, grid: float, octaves: int, persistence: float, lacunarity: float) -> np.ndarray:
-    """Raw fBm over a ``size`` × ``size`` map (float64, not normalised).
+def fbm(size: int, seed: int, grid: float, octaves: int, persistence: float, lacunarity: float,
+        fractal: str = "fbm", warp: float = 0.0, warp_frequency: float = 2.0, tileable: bool = False) -> np.ndarray:
+    """Raw fractal noise over a ``size`` × ``size`` map (float64, not normalised).
 
     Octave ``k`` has ``grid * lacunarity**k`` lattice cells across the map and amplitude
-    ``persistence**k``. The sum is bounded by ``sqrt(1/2) * sum(persistence**k)``.
+    ``persistence**k``; with ``fbm`` the sum is bounded by ``sqrt(1/2) * sum(persistence**k)``.
+    ``fractal`` is ``fbm``, ``ridged`` or ``billow``. ``warp`` displaces samples by up to that
+    fraction of the map, along a noise of ``warp_frequency`` cells across it. ``tileable`` makes
+    the map repeat seamlessly: sample ``size`` would equal sample 0 (cell counts are rounded to
+    whole numbers so that the lattice wraps).
     """
     if size < 2:
         raise ValueError(f"size must be at least 2, got {size}")
+    return fractal_samples(size, size, 1.0 / (size if tileable else size - 1), seed, grid, octaves, persistence,
+                           lacunarity, fractal, warp, warp_frequency, tileable)
+
+
+def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, octaves: int, persistence: float,
+                    lacunarity: float, fractal: str = "fbm", warp: float = 0.0, warp_frequency: float = 2.0,
+                    tileable: bool = False) -> np.ndarray:
+    """The noise of :func:`fbm` at samples ``step`` map-widths apart (tests use it to look
+    one sample past a tileable map's edge)."""
     freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, persistence, lacunarity)
-    out = np.empty((size, size), np.float64)
-    _fbm_kernel(size, size, float(grid) / (size - 1), freqs, amps, offx, offy, seeds, GRAD_X, GRAD_Y, out)
+    periods = np.zeros(octaves, np.int64)
+    if tileable:
+        grid = max(1.0, float(round(grid)))
+        periods = np.maximum(1, np.rint(grid * freqs)).astype(np.int64)
+        freqs = periods / grid  # whole numbers of cells across the map at every octave
+        warp_frequency = max(1.0, float(round(warp_frequency)))
+    warp_seeds = np.array([hash_u32(seed, 77, 0xA1), hash_u32(seed, 78, 0xA2)], np.int64)
+    warp_period = np.int64(round(warp_frequency)) if tileable else np.int64(0)
+    out = np.empty((rows, cols), np.float64)
+    _fbm_kernel(rows, cols, float(grid) * step, freqs, amps, offx, offy, seeds, periods, FRACTALS.index(fractal),
+                float(warp) * float(grid), float(warp_frequency) / float(grid), warp_seeds, warp_period,
+                GRAD_X, GRAD_Y, out)
     return out
 
 
@@ -148,6 +219,8 @@ def normalise(raw: np.ndarray) -> np.ndarray:
     return ((raw - lo) / (hi - lo)).astype(np.float32)
 
 
-def perlin_heightmap(size: int, seed: int, grid: float, octaves: int, persistence: float, lacunarity: float) -> np.ndarray:
-    """A normalised Perlin fBm heightmap, ``(size, size)`` float32 in [0, 1]."""
-    return normalise(fbm(size, seed, grid, octaves, persistence, lacunarity))
+def perlin_heightmap(size: int, seed: int, grid: float, octaves: int, persistence: float, lacunarity: float,
+                     fractal: str = "fbm", warp: float = 0.0, warp_frequency: float = 2.0,
+                     tileable: bool = False) -> np.ndarray:
+    """A normalised Perlin heightmap, ``(size, size)`` float32 in [0, 1] (see :func:`fbm`)."""
+    return normalise(fbm(size, seed, grid, octaves, persistence, lacunarity, fractal, warp, warp_frequency, tileable))

@@ -96,3 +96,41 @@ def test_seeds_and_settings_change_the_terrain():
 def test_bad_size_raises():
     with pytest.raises(ValueError):
         fbm(1, 0, 4, 1, 0.5, 2.0)
+
+
+@pytest.mark.parametrize("fractal", ["fbm", "ridged", "billow"])
+@pytest.mark.parametrize("warp", [0.0, 0.1])
+def test_tileable_maps_wrap_exactly(fractal, warp):
+    from systems.generation.noise import fractal_samples
+
+    size = 48
+    # One sample past the right and bottom edges must equal the first column and row.
+    ext = fractal_samples(size + 1, size + 1, 1.0 / size, 7, 3, 5, 0.5, 2.0, fractal, warp, 3.0, tileable=True)
+    np.testing.assert_allclose(ext[:, size], ext[:, 0], atol=1e-12)
+    np.testing.assert_allclose(ext[size, :], ext[0, :], atol=1e-12)
+    h = perlin_heightmap(size, 7, 3, 5, 0.5, 2.0, fractal, warp, 3.0, tileable=True)
+    tiled = np.tile(h, (2, 2))  # a 2 x 2 tiling: the seams are no steeper than the map itself
+    seam = np.abs(tiled[:, size] - tiled[:, size - 1]).max()
+    assert seam <= np.abs(np.diff(h, axis=1)).max() + 1e-6
+    assert not np.allclose(h[:, 0], h[:, -1])  # tiling is not mirroring: the edges differ
+
+
+def test_untiled_maps_do_not_wrap():
+    from systems.generation.noise import fractal_samples
+
+    ext = fractal_samples(49, 49, 1.0 / 48, 7, 3, 5, 0.5, 2.0)
+    assert np.abs(ext[:, 48] - ext[:, 0]).max() > 0.05
+
+
+def test_fractal_modes_and_warp():
+    base = fbm(65, 3, 4, 5, 0.5, 2.0)
+    ridged = fbm(65, 3, 4, 5, 0.5, 2.0, "ridged")
+    billow = fbm(65, 3, 4, 5, 0.5, 2.0, "billow")
+    amp = sum(0.5**k for k in range(5))
+    assert ridged.min() >= 0.0 and ridged.max() <= amp + 1e-12
+    assert billow.min() >= -amp - 1e-12 and billow.max() <= amp + 1e-12
+    assert not np.allclose(base, ridged) and not np.allclose(base, billow)
+    assert np.array_equal(fbm(65, 3, 4, 5, 0.5, 2.0, warp=0.0), base)  # no warp: the plain map, bit for bit
+    warped = fbm(65, 3, 4, 5, 0.5, 2.0, warp=0.2)
+    assert not np.allclose(warped, base)
+    assert np.array_equal(warped, fbm(65, 3, 4, 5, 0.5, 2.0, warp=0.2))  # deterministic
