@@ -10,6 +10,7 @@ import numpy as np
 from systems.camera import camera_control_system, camera_orbit_system, camera_system
 from systems.controls import controls_system
 from systems.generation import heightmap_system, mesh_system
+from systems.generation.generators import GENERATORS
 from systems.generation.noise import FRACTALS
 from systems.light import light_controls_system, light_orbit_system, light_system
 from systems.raster import RasterBuffers, raster_system, vertex_system
@@ -110,7 +111,8 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
         _check_detail(h, t["detail"])
 
-    if reload_source or any(differs("terrain", k) for k in (*_NOISE_KEYS, "fractal", "warp", "tileable")):
+    if reload_source or any(differs("terrain", k) for k in (*_NOISE_KEYS, "fractal", "warp", "tileable", "generator",
+                                                            "diamond_square", "hills")):
         world.set(terrain, "terrain_noise", "generated", t["heightmap"] is None)
         for key in _NOISE_KEYS:
             world.set(terrain, "terrain_noise", key, t[key])
@@ -118,6 +120,13 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         world.set(terrain, "terrain_noise", "warp_strength", t["warp"]["strength"])
         world.set(terrain, "terrain_noise", "warp_frequency", t["warp"]["frequency"])
         world.set(terrain, "terrain_noise", "tileable", t["tileable"])
+        world.set(terrain, "terrain_noise", "generator", GENERATORS.index(t["generator"]))
+        world.set(terrain, "terrain_noise", "roughness", t["diamond_square"]["roughness"])
+        hills = t["hills"]
+        world.set(terrain, "terrain_noise", "hills_count", hills["count"])
+        world.set(terrain, "terrain_noise", "hills_radius_min", hills["radius_min"])
+        world.set(terrain, "terrain_noise", "hills_radius_max", hills["radius_max"])
+        world.set(terrain, "terrain_noise", "hills_gauss", hills["shape"] == "gauss")
     if h is not None:
         if world.has(terrain, "heightmap"):
             world.replace(terrain, "heightmap", h)

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from .errors import ReliefError
 
-COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets", "preset")
+COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets", "preset", "compare-generators")
 
 SOURCE_HELP = ("a preset .yaml, a heightmap .png, or the name of a built-in preset "
                "(see `relief presets`); default: the built-in default")
@@ -90,6 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--moving-light", action="store_true",
                    help="turn the light a little every frame, so the shadow pass runs every frame")
 
+    p = sub.add_parser("compare-generators", help="time and render every heightmap generator and mode",
+                       description="Generate the scene's terrain with every generator and fractal mode at the "
+                                   "same size and seed; print each one's generation time (median of 5 runs, JIT "
+                                   "excluded) and, with -o, write a grid of labelled thumbnails.")
+    _add_scene_options(p, size=False)
+    p.add_argument("-o", "--output", metavar="GRID.png", help="the grid image to write")
+
     sub.add_parser("presets", help="list the built-in presets",
                    description="List the built-in presets with their descriptions.")
 
@@ -131,6 +138,20 @@ def _run(args: argparse.Namespace) -> int:
         width = max(len(n) for n in presets)
         for name, path in presets.items():
             print(f"{name:<{width}}  {describe(path)}")
+        return 0
+    if args.command == "compare-generators":
+        from .compare import compare
+        from .files import check_writable
+
+        if args.output:
+            check_writable(args.output)
+        preset = _scene(args)
+        size = preset["terrain"]["size"]
+        print(f"{'generator':<16} {'ms':>8}   ({size}x{size}, seed {preset['terrain']['seed']})")
+        for name, ms in compare(preset, args.output):
+            print(f"{name:<16} {ms:8.2f}")
+        if args.output:
+            print(f"wrote {args.output}")
         return 0
     if args.command == "preset":
         from .preset import dump_preset

@@ -29,6 +29,12 @@ TERRAIN_NOISE = np.dtype([
     ("warp_strength", np.float64),
     ("warp_frequency", np.float64),
     ("tileable", np.bool_),
+    ("generator", np.int8),  # index into systems.generation.generators.GENERATORS
+    ("roughness", np.float64),  # diamond-square
+    ("hills_count", np.int64),
+    ("hills_radius_min", np.float64),
+    ("hills_radius_max", np.float64),
+    ("hills_gauss", np.bool_),
 ])
 
 TERRAIN_SHAPE = np.dtype([

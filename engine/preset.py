@@ -104,7 +104,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
                       explain=lambda n: f"a {int(n)}² terrain would need {terrain_memory(int(n) ** 2)}; "
                                         f"{MAX_TERRAIN_SIZE}² needs {terrain_memory(MAX_TERRAIN_SIZE ** 2)}"),
         "seed": Field("int", 1, "noise seed; the same seed gives the same terrain", 0, 2**31 - 1),
-        "generator": Field("enum", "perlin", "heightmap generator", choices=("perlin",)),
+        "generator": Field("enum", "perlin", "heightmap generator: Perlin noise (the settings below), "
+                           "diamond-square or the hill algorithm", choices=("perlin", "diamond_square", "hills")),
         "grid": Field("int", 4, "Perlin grid cells across the map at the base octave", 1, 1024),
         "octaves": Field("int", 6, "number of noise octaves summed (fBm)", 1, 16),
         "persistence": Field("float", 0.5, "amplitude factor from one octave to the next", 0.0, 1.0),
@@ -117,6 +118,17 @@ SCHEMA: dict[str, dict[str, Field]] = {
             "frequency": Field("float", 2.0, "domain warping: noise cells across the map", 0.1, 64.0),
         },
         "tileable": Field("bool", False, "make the map repeat seamlessly (cell counts are rounded to whole numbers)"),
+        "diamond_square": {
+            "roughness": Field("float", 0.8, "diamond-square: how slowly detail fades (0 rough, 1 smooth)", 0.0, 1.0),
+        },
+        "hills": {
+            "count": Field("int", 400, "hill algorithm: how many hills", 1, 100000),
+            "radius_min": Field("float", 0.05, "hill algorithm: smallest radius, fraction of the map", 0.0, 1.0,
+                                open_lo=True),
+            "radius_max": Field("float", 0.2, "hill algorithm: largest radius, fraction of the map", 0.0, 1.0,
+                                open_lo=True),
+            "shape": Field("enum", "dome", "hill algorithm: dome (r² - d²) or gauss", choices=("dome", "gauss")),
+        },
         "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
         "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
         "detail": Field("int", 1, "mesh step: use every n-th sample", 1, 64),
@@ -329,6 +341,12 @@ def _cross_checks(p: dict[str, Any], source: str) -> None:
     if not any(p["light"]["direction"]):
         raise PresetError(source, "light.direction", "a non-zero vector", p["light"]["direction"])
     t = p["terrain"]
+    if t["hills"]["radius_min"] > t["hills"]["radius_max"]:
+        raise PresetError(source, "terrain.hills.radius_min", f"a radius <= terrain.hills.radius_max ({t['hills']['radius_max']})",
+                          t["hills"]["radius_min"])
+    if t["tileable"] and t["generator"] != "perlin":
+        raise PresetError(source, "terrain.tileable", "false with the diamond_square and hills generators (only perlin tiles)",
+                          t["tileable"])
     if t["heightmap"] is None and t["detail"] >= t["size"]:
         raise PresetError(source, "terrain.detail", f"a step smaller than terrain.size ({t['size']})", t["detail"])
 

@@ -7,7 +7,8 @@ import numpy as np
 from engine.world import World
 
 from .mesh import Mesh, build_mesh
-from .noise import FRACTALS, perlin_heightmap
+from .generators import GENERATORS, diamond_square, hills
+from .noise import FRACTALS, normalise, perlin_heightmap
 
 __all__ = ["Mesh", "build_mesh", "perlin_heightmap", "heightmap_system", "mesh_system"]
 
@@ -20,15 +21,27 @@ def heightmap_system(world: World) -> None:
     row = world.table("terrain_noise").data[world.table("terrain_noise").row(terrain)]
     if not row["generated"]:
         return
-    h = perlin_heightmap(
-        int(row["size"]), int(row["seed"]), int(row["grid"]), int(row["octaves"]),
-        float(row["persistence"]), float(row["lacunarity"]), FRACTALS[int(row["fractal"])],
-        float(row["warp_strength"]), float(row["warp_frequency"]), bool(row["tileable"]),
-    )
+    h = generate(row)
     if world.has(terrain, "heightmap"):
         world.replace(terrain, "heightmap", h)
     else:
         world.insert(terrain, "heightmap", h)
+
+
+def generate(row) -> np.ndarray:
+    """The normalised heightmap a ``terrain_noise`` row describes."""
+    size, seed = int(row["size"]), int(row["seed"])
+    generator = GENERATORS[int(row["generator"])]
+    if generator == "diamond_square":
+        return normalise(diamond_square(size, seed, float(row["roughness"])))
+    if generator == "hills":
+        shape = "gauss" if row["hills_gauss"] else "dome"
+        return normalise(hills(size, seed, int(row["hills_count"]), float(row["hills_radius_min"]),
+                               float(row["hills_radius_max"]), shape))
+    return perlin_heightmap(
+        size, seed, int(row["grid"]), int(row["octaves"]), float(row["persistence"]), float(row["lacunarity"]),
+        FRACTALS[int(row["fractal"])], float(row["warp_strength"]), float(row["warp_frequency"]), bool(row["tileable"]),
+    )
 
 
 def mesh_system(world: World) -> None:

@@ -139,3 +139,13 @@ def test_explore_without_a_display_says_so_instead_of_running_unseen():
     assert proc.returncode == 2
     assert "relief: error: no display to open a window on" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_compare_generators_table_and_grid(tmp_path, capsys):
+    out = tmp_path / "grid.png"
+    assert main(["compare-generators", "--set", "terrain.size=33", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    for name in ("perlin fbm", "perlin ridged", "perlin billow", "perlin warped", "diamond-square", "hills (dome)"):
+        assert name in text
+    with Image.open(out) as im:
+        assert im.size == (4 * 320, 2 * 240)
