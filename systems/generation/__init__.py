@@ -6,8 +6,8 @@ import numpy as np
 
 from engine.world import World
 
-from .mesh import Mesh, build_mesh
 from .generators import GENERATORS, diamond_square, hills
+from .mesh import Mesh, build_mesh
 from .noise import FRACTALS, normalise, perlin_heightmap
 
 __all__ = ["Mesh", "build_mesh", "perlin_heightmap", "heightmap_system", "mesh_system"]
