@@ -97,9 +97,11 @@ class Panel:
     container: UIPanel | None = None
     pending: dict[str, Any] = field(default_factory=dict)
     actions: list[str] = field(default_factory=list)
+    shown: Any = None  # the preset the widgets show; another one (a reload, a drop) rebuilds them
 
     def build(self, preset: dict[str, Any], window_size: tuple[int, int]) -> None:
         """(Re)create the widgets at the window's right edge, showing ``preset``'s values."""
+        self.shown = preset
         if self.container is not None:
             self.container.kill()
         self.sliders.clear()
@@ -186,6 +188,9 @@ def panel_system(world: World) -> None:
 
     panel: Panel = world.resource("panel")
     if not panel.pending and not panel.actions:
+        current = world.resource("preset")
+        if panel.visible and current is not panel.shown:  # changed elsewhere: show its values
+            panel.build(current, pygame.display.get_surface().get_size())
         return
     scene = world.resource("scene")
     controls = world.resource("controls")
@@ -203,6 +208,7 @@ def panel_system(world: World) -> None:
                     slider.set_current_value(preset["terrain"]["seed"])
     try:
         apply_preset(world, preset, previous=previous)
+        panel.shown = preset  # the widgets already show it: no rebuild in the middle of a drag
     except ReliefError as exc:
         controls.say(f"not applied: {exc}", now, 8.0)
     if "light orbit" in panel.actions:  # like Space: the light starts or stops where it is

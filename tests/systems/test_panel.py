@@ -65,3 +65,23 @@ def test_band_edges_are_panel_keys():
     preset = defaults()
     set_key(preset, "materials.1.up_to", 0.45)
     assert get_key(preset, "materials.1.up_to") == 0.45 and preset["materials"][1]["up_to"] == 0.45
+
+
+def test_panel_follows_a_scene_changed_elsewhere(tmp_path):
+    from engine.heightmaps import save_heightmap
+
+    dropped = tmp_path / "map.png"
+    save_heightmap(dropped, np.tile(np.linspace(0, 1, 50, dtype=np.float32), (50, 1)))
+    seen = {}
+
+    def on_frame(world, n):
+        panel = world.resource("panel")
+        if panel.visible:
+            seen[n] = panel.shown is world.resource("preset")
+        if n == 1:
+            pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_p, mod=0, unicode="p", scancode=19))
+        elif n == 3:
+            pygame.event.post(pygame.event.Event(pygame.DROPFILE, file=str(dropped)))
+
+    run_window(small(), max_frames=6, on_frame=on_frame)
+    assert seen[2] and seen[5]  # after the drop the panel was rebuilt from the new preset
