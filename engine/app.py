@@ -132,6 +132,9 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
             world.replace(terrain, "heightmap", h)
         else:
             world.insert(terrain, "heightmap", h)
+    if differs("erosion") or (previous is not None and preset["erosion"]["thermal"]["iterations"] and
+                              any(differs("terrain", k) for k in ("max_height", "cell_size"))):
+        world.insert_resource("erosion", preset["erosion"])  # the heightmap system re-erodes
     if any(differs("terrain", k) for k in _SHAPE_KEYS):
         for key in ("max_height", "cell_size", "detail"):
             world.set(terrain, "terrain_shape", key, t[key])

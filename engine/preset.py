@@ -171,6 +171,25 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "shadow_map": Field("int", 1024, "shadow map size in texels per side", 64, 8192),
         "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=("none", "pcf3", "pcf5")),
     },
+    "erosion": {
+        "droplets": Field("int", 0, "hydraulic erosion: water droplets to run (0: none; ~0.6 per map cell is "
+                          "a good start)", 0, 50_000_000),
+        "seed": Field("int", None, "where droplets start; null uses terrain.seed", 0, 2**31 - 1, nullable=True),
+        "lifetime": Field("int", 30, "steps a droplet lives", 1, 1000),
+        "inertia": Field("float", 0.05, "how much a droplet keeps its direction (0: always downhill)", 0.0, 1.0),
+        "capacity": Field("float", 2.0, "sediment a droplet carries per unit of slope, speed and water", 0.0, 100.0),
+        "min_slope": Field("float", 0.01, "slope used for the capacity on flat ground", 0.0, 1.0),
+        "erosion_rate": Field("float", 0.2, "fraction of free capacity taken from the ground per step", 0.0, 1.0),
+        "deposition_rate": Field("float", 0.2, "fraction of excess sediment dropped per step", 0.0, 1.0),
+        "evaporation": Field("float", 0.01, "fraction of water lost per step", 0.0, 1.0),
+        "gravity": Field("float", 4.0, "how fast droplets speed up downhill", 0.0, 100.0),
+        "radius": Field("int", 3, "erosion brush radius in cells", 1, 16),
+        "thermal": {
+            "iterations": Field("int", 0, "thermal erosion passes (0: none)", 0, 10000),
+            "talus_deg": Field("float", 35.0, "steepest stable slope, degrees; steeper ground slides", 0.0, 89.0),
+            "rate": Field("float", 0.5, "fraction of the excess moved per pass", 0.0, 1.0),
+        },
+    },
     "animation": {
         "camera_orbit": {
             "enabled": Field("bool", False, "circle the camera around its target (demos and the window)"),

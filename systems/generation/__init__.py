@@ -6,6 +6,7 @@ import numpy as np
 
 from engine.world import World
 
+from .erosion import hydraulic, thermal
 from .generators import GENERATORS, diamond_square, hills
 from .mesh import Mesh, build_mesh
 from .noise import FRACTALS, normalise, perlin_heightmap
@@ -14,18 +15,41 @@ __all__ = ["Mesh", "build_mesh", "perlin_heightmap", "heightmap_system", "mesh_s
 
 
 def heightmap_system(world: World) -> None:
-    """Regenerate the heightmap when the noise settings changed (not for loaded heightmaps)."""
-    if not world.changed("terrain_noise"):
+    """Regenerate the heightmap when the generator or erosion settings changed (not for loaded
+    heightmaps); erosion is baked into the heightmap, so exports carry it."""
+    if not world.changed("terrain_noise", "erosion"):
         return
     terrain = world.resource("scene").terrain
     row = world.table("terrain_noise").data[world.table("terrain_noise").row(terrain)]
     if not row["generated"]:
         return
     h = generate(row)
+    if world.has_resource("erosion"):
+        h = erode(h, world.resource("erosion"), int(row["seed"]), world.table("terrain_shape"), terrain)
     if world.has(terrain, "heightmap"):
         world.replace(terrain, "heightmap", h)
     else:
         world.insert(terrain, "heightmap", h)
+
+
+def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain: int) -> np.ndarray:
+    """Apply the preset's ``erosion`` section to a normalised heightmap (a new float32 array)."""
+    thermal_settings = settings["thermal"]
+    if settings["droplets"] == 0 and thermal_settings["iterations"] == 0:
+        return h
+    work = h.astype(np.float64)
+    if settings["droplets"] > 0:
+        seed = terrain_seed if settings["seed"] is None else settings["seed"]
+        hydraulic(work, settings["droplets"], seed, lifetime=settings["lifetime"], inertia=settings["inertia"],
+                  capacity=settings["capacity"], min_slope=settings["min_slope"], erosion=settings["erosion_rate"],
+                  deposition=settings["deposition_rate"], evaporation=settings["evaporation"],
+                  gravity=settings["gravity"], radius=settings["radius"])
+    if thermal_settings["iterations"] > 0:
+        max_height = float(shape_table.get(terrain, "max_height"))
+        cell = float(shape_table.get(terrain, "cell_size"))
+        talus = np.tan(np.radians(thermal_settings["talus_deg"])) * cell / max_height  # world slope -> per cell
+        thermal(work, thermal_settings["iterations"], talus, thermal_settings["rate"])
+    return np.clip(work, 0.0, 1.0).astype(np.float32)
 
 
 def generate(row) -> np.ndarray:

@@ -1,0 +1,75 @@
+"""Erosion: deterministic, mass accounted for, material moves downhill, slopes relax."""
+
+import numpy as np
+
+from engine.app import build_world, core_schedule
+from engine.preset import apply_overrides, defaults
+from systems.generation.erosion import brush, hydraulic, thermal
+from systems.generation.noise import perlin_heightmap
+
+
+def terrain(size=97):
+    return perlin_heightmap(size, 3, 4, 5, 0.5, 2.0).astype(np.float64)
+
+
+def test_brush_is_a_normalised_disk():
+    dy, dx, w = brush(3)
+    assert np.isclose(w.sum(), 1.0) and (w > 0).all()
+    assert (np.hypot(dx, dy) < 3).all() and w[(dx == 0) & (dy == 0)][0] == w.max()
+
+
+def test_hydraulic_is_deterministic_and_conserves_mass():
+    h0 = terrain()
+    a, b = h0.copy(), h0.copy()
+    lost_a = hydraulic(a, 5000, 11)
+    lost_b = hydraulic(b, 5000, 11)
+    assert a.tobytes() == b.tobytes() and lost_a == lost_b
+    assert not np.array_equal(a, h0)
+    # What left the ground is back on it, or was carried off the map.
+    assert abs((h0.sum() - a.sum()) - lost_a) < 1e-9 * h0.sum()
+    assert lost_a >= 0.0 and a.min() >= 0.0
+    c = h0.copy()
+    hydraulic(c, 5000, 12)
+    assert not np.array_equal(a, c)  # another seed, other droplets
+
+
+def test_material_moves_downhill():
+    h0 = terrain()
+    h = h0.copy()
+    hydraulic(h, 8000, 5)
+    delta = h - h0
+    eroded = delta < -1e-6
+    deposited = delta > 1e-6
+    assert eroded.any() and deposited.any()
+    # Material leaves higher ground than it settles on: ridges come down, valleys fill.
+    assert h0[eroded].mean() > h0[deposited].mean()
+    top = h0 >= np.quantile(h0, 0.95)
+    assert h[top].mean() < h0[top].mean()
+
+
+def test_thermal_conserves_mass_and_relaxes_steep_slopes():
+    h0 = np.zeros((20, 20))
+    h0[8:12, 8:12] = 1.0  # a tower far steeper than any talus
+    h = h0.copy()
+    thermal(h, 30, talus=0.05, rate=0.5)
+    assert np.isclose(h.sum(), h0.sum(), rtol=1e-12)
+    steep = lambda m: np.abs(np.diff(m, axis=0)).max()  # noqa: E731
+    assert steep(h) < steep(h0) / 2
+    odd = h0.copy()
+    thermal(odd, 3, talus=0.05)  # an odd number of passes still lands in the caller's array
+    assert not np.array_equal(odd, h0)
+
+
+def test_erosion_from_the_preset_is_baked_into_the_heightmap():
+    def heights(*extra):
+        preset = apply_overrides(defaults(), ["terrain.size=65", "render.width=48", "render.height=36",
+                                              "render.shadow_map=128", *extra], "t")
+        world = build_world(preset)
+        core_schedule().run(world)
+        return world.get(world.resource("scene").terrain, "heightmap")
+
+    plain = heights()
+    eroded = heights("erosion.droplets=3000", "erosion.thermal.iterations=5")
+    again = heights("erosion.droplets=3000", "erosion.thermal.iterations=5")
+    assert eroded.dtype == np.float32 and not np.array_equal(plain, eroded)
+    assert eroded.tobytes() == again.tobytes()
