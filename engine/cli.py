@@ -89,6 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--moving-light", action="store_true",
                    help="turn the light a little every frame, so the shadow pass runs every frame")
+    p.add_argument("--erosion", action="store_true",
+                   help="instead: time hydraulic erosion (--frames x 10 000 droplets) on 513², 1025² and 2049² maps")
 
     p = sub.add_parser("compare-generators", help="time and render every heightmap generator and mode",
                        description="Generate the scene's terrain with every generator and fractal mode at the "
@@ -208,6 +210,17 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "bench":
         if args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
+        if args.erosion:
+            from systems.generation.erosion import speed
+
+            droplets = args.frames * 10_000
+            rows = [{"size": size, "seconds": t, "droplets_per_s": droplets / t} for size, t in speed(droplets)]
+            if args.json:
+                print(json.dumps({"droplets": droplets, "threads": 1, "maps": rows}, indent=2))
+            else:
+                for r in rows:
+                    print(f"{r['size']}²: {droplets:,} droplets in {r['seconds']:.2f} s = {r['droplets_per_s']:,.0f} droplets/s")
+            return 0
         report = bench(_scene(args), args.frames, moving_light=args.moving_light)
         report["source"] = args.source or "default"
         if args.json:

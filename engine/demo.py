@@ -8,8 +8,6 @@ the same frames, byte for byte.
 from __future__ import annotations
 
 import copy
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,6 +18,7 @@ from PIL import Image
 from .app import build_world, core_schedule
 from .errors import ReliefError
 from .files import atomic_write, check_writable, save_rgb_png
+from .progress import Progress
 
 FORMATS = {".gif": "GIF", ".png": "PNG", ".apng": "PNG"}
 
@@ -52,32 +51,6 @@ def demo_frames(preset: dict[str, Any], frames: int, fps: float) -> Iterator[np.
         clock.time_s = k / fps
         schedule.run(world)
         yield world.resource("framebuffer")
-
-
-class Progress:
-    """A one-line progress bar on stderr, shown only on a terminal."""
-
-    def __init__(self, total: int, label: str, stream=None) -> None:
-        self.total = total
-        self.label = label
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.start = time.perf_counter()
-
-    def update(self, done: int) -> None:
-        if not self.enabled:
-            return
-        width = 30
-        filled = int(width * done / self.total)
-        rate = done / max(time.perf_counter() - self.start, 1e-9)
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} "
-                          f"{rate:5.1f} frames/s")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 def write_demo(preset: dict[str, Any], output: str | Path, frames: int, fps: float, progress: bool = True) -> Path:

@@ -8,25 +8,18 @@ compilation out of the timings.
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from systems.generation.erosion import hydraulic  # noqa: E402
-from systems.generation.noise import perlin_heightmap  # noqa: E402
+from systems.generation.erosion import speed  # noqa: E402
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--droplets", type=int, default=1_000_000)
     args = parser.parse_args()
-    hydraulic(perlin_heightmap(65, 1, 4, 6, 0.5, 2.0).astype("f8"), 1000, 1)  # warm-up
-    for size in (513, 1025, 2049):
-        h = perlin_heightmap(size, 1, 4, 6, 0.5, 2.0).astype("f8")
-        t0 = time.perf_counter()
-        hydraulic(h, args.droplets, 7)
-        seconds = time.perf_counter() - t0
+    for size, seconds in speed(args.droplets):
         print(f"{size}²: {args.droplets:,} droplets in {seconds:.2f} s = {args.droplets / seconds:,.0f} droplets/s")
 
 

@@ -39,11 +39,15 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain
         return h
     work = h.astype(np.float64)
     if settings["droplets"] > 0:
+        from engine.progress import Progress
+
         seed = terrain_seed if settings["seed"] is None else settings["seed"]
+        bar = Progress(settings["droplets"], "eroding")
         hydraulic(work, settings["droplets"], seed, lifetime=settings["lifetime"], inertia=settings["inertia"],
                   capacity=settings["capacity"], min_slope=settings["min_slope"], erosion=settings["erosion_rate"],
                   deposition=settings["deposition_rate"], evaporation=settings["evaporation"],
-                  gravity=settings["gravity"], radius=settings["radius"])
+                  gravity=settings["gravity"], radius=settings["radius"], progress=lambda done, _: bar.update(done))
+        bar.close()
     if thermal_settings["iterations"] > 0:
         max_height = float(shape_table.get(terrain, "max_height"))
         cell = float(shape_table.get(terrain, "cell_size"))

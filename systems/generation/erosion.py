@@ -130,15 +130,27 @@ def _hydraulic_kernel(h, starts, lifetime, inertia, capacity_factor, min_slope, 
 
 def hydraulic(h: np.ndarray, droplets: int, seed: int, *, lifetime: int = 30, inertia: float = 0.05,
               capacity: float = 4.0, min_slope: float = 0.01, erosion: float = 0.3, deposition: float = 0.3,
-              evaporation: float = 0.01, gravity: float = 4.0, radius: int = 3) -> float:
+              evaporation: float = 0.01, gravity: float = 4.0, radius: int = 3, progress=None) -> float:
     """Erode ``h`` ((H, W) float64, in place) with ``droplets`` water droplets; returns the
-    sediment carried off the map."""
+    sediment carried off the map. ``progress(done, total)`` is called between batches of
+    droplets (the order, and so the result, does not depend on the batching); Ctrl+C stops
+    between two batches."""
     rows, cols = h.shape
     rng = np.random.Generator(np.random.PCG64(seed))
     starts = np.stack([rng.uniform(0, cols - 1, droplets), rng.uniform(0, rows - 1, droplets)], axis=1)
     bdy, bdx, bw = brush(radius)
-    return float(_hydraulic_kernel(h, starts, int(lifetime), float(inertia), float(capacity), float(min_slope),
-                                   float(erosion), float(deposition), float(evaporation), float(gravity), bdy, bdx, bw))
+    batch = max(1, droplets // BATCHES)
+    lost = 0.0
+    for lo in range(0, droplets, batch):
+        lost += _hydraulic_kernel(h, starts[lo:lo + batch], int(lifetime), float(inertia), float(capacity),
+                                  float(min_slope), float(erosion), float(deposition), float(evaporation),
+                                  float(gravity), bdy, bdx, bw)
+        if progress is not None:
+            progress(min(lo + batch, droplets), droplets)
+    return float(lost)
+
+
+BATCHES = 50
 
 
 @parallel_kernel
@@ -174,3 +186,20 @@ def thermal(h: np.ndarray, iterations: int, talus: float, rate: float = 0.5) -> 
     if iterations % 2 == 1:
         other[:] = h  # the result is in the scratch array: copy it back into the caller's
 
+
+
+def speed(droplets: int = 1_000_000, sizes: tuple[int, ...] = (513, 1025, 2049)) -> list[tuple[int, float]]:
+    """Seconds that ``droplets`` droplets take on Perlin maps of each size (after a warm-up run
+    that keeps JIT compilation out): the erosion benchmark."""
+    import time
+
+    from .noise import perlin_heightmap
+
+    hydraulic(perlin_heightmap(65, 1, 4, 6, 0.5, 2.0).astype(np.float64), 1000, 1)
+    out = []
+    for size in sizes:
+        h = perlin_heightmap(size, 1, 4, 6, 0.5, 2.0).astype(np.float64)
+        t0 = time.perf_counter()
+        hydraulic(h, droplets, 7)
+        out.append((size, time.perf_counter() - t0))
+    return out

@@ -149,3 +149,10 @@ def test_compare_generators_table_and_grid(tmp_path, capsys):
         assert name in text
     with Image.open(out) as im:
         assert im.size == (4 * 320, 2 * 240)
+
+
+def test_bench_erosion_json(capsys):
+    assert main(["bench", "--erosion", "--frames", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["droplets"] == 10_000 and [m["size"] for m in report["maps"]] == [513, 1025, 2049]
+    assert all(m["droplets_per_s"] > 0 for m in report["maps"])

@@ -73,3 +73,21 @@ def test_erosion_from_the_preset_is_baked_into_the_heightmap():
     again = heights("erosion.droplets=3000", "erosion.thermal.iterations=5")
     assert eroded.dtype == np.float32 and not np.array_equal(plain, eroded)
     assert eroded.tobytes() == again.tobytes()
+
+
+def test_batching_does_not_change_the_result_and_reports_progress():
+    import systems.generation.erosion as erosion
+
+    h0 = terrain(65)
+    a, b = h0.copy(), h0.copy()
+    seen = []
+    erosion.hydraulic(a, 3000, 4, progress=lambda done, total: seen.append((done, total)))
+    old = erosion.BATCHES
+    try:
+        erosion.BATCHES = 1  # one batch
+        erosion.hydraulic(b, 3000, 4)
+    finally:
+        erosion.BATCHES = old
+    assert a.tobytes() == b.tobytes()
+    assert seen[-1] == (3000, 3000) and len(seen) == old
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
