@@ -213,10 +213,13 @@ def _run(args: argparse.Namespace) -> int:
         if args.erosion:
             from systems.generation.erosion import speed
 
+            from .jit import num_threads
+
             droplets = args.frames * 10_000
-            rows = [{"size": size, "seconds": t, "droplets_per_s": droplets / t} for size, t in speed(droplets)]
+            parts = _scene(args)["erosion"]["parts"]
+            rows = [{"size": size, "seconds": t, "droplets_per_s": droplets / t} for size, t in speed(droplets, parts=parts)]
             if args.json:
-                print(json.dumps({"droplets": droplets, "threads": 1, "maps": rows}, indent=2))
+                print(json.dumps({"droplets": droplets, "parts": parts, "threads": num_threads(), "maps": rows}, indent=2))
             else:
                 for r in rows:
                     print(f"{r['size']}²: {droplets:,} droplets in {r['seconds']:.2f} s = {r['droplets_per_s']:,.0f} droplets/s")

@@ -184,6 +184,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "evaporation": Field("float", 0.01, "fraction of water lost per step", 0.0, 1.0),
         "gravity": Field("float", 4.0, "how fast droplets speed up downhill", 0.0, 100.0),
         "radius": Field("int", 3, "erosion brush radius in cells", 1, 16),
+        "parts": Field("int", 2, "droplet shares eroded at once (threads); the same bytes for a given value "
+                       "on any machine; 1 runs droplets strictly one after another", 1, 16),
         "thermal": {
             "iterations": Field("int", 0, "thermal erosion passes (0: none)", 0, 10000),
             "talus_deg": Field("float", 35.0, "steepest stable slope, degrees; steeper ground slides", 0.0, 89.0),

@@ -2,8 +2,8 @@
 
     python tools/bench_erosion.py [--droplets 1000000]
 
-One thread (droplets run in a fixed order: deterministic). A warm-up run on a small map keeps JIT
-compilation out of the timings.
+Two parts (shares of droplets eroding their own copies, merged in a fixed order: deterministic);
+--parts 1 runs droplets one after another. A warm-up run keeps JIT compilation out of the timings.
 """
 
 import argparse
@@ -18,8 +18,9 @@ from systems.generation.erosion import speed  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--droplets", type=int, default=1_000_000)
+    parser.add_argument("--parts", type=int, default=2)
     args = parser.parse_args()
-    for size, seconds in speed(args.droplets):
+    for size, seconds in speed(args.droplets, parts=args.parts):
         print(f"{size}²: {args.droplets:,} droplets in {seconds:.2f} s = {args.droplets / seconds:,.0f} droplets/s")
 
 

@@ -46,7 +46,8 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain
         hydraulic(work, settings["droplets"], seed, lifetime=settings["lifetime"], inertia=settings["inertia"],
                   capacity=settings["capacity"], min_slope=settings["min_slope"], erosion=settings["erosion_rate"],
                   deposition=settings["deposition_rate"], evaporation=settings["evaporation"],
-                  gravity=settings["gravity"], radius=settings["radius"], progress=lambda done, _: bar.update(done))
+                  gravity=settings["gravity"], radius=settings["radius"], parts=settings["parts"],
+                  progress=lambda done, _: bar.update(done))
         bar.close()
     if thermal_settings["iterations"] > 0:
         max_height = float(shape_table.get(terrain, "max_height"))

@@ -128,29 +128,74 @@ def _hydraulic_kernel(h, starts, lifetime, inertia, capacity_factor, min_slope, 
     return lost
 
 
+@parallel_kernel
+def _parts_kernel(base, copies, starts, lifetime, inertia, capacity_factor, min_slope, erode_rate, deposit_rate,
+                  evaporation, gravity, bdy, bdx, bw, lost):
+    """Part p erodes its own copy of ``base`` with its share of ``starts`` (no shared writes)."""
+    n_parts = copies.shape[0]
+    n = starts.shape[0]
+    for p in prange(n_parts):
+        copies[p][:, :] = base
+        lost[p] = _hydraulic_kernel(copies[p], starts[n * p // n_parts:n * (p + 1) // n_parts], lifetime, inertia,
+                                    capacity_factor, min_slope, erode_rate, deposit_rate, evaporation, gravity,
+                                    bdy, bdx, bw)
+
+
+@parallel_kernel
+def _merge_kernel(base, copies):
+    """base += the parts' changes, added in part order (deterministic); returns the ground that
+    clamping at zero had to add back (two parts eroding the same spot to the bottom)."""
+    rows, cols = base.shape
+    added = np.zeros(rows)
+    for r in prange(rows):
+        for c in range(cols):
+            value = base[r, c]
+            for p in range(copies.shape[0]):
+                value += copies[p, r, c] - base[r, c]
+            if value < 0.0:
+                added[r] -= value
+                value = 0.0
+            base[r, c] = value
+    return added.sum()
+
+
 def hydraulic(h: np.ndarray, droplets: int, seed: int, *, lifetime: int = 30, inertia: float = 0.05,
               capacity: float = 4.0, min_slope: float = 0.01, erosion: float = 0.3, deposition: float = 0.3,
-              evaporation: float = 0.01, gravity: float = 4.0, radius: int = 3, progress=None) -> float:
+              evaporation: float = 0.01, gravity: float = 4.0, radius: int = 3, parts: int = 1,
+              progress=None) -> float:
     """Erode ``h`` ((H, W) float64, in place) with ``droplets`` water droplets; returns the
-    sediment carried off the map. ``progress(done, total)`` is called between batches of
-    droplets (the order, and so the result, does not depend on the batching); Ctrl+C stops
-    between two batches."""
+    sediment carried off the map (less what clamping at zero added back, with ``parts`` > 1).
+
+    ``parts`` = 1 runs the droplets one after another. ``parts`` = P splits every batch into P
+    shares that erode their own copies of the map at once (on P threads where there are), then
+    adds the copies' changes in a fixed order: faster, and the same bytes on every run and any
+    number of cores for a given P — though not the same bytes as P = 1, since droplets of one
+    share do not see the other shares' work within a batch.
+    ``progress(done, total)`` is called between batches; Ctrl+C stops between two batches.
+    """
     rows, cols = h.shape
     rng = np.random.Generator(np.random.PCG64(seed))
     starts = np.stack([rng.uniform(0, cols - 1, droplets), rng.uniform(0, rows - 1, droplets)], axis=1)
     bdy, bdx, bw = brush(radius)
     batch = max(1, droplets // BATCHES)
+    args = (int(lifetime), float(inertia), float(capacity), float(min_slope), float(erosion), float(deposition),
+            float(evaporation), float(gravity), bdy, bdx, bw)
+    copies = np.empty((parts, rows, cols), np.float64) if parts > 1 else None
+    part_lost = np.zeros(max(parts, 1))
     lost = 0.0
     for lo in range(0, droplets, batch):
-        lost += _hydraulic_kernel(h, starts[lo:lo + batch], int(lifetime), float(inertia), float(capacity),
-                                  float(min_slope), float(erosion), float(deposition), float(evaporation),
-                                  float(gravity), bdy, bdx, bw)
+        share = starts[lo:lo + batch]
+        if parts > 1:
+            _parts_kernel(h, copies, share, *args, part_lost)
+            lost += part_lost.sum() - _merge_kernel(h, copies)
+        else:
+            lost += _hydraulic_kernel(h, share, *args)
         if progress is not None:
             progress(min(lo + batch, droplets), droplets)
     return float(lost)
 
 
-BATCHES = 50
+BATCHES = 16
 
 
 @parallel_kernel
@@ -188,18 +233,18 @@ def thermal(h: np.ndarray, iterations: int, talus: float, rate: float = 0.5) -> 
 
 
 
-def speed(droplets: int = 1_000_000, sizes: tuple[int, ...] = (513, 1025, 2049)) -> list[tuple[int, float]]:
+def speed(droplets: int = 1_000_000, sizes: tuple[int, ...] = (513, 1025, 2049), parts: int = 2) -> list[tuple[int, float]]:
     """Seconds that ``droplets`` droplets take on Perlin maps of each size (after a warm-up run
     that keeps JIT compilation out): the erosion benchmark."""
     import time
 
     from .noise import perlin_heightmap
 
-    hydraulic(perlin_heightmap(65, 1, 4, 6, 0.5, 2.0).astype(np.float64), 1000, 1)
+    hydraulic(perlin_heightmap(65, 1, 4, 6, 0.5, 2.0).astype(np.float64), 1000, 1, parts=parts)
     out = []
     for size in sizes:
         h = perlin_heightmap(size, 1, 4, 6, 0.5, 2.0).astype(np.float64)
         t0 = time.perf_counter()
-        hydraulic(h, droplets, 7)
+        hydraulic(h, droplets, 7, parts=parts)
         out.append((size, time.perf_counter() - t0))
     return out

@@ -89,5 +89,19 @@ def test_batching_does_not_change_the_result_and_reports_progress():
     finally:
         erosion.BATCHES = old
     assert a.tobytes() == b.tobytes()
-    assert seen[-1] == (3000, 3000) and len(seen) == old
+    assert seen[-1] == (3000, 3000) and len(seen) == -(-3000 // (3000 // old))
     assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+def test_parts_are_deterministic_and_conserve_mass():
+    h0 = terrain()
+    a, b = h0.copy(), h0.copy()
+    lost_a = hydraulic(a, 6000, 9, parts=2)
+    lost_b = hydraulic(b, 6000, 9, parts=2)
+    assert a.tobytes() == b.tobytes() and lost_a == lost_b
+    assert abs((h0.sum() - a.sum()) - lost_a) < 1e-9 * h0.sum()
+    serial = h0.copy()
+    hydraulic(serial, 6000, 9, parts=1)
+    assert not np.array_equal(serial, a)  # shares do not see each other within a batch
+    change_serial = np.abs(serial - h0).mean()
+    assert abs(np.abs(a - h0).mean() - change_serial) < 0.2 * change_serial  # ... but erode as much
