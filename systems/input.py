@@ -50,7 +50,10 @@ def input_system(world: World) -> None:
                 inp.pan_dx += event.rel[0]
                 inp.pan_dy += event.rel[1]
         elif event.type == pygame.MOUSEWHEEL:
-            inp.zoom_steps += getattr(event, "precise_y", event.y)
+            over_panel = (panel is not None and panel.visible and inp.cursor is not None
+                          and inp.cursor[0] >= world.resource("settings").width)
+            if not over_panel:  # the wheel over the panel scrolls the panel, not the view
+                inp.zoom_steps += getattr(event, "precise_y", event.y)
         elif event.type == pygame.VIDEORESIZE:
             inp.resize = (max(1, event.w), max(1, event.h))
         elif event.type == pygame.DROPFILE:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pygame
 import pygame_gui
-from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel
+from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel, UIScrollingContainer
 
 from engine.errors import ReliefError
 from engine.world import World
@@ -39,8 +39,18 @@ SLIDERS: list[tuple[str, str, float, float, bool]] = [
     ("light azimuth", "light:azimuth", 0.0, 360.0, False),
     ("light elevation", "light:elevation", 2.0, 88.0, False),
     ("ambient", "light.ambient", 0.0, 0.8, False),
+    ("warp strength", "terrain.warp.strength", 0.0, 0.5, False),
+    ("warp frequency", "terrain.warp.frequency", 0.5, 12.0, False),
+    ("roughness (d-s)", "terrain.diamond_square.roughness", 0.0, 1.0, False),
+    ("hills count", "terrain.hills.count", 1, 2000, True),
+    ("erosion droplets", "erosion.droplets", 0, 400000, True),
+    ("thermal passes", "erosion.thermal.iterations", 0, 50, True),
+    ("talus angle", "erosion.thermal.talus_deg", 5.0, 80.0, False),
 ]
 CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
+    ("generator", "terrain.generator", ("perlin", "diamond_square", "hills")),
+    ("fractal", "terrain.fractal", ("fbm", "ridged", "billow")),
+    ("hill shape", "terrain.hills.shape", ("dome", "gauss")),
     ("light", "light.type", ("directional", "point")),
     ("shading", "render.shading", ("gouraud", "flat")),
     ("shadows", "render.shadow_filter", ("pcf3", "pcf5", "none", "off")),
@@ -109,8 +119,11 @@ class Panel:
         self.buttons.clear()
         w, h = window_size
         self.container = UIPanel(pygame.Rect(w - PANEL_WIDTH, 0, PANEL_WIDTH, h), manager=self.manager)
+        # The controls scroll (wheel or bar) when the window is too short for all of them.
+        box = UIScrollingContainer(pygame.Rect(0, 0, PANEL_WIDTH - 6, h - 6), manager=self.manager,
+                                   container=self.container, allow_scroll_x=False)
         y = 6
-        inner = PANEL_WIDTH - 16
+        inner = PANEL_WIDTH - 34
         # The material band edges follow the preset's bands (the last band takes everything above).
         bands = [(f"{b['name'][:12]} up to", f"materials.{i}.up_to", 0.0, 1.0, False)
                  for i, b in enumerate(preset["materials"][:-1])]
@@ -119,26 +132,27 @@ class Panel:
             if value is None:
                 value = lo
             text = UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), _label(label, value, integer), manager=self.manager,
-                           container=self.container)
+                           container=box)
             slider = UIHorizontalSlider(pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 4),
                                         float(min(max(value, lo), hi)), (lo, hi),
-                                        manager=self.manager, container=self.container)
+                                        manager=self.manager, container=box)
             self.sliders[slider] = (key, integer, text, label)
             y += ROW
         for label, key, options in CHOICES:
-            UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 2), label, manager=self.manager, container=self.container)
+            UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 2), label, manager=self.manager, container=box)
             current = get_key(preset, key)
             if key == "render.shadow_filter" and not preset["render"]["shadows"]:
                 current = "off"
             menu = UIDropDownMenu(list(options), current if current in options else options[0],
                                   pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 2),
-                                  manager=self.manager, container=self.container)
+                                  manager=self.manager, container=box)
             self.menus[menu] = key
             y += ROW + 2
         for label in BUTTONS:
-            button = UIButton(pygame.Rect(6, y, inner - 4, ROW - 2), label, manager=self.manager, container=self.container)
+            button = UIButton(pygame.Rect(6, y, inner - 4, ROW - 2), label, manager=self.manager, container=box)
             self.buttons[button] = label
             y += ROW + 2
+        box.set_scrollable_area_dimensions((PANEL_WIDTH - 30, y + 6))
         if not self.visible:
             self.container.hide()
 

@@ -47,11 +47,12 @@ def test_panel_opens_edits_and_keeps_its_clicks():
             post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "terrain.seed"), value=4321.0)
         elif n == 3:
             post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "light:azimuth"), value=200.0)
-        elif n == 4:  # a drag over the panel must not orbit the camera
+        elif n == 4:  # a drag or the wheel over the panel must not move the camera
             x = world.resource("settings").width + PANEL_WIDTH // 2
             post(pygame.MOUSEBUTTONDOWN, pos=(x, 300), button=1)
             post(pygame.MOUSEMOTION, pos=(x + 40, 300), rel=(40, 0), buttons=(1, 0, 0))
             post(pygame.MOUSEBUTTONUP, pos=(x + 40, 300), button=1)
+            post(pygame.MOUSEWHEEL, x=0, y=3, precise_x=0.0, precise_y=3.0, flipped=False)
 
     run_window(small(), max_frames=6, on_frame=on_frame)
     assert log[1]["width"] == 640 and log[2]["width"] == 640 - PANEL_WIDTH and log[2]["visible"]
@@ -85,3 +86,12 @@ def test_panel_follows_a_scene_changed_elsewhere(tmp_path):
 
     run_window(small(), max_frames=6, on_frame=on_frame)
     assert seen[2] and seen[5]  # after the drop the panel was rebuilt from the new preset
+
+
+def test_generator_and_erosion_controls_edit_the_preset():
+    preset = defaults()
+    set_key(preset, "terrain.warp.strength", 0.2)
+    set_key(preset, "erosion.thermal.iterations", 4)
+    set_key(preset, "terrain.generator", "hills")
+    assert preset["terrain"]["warp"]["strength"] == 0.2 and preset["erosion"]["thermal"]["iterations"] == 4
+    assert get_key(preset, "terrain.generator") == "hills"
