@@ -292,6 +292,7 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
         from systems.panel import Panel
 
         world.insert_resource("panel", Panel(pygame_gui.UIManager((settings.width, settings.height))))
+        world.insert_resource("progress_hook", _window_progress)
         schedule = window_schedule()
         if watch is not None:
             from systems.reload import preset_reload_system
@@ -318,6 +319,31 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
     finally:
         pygame.quit()
     return world
+
+
+def _window_progress(label: str, done: int, total: int) -> None:
+    """Show a long job's progress in the window between its batches; Esc or closing the window
+    cancels it (raises systems.generation.erosion.Cancelled)."""
+    import pygame
+
+    from systems.generation.erosion import Cancelled
+
+    screen = pygame.display.get_surface()
+    if screen is None:
+        return
+    for event in pygame.event.get((pygame.QUIT, pygame.KEYDOWN)):
+        if event.type == pygame.QUIT or event.key == pygame.K_ESCAPE:
+            raise Cancelled
+    w, h = screen.get_size()
+    width = max(10, min(420, w - 40))
+    x, y = (w - width) // 2, h // 2
+    pygame.draw.rect(screen, (24, 28, 34), (x - 12, y - 34, width + 24, 64))
+    pygame.draw.rect(screen, (70, 74, 80), (x, y, width, 14))
+    pygame.draw.rect(screen, (90, 170, 255), (x, y, int(width * done / max(total, 1)), 14))
+    font = pygame.font.Font(None, 22)
+    screen.blit(font.render(f"{label}: {100 * done // max(total, 1)} %   (Esc cancels)", True, (235, 235, 235)),
+                (x, y - 26))
+    pygame.display.flip()
 
 
 def _splash(screen, text: str) -> None:

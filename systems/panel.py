@@ -44,8 +44,18 @@ SLIDERS: list[tuple[str, str, float, float, bool]] = [
     ("roughness (d-s)", "terrain.diamond_square.roughness", 0.0, 1.0, False),
     ("hills count", "terrain.hills.count", 1, 2000, True),
     ("erosion droplets", "erosion.droplets", 0, 400000, True),
+    ("droplet lifetime", "erosion.lifetime", 1, 120, True),
+    ("inertia", "erosion.inertia", 0.0, 0.5, False),
+    ("capacity", "erosion.capacity", 0.0, 10.0, False),
+    ("erosion rate", "erosion.erosion_rate", 0.0, 1.0, False),
+    ("deposition rate", "erosion.deposition_rate", 0.0, 1.0, False),
+    ("evaporation", "erosion.evaporation", 0.0, 0.1, False),
+    ("gravity", "erosion.gravity", 0.0, 20.0, False),
+    ("brush radius", "erosion.radius", 1, 8, True),
+    ("erosion parts", "erosion.parts", 1, 8, True),
     ("thermal passes", "erosion.thermal.iterations", 0, 50, True),
     ("talus angle", "erosion.thermal.talus_deg", 5.0, 80.0, False),
+    ("thermal rate", "erosion.thermal.rate", 0.0, 1.0, False),
 ]
 CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
     ("generator", "terrain.generator", ("perlin", "diamond_square", "hills")),

@@ -6,7 +6,7 @@ import numpy as np
 
 from engine.world import World
 
-from .erosion import hydraulic, thermal
+from .erosion import Cancelled, hydraulic, thermal
 from .generators import GENERATORS, diamond_square, hills
 from .mesh import Mesh, build_mesh
 from .noise import FRACTALS, normalise, perlin_heightmap
@@ -25,15 +25,22 @@ def heightmap_system(world: World) -> None:
         return
     h = generate(row)
     if world.has_resource("erosion"):
-        h = erode(h, world.resource("erosion"), int(row["seed"]), world.table("terrain_shape"), terrain)
+        hook = world.resource("progress_hook") if world.has_resource("progress_hook") else None
+        try:
+            h = erode(h, world.resource("erosion"), int(row["seed"]), world.table("terrain_shape"), terrain, hook)
+        except Cancelled:
+            if world.has_resource("controls"):
+                world.resource("controls").say("erosion cancelled: showing the terrain without it",
+                                               world.resource("clock").time_s, 6.0)
     if world.has(terrain, "heightmap"):
         world.replace(terrain, "heightmap", h)
     else:
         world.insert(terrain, "heightmap", h)
 
 
-def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain: int) -> np.ndarray:
-    """Apply the preset's ``erosion`` section to a normalised heightmap (a new float32 array)."""
+def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain: int, hook=None) -> np.ndarray:
+    """Apply the preset's ``erosion`` section to a normalised heightmap (a new float32 array).
+    ``hook(label, done, total)`` (the window's progress display) may raise :class:`Cancelled`."""
     thermal_settings = settings["thermal"]
     if settings["droplets"] == 0 and thermal_settings["iterations"] == 0:
         return h
@@ -43,12 +50,20 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain
 
         seed = terrain_seed if settings["seed"] is None else settings["seed"]
         bar = Progress(settings["droplets"], "eroding")
-        hydraulic(work, settings["droplets"], seed, lifetime=settings["lifetime"], inertia=settings["inertia"],
-                  capacity=settings["capacity"], min_slope=settings["min_slope"], erosion=settings["erosion_rate"],
-                  deposition=settings["deposition_rate"], evaporation=settings["evaporation"],
-                  gravity=settings["gravity"], radius=settings["radius"], parts=settings["parts"],
-                  progress=lambda done, _: bar.update(done))
-        bar.close()
+
+        def progress(done: int, total: int) -> None:
+            bar.update(done)
+            if hook is not None:
+                hook("eroding", done, total)
+
+        try:
+            hydraulic(work, settings["droplets"], seed, lifetime=settings["lifetime"], inertia=settings["inertia"],
+                      capacity=settings["capacity"], min_slope=settings["min_slope"], erosion=settings["erosion_rate"],
+                      deposition=settings["deposition_rate"], evaporation=settings["evaporation"],
+                      gravity=settings["gravity"], radius=settings["radius"], parts=settings["parts"],
+                      progress=progress)
+        finally:
+            bar.close()
     if thermal_settings["iterations"] > 0:
         max_height = float(shape_table.get(terrain, "max_height"))
         cell = float(shape_table.get(terrain, "cell_size"))

@@ -20,6 +20,10 @@ from numba import prange
 from engine.jit import inline_kernel, kernel, parallel_kernel
 
 
+class Cancelled(Exception):
+    """Raised by a progress callback to stop an erosion between two batches."""
+
+
 def brush(radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offsets (dy, dx) and weights of the erosion brush: a disk, weights falling linearly to
     zero at ``radius``, summing to 1."""

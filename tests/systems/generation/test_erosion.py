@@ -105,3 +105,46 @@ def test_parts_are_deterministic_and_conserve_mass():
     assert not np.array_equal(serial, a)  # shares do not see each other within a batch
     change_serial = np.abs(serial - h0).mean()
     assert abs(np.abs(a - h0).mean() - change_serial) < 0.2 * change_serial  # ... but erode as much
+
+
+def test_a_cancelled_erosion_keeps_the_terrain_without_it():
+    from systems.generation.erosion import Cancelled
+
+    calls = []
+
+    def cancel(label, done, total):
+        calls.append(done)
+        raise Cancelled
+
+    preset = apply_overrides(defaults(), ["terrain.size=65", "render.width=48", "render.height=36",
+                                          "render.shadow_map=128"], "t")
+    plain = build_world(preset)
+    core_schedule().run(plain)
+    eroding = build_world(apply_overrides(preset, ["erosion.droplets=5000"], "t"))
+    eroding.insert_resource("progress_hook", cancel)
+    core_schedule().run(eroding)
+    assert calls == [5000 // 16]  # stopped after the first batch
+    terrain = eroding.resource("scene").terrain
+    assert np.array_equal(eroding.get(terrain, "heightmap"), plain.get(plain.resource("scene").terrain, "heightmap"))
+    assert "erosion cancelled" in eroding.resource("controls").message
+
+
+def test_the_window_progress_draws_and_esc_cancels():
+    import pygame
+    import pytest
+
+    from engine.app import _window_progress
+    from systems.generation.erosion import Cancelled
+
+    pygame.display.init()
+    pygame.font.init()
+    try:
+        screen = pygame.display.set_mode((120, 90))
+        screen.fill((0, 0, 0))
+        _window_progress("eroding", 50, 100)  # draws a half-full bar, no cancel
+        assert screen.get_at((60, 45))[:3] != (0, 0, 0)
+        pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_ESCAPE, mod=0, unicode="", scancode=41))
+        with pytest.raises(Cancelled):
+            _window_progress("eroding", 60, 100)
+    finally:
+        pygame.quit()
