@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--moving-light", action="store_true",
                    help="turn the light a little every frame, so the shadow pass runs every frame")
+    p.add_argument("--experiment", metavar="DIR", nargs="?", const="experiment",
+                   help="instead: the source document's experiment (frame time vs polygons, 3 projection sizes, "
+                        "2 resolutions) into DIR (default ./experiment): JSON, and plots with matplotlib")
     p.add_argument("--erosion", action="store_true",
                    help="instead: time hydraulic erosion (--frames x 10 000 droplets) on 513², 1025² and 2049² maps")
 
@@ -210,6 +213,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "bench":
         if args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
+        if args.experiment:
+            from .experiment import experiment
+
+            for path in experiment(_scene(args), args.experiment, frames=min(args.frames, 10)):
+                print(f"wrote {path}")
+            return 0
         if args.erosion:
             from systems.generation.erosion import speed
 

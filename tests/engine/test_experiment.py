@@ -1,0 +1,23 @@
+"""relief bench --experiment on a tiny sweep: the JSON rows and both plots."""
+
+import json
+
+from PIL import Image
+
+from engine.experiment import experiment
+from engine.sources import resolve
+
+
+def test_tiny_experiment_writes_json_and_plots(tmp_path):
+    base = resolve("topdown-300", ["render.shadow_map=128"])
+    written = experiment(base, tmp_path / "out", frames=2, maps=[(33, 2), (33, 1)], coverage=(0.5, 1.0),
+                         resolutions=((64, 48),))
+    names = sorted(p.name for p in written)
+    assert names == ["experiment.json", "frame_vs_polygons.png", "stage_shares.png"]
+    report = json.loads((tmp_path / "out" / "experiment.json").read_text())
+    assert len(report["results"]) == 4
+    tris = {(r["detail"], r["triangles"]) for r in report["results"]}
+    assert tris == {(2, 2 * 16 * 16), (1, 2 * 32 * 32)}
+    assert all(r["frame_ms"] > 0 and "raster" in r["systems_ms"] for r in report["results"])
+    with Image.open(tmp_path / "out" / "frame_vs_polygons.png") as im:
+        assert im.size[0] > 300
