@@ -128,10 +128,7 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         world.set(terrain, "terrain_noise", "hills_radius_max", hills["radius_max"])
         world.set(terrain, "terrain_noise", "hills_gauss", hills["shape"] == "gauss")
     if h is not None:
-        if world.has(terrain, "heightmap"):
-            world.replace(terrain, "heightmap", h)
-        else:
-            world.insert(terrain, "heightmap", h)
+        world.put(terrain, "heightmap", h)
     if differs("erosion") or (previous is not None and preset["erosion"]["thermal"]["iterations"] and
                               any(differs("terrain", k) for k in ("max_height", "cell_size"))):
         world.insert_resource("erosion", preset["erosion"])  # the heightmap system re-erodes
@@ -140,10 +137,7 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
             world.set(terrain, "terrain_shape", key, t[key])
         world.set(terrain, "terrain_shape", "water_level", -1.0 if t["water_level"] is None else t["water_level"])
     if differs("materials"):
-        if world.has(terrain, "materials"):
-            world.replace(terrain, "materials", materials_array(preset["materials"]))
-        else:
-            world.insert(terrain, "materials", materials_array(preset["materials"]))
+        world.put(terrain, "materials", materials_array(preset["materials"]))
 
     if differs("camera"):
         apply_camera(world, preset["camera"], reframe=previous is not None)

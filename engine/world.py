@@ -201,11 +201,11 @@ class World:
         store._set(entity, field_name, value)
         store.changed_tick = self.tick
 
-    def replace(self, entity: int, name: str, value: Any) -> None:
-        """Replace an entity's array component and record the change."""
+    def put(self, entity: int, name: str, value: Any) -> None:
+        """Attach or replace an entity's array component and record the change."""
+        if entity not in self._entities:
+            raise KeyError(f"entity {entity} does not exist")
         store = self._arrays[name]
-        if entity not in store:
-            raise KeyError(f"entity {entity} has no {name!r} component")
         store.items[entity] = value
         store.changed_tick = self.tick
 

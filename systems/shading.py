@@ -172,9 +172,6 @@ def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[
             out.append(world.get(entity, name))
             continue
         buf = np.zeros((n, 3), np.float32)
-        if world.has(entity, name):
-            world.replace(entity, name, buf)
-        else:
-            world.insert(entity, name, buf)
+        world.put(entity, name, buf)
         out.append(buf)
     return out

@@ -32,10 +32,7 @@ def heightmap_system(world: World) -> None:
             if world.has_resource("controls"):
                 world.resource("controls").say("erosion cancelled: showing the terrain without it",
                                                world.resource("clock").time_s, 6.0)
-    if world.has(terrain, "heightmap"):
-        world.replace(terrain, "heightmap", h)
-    else:
-        world.insert(terrain, "heightmap", h)
+    world.put(terrain, "heightmap", h)
 
 
 def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain: int, hook=None) -> np.ndarray:
@@ -102,7 +99,4 @@ def mesh_system(world: World) -> None:
         world.get(terrain, "heightmap"), int(shape["detail"]), float(shape["cell_size"]),
         float(shape["max_height"]), np.asarray(bands["up_to"], np.float32), None if water < 0 else water,
     )
-    if world.has(terrain, "mesh"):
-        world.replace(terrain, "mesh", mesh)
-    else:
-        world.insert(terrain, "mesh", mesh)
+    world.put(terrain, "mesh", mesh)

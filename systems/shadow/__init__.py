@@ -129,10 +129,7 @@ def shadow_system(world: World) -> None:
         shadow = world.get(scene.light, "shadow")
     else:
         shadow = ShadowMap(settings.shadow_map, np.full((settings.shadow_map,) * 2, np.inf, np.float32))
-        if world.has(scene.light, "shadow"):
-            world.replace(scene.light, "shadow", shadow)
-        else:
-            world.insert(scene.light, "shadow", shadow)
+        world.put(scene.light, "shadow", shadow)
     shadow.fit(mesh.n_vertices)
     shadow.light_from_world = light_from_world
     shadow.affine = not point

@@ -50,6 +50,16 @@ def test_array_components_and_duplicate_registration():
         w.register_array("blob")
     with pytest.raises(KeyError):
         w.insert(99, "blob", arr)
+    tick = w.changed_tick("blob")
+    w.tick += 1
+    other = np.ones(2)
+    w.put(e, "blob", other)  # replaces, and records the change
+    assert w.get(e, "blob") is other and w.changed_tick("blob") == tick + 1
+    f = w.spawn()
+    w.put(f, "blob", arr)  # or attaches
+    assert w.get(f, "blob") is arr
+    with pytest.raises(KeyError):
+        w.put(99, "blob", arr)
 
 
 def test_change_detection_is_relative_to_each_systems_last_run():
