@@ -94,6 +94,29 @@ FRACTALS = ("fbm", "ridged", "billow")
 FBM, RIDGED, BILLOW = 0, 1, 2
 
 
+@inline_kernel
+def _lerp_noise(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v):
+    """The interpolation of :func:`_perlin_periodic` from the cell's four gradients (``v`` is
+    ``_fade(fy)``), with the same float64 operations in the same order."""
+    n00 = g00x * fx + g00y * fy
+    n10 = g10x * (fx - 1.0) + g10y * fy
+    n01 = g01x * fx + g01y * (fy - 1.0)
+    n11 = g11x * (fx - 1.0) + g11y * (fy - 1.0)
+    u = _fade(fx)
+    a = n00 + u * (n10 - n00)
+    b = n01 + u * (n11 - n01)
+    return a + v * (b - a)
+
+
+@inline_kernel
+def _lattice_gradient(ix, iy, seed, period, gx, gy):
+    if period > 0:
+        ix = ix % period
+        iy = iy % period
+    g = _hash3(ix, iy, seed) & (N_GRADIENTS - 1)
+    return gx[g], gy[g]
+
+
 @parallel_kernel
 def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode,
                 warp, warp_freq, warp_seeds, warp_period, gx, gy, out):
@@ -104,36 +127,97 @@ def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode
     octaves, BILLOW sums 2|n| - 1, RIDGED sums (1 - |n|)² (n scaled to [-1, 1]). ``warp`` > 0
     first displaces each sample by ``warp`` base cells times a noise of ``warp_freq`` cells per
     base cell (domain warping).
+
+    Each row runs octave by octave. Without warp, a row of an octave lies in one row of lattice
+    cells and its samples run left to right through them, so the row is cut into runs of samples
+    that share a cell: a run hashes its cell's gradients once (the hash is the costliest part)
+    and its samples go through a branch-free loop that vectorises. With warp, a sample hashes
+    its cell's gradients only when it leaves the previous sample's cell. Either way the
+    arithmetic per sample is that of :func:`_perlin_periodic` and each sample adds its octaves
+    in order 0, 1, ..., so the map is bit-identical to evaluating the formula sample by sample.
     """
     n_oct = freqs.shape[0]
     inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
     for r in prange(rows):
+        noise = np.empty(cols, np.float64)
+        bx = np.empty(cols, np.float64)
+        by = np.empty(cols, np.float64)
+        if warp > 0.0:
+            for c in range(cols):
+                x0 = c * scale
+                y0 = r * scale
+                wx = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[0], warp_period, gx, gy)
+                wy = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[1], warp_period, gx, gy)
+                bx[c] = x0 + warp * wx * inv_bound
+                by[c] = y0 + warp * wy * inv_bound
         for c in range(cols):
-            bx = c * scale
-            by = r * scale
+            out[r, c] = 0.0
+        for o in range(n_oct):
+            period = periods[o]
+            seed = seeds[o]
             if warp > 0.0:
-                wx = _perlin_periodic(bx * warp_freq + 0.5, by * warp_freq + 0.5, warp_seeds[0], warp_period, gx, gy)
-                wy = _perlin_periodic(bx * warp_freq + 0.5, by * warp_freq + 0.5, warp_seeds[1], warp_period, gx, gy)
-                bx += warp * wx * inv_bound
-                by += warp * wy * inv_bound
-            acc = 0.0
-            for o in range(n_oct):
-                if warp > 0.0:
-                    x = bx * freqs[o] + offx[o]
-                    y = by * freqs[o] + offy[o]
-                else:  # the same arithmetic as before warping existed: bit-identical maps
-                    f = freqs[o] * scale
-                    x = c * f + offx[o]
-                    y = r * f + offy[o]
-                n = _perlin_periodic(x, y, seeds[o], periods[o], gx, gy)
-                if mode == FBM:
-                    acc += amps[o] * n
-                elif mode == BILLOW:
-                    acc += amps[o] * (2.0 * abs(n) * inv_bound - 1.0)
-                else:
-                    ridge = 1.0 - abs(n) * inv_bound
-                    acc += amps[o] * ridge * ridge
-            out[r, c] = acc
+                last_ix = np.int64(-1) << 62  # no cell yet
+                last_iy = last_ix
+                g00x = g00y = g10x = g10y = g01x = g01y = g11x = g11y = 0.0
+                for c in range(cols):
+                    x = bx[c] * freqs[o] + offx[o]
+                    y = by[c] * freqs[o] + offy[o]
+                    x0 = np.floor(x)
+                    y0 = np.floor(y)
+                    ix = np.int64(x0)
+                    iy = np.int64(y0)
+                    if ix != last_ix or iy != last_iy:
+                        last_ix = ix
+                        last_iy = iy
+                        g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
+                        g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
+                        g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
+                        g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+                    fy = y - y0
+                    noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade(fy))
+            else:  # the same arithmetic as before warping existed: bit-identical maps
+                f = freqs[o] * scale
+                off = offx[o]
+                y = r * f + offy[o]
+                y0 = np.floor(y)
+                fy = y - y0
+                iy = np.int64(y0)
+                v = _fade(fy)
+                start = 0
+                last_ix = np.int64(-1) << 62
+                g10x = g10y = g11x = g11y = 0.0
+                while start < cols:
+                    x0 = np.floor(start * f + off)
+                    ix = np.int64(x0)
+                    # The run: samples start..end-1, all in cell ix (x grows with c).
+                    end = min(cols, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
+                    while end > start + 1 and np.floor((end - 1) * f + off) > x0:
+                        end -= 1
+                    while end < cols and np.floor(end * f + off) == x0:
+                        end += 1
+                    if ix == last_ix + 1:  # the previous cell's right gradients are this one's left
+                        g00x, g00y, g01x, g01y = g10x, g10y, g11x, g11y
+                    else:
+                        g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
+                        g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
+                    g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
+                    g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+                    last_ix = ix
+                    for c in range(start, end):
+                        x = c * f + off
+                        noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
+                    start = end
+            amp = amps[o]
+            if mode == FBM:
+                for c in range(cols):
+                    out[r, c] += amp * noise[c]
+            elif mode == BILLOW:
+                for c in range(cols):
+                    out[r, c] += amp * (2.0 * abs(noise[c]) * inv_bound - 1.0)
+            else:
+                for c in range(cols):
+                    ridge = 1.0 - abs(noise[c]) * inv_bound
+                    out[r, c] += amp * ridge * ridge
 
 
 def perlin(x: np.ndarray, y: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -210,13 +294,42 @@ def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, o
     return out
 
 
+@parallel_kernel
+def _row_range_kernel(raw, lo, hi):
+    for r in prange(raw.shape[0]):
+        a = raw[r, 0]
+        b = a
+        for c in range(1, raw.shape[1]):
+            v = raw[r, c]
+            a = min(a, v)
+            b = max(b, v)
+        lo[r] = a
+        hi[r] = b
+
+
+@parallel_kernel
+def _scale_kernel(raw, lo, span, out):
+    for r in prange(raw.shape[0]):
+        for c in range(raw.shape[1]):
+            out[r, c] = np.float32((raw[r, c] - lo) / span)
+
+
 def normalise(raw: np.ndarray) -> np.ndarray:
-    """Scale to [0, 1] (min → 0, max → 1) as float32; a flat map becomes all zeros."""
-    lo = float(raw.min())
-    hi = float(raw.max())
+    """Scale a 2-D map to [0, 1] (min → 0, max → 1) as float32; a flat map becomes all zeros.
+    (Two parallel passes; the same values as ``((raw - lo) / (hi - lo)).astype(np.float32)``.)"""
+    raw = np.ascontiguousarray(raw, np.float64)
+    if raw.ndim != 2 or raw.size == 0:
+        raise ValueError(f"expected a non-empty 2-D map, got shape {raw.shape}")
+    lo_rows = np.empty(raw.shape[0], np.float64)
+    hi_rows = np.empty(raw.shape[0], np.float64)
+    _row_range_kernel(raw, lo_rows, hi_rows)
+    lo = float(lo_rows.min())
+    hi = float(hi_rows.max())
     if hi <= lo:
         return np.zeros(raw.shape, np.float32)
-    return ((raw - lo) / (hi - lo)).astype(np.float32)
+    out = np.empty(raw.shape, np.float32)
+    _scale_kernel(raw, lo, hi - lo, out)
+    return out
 
 
 def perlin_heightmap(size: int, seed: int, grid: float, octaves: int, persistence: float, lacunarity: float,

@@ -74,6 +74,29 @@ def test_fbm_is_the_weighted_sum_of_octaves():
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
+@given(st.integers(2, 70), st.integers(0, 2**31 - 1), st.floats(0.05, 200.0), st.integers(1, 5),
+       st.sampled_from(["fbm", "ridged", "billow"]))
+def test_fbm_is_bit_identical_to_the_formula_sample_by_sample(size, seed, grid, octaves, fractal):
+    # The kernel cuts rows into runs of samples sharing a lattice cell and hashes once per run;
+    # that must change nothing, down to the last bit, from a few samples per cell to several
+    # cells per sample (grid up to 200 cells over 70 samples, times lacunarity**4).
+    got = fbm(size, seed, grid, octaves, 0.5, 2.0, fractal)
+    freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, 0.5, 2.0)
+    scale = float(grid) * (1.0 / (size - 1))
+    c, r = np.meshgrid(np.arange(size), np.arange(size))
+    want = np.zeros((size, size))
+    for f, a, ox, oy, s in zip(freqs, amps, offx, offy, seeds, strict=True):
+        n = perlin(c * (f * scale) + ox, r * (f * scale) + oy, int(s))
+        if fractal == "fbm":
+            want += a * n
+        elif fractal == "billow":
+            want += a * (2.0 * np.abs(n) * (1.0 / SINGLE_OCTAVE_BOUND) - 1.0)
+        else:
+            ridge = 1.0 - np.abs(n) * (1.0 / SINGLE_OCTAVE_BOUND)
+            want += a * ridge * ridge
+    assert got.tobytes() == want.tobytes()
+
+
 @given(st.integers(0, 2**31 - 1), st.integers(1, 8), st.integers(1, 6))
 def test_heightmap_is_deterministic_and_normalised(seed, grid, octaves):
     a = perlin_heightmap(33, seed, grid, octaves, 0.5, 2.0)
