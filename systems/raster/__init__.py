@@ -18,8 +18,9 @@ from .kernels import (
     MAX_POLY,
     N_CLIP,
     N_VARY,
+    band_split_kernel,
+    chunk_rows_kernel,
     cull_chunks_kernel,
-    merge_kernel,
     raster_kernel,
     varyings_kernel,
     vertex_kernel,
@@ -40,8 +41,10 @@ class RasterBuffers:
     visible: np.ndarray | None = None
     cum: np.ndarray | None = None
     n_visible: int = 0
-    colors: np.ndarray | None = None
-    depths: np.ndarray | None = None
+    chunk_rows: np.ndarray | None = None
+    bounds: np.ndarray | None = None
+    row_pixels: np.ndarray | None = None
+    row_cost: np.ndarray | None = None
     poly: np.ndarray | None = None
     p_screen: np.ndarray | None = None
     p_inv_w: np.ndarray | None = None
@@ -63,30 +66,35 @@ class RasterBuffers:
         if n_chunks != self.n_chunks:
             self.visible = np.empty(n_chunks, np.int32)
             self.cum = np.zeros(n_chunks + 1, np.int64)
+            self.chunk_rows = np.empty((n_chunks, 2), np.int64)
             self.n_chunks = n_chunks
 
-    def fit_frame(self, height: int, width: int, parts: int) -> None:
-        shape = (parts, height, width)
-        if self.depths is None or self.depths.shape != shape:
-            self.depths = np.empty(shape, np.float32)
-            self.colors = np.empty((*shape, 3), np.uint8)
+    def fit_frame(self, height: int, parts: int) -> None:
+        if self.row_pixels is None or len(self.row_pixels) != height:
+            self.row_pixels = np.zeros(height, np.int64)
+            self.row_cost = np.zeros(height + 1, np.float64)
+        if self.bounds is None or len(self.bounds) != parts + 1:
+            self.bounds = np.zeros(parts + 1, np.int64)
             self.poly = np.empty((parts, 2, MAX_POLY, N_CLIP), np.float64)
             self.p_screen = np.empty((parts, MAX_POLY, 2), np.int64)
             self.p_inv_w = np.empty((parts, MAX_POLY), np.float32)
             self.p_vary = np.zeros((parts, MAX_POLY, N_VARY), np.float32)
 
     def draw(self, triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
-             far: float) -> None:
-        """Premultiply the varyings and fill the visible triangles into the part buffers.
+             far: float, background, color, depth) -> None:
+        """Premultiply the varyings, split the rows into bands of equal work, and fill the
+        visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
         ``shadow`` is the light's ShadowMap, or None for no shadows."""
         shadows = shadow is not None
         shadow_map, light_tex, block = (shadow.depth, shadow.light_tex, shadow.block) if shadows else self.no_shadow
         affine = shadow.affine if shadows else True
         varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not flat, shadows, self.vary)
-        raster_kernel(triangles, chunk_start, self.visible, self.n_visible, self.cum,
+        band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
+                          self.bounds)
+        raster_kernel(triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds,
                       self.clip, self.screen, self.inv_w, self.outcode, self.vary, lit, ambient, light_tex,
                       tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius, far,
-                      self.colors, self.depths,
+                      background, color, depth, self.row_pixels,
                       self.poly, self.p_screen, self.p_inv_w, self.p_vary)
 
 
@@ -116,6 +124,7 @@ def vertex_system(world: World) -> None:
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.n_visible = cull_chunks_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
                                            frustum_planes(clip_from_world), buffers.visible, buffers.cum)
+    chunk_rows_kernel(mesh.chunk_min, mesh.chunk_max, clip_from_world, settings.height, buffers.chunk_rows)
     stats = world.resource("frame_stats")
     stats.counters["chunks_visible"] = int(buffers.n_visible)
     stats.counters["triangles_considered"] = int(buffers.cum[buffers.n_visible])
@@ -138,7 +147,7 @@ def raster_system(world: World) -> None:
         world.mark_changed("framebuffer")
         return
     mesh = world.get(scene.terrain, "mesh")
-    buffers.fit_frame(settings.height, settings.width, max(1, num_threads()))
+    buffers.fit_frame(settings.height, max(1, num_threads()))
     flat = settings.shading == "flat"
     names = ("triangle_colors", "triangle_ambient") if flat else ("vertex_colors", "vertex_ambient")
     colors = [world.get(scene.terrain, n) for n in names]
@@ -146,8 +155,7 @@ def raster_system(world: World) -> None:
     tri_lit, tri_amb = colors if flat else (buffers.no_colors, buffers.no_colors)
     shadow = world.get(scene.light, "shadow") if settings.shadows and world.has(scene.light, "shadow") else None
     buffers.draw(mesh.triangles, mesh.chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow,
-                 settings.pcf_radius, float(world.get(scene.camera, "camera", "far")))
-    merge_kernel(buffers.colors, buffers.depths, background, framebuffer, depth)
+                 settings.pcf_radius, float(world.get(scene.camera, "camera", "far")), background, framebuffer, depth)
     world.mark_changed("framebuffer")
 
 
@@ -163,7 +171,7 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     triangles : (T, 3) int32, front faces counter-clockwise on screen (OpenGL's convention)
     colors : (N, 3) float32 vertex colours, or (T, 3) with ``flat=True``
     clip_from_world : (4, 4) float64
-    parts : int, how many independent buffers the triangles are split over (threads)
+    parts : int, how many bands of rows the target is split into (threads)
 
     Returns
     -------
@@ -175,16 +183,16 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     n, t = len(world_pos), len(triangles)
     buffers = RasterBuffers()
     buffers.fit_mesh(n, 1)
-    buffers.fit_frame(height, width, parts)
+    buffers.fit_frame(height, parts)
     vertex_kernel(world_pos, np.asarray(clip_from_world, np.float64), width, height,
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.visible[0] = 0
     buffers.n_visible = 1 if t else 0
     buffers.cum[:] = (0, t)
+    buffers.chunk_rows[0] = (np.iinfo(np.int64).min // 2, np.iinfo(np.int64).max // 2)  # one chunk, every row
     none = buffers.no_colors
-    buffers.draw(triangles, np.zeros(1, np.int32), none if flat else colors, none, colors if flat else none,
-                 none, flat, None, 0, float(far))
     color = np.empty((height, width, 3), np.uint8)
-    depth = np.empty((height, width), np.float32)
-    merge_kernel(buffers.colors, buffers.depths, np.asarray(background, np.int64), color, depth)
+    depth = np.full((height, width), np.inf, np.float32)
+    buffers.draw(triangles, np.zeros(1, np.int32), none if flat else colors, none, colors if flat else none,
+                 none, flat, None, 0, float(far), np.asarray(background, np.int64), color, depth)
     return color, depth

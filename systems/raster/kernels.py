@@ -20,8 +20,8 @@ between the interpolated lit and ambient-only colours by the lit fraction. The l
 is carried in homogeneous shadow-map texel coordinates (U, V, D, W), so a directional light
 (W = 1) needs no division per pixel.
 
-Threads never share a target: each part of the triangle list is drawn into its own colour and
-depth buffers, then :func:`merge_kernel` keeps the nearest fragment of each pixel.
+Threads never share a pixel: each draws one band of rows of the target (bands split so that
+their work is about equal), every triangle that reaches its band clipped to it.
 """
 
 from __future__ import annotations
@@ -245,9 +245,10 @@ def shadow_factor(u, v, d, shadow_map, block, radius):
 
 @inline_kernel
 def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, far, color, depth):
+                   shadow_map, block, radius, far, color, depth, row_lo, row_hi):
     """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
-    into color/depth. ``t`` indexes ``tri_lit``/``tri_amb`` when ``flat``.
+    into rows ``row_lo`` to ``row_hi - 1`` of color/depth. ``t`` indexes ``tri_lit``/``tri_amb``
+    when ``flat``.
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
@@ -268,6 +269,8 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     area = -area
     height, width = depth.shape
     i_lo, i_hi, j_lo, j_hi = pixel_bounds(x0, y0, x1, y1, x2, y2, width, height)
+    j_lo = max(j_lo, row_lo)
+    j_hi = min(j_hi, row_hi - 1)
     if i_lo > i_hi or j_lo > j_hi:
         return
     bias0, bias1, bias2, e0_row, e1_row, e2_row = edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo)
@@ -283,7 +286,29 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     iw1 = inv_w[b]
     iw2 = inv_w[c]
     one = np.float32(1.0)
+    zero = np.float32(0.0)
     rounding = np.float32(0.5)
+    # The triangle's varyings in locals: loads from `vary` inside the pixel loop could not be
+    # hoisted by the compiler (the loop stores to other float32 arrays).
+    u0 = u1 = u2 = v0 = v1 = v2 = d0 = d1 = d2 = q0 = q1 = q2 = zero
+    if shadows:
+        u0, u1, u2 = vary[a, V_LIGHT], vary[b, V_LIGHT], vary[c, V_LIGHT]
+        v0, v1, v2 = vary[a, V_LIGHT + 1], vary[b, V_LIGHT + 1], vary[c, V_LIGHT + 1]
+        d0, d1, d2 = vary[a, V_LIGHT + 2], vary[b, V_LIGHT + 2], vary[c, V_LIGHT + 2]
+        q0, q1, q2 = vary[a, V_LIGHT + 3], vary[b, V_LIGHT + 3], vary[c, V_LIGHT + 3]
+    lr0 = lr1 = lr2 = lg0 = lg1 = lg2 = lb0 = lb1 = lb2 = zero
+    ar0 = ar1 = ar2 = ag0 = ag1 = ag2 = ab0 = ab1 = ab2 = zero
+    if flat:
+        lr0, lg0, lb0 = tri_lit[t, 0], tri_lit[t, 1], tri_lit[t, 2]
+        ar0, ag0, ab0 = tri_amb[t, 0], tri_amb[t, 1], tri_amb[t, 2]
+    else:
+        lr0, lr1, lr2 = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT]
+        lg0, lg1, lg2 = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1]
+        lb0, lb1, lb2 = vary[a, V_LIT + 2], vary[b, V_LIT + 2], vary[c, V_LIT + 2]
+        if shadows:
+            ar0, ar1, ar2 = vary[a, V_AMB], vary[b, V_AMB], vary[c, V_AMB]
+            ag0, ag1, ag2 = vary[a, V_AMB + 1], vary[b, V_AMB + 1], vary[c, V_AMB + 1]
+            ab0, ab1, ab2 = vary[a, V_AMB + 2], vary[b, V_AMB + 2], vary[c, V_AMB + 2]
     for j in range(j_lo, j_hi + 1):
         e0 = e0_row
         e1 = e1_row
@@ -299,34 +324,35 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
                     depth[j, i] = z
                     lit = one
                     if shadows:
-                        k = V_LIGHT
                         # Homogeneous texel position; with `affine` (directional light) W is 1.
                         q = z
                         if not affine:
-                            q = z / ((w0 * vary[a, k + 3] + w1 * vary[b, k + 3] + w2 * vary[c, k + 3]) * z)
-                        lit = shadow_factor(
-                            (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * q,
-                            (w0 * vary[a, k + 1] + w1 * vary[b, k + 1] + w2 * vary[c, k + 1]) * q,
-                            (w0 * vary[a, k + 2] + w1 * vary[b, k + 2] + w2 * vary[c, k + 2]) * q,
-                            shadow_map, block, radius)
+                            q = z / ((w0 * q0 + w1 * q1 + w2 * q2) * z)
+                        lit = shadow_factor((w0 * u0 + w1 * u1 + w2 * u2) * q, (w0 * v0 + w1 * v1 + w2 * v2) * q,
+                                            (w0 * d0 + w1 * d1 + w2 * d2) * q, shadow_map, block, radius)
                     # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
                     # too: no clamp needed before rounding.
-                    for ch in range(3):
-                        if flat:
-                            value = tri_lit[t, ch]
-                            if lit < one:
-                                value = tri_amb[t, ch] + lit * (value - tri_amb[t, ch])
-                        elif lit == one:
-                            k = V_LIT + ch
-                            value = (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * z
-                        else:
-                            k = V_AMB + ch
-                            value = (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * z
-                            if lit > np.float32(0.0):
-                                k = V_LIT + ch
-                                lit_value = (w0 * vary[a, k] + w1 * vary[b, k] + w2 * vary[c, k]) * z
-                                value += lit * (lit_value - value)
-                        color[j, i, ch] = np.uint8(value + rounding)
+                    if flat:
+                        r, g, bl = lr0, lg0, lb0
+                        if lit < one:
+                            r = ar0 + lit * (r - ar0)
+                            g = ag0 + lit * (g - ag0)
+                            bl = ab0 + lit * (bl - ab0)
+                    elif lit == one:
+                        r = (w0 * lr0 + w1 * lr1 + w2 * lr2) * z
+                        g = (w0 * lg0 + w1 * lg1 + w2 * lg2) * z
+                        bl = (w0 * lb0 + w1 * lb1 + w2 * lb2) * z
+                    else:
+                        r = (w0 * ar0 + w1 * ar1 + w2 * ar2) * z
+                        g = (w0 * ag0 + w1 * ag1 + w2 * ag2) * z
+                        bl = (w0 * ab0 + w1 * ab1 + w2 * ab2) * z
+                        if lit > zero:
+                            r += lit * ((w0 * lr0 + w1 * lr1 + w2 * lr2) * z - r)
+                            g += lit * ((w0 * lg0 + w1 * lg1 + w2 * lg2) * z - g)
+                            bl += lit * ((w0 * lb0 + w1 * lb1 + w2 * lb2) * z - bl)
+                    color[j, i, 0] = np.uint8(r + rounding)
+                    color[j, i, 1] = np.uint8(g + rounding)
+                    color[j, i, 2] = np.uint8(bl + rounding)
             e0 += e0_dx
             e1 += e1_dx
             e2 += e2_dx
@@ -354,7 +380,7 @@ def _plane_distance(v, plane):
 
 @kernel
 def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, far, width, height, color, depth,
+                   shadow_map, block, radius, far, width, height, color, depth, row_lo, row_hi,
                    poly, p_screen, p_inv_w, p_vary):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
     clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
@@ -405,21 +431,98 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
             p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
         _fill_triangle(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
-                       shadow_map, block, radius, far, color, depth)
+                       shadow_map, block, radius, far, color, depth, row_lo, row_hi)
+
+
+@kernel
+def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
+    """The fixed-point row range ``rows[k] = (lo, hi)`` of a ``size``-row target that chunk k's
+    bounding box can reach through ``clip_from_world`` (every row if part of the box is behind
+    the eye). The main pass and the shadow pass use it to skip chunks outside a band."""
+    m = clip_from_world
+    for k in range(chunk_min.shape[0]):
+        lo = np.inf
+        hi = -np.inf
+        for corner in range(8):
+            x = chunk_max[k, 0] if corner & 1 else chunk_min[k, 0]
+            y = chunk_max[k, 1] if corner & 2 else chunk_min[k, 1]
+            z = chunk_max[k, 2] if corner & 4 else chunk_min[k, 2]
+            cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
+            cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+            if not (cw > 0.0):
+                lo = -np.inf
+                hi = np.inf
+                break
+            v = (0.5 - cy / cw * 0.5) * size * SUBPIXEL
+            lo = min(lo, v)
+            hi = max(hi, v)
+        rows[k, 0] = np.int64(max(lo, -1e15)) - SUBPIXEL
+        rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
+
+
+# Relative cost of a triangle's setup against one covered pixel, for balancing the bands.
+TRIANGLE_COST = 4.0
+
+
+@kernel
+def band_split_kernel(chunk_rows, visible, n_visible, cum, row_pixels, cost, bounds):
+    """Split the target's rows into ``len(bounds) - 1`` bands of about equal work: each visible
+    chunk's triangles spread over the rows it reaches, plus the pixels each row covered in the
+    previous frame (``row_pixels``). Writes ``bounds`` (first row of each band, then the row
+    count); ``cost`` is (H + 1,) float64 scratch."""
+    height = row_pixels.shape[0]
+    parts = bounds.shape[0] - 1
+    for j in range(height + 1):
+        cost[j] = 0.0
+    for n in range(n_visible):
+        k = visible[n]
+        r0 = min(max(chunk_rows[k, 0] >> SUBPIXEL_BITS, 0), height - 1)
+        r1 = min(max(chunk_rows[k, 1] >> SUBPIXEL_BITS, 0), height - 1)
+        per_row = TRIANGLE_COST * (cum[n + 1] - cum[n]) / (r1 - r0 + 1)
+        cost[r0] += per_row
+        cost[r1 + 1] -= per_row
+    run = 0.0
+    total = 0.0
+    for j in range(height):
+        run += cost[j]
+        cost[j] = run + row_pixels[j]
+        total += cost[j]
+    bounds[0] = 0
+    acc = 0.0
+    p = 1
+    for j in range(height):
+        acc += cost[j]
+        while p < parts and acc >= total * p / parts:
+            bounds[p] = j + 1
+            p += 1
+    while p < parts:
+        bounds[p] = height
+        p += 1
+    bounds[parts] = height
 
 
 @parallel_kernel
-def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
+def raster_kernel(triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds,
                   clip, screen, inv_w, outcode, vary, lit, ambient, light_tex, tri_lit, tri_amb,
-                  flat, shadows, affine, shadow_map, block, radius, far, colors, depths,
+                  flat, shadows, affine, shadow_map, block, radius, far, background, color, depth, row_pixels,
                   poly, p_screen, p_inv_w, p_vary):
-    """Draw the visible chunks' triangles into per-part buffers.
+    """Draw the visible chunks' triangles into ``color`` and ``depth``, one band of rows per
+    thread.
+
+    Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
+    frame covered in each row (``row_pixels``, for the next split), clears the rows to
+    ``background`` and +inf, and draws every triangle that reaches them, clipped to them,
+    skipping whole chunks whose ``chunk_rows`` miss the band. Threads never write the same
+    pixel, so there are no per-thread buffers to clear and merge; each pixel is drawn by one
+    thread in triangle order, so the picture does not depend on the number of bands.
 
     Parameters
     ----------
     triangles : (T, 3) int32
     chunk_start : (K,) int32, first triangle of each chunk
     visible : (K,) int32, visible chunk ids (first ``n_visible`` valid); cum : (K+1,) int64
+    chunk_rows : (K, 2) int64, fixed-point rows each chunk can reach (:func:`chunk_rows_kernel`)
+    bounds : (P + 1,) int64, band rows (:func:`band_split_kernel`)
     clip, screen, inv_w, outcode : vertex-stage outputs (see :func:`vertex_kernel`)
     vary : (N, N_VARY) float32, premultiplied varyings (see :func:`varyings_kernel`)
     lit, ambient : (N, 3) float32 raw vertex colours; light_tex : (N, 4) float32, homogeneous
@@ -429,27 +532,39 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
     shadow_map : (S, S) float32; block : (S, S, 2) float32, its min and max over each
         (2 radius + 1)² block; radius : int, PCF radius (0: hard)
     far : float, fragments further than this are dropped
-    colors : (P, H, W, 3) uint8 and depths : (P, H, W) float32, one pair per part, out
-    poly, p_screen, p_inv_w, p_vary : per-part clipping scratch, (P, 2, MAX_POLY, N_CLIP)
+    background : (3,) int64
+    color : (H, W, 3) uint8 and depth : (H, W) float32 (view distance, +inf where empty), out
+    row_pixels : (H,) int64, out: covered pixels per row of the frame these buffers held before
+    poly, p_screen, p_inv_w, p_vary : per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP)
         float64, (P, MAX_POLY, 2) int64, (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
     """
-    n_parts = depths.shape[0]
-    height = depths.shape[1]
-    width = depths.shape[2]
-    total = cum[n_visible]
-    for p in prange(n_parts):
-        depth = depths[p]
-        color = colors[p]
-        depth[:, :] = np.inf
-        lo = total * p // n_parts
-        hi = total * (p + 1) // n_parts
-        for k in range(n_visible):
-            a = cum[k]
-            b = cum[k + 1]
-            if b <= lo or a >= hi:
+    n_bands = bounds.shape[0] - 1
+    height = depth.shape[0]
+    width = depth.shape[1]
+    bg0 = np.uint8(background[0])
+    bg1 = np.uint8(background[1])
+    bg2 = np.uint8(background[2])
+    for p in prange(n_bands):
+        lo = bounds[p]
+        hi = bounds[p + 1]
+        if lo >= hi:
+            continue
+        for j in range(lo, hi):
+            count = 0
+            for i in range(width):
+                count += np.int64(depth[j, i] < np.inf)
+                depth[j, i] = np.inf
+                color[j, i, 0] = bg0
+                color[j, i, 1] = bg1
+                color[j, i, 2] = bg2
+            row_pixels[j] = count
+        fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
+        fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
+        for n in range(n_visible):
+            k = visible[n]
+            if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
                 continue
-            base = chunk_start[visible[k]] - a
-            for t in range(max(a, lo) + base, min(b, hi) + base):
+            for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
                 i0 = triangles[t, 0]
                 i1 = triangles[t, 1]
                 i2 = triangles[t, 2]
@@ -459,36 +574,14 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum,
                 if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
                     continue
                 if ((o0 | o1 | o2) & NEEDS_CLIP) == 0:
+                    y0 = screen[i0, 1]
+                    y1 = screen[i1, 1]
+                    y2 = screen[i2, 1]
+                    if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
+                        continue  # misses this band
                     _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                                   shadow_map, block, radius, far, color, depth)
+                                   shadow_map, block, radius, far, color, depth, lo, hi)
                 else:
                     _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
                                    flat, shadows, affine, shadow_map, block, radius, far,
-                                   width, height, color, depth, poly[p], p_screen[p], p_inv_w[p], p_vary[p])
-
-
-@parallel_kernel
-def merge_kernel(colors, depths, background, out_color, out_depth):
-    """Keep each pixel's nearest fragment over all parts; background where none."""
-    n_parts, height, width = depths.shape
-    bg0 = np.uint8(background[0])
-    bg1 = np.uint8(background[1])
-    bg2 = np.uint8(background[2])
-    for j in prange(height):
-        for i in range(width):
-            best = depths[0, j, i]
-            part = 0
-            for p in range(1, n_parts):
-                d = depths[p, j, i]
-                if d < best:
-                    best = d
-                    part = p
-            out_depth[j, i] = best
-            if best == np.inf:
-                out_color[j, i, 0] = bg0
-                out_color[j, i, 1] = bg1
-                out_color[j, i, 2] = bg2
-            else:
-                out_color[j, i, 0] = colors[part, j, i, 0]
-                out_color[j, i, 1] = colors[part, j, i, 1]
-                out_color[j, i, 2] = colors[part, j, i, 2]
+                                   width, height, color, depth, lo, hi, poly[p], p_screen[p], p_inv_w[p], p_vary[p])

@@ -15,9 +15,10 @@ from engine.jit import num_threads
 from engine.transform import look_at, perspective
 from engine.world import World
 from systems.camera import terrain_bounds
+from systems.raster.kernels import chunk_rows_kernel
 from systems.shading import LIGHT_POINT
 
-from .kernels import BlockMinMax, chunk_rows_kernel, light_vertex_kernel, shadow_raster_kernel
+from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel
 
 __all__ = ["ShadowMap", "directional_light_matrix", "orthographic", "point_light_matrix", "shadow_system"]
 

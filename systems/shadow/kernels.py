@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, kernel, parallel_kernel
+from engine.jit import inline_kernel, parallel_kernel
 from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, edge_setup, pixel_bounds, transform_point
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
@@ -96,31 +96,6 @@ def _fill_depth(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, targ
         e1_row += (x0 - x2) * SUBPIXEL
         e2_row += (x1 - x0) * SUBPIXEL
         d_row += step_y
-
-
-@kernel
-def chunk_rows_kernel(chunk_min, chunk_max, light_from_world, size, rows):
-    """The fixed-point row range ``rows[k] = (lo, hi)`` of the shadow map that chunk k's
-    bounding box can reach (the whole map if part of the box is behind the light)."""
-    m = light_from_world
-    for k in range(chunk_min.shape[0]):
-        lo = np.inf
-        hi = -np.inf
-        for corner in range(8):
-            x = chunk_max[k, 0] if corner & 1 else chunk_min[k, 0]
-            y = chunk_max[k, 1] if corner & 2 else chunk_min[k, 1]
-            z = chunk_max[k, 2] if corner & 4 else chunk_min[k, 2]
-            cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
-            cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
-            if not (cw > 0.0):
-                lo = -np.inf
-                hi = np.inf
-                break
-            v = (0.5 - cy / cw * 0.5) * size * SUBPIXEL
-            lo = min(lo, v)
-            hi = max(hi, v)
-        rows[k, 0] = np.int64(max(lo, -1e15)) - SUBPIXEL
-        rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
 
 
 @parallel_kernel

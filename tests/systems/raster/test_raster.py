@@ -237,3 +237,65 @@ def test_flat_colours_are_exact():
     covered = color[0, 0]
     assert covered.tolist() == [12, 201, 100]
     assert (color[np.array([[i + j < 7 for i in range(8)] for j in range(8)])] == covered).all()
+
+
+@given(layered(), st.integers(2, 11))
+def test_bands_of_rows_change_nothing(case, parts):
+    # Each thread draws one band of rows; a triangle that crosses a band edge is drawn by both
+    # bands, clipped to each. The picture must be the same as drawn by one thread (more bands
+    # than rows included: some are empty).
+    tris, _ = case
+    pos, idx, col = [], [], []
+    for k, (pts, d) in enumerate(tris):
+        base = len(pos)
+        pos.extend(at_pixels(pts, depth=d / 10.0))
+        idx.extend([(base, base + 1, base + 2), (base, base + 2, base + 1)])
+        col.extend([(k * 40.0, 255.0 - k * 40.0, 7.0)] * 3)
+    pos, col, idx = np.array(pos), np.array(col), np.array(idx)
+    c1, d1 = draw_triangles(pos, idx, col, SCREEN, W, H)
+    c2, d2 = draw_triangles(pos, idx, col, SCREEN, W, H, parts=parts)
+    assert np.array_equal(c1, c2) and np.array_equal(d1, d2)
+
+
+def test_band_split_balances_triangles_and_pixels():
+    from systems.raster.kernels import TRIANGLE_COST, band_split_kernel
+
+    height = 100
+    # Two chunks: 300 triangles over rows 0-9, 100 over rows 50-99; no pixels last frame.
+    rows = np.array([[0, 9 * SUBPIXEL], [50 * SUBPIXEL, 99 * SUBPIXEL]], np.int64)
+    visible = np.array([0, 1], np.int32)
+    cum = np.array([0, 300, 400], np.int64)
+    pixels = np.zeros(height, np.int64)
+    cost = np.empty(height + 1)
+    bounds = np.empty(3, np.int64)
+    band_split_kernel(rows, visible, 2, cum, pixels, cost, bounds)
+    # Half the work (200 of 400 triangles) lies in rows 0-6.
+    assert bounds[0] == 0 and bounds[2] == height and 6 <= bounds[1] <= 8
+    # Pixels count too: 10 000 covered pixels in the last 10 rows pull the split down.
+    pixels[90:] = 1000
+    band_split_kernel(rows, visible, 2, cum, pixels, cost, bounds)
+    assert TRIANGLE_COST * 400 < 10_000  # so more than half the work is in rows 90-99
+    assert 90 < bounds[1] < 100
+    # Bounds never decrease and cover every row, however many bands.
+    bounds = np.empty(9, np.int64)
+    band_split_kernel(rows, visible, 2, cum, pixels, cost, bounds)
+    assert bounds[0] == 0 and bounds[-1] == height and (np.diff(bounds) >= 0).all()
+
+
+def test_a_frame_is_the_same_on_one_thread_and_on_two():
+    import numba
+
+    from engine.app import render_frame
+    from engine.preset import apply_overrides
+    from engine.sources import resolve
+
+    preset = apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true"], "test")
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = render_frame(preset).copy()
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = render_frame(preset).copy()
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(one, two)
