@@ -85,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "that includes JIT compilation or cache loading) and report median "
                                    "per-frame and per-system milliseconds.")
     _add_scene_options(p)
-    p.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames to time (default 50; with --noise, maps per library, default 5)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--moving-light", action="store_true",
                    help="turn the light a little every frame, so the shadow pass runs every frame")
@@ -94,6 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "2 resolutions) into DIR (default ./experiment): JSON, and plots with matplotlib")
     p.add_argument("--erosion", action="store_true",
                    help="instead: time hydraulic erosion (--frames x 10 000 droplets) on 513², 1025² and 2049² maps")
+    p.add_argument("--peer", choices=("gl",),
+                   help="also render the scene with OpenGL on Mesa's llvmpipe (moderngl, headless EGL; "
+                        "pip install -e '.[bench]') in the same process and print both median frame times "
+                        "and their ratio")
+    p.add_argument("--noise", metavar="N", nargs="?", type=int, const=4096,
+                   help="instead: time an N x N (default 4096) 6-octave fBm map against pyfastnoisesimd "
+                        "(see the README to install it), --frames runs each, and print the ratio")
 
     p = sub.add_parser("compare-generators", help="time and render every heightmap generator and mode",
                        description="Generate the scene's terrain with every generator and fractal mode at the "
@@ -211,8 +219,20 @@ def _run(args: argparse.Namespace) -> int:
             print(f"wrote {out}")
         return 0
     if args.command == "bench":
-        if args.frames < 1:
+        if args.frames is not None and args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
+        if args.noise is not None:
+            from .peers import noise_bench, print_noise
+
+            if args.noise < 16:
+                raise ReliefError(f"--noise: expected a map size of at least 16, got {args.noise}")
+            report = noise_bench(args.noise, repeats=args.frames or 5)
+            if args.json:
+                print(json.dumps(report, indent=2))
+            else:
+                print_noise(report)
+            return 0
+        args.frames = args.frames or 50
         if args.experiment:
             from .experiment import experiment
 
@@ -232,6 +252,16 @@ def _run(args: argparse.Namespace) -> int:
             else:
                 for r in rows:
                     print(f"{r['size']}²: {droplets:,} droplets in {r['seconds']:.2f} s = {r['droplets_per_s']:,.0f} droplets/s")
+            return 0
+        if args.peer:
+            from .peers import peer_bench, print_peer
+
+            report = peer_bench(_scene(args), args.frames, moving_light=args.moving_light)
+            report["source"] = args.source or "default"
+            if args.json:
+                print(json.dumps(report, indent=2))
+            else:
+                print_peer(report)
             return 0
         report = bench(_scene(args), args.frames, moving_light=args.moving_light)
         report["source"] = args.source or "default"

@@ -78,6 +78,7 @@ def test_bench_json_has_the_contract_keys(capsys):
         (["render", "{tmp}/bad.yaml", "-o", "{tmp}/x.png"], "bad.yaml: terrain.octaves: expected an integer in [1, 16], got 0"),
         (["render", "{tmp}/fake.png", "-o", "{tmp}/x.png"], "fake.png: not an image file"),
         (["bench", "--frames", "0"], "--frames: expected a positive integer"),
+        (["bench", "--noise", "8"], "--noise: expected a map size of at least 16, got 8"),
         (["render", "{tmp}/one.png", "-o", "{tmp}/x.png"], "one.png: heightmap is 1x1 pixels; it needs at least 2x2"),
         (["render", "{tmp}/nomap.yaml", "-o", "{tmp}/x.png"], "gone.png: cannot read heightmap"),
         (["render", "{tmp}/colour.yaml", "-o", "{tmp}/x.png"], "terrain.luminance: true uses its brightness"),
