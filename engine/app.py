@@ -279,7 +279,12 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
             screen = pygame.display.set_mode((settings.width, settings.height), pygame.RESIZABLE)
         except pygame.error as exc:
             raise ReliefError(f"cannot open a window: {exc}") from None
-        _splash(screen, "Preparing the renderer (the first launch compiles it, about 20 s)...")
+        from systems.raster.kernels import raster_kernel
+
+        from .jit import cache_is_warm
+
+        _splash(screen, "Loading..." if cache_is_warm(raster_kernel) else
+                "Compiling the renderer... (the first launch only: about 20 s)")
         world.insert_resource("window", Window())
         import pygame_gui
 

@@ -22,3 +22,15 @@ inline_kernel = numba.njit(cache=True, nogil=True, inline="always")
 
 def num_threads() -> int:
     return int(numba.get_num_threads())
+
+
+def cache_is_warm(dispatcher) -> bool | None:
+    """Whether ``dispatcher`` (a cached kernel) has an on-disk cache index, i.e. whether this
+    launch will load compiled code rather than compile it; None when numba does not say (the
+    check reads numba internals, so it may stop answering in a later numba)."""
+    import os
+
+    try:
+        return os.path.exists(dispatcher._cache._cache_file._index_path)
+    except AttributeError:
+        return None

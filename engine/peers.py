@@ -88,11 +88,11 @@ def noise_bench(size: int = 4096, octaves: int = 6, repeats: int = 5, grid: floa
 
 def print_noise(r: dict) -> None:
     n = r["size"]
-    print(f"{n}x{n} fBm, {r['octaves']} octaves, {r['threads']} threads, median of {r['repeats']}")
-    print(f"  relief           {r['relief_s'] * 1e3:8.1f} ms   (float64 map; {r['relief_heightmap_s'] * 1e3:.1f} ms "
-          "normalised to the float32 heightmap)")
-    print(f"  {r['peer']:<16} {r['peer_s'] * 1e3:8.1f} ms   (float32 map)")
-    print(f"  relief / peer    {r['ratio']:8.2f}x")
+    print(f"{n}x{n} fBm, {r['octaves']} octaves, {r['threads']} threads, median of {r['repeats']}, alternating")
+    print(f"  relief          {r['relief_s'] * 1e3:8.1f} ms   float64 map ({r['relief_heightmap_s'] * 1e3:.1f} ms with "
+          "normalising it into the float32 heightmap)")
+    print(f"  peer            {r['peer_s'] * 1e3:8.1f} ms   float32 map   [{r['peer']}]")
+    print(f"  relief / peer   {r['ratio']:8.2f}x")
 
 
 # --- OpenGL on llvmpipe -----------------------------------------------------------------------

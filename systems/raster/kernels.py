@@ -1,4 +1,4 @@
-"""The rasterizer's numba kernels: vertex stage, chunk culling, triangle fill, merge.
+"""The rasterizer's numba kernels: vertex stage, chunk culling, banding, triangle fill.
 
 Coordinate spaces, in pipeline order (names as in tinyrenderer):
 

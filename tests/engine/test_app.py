@@ -198,3 +198,13 @@ def test_window_reloads_the_preset_file_and_keeps_the_scene_on_a_bad_edit(tmp_pa
     assert np.array_equal(seen[7][0], seen[3][0])  # only the light changed: same terrain
     np.testing.assert_allclose(seen[7][3], seen[3][3])  # and the camera stayed where it was
     assert world.get(world.resource("scene").light, "light", "ambient") == pytest.approx(0.5)
+
+
+def test_the_window_can_tell_a_first_launch_from_a_later_one():
+    # The splash says "Compiling..." only when the kernels' on-disk cache is missing.
+    from engine.jit import cache_is_warm
+    from systems.generation.noise import _perlin_points_kernel, perlin
+
+    perlin(np.zeros(2), np.zeros(2))  # compiled (or loaded) and cached now
+    assert cache_is_warm(_perlin_points_kernel) is True
+    assert cache_is_warm(object()) is None
