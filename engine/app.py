@@ -228,8 +228,14 @@ def scene_mesh(preset: dict[str, Any]):
 
 def render_frame(preset: dict[str, Any]) -> np.ndarray:
     """One frame of ``preset``, headless: an ``(H, W, 3) uint8`` image."""
+    from . import warmup
+
+    helper = warmup.start()  # a first launch: compile the raster stage in parallel
     world = build_world(preset)
-    core_schedule().run(world)
+    schedule = core_schedule()
+    if helper is not None:
+        schedule.add("shading", helper.system)
+    schedule.run(world)
     return world.resource("framebuffer")
 
 
@@ -281,10 +287,12 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
             raise ReliefError(f"cannot open a window: {exc}") from None
         from systems.raster.kernels import raster_kernel
 
+        from . import warmup
         from .jit import cache_is_warm
 
-        _splash(screen, "Loading..." if cache_is_warm(raster_kernel) else
-                "Compiling the renderer... (the first launch only: about 20 s)")
+        helper = warmup.start()  # a first launch: compile the raster stage in parallel
+        _splash(screen, "Loading..." if helper is None and cache_is_warm(raster_kernel) else
+                "Compiling the renderer... (the first launch only: about 15 s)")
         world.insert_resource("window", Window())
         import pygame_gui
 
@@ -293,6 +301,8 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
         world.insert_resource("panel", Panel(pygame_gui.UIManager((settings.width, settings.height))))
         world.insert_resource("progress_hook", _window_progress)
         schedule = window_schedule()
+        if helper is not None:
+            schedule.add("shading", helper.system)
         if watch is not None:
             from systems.reload import preset_reload_system
 

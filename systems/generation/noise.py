@@ -117,107 +117,126 @@ def _lattice_gradient(ix, iy, seed, period, gx, gy):
     return gx[g], gy[g]
 
 
+@inline_kernel
+def _accumulate(out, r, noise, amp, mode, inv_bound):
+    """Add one octave's row of noise to row r of ``out`` by the fractal mode."""
+    cols = noise.shape[0]
+    if mode == FBM:
+        for c in range(cols):
+            out[r, c] += amp * noise[c]
+    elif mode == BILLOW:
+        for c in range(cols):
+            out[r, c] += amp * (2.0 * abs(noise[c]) * inv_bound - 1.0)
+    else:
+        for c in range(cols):
+            ridge = 1.0 - abs(noise[c]) * inv_bound
+            out[r, c] += amp * ridge * ridge
+
+
 @parallel_kernel
-def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode,
-                warp, warp_freq, warp_seeds, warp_period, gx, gy, out):
+def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode, gx, gy, out):
     """Fractal noise over a rows x cols map; ``scale`` is base-octave lattice cells per sample.
 
     Octave o samples the lattice at ``freqs[o]`` times the base frequency, offset by
     (offx[o], offy[o]), repeating every ``periods[o]`` cells (0: never). ``mode`` FBM sums the
-    octaves, BILLOW sums 2|n| - 1, RIDGED sums (1 - |n|)² (n scaled to [-1, 1]). ``warp`` > 0
-    first displaces each sample by ``warp`` base cells times a noise of ``warp_freq`` cells per
-    base cell (domain warping).
+    octaves, BILLOW sums 2|n| - 1, RIDGED sums (1 - |n|)² (n scaled to [-1, 1]).
 
-    Each row runs octave by octave. Without warp, a row of an octave lies in one row of lattice
-    cells and its samples run left to right through them, so the row is cut into runs of samples
-    that share a cell: a run hashes its cell's gradients once (the hash is the costliest part)
-    and its samples go through a branch-free loop that vectorises. With warp, a sample hashes
-    its cell's gradients only when it leaves the previous sample's cell. Either way the
-    arithmetic per sample is that of :func:`_perlin_periodic` and each sample adds its octaves
-    in order 0, 1, ..., so the map is bit-identical to evaluating the formula sample by sample.
+    Each row runs octave by octave. A row of an octave lies in one row of lattice cells and its
+    samples run left to right through them, so the row is cut into runs of samples that share a
+    cell: a run hashes its cell's gradients once (the hash is the costliest part) and its samples
+    go through a branch-free loop that vectorises. The arithmetic per sample is that of
+    :func:`_perlin_periodic` and each sample adds its octaves in order 0, 1, ..., so the map is
+    bit-identical to evaluating the formula sample by sample.
     """
+    n_oct = freqs.shape[0]
+    inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
+    for r in prange(rows):
+        noise = np.empty(cols, np.float64)
+        for c in range(cols):
+            out[r, c] = 0.0
+        for o in range(n_oct):
+            period = periods[o]
+            seed = seeds[o]
+            f = freqs[o] * scale
+            off = offx[o]
+            y = r * f + offy[o]
+            y0 = np.floor(y)
+            fy = y - y0
+            iy = np.int64(y0)
+            v = _fade(fy)
+            start = 0
+            last_ix = np.int64(-1) << 62
+            g10x = g10y = g11x = g11y = 0.0
+            while start < cols:
+                x0 = np.floor(start * f + off)
+                ix = np.int64(x0)
+                # The run: samples start..end-1, all in cell ix (x grows with c). The estimate
+                # from the division may be one off by rounding; the two loops settle it exactly.
+                end = min(cols, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
+                while end > start + 1 and np.floor((end - 1) * f + off) > x0:
+                    end -= 1
+                while end < cols and np.floor(end * f + off) == x0:
+                    end += 1
+                if ix == last_ix + 1:  # the previous cell's right gradients are this one's left
+                    g00x, g00y, g01x, g01y = g10x, g10y, g11x, g11y
+                else:
+                    g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
+                    g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
+                g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
+                g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+                last_ix = ix
+                for c in range(start, end):
+                    x = c * f + off
+                    noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
+                start = end
+            _accumulate(out, r, noise, amps[o], mode, inv_bound)
+
+
+@parallel_kernel
+def _fbm_warp_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode,
+                     warp, warp_freq, warp_seeds, warp_period, gx, gy, out):
+    """:func:`_fbm_kernel` with domain warping (a kernel of its own, so that maps without warp —
+    the default — do not pay for compiling it): each sample is first displaced by ``warp`` base
+    cells times a noise of ``warp_freq`` cells per base cell. Samples no longer run through the
+    lattice in order, so a sample hashes its cell's gradients only when it leaves the previous
+    sample's cell; the arithmetic is again that of :func:`_perlin_periodic`."""
     n_oct = freqs.shape[0]
     inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
     for r in prange(rows):
         noise = np.empty(cols, np.float64)
         bx = np.empty(cols, np.float64)
         by = np.empty(cols, np.float64)
-        if warp > 0.0:
-            for c in range(cols):
-                x0 = c * scale
-                y0 = r * scale
-                wx = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[0], warp_period, gx, gy)
-                wy = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[1], warp_period, gx, gy)
-                bx[c] = x0 + warp * wx * inv_bound
-                by[c] = y0 + warp * wy * inv_bound
         for c in range(cols):
+            x0 = c * scale
+            y0 = r * scale
+            wx = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[0], warp_period, gx, gy)
+            wy = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[1], warp_period, gx, gy)
+            bx[c] = x0 + warp * wx * inv_bound
+            by[c] = y0 + warp * wy * inv_bound
             out[r, c] = 0.0
         for o in range(n_oct):
             period = periods[o]
             seed = seeds[o]
-            if warp > 0.0:
-                last_ix = np.int64(-1) << 62  # no cell yet
-                last_iy = last_ix
-                g00x = g00y = g10x = g10y = g01x = g01y = g11x = g11y = 0.0
-                for c in range(cols):
-                    x = bx[c] * freqs[o] + offx[o]
-                    y = by[c] * freqs[o] + offy[o]
-                    x0 = np.floor(x)
-                    y0 = np.floor(y)
-                    ix = np.int64(x0)
-                    iy = np.int64(y0)
-                    if ix != last_ix or iy != last_iy:
-                        last_ix = ix
-                        last_iy = iy
-                        g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
-                        g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
-                        g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
-                        g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
-                    fy = y - y0
-                    noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade(fy))
-            else:  # the same arithmetic as before warping existed: bit-identical maps
-                f = freqs[o] * scale
-                off = offx[o]
-                y = r * f + offy[o]
+            last_ix = np.int64(-1) << 62  # no cell yet
+            last_iy = last_ix
+            g00x = g00y = g10x = g10y = g01x = g01y = g11x = g11y = 0.0
+            for c in range(cols):
+                x = bx[c] * freqs[o] + offx[o]
+                y = by[c] * freqs[o] + offy[o]
+                x0 = np.floor(x)
                 y0 = np.floor(y)
-                fy = y - y0
+                ix = np.int64(x0)
                 iy = np.int64(y0)
-                v = _fade(fy)
-                start = 0
-                last_ix = np.int64(-1) << 62
-                g10x = g10y = g11x = g11y = 0.0
-                while start < cols:
-                    x0 = np.floor(start * f + off)
-                    ix = np.int64(x0)
-                    # The run: samples start..end-1, all in cell ix (x grows with c).
-                    end = min(cols, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
-                    while end > start + 1 and np.floor((end - 1) * f + off) > x0:
-                        end -= 1
-                    while end < cols and np.floor(end * f + off) == x0:
-                        end += 1
-                    if ix == last_ix + 1:  # the previous cell's right gradients are this one's left
-                        g00x, g00y, g01x, g01y = g10x, g10y, g11x, g11y
-                    else:
-                        g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
-                        g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
-                    g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
-                    g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+                if ix != last_ix or iy != last_iy:
                     last_ix = ix
-                    for c in range(start, end):
-                        x = c * f + off
-                        noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
-                    start = end
-            amp = amps[o]
-            if mode == FBM:
-                for c in range(cols):
-                    out[r, c] += amp * noise[c]
-            elif mode == BILLOW:
-                for c in range(cols):
-                    out[r, c] += amp * (2.0 * abs(noise[c]) * inv_bound - 1.0)
-            else:
-                for c in range(cols):
-                    ridge = 1.0 - abs(noise[c]) * inv_bound
-                    out[r, c] += amp * ridge * ridge
+                    last_iy = iy
+                    g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
+                    g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
+                    g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
+                    g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+                fy = y - y0
+                noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade(fy))
+            _accumulate(out, r, noise, amps[o], mode, inv_bound)
 
 
 def perlin(x: np.ndarray, y: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -288,9 +307,13 @@ def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, o
     warp_seeds = np.array([hash_u32(seed, 77, 0xA1), hash_u32(seed, 78, 0xA2)], np.int64)
     warp_period = np.int64(round(warp_frequency)) if tileable else np.int64(0)
     out = np.empty((rows, cols), np.float64)
-    _fbm_kernel(rows, cols, float(grid) * step, freqs, amps, offx, offy, seeds, periods, FRACTALS.index(fractal),
-                float(warp) * float(grid), float(warp_frequency) / float(grid), warp_seeds, warp_period,
-                GRAD_X, GRAD_Y, out)
+    mode = FRACTALS.index(fractal)
+    if warp > 0.0:
+        _fbm_warp_kernel(rows, cols, float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode,
+                         float(warp) * float(grid), float(warp_frequency) / float(grid), warp_seeds, warp_period,
+                         GRAD_X, GRAD_Y, out)
+    else:
+        _fbm_kernel(rows, cols, float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode, GRAD_X, GRAD_Y, out)
     return out
 
 

@@ -361,6 +361,12 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
         e2_row += e2_dy
 
 
+# The clipper's sub-triangles (rare: only triangles crossing the near plane or the guard band)
+# call a compiled copy of the fill rather than a second inlined one, which would double the
+# raster's compile time on a first launch.
+_fill_clipped = kernel(_fill_triangle.py_func)
+
+
 @inline_kernel
 def _plane_distance(v, plane):
     # Clip-space planes, inside where >= 0: 0 near (z + w), 1..4 the guard band.
@@ -430,7 +436,7 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
         for k in range(N_VARY):
             p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
-        _fill_triangle(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
+        _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
                        shadow_map, block, radius, far, color, depth, row_lo, row_hi)
 
 

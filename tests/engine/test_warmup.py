@@ -1,0 +1,73 @@
+"""The first-launch helper compiles exactly the raster-stage kernels a frame then loads."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+FRAME = """
+import json, os
+os.environ["RELIEF_NO_COMPILE_HELPER"] = "1"
+from engine.app import render_frame
+from engine.preset import apply_overrides
+from engine.sources import resolve
+from systems.raster import kernels as rk
+from systems.shading import gouraud_kernel
+render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
+stats = {k.py_func.__name__: (sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))
+         for k in (rk.vertex_kernel, rk.cull_chunks_kernel, rk.chunk_rows_kernel, rk.varyings_kernel,
+                   rk.band_split_kernel, rk.raster_kernel, gouraud_kernel)}
+print(json.dumps(stats))
+"""
+
+
+@pytest.mark.slow
+def test_the_helper_compiles_what_the_frame_needs(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    subprocess.run([sys.executable, "-m", "engine.warmup"], env=env, check=True, timeout=900)
+    out = subprocess.run([sys.executable, "-c", FRAME], env=env, check=True, capture_output=True, text=True,
+                         timeout=900)
+    stats = json.loads(out.stdout.splitlines()[-1])
+    shading_hits, shading_misses = stats.pop("gouraud_kernel")
+    assert shading_misses == 1 and shading_hits == 0  # the cache was cold for what the helper skips
+    for name, (hits, misses) in stats.items():
+        # Every raster-stage kernel loaded from what the helper wrote; none compiled again.
+        assert (hits, misses) == (1, 0), name
+
+
+def test_no_helper_when_the_cache_is_warm(monkeypatch):
+    from engine import warmup
+    from systems.raster.kernels import raster_kernel
+
+    monkeypatch.setattr("engine.jit.cache_is_warm", lambda kernel: kernel is raster_kernel)
+    assert warmup.start() is None
+    monkeypatch.setattr("engine.jit.cache_is_warm", lambda kernel: None)  # numba does not say
+    assert warmup.start() is None
+
+
+def test_a_cold_cache_starts_the_helper_and_the_frame_waits_for_it(monkeypatch):
+    from engine import warmup
+
+    started = []
+
+    class FakeProcess:
+        waits = 0
+
+        def __init__(self, args, **kwargs):
+            started.append(args)
+
+        def wait(self):
+            FakeProcess.waits += 1
+
+    monkeypatch.setattr("engine.jit.cache_is_warm", lambda kernel: False)
+    monkeypatch.setattr(warmup.subprocess, "Popen", FakeProcess)
+    monkeypatch.delenv("RELIEF_NO_COMPILE_HELPER", raising=False)
+    helper = warmup.start()
+    assert started == [[sys.executable, "-m", "engine.warmup"]]
+    helper.system(None)
+    helper.system(None)  # later frames do not wait again
+    assert FakeProcess.waits == 1
+    monkeypatch.setenv("RELIEF_NO_COMPILE_HELPER", "1")
+    assert warmup.start() is None
