@@ -226,11 +226,7 @@ def _run(args: argparse.Namespace) -> int:
 
             if args.noise < 16:
                 raise ReliefError(f"--noise: expected a map size of at least 16, got {args.noise}")
-            report = noise_bench(args.noise, repeats=args.frames or 5)
-            if args.json:
-                print(json.dumps(report, indent=2))
-            else:
-                print_noise(report)
+            _report(noise_bench(args.noise, repeats=args.frames or 5), args.json, print_noise)
             return 0
         args.frames = args.frames or 50
         if args.experiment:
@@ -258,19 +254,20 @@ def _run(args: argparse.Namespace) -> int:
 
             report = peer_bench(_scene(args), args.frames, moving_light=args.moving_light)
             report["source"] = args.source or "default"
-            if args.json:
-                print(json.dumps(report, indent=2))
-            else:
-                print_peer(report)
+            _report(report, args.json, print_peer)
             return 0
         report = bench(_scene(args), args.frames, moving_light=args.moving_light)
         report["source"] = args.source or "default"
-        if args.json:
-            print(json.dumps(report, indent=2))
-        else:
-            _print_bench(report)
+        _report(report, args.json, _print_bench)
         return 0
     raise AssertionError(args.command)
+
+
+def _report(report: dict, as_json: bool, printer) -> None:
+    if as_json:
+        print(json.dumps(report, indent=2))
+    else:
+        printer(report)
 
 
 class BenchScene:

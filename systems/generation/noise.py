@@ -54,47 +54,6 @@ def _perlin(x, y, seed, gx, gy):
 
 
 @inline_kernel
-def _perlin_periodic(x, y, seed, period, gx, gy):
-    """Perlin noise whose lattice repeats every ``period`` cells in x and y (0: never)."""
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = x - x0
-    fy = y - y0
-    ix = np.int64(x0)
-    iy = np.int64(y0)
-    ix1 = ix + 1
-    iy1 = iy + 1
-    if period > 0:
-        ix = ix % period
-        iy = iy % period
-        ix1 = ix1 % period
-        iy1 = iy1 % period
-    g = _hash3(ix, iy, seed) & (N_GRADIENTS - 1)
-    n00 = gx[g] * fx + gy[g] * fy
-    g = _hash3(ix1, iy, seed) & (N_GRADIENTS - 1)
-    n10 = gx[g] * (fx - 1.0) + gy[g] * fy
-    g = _hash3(ix, iy1, seed) & (N_GRADIENTS - 1)
-    n01 = gx[g] * fx + gy[g] * (fy - 1.0)
-    g = _hash3(ix1, iy1, seed) & (N_GRADIENTS - 1)
-    n11 = gx[g] * (fx - 1.0) + gy[g] * (fy - 1.0)
-    u = _fade(fx)
-    v = _fade(fy)
-    a = n00 + u * (n10 - n00)
-    b = n01 + u * (n11 - n01)
-    return a + v * (b - a)
-
-
-@parallel_kernel
-def _perlin_points_kernel(x, y, seed, gx, gy, out):
-    for i in prange(x.shape[0]):
-        out[i] = _perlin(x[i], y[i], seed, gx, gy)
-
-
-FRACTALS = ("fbm", "ridged", "billow")
-FBM, RIDGED, BILLOW = 0, 1, 2
-
-
-@inline_kernel
 def _lerp_noise(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v):
     """The interpolation of :func:`_perlin_periodic` from the cell's four gradients (``v`` is
     ``_fade(fy)``), with the same float64 operations in the same order."""
@@ -115,6 +74,32 @@ def _lattice_gradient(ix, iy, seed, period, gx, gy):
         iy = iy % period
     g = _hash3(ix, iy, seed) & (N_GRADIENTS - 1)
     return gx[g], gy[g]
+
+
+@inline_kernel
+def _perlin_periodic(x, y, seed, period, gx, gy):
+    """Perlin noise whose lattice repeats every ``period`` cells in x and y (0: never)."""
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = x - x0
+    fy = y - y0
+    ix = np.int64(x0)
+    iy = np.int64(y0)
+    g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
+    g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
+    g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
+    g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+    return _lerp_noise(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade(fy))
+
+
+@parallel_kernel
+def _perlin_points_kernel(x, y, seed, gx, gy, out):
+    for i in prange(x.shape[0]):
+        out[i] = _perlin(x[i], y[i], seed, gx, gy)
+
+
+FRACTALS = ("fbm", "ridged", "billow")
+FBM, RIDGED, BILLOW = 0, 1, 2
 
 
 @inline_kernel

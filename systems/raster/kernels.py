@@ -466,6 +466,18 @@ def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
         rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
 
 
+@inline_kernel
+def clear_rows(depth, lo, hi, counts):
+    """Set rows lo..hi-1 of a depth buffer to +inf, first counting each row's finite values
+    into ``counts`` (what the last frame covered there, for the next band split)."""
+    for j in range(lo, hi):
+        count = 0
+        for i in range(depth.shape[1]):
+            count += np.int64(depth[j, i] < np.inf)
+            depth[j, i] = np.inf
+        counts[j] = count
+
+
 # Relative cost of a triangle's setup against one covered pixel, for balancing the bands.
 TRIANGLE_COST = 4.0
 
@@ -555,15 +567,12 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum, chunk_rows, b
         hi = bounds[p + 1]
         if lo >= hi:
             continue
+        clear_rows(depth, lo, hi, row_pixels)
         for j in range(lo, hi):
-            count = 0
             for i in range(width):
-                count += np.int64(depth[j, i] < np.inf)
-                depth[j, i] = np.inf
                 color[j, i, 0] = bg0
                 color[j, i, 1] = bg1
                 color[j, i, 2] = bg2
-            row_pixels[j] = count
         fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
         fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
         for n in range(n_visible):

@@ -15,7 +15,7 @@ from engine.jit import num_threads
 from engine.transform import look_at, perspective
 from engine.world import World
 from systems.camera import terrain_bounds
-from systems.raster.kernels import chunk_rows_kernel
+from systems.raster.kernels import band_split_kernel, chunk_rows_kernel
 from systems.shading import LIGHT_POINT
 
 from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel
@@ -43,6 +43,12 @@ class ShadowMap:
     _depth_v: np.ndarray | None = None
     _usable: np.ndarray | None = None
     _chunk_rows: np.ndarray | None = None
+    _chunks: np.ndarray | None = None  # every chunk id, and the running triangle count (band split)
+    _cum: np.ndarray | None = None
+    _chunks_of: np.ndarray | None = None  # the mesh's chunk_start those two were made for
+    _bounds: np.ndarray | None = None
+    _row_texels: np.ndarray | None = None
+    _row_cost: np.ndarray | None = None
 
     def fit(self, n_vertices: int) -> None:
         if self.block is None:
@@ -138,10 +144,22 @@ def shadow_system(world: World) -> None:
                         shadow._depth_v, shadow._usable)
     if shadow._chunk_rows is None or len(shadow._chunk_rows) != mesh.n_chunks:
         shadow._chunk_rows = np.empty((mesh.n_chunks, 2), np.int64)
+    if shadow._chunks_of is not mesh.chunk_start:  # a new mesh
+        shadow._chunks = np.arange(mesh.n_chunks, dtype=np.int32)
+        shadow._cum = np.concatenate([[0], np.cumsum(mesh.chunk_end - mesh.chunk_start)]).astype(np.int64)
+        shadow._chunks_of = mesh.chunk_start
+    if shadow._row_texels is None or len(shadow._row_texels) != shadow.size:
+        shadow._row_texels = np.zeros(shadow.size, np.int64)
+        shadow._row_cost = np.zeros(shadow.size + 1, np.float64)
+    parts = max(1, num_threads())
+    if shadow._bounds is None or len(shadow._bounds) != parts + 1:
+        shadow._bounds = np.zeros(parts + 1, np.int64)
     chunk_rows_kernel(mesh.chunk_min, mesh.chunk_max, light_from_world, shadow.size, shadow._chunk_rows)
-    shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._screen,
-                         shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius), CONSTANT_BIAS,
-                         max(1, num_threads()), shadow.depth)
+    band_split_kernel(shadow._chunk_rows, shadow._chunks, mesh.n_chunks, shadow._cum, shadow._row_texels,
+                      shadow._row_cost, shadow._bounds)
+    shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._bounds,
+                         shadow._screen, shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius),
+                         CONSTANT_BIAS, shadow._row_texels, shadow.depth)
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:
             shadow._block_filter = BlockMinMax(shadow.size, settings.pcf_radius)

@@ -22,7 +22,7 @@ import numpy as np
 from numba import prange
 
 from engine.jit import inline_kernel, parallel_kernel
-from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, edge_setup, pixel_bounds, transform_point
+from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, pixel_bounds, transform_point
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 
@@ -99,22 +99,25 @@ def _fill_depth(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, targ
 
 
 @parallel_kernel
-def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, screen, depth, usable,
-                         slope_factor, constant, n_bands, target):
+def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
+                         slope_factor, constant, row_texels, target):
     """Draw every triangle's biased light-space depth into ``target`` ((S, S) float32, cleared
     here to +inf).
 
-    The map is split into ``n_bands`` bands of rows, one per thread: each thread clears its band
-    and draws every triangle that reaches it, clipped to it, skipping whole chunks whose
-    ``chunk_rows`` miss it. Threads never write the same texel, and there is no per-thread copy
-    of the map to clear and merge.
+    The map is split into bands of rows, one per thread: band p is rows ``bounds[p]`` to
+    ``bounds[p + 1] - 1`` (split by :func:`~systems.raster.kernels.band_split_kernel`, so that the
+    bands' work is about equal). Each thread counts the texels the last pass covered in each of
+    its rows (``row_texels``, for the next split), clears its band and draws every triangle that
+    reaches it, clipped to it, skipping whole chunks whose ``chunk_rows`` miss it. Threads never
+    write the same texel, and there is no per-thread copy of the map to clear and merge.
     """
-    size = target.shape[0]
-    for p in prange(n_bands):
-        lo = size * p // n_bands
-        hi = size * (p + 1) // n_bands
+    for p in prange(bounds.shape[0] - 1):
+        lo = bounds[p]
+        hi = bounds[p + 1]
+        if lo >= hi:
+            continue
+        clear_rows(target, lo, hi, row_texels)
         band = target[lo:hi]
-        band[:, :] = np.inf
         shift = np.int64(lo) * SUBPIXEL
         row_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
         row_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last

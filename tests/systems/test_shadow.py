@@ -179,3 +179,31 @@ def test_light_projections_cover_the_terrain():
     ortho = directional_light_matrix(np.array([0.0, -1.0, 0.0]), lo, hi)
     ndc = (corners @ ortho.T)[:, :2]
     assert np.abs(ndc).max() > 0.99
+
+
+def test_the_shadow_map_is_the_same_however_its_rows_are_split():
+    # One band per thread, split by estimated work: any split must give the same map.
+    from engine.app import build_world, core_schedule
+    from engine.preset import apply_overrides
+    from engine.sources import resolve
+    from systems.shadow import CONSTANT_BIAS, _slope_factor
+    from systems.shadow.kernels import shadow_raster_kernel
+
+    world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=65", "render.shadows=true"], "t"))
+    core_schedule().run(world)
+    scene = world.resource("scene")
+    mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+    want = shadow.depth.copy()
+    size = shadow.size
+    assert np.isfinite(want).mean() > 0.2
+    for bounds in ([0, size], [0, 1, size], [0, size // 3, size // 3, size], [0, 7, 300, 301, size]):
+        got = np.zeros_like(want)
+        texels = np.zeros(size, np.int64)
+        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
+                             np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
+                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, texels, got)
+        assert np.array_equal(got, want), bounds
+        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
+                             np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
+                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, texels, got)
+        assert (texels == np.isfinite(want).sum(axis=1)).all()  # what the next split weighs

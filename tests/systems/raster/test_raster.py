@@ -152,18 +152,22 @@ def layered(draw):
     return tris, draw(st.permutations(range(n)))
 
 
-@given(layered())
-def test_the_nearest_fragment_wins_whatever_the_order(case):
-    tris, order = case
+def layered_mesh(tris):
+    """Positions, triangles and colours of the layered() triangles, each drawn with both windings
+    so that every triangle is front-facing one way."""
     pos, idx, col = [], [], []
     for k, (pts, d) in enumerate(tris):
         base = len(pos)
         pos.extend(at_pixels(pts, depth=d / 10.0))
-        # Both windings, so every triangle is front-facing one way.
         idx.extend([(base, base + 1, base + 2), (base, base + 2, base + 1)])
         col.extend([(k * 40.0, 255.0 - k * 40.0, 7.0)] * 3)
-    pos, col = np.array(pos), np.array(col)
-    idx = np.array(idx)
+    return np.array(pos), np.array(idx), np.array(col)
+
+
+@given(layered())
+def test_the_nearest_fragment_wins_whatever_the_order(case):
+    tris, order = case
+    pos, idx, col = layered_mesh(tris)
     c1, d1 = draw_triangles(pos, idx, col, SCREEN, W, H)
     perm = np.concatenate([[2 * o, 2 * o + 1] for o in order])
     c2, d2 = draw_triangles(pos, idx[perm], col, SCREEN, W, H)
@@ -244,14 +248,7 @@ def test_bands_of_rows_change_nothing(case, parts):
     # Each thread draws one band of rows; a triangle that crosses a band edge is drawn by both
     # bands, clipped to each. The picture must be the same as drawn by one thread (more bands
     # than rows included: some are empty).
-    tris, _ = case
-    pos, idx, col = [], [], []
-    for k, (pts, d) in enumerate(tris):
-        base = len(pos)
-        pos.extend(at_pixels(pts, depth=d / 10.0))
-        idx.extend([(base, base + 1, base + 2), (base, base + 2, base + 1)])
-        col.extend([(k * 40.0, 255.0 - k * 40.0, 7.0)] * 3)
-    pos, col, idx = np.array(pos), np.array(col), np.array(idx)
+    pos, idx, col = layered_mesh(case[0])
     c1, d1 = draw_triangles(pos, idx, col, SCREEN, W, H)
     c2, d2 = draw_triangles(pos, idx, col, SCREEN, W, H, parts=parts)
     assert np.array_equal(c1, c2) and np.array_equal(d1, d2)
