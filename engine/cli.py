@@ -100,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "pip install -e '.[bench]') in the same process and print both median frame times "
                         "and their ratio")
     p.add_argument("--noise", metavar="N", nargs="?", type=int, const=4096,
-                   help="instead: time an N x N (default 4096) 6-octave fBm map against pyfastnoisesimd "
+                   help="instead: time an N x N (16 to 8192, default 4096) 6-octave fBm map against pyfastnoisesimd "
                         "(see the README to install it), --frames runs each, and print the ratio")
 
     p = sub.add_parser("compare-generators", help="time and render every heightmap generator and mode",
@@ -224,8 +224,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.noise is not None:
             from .peers import noise_bench, print_noise
 
-            if args.noise < 16:
-                raise ReliefError(f"--noise: expected a map size of at least 16, got {args.noise}")
+            if not 16 <= args.noise <= 8192:
+                raise ReliefError(f"--noise: expected a map size from 16 to 8192, got {args.noise}")
             _report(noise_bench(args.noise, repeats=args.frames or 5), args.json, print_noise)
             return 0
         args.frames = args.frames or 50
