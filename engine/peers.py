@@ -212,6 +212,9 @@ class GLPeer:
         from systems.shading import LIGHT_POINT
         from systems.shadow import _slope_factor
 
+        if world.resource("settings").shading != "gouraud":
+            raise ReliefError(f"relief bench --peer gl: the OpenGL peer draws Gouraud shading only; "
+                              f"got render.shading: {world.resource('settings').shading}")
         self.ctx = ctx = gl_context()
         import moderngl  # gl_context() has checked it is installed
         self.renderer = f"{ctx.info['GL_RENDERER']}, {ctx.info['GL_VERSION']}"

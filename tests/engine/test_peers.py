@@ -123,3 +123,12 @@ def test_a_missing_peer_is_one_clear_error(monkeypatch, capsys):
     assert main(["bench", "--set", "terrain.size=33", "--size", "64x48", "--peer", "gl", "--frames", "2"]) == 2
     err = capsys.readouterr().err
     assert "moderngl" in err and ".[bench]" in err and err.count("\n") == 1
+
+
+def test_the_gl_peer_refuses_what_it_cannot_draw_alike(capsys):
+    from engine.cli import main
+
+    args = ["bench", "--set", "terrain.size=33", "--size", "64x48", "--peer", "gl", "--frames", "2"]
+    assert main([*args, "--set", "render.shading=flat"]) == 2
+    err = capsys.readouterr().err
+    assert "Gouraud shading only" in err and "render.shading: flat" in err and err.count("\n") == 1
