@@ -212,18 +212,18 @@ class GLPeer:
         from systems.shading import LIGHT_POINT
         from systems.shadow import _slope_factor
 
-        if world.resource("settings").shading != "gouraud":
-            raise ReliefError(f"relief bench --peer gl: the OpenGL peer draws Gouraud shading only; "
-                              f"got render.shading: {world.resource('settings').shading}")
-        self.ctx = ctx = gl_context()
-        import moderngl  # gl_context() has checked it is installed
-        self.renderer = f"{ctx.info['GL_RENDERER']}, {ctx.info['GL_VERSION']}"
         scene = world.resource("scene")
         settings = world.resource("settings")
         mesh = world.get(scene.terrain, "mesh")
         bands = world.get(scene.terrain, "materials")
+        if settings.shading != "gouraud":
+            raise ReliefError(f"relief bench --peer gl: the OpenGL peer draws Gouraud shading only; "
+                              f"got render.shading: {settings.shading}")
         if len(bands) > 16:
             raise ReliefError(f"relief bench --peer gl: at most 16 material bands, got {len(bands)}")
+        self.ctx = ctx = gl_context()
+        import moderngl  # gl_context() has checked it is installed
+        self.renderer = f"{ctx.info['GL_RENDERER']}, {ctx.info['GL_VERSION']}"
         cam, lt = scene.camera, scene.light
         self.width, self.height = settings.width, settings.height
         self.shadows = bool(settings.shadows)
