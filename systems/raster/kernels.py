@@ -208,6 +208,14 @@ def edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo):
 
 
 @inline_kernel
+def edge_steps(x0, y0, x1, y1, x2, y2):
+    """How the edge functions of :func:`edge_setup` change per pixel to the right (the three
+    ``_dx``) and per row down (the three ``_dy``)."""
+    return ((y1 - y2) * SUBPIXEL, (y2 - y0) * SUBPIXEL, (y0 - y1) * SUBPIXEL,
+            (x2 - x1) * SUBPIXEL, (x0 - x2) * SUBPIXEL, (x1 - x0) * SUBPIXEL)
+
+
+@inline_kernel
 def shadow_factor(u, v, d, shadow_map, block, radius):
     """Lit fraction of a point at shadow-map texel position (u, v) with light depth d: 1 lit,
     0 hidden.
@@ -274,12 +282,7 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     if i_lo > i_hi or j_lo > j_hi:
         return
     bias0, bias1, bias2, e0_row, e1_row, e2_row = edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo)
-    e0_dx = -(y2 - y1) * SUBPIXEL
-    e1_dx = -(y0 - y2) * SUBPIXEL
-    e2_dx = -(y1 - y0) * SUBPIXEL
-    e0_dy = (x2 - x1) * SUBPIXEL
-    e1_dy = (x0 - x2) * SUBPIXEL
-    e2_dy = (x1 - x0) * SUBPIXEL
+    e0_dx, e1_dx, e2_dx, e0_dy, e1_dy, e2_dy = edge_steps(x0, y0, x1, y1, x2, y2)
     inv_area = np.float32(1.0) / np.float32(area)
     far32 = np.float32(far)
     iw0 = inv_w[a]

@@ -45,19 +45,30 @@ class ShadowMap:
     _chunk_rows: np.ndarray | None = None
     _chunks: np.ndarray | None = None  # every chunk id, and the running triangle count (band split)
     _cum: np.ndarray | None = None
-    _chunks_of: np.ndarray | None = None  # the mesh's chunk_start those two were made for
+    _chunks_of: np.ndarray | None = None  # the mesh's chunk_start the three above were made for
     _bounds: np.ndarray | None = None
     _row_texels: np.ndarray | None = None
     _row_cost: np.ndarray | None = None
 
-    def fit(self, n_vertices: int) -> None:
+    def fit(self, mesh, parts: int) -> None:
+        """(Re)allocate the pass's buffers for ``mesh`` and ``parts`` bands, only when they change."""
         if self.block is None:
             self.block = np.empty((self.size, self.size, 2), np.float32)
+            self._row_texels = np.zeros(self.size, np.int64)
+            self._row_cost = np.zeros(self.size + 1, np.float64)
+        n_vertices = mesh.n_vertices
         if self.light_tex is None or len(self.light_tex) != n_vertices:
             self.light_tex = np.empty((n_vertices, 4), np.float32)
             self._screen = np.empty((n_vertices, 2), np.int64)
             self._depth_v = np.empty(n_vertices, np.float32)
             self._usable = np.empty(n_vertices, np.bool_)
+        if self._chunks_of is not mesh.chunk_start:  # a new mesh
+            self._chunk_rows = np.empty((mesh.n_chunks, 2), np.int64)
+            self._chunks = np.arange(mesh.n_chunks, dtype=np.int32)
+            self._cum = np.concatenate([[0], np.cumsum(mesh.chunk_end - mesh.chunk_start)]).astype(np.int64)
+            self._chunks_of = mesh.chunk_start
+        if self._bounds is None or len(self._bounds) != parts + 1:
+            self._bounds = np.zeros(parts + 1, np.int64)
 
 
 def orthographic(left: float, right: float, bottom: float, top: float, near: float, far: float) -> np.ndarray:
@@ -137,23 +148,11 @@ def shadow_system(world: World) -> None:
     else:
         shadow = ShadowMap(settings.shadow_map, np.full((settings.shadow_map,) * 2, np.inf, np.float32))
         world.put(scene.light, "shadow", shadow)
-    shadow.fit(mesh.n_vertices)
+    shadow.fit(mesh, max(1, num_threads()))
     shadow.light_from_world = light_from_world
     shadow.affine = not point
     light_vertex_kernel(mesh.world_pos, light_from_world, shadow.size, shadow.light_tex, shadow._screen,
                         shadow._depth_v, shadow._usable)
-    if shadow._chunk_rows is None or len(shadow._chunk_rows) != mesh.n_chunks:
-        shadow._chunk_rows = np.empty((mesh.n_chunks, 2), np.int64)
-    if shadow._chunks_of is not mesh.chunk_start:  # a new mesh
-        shadow._chunks = np.arange(mesh.n_chunks, dtype=np.int32)
-        shadow._cum = np.concatenate([[0], np.cumsum(mesh.chunk_end - mesh.chunk_start)]).astype(np.int64)
-        shadow._chunks_of = mesh.chunk_start
-    if shadow._row_texels is None or len(shadow._row_texels) != shadow.size:
-        shadow._row_texels = np.zeros(shadow.size, np.int64)
-        shadow._row_cost = np.zeros(shadow.size + 1, np.float64)
-    parts = max(1, num_threads())
-    if shadow._bounds is None or len(shadow._bounds) != parts + 1:
-        shadow._bounds = np.zeros(parts + 1, np.int64)
     chunk_rows_kernel(mesh.chunk_min, mesh.chunk_max, light_from_world, shadow.size, shadow._chunk_rows)
     band_split_kernel(shadow._chunk_rows, shadow._chunks, mesh.n_chunks, shadow._cum, shadow._row_texels,
                       shadow._row_cost, shadow._bounds)

@@ -22,7 +22,7 @@ import numpy as np
 from numba import prange
 
 from engine.jit import inline_kernel, parallel_kernel
-from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, pixel_bounds, transform_point
+from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 
@@ -101,22 +101,12 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
         f0_row, f1_row, f2_row, p_row, px, p_dy = _depth_plane(xa, ya, da, xc, yc, dc, xb, yb, db, slope_factor,
                                                                constant, i_lo, j_lo)
         p_dx = np.float32(px)
-        f0_dx = -(yb - yc) * SUBPIXEL
-        f1_dx = -(ya - yb) * SUBPIXEL
-        f2_dx = -(yc - ya) * SUBPIXEL
-        f0_dy = (xb - xc) * SUBPIXEL
-        f1_dy = (xa - xb) * SUBPIXEL
-        f2_dy = (xc - xa) * SUBPIXEL
+        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
     if area2 < 0:
         g0_row, g1_row, g2_row, q_row, qx, q_dy = _depth_plane(xa, ya, da, xb, yb, db, xd, yd, dd, slope_factor,
                                                                constant, i_lo, j_lo)
         q_dx = np.float32(qx)
-        g0_dx = -(yd - yb) * SUBPIXEL
-        g1_dx = -(ya - yd) * SUBPIXEL
-        g2_dx = -(yb - ya) * SUBPIXEL
-        g0_dy = (xd - xb) * SUBPIXEL
-        g1_dy = (xa - xd) * SUBPIXEL
-        g2_dy = (xb - xa) * SUBPIXEL
+        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
     for j in range(j_lo, j_hi + 1):
         f0 = f0_row
         f1 = f1_row
