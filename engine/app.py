@@ -285,13 +285,10 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
             screen = pygame.display.set_mode((settings.width, settings.height), pygame.RESIZABLE)
         except pygame.error as exc:
             raise ReliefError(f"cannot open a window: {exc}") from None
-        from systems.raster.kernels import raster_kernel
-
         from . import warmup
-        from .jit import cache_is_warm
 
         helper = warmup.start()  # a first launch: compile the raster stage in parallel
-        _splash(screen, "Loading..." if helper is None and cache_is_warm(raster_kernel) else
+        _splash(screen, "Loading..." if helper is None and warmup.cache_warm() else
                 "Compiling the renderer... (the first launch only: about 15 s)")
         world.insert_resource("window", Window())
         import pygame_gui

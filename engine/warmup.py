@@ -58,14 +58,20 @@ class Helper:
         self.wait()
 
 
-def start() -> Helper | None:
-    """Start the helper if the raster kernels are not in numba's disk cache; None if they are
-    (or if ``RELIEF_NO_COMPILE_HELPER`` is set, or numba does not say)."""
+def cache_warm() -> bool | None:
+    """Whether the raster kernel is in numba's disk cache (this launch loads rather than
+    compiles); None when numba does not say."""
     from systems.raster.kernels import raster_kernel
 
     from .jit import cache_is_warm
 
-    if os.environ.get("RELIEF_NO_COMPILE_HELPER") or cache_is_warm(raster_kernel) is not False:
+    return cache_is_warm(raster_kernel)
+
+
+def start() -> Helper | None:
+    """Start the helper if the raster kernels are not in numba's disk cache; None if they are
+    (or if ``RELIEF_NO_COMPILE_HELPER`` is set, or numba does not say)."""
+    if os.environ.get("RELIEF_NO_COMPILE_HELPER") or cache_warm() is not False:
         return None
     try:
         process = subprocess.Popen([sys.executable, "-m", "engine.warmup"], stdin=subprocess.DEVNULL,
