@@ -19,6 +19,10 @@ import time
 
 import numpy as np
 
+from systems.camera import terrain_bounds
+from systems.shading import LIGHT_POINT, light_vector
+from systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix
+
 from .errors import ReliefError
 from .jit import num_threads
 
@@ -208,10 +212,6 @@ class GLPeer:
     PCF square) per fragment, then ``glReadPixels`` into a numpy array."""
 
     def __init__(self, world, moving_light: bool = False) -> None:
-        from systems.camera import terrain_bounds
-        from systems.shading import LIGHT_POINT
-        from systems.shadow import _slope_factor
-
         scene = world.resource("scene")
         settings = world.resource("settings")
         mesh = world.get(scene.terrain, "mesh")
@@ -275,9 +275,6 @@ class GLPeer:
         ctx.cull_face = "back"
 
     def _shadow_pass(self) -> None:
-        from systems.shading import light_vector
-        from systems.shadow import directional_light_matrix, point_light_matrix
-
         lo, hi = self.bounds
         if self.point:
             light_from_world = point_light_matrix(self.position, lo, hi)
