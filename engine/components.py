@@ -17,6 +17,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# Enum tables: the preset's names for each choice, in the order of the integer codes the
+# components store (``GENERATORS.index(name)``). The schema, the panel and the systems all read
+# these, so a new choice is added in one place.
+GENERATORS = ("perlin", "diamond_square", "hills")
+FRACTALS = ("fbm", "ridged", "billow")
+FBM, RIDGED, BILLOW = range(3)
+HILL_SHAPES = ("dome", "gauss")
+LIGHT_KINDS = ("directional", "point")
+LIGHT_DIRECTIONAL, LIGHT_POINT = range(2)
+SHADINGS = ("flat", "gouraud")
+SHADOW_FILTERS = ("none", "pcf3", "pcf5")  # PCF radius 0, 1, 2 texels
+
 TERRAIN_NOISE = np.dtype([
     ("generated", np.bool_),  # False: the heightmap was loaded from a file
     ("size", np.int32),
@@ -25,11 +37,11 @@ TERRAIN_NOISE = np.dtype([
     ("octaves", np.int32),
     ("persistence", np.float64),
     ("lacunarity", np.float64),
-    ("fractal", np.int8),  # index into systems.generation.noise.FRACTALS
+    ("fractal", np.int8),  # index into FRACTALS
     ("warp_strength", np.float64),
     ("warp_frequency", np.float64),
     ("tileable", np.bool_),
-    ("generator", np.int8),  # index into systems.generation.generators.GENERATORS
+    ("generator", np.int8),  # index into GENERATORS
     ("roughness", np.float64),  # diamond-square
     ("hills_count", np.int64),
     ("hills_radius_min", np.float64),
@@ -73,7 +85,7 @@ CAMERA = np.dtype([
 ])
 
 LIGHT = np.dtype([
-    ("kind", np.int8),  # systems.shading.LIGHT_DIRECTIONAL or LIGHT_POINT
+    ("kind", np.int8),  # LIGHT_DIRECTIONAL or LIGHT_POINT
     ("direction", np.float64, 3),
     ("position", np.float64, 3),
     ("auto_position", np.bool_),
@@ -113,7 +125,7 @@ class RenderSettings:
 
     @property
     def pcf_radius(self) -> int:
-        return {"none": 0, "pcf3": 1, "pcf5": 2}[self.shadow_filter]
+        return SHADOW_FILTERS.index(self.shadow_filter)
 
 
 @dataclass

@@ -13,7 +13,7 @@ DEFAULT_PRESET = "default"
 
 
 def presets_dir() -> Path:
-    import assets
+    from relief import assets
 
     return Path(assets.__file__).resolve().parent / "presets"
 

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
-from engine.transform import look_at, orbit_angles, orbit_azimuth, orbit_position, perspective
-from engine.world import World
+from relief.engine.keys import KEY_A, KEY_D, KEY_E, KEY_LSHIFT, KEY_Q, KEY_RSHIFT, KEY_S, KEY_W
+from relief.engine.transform import look_at, orbit_angles, orbit_azimuth, orbit_position, perspective
+from relief.engine.world import World
 
 ORBIT_RADIANS_PER_PIXEL = 0.008
 ZOOM_FACTOR_PER_STEP = 0.88
@@ -53,9 +54,7 @@ FLY_FAST = 4.0  # with Shift
 LOOK_RADIANS_PER_PIXEL = 0.003
 MIN_CLEARANCE = 0.5  # world units the camera keeps above the ground
 
-# pygame key codes (SDL keycodes), so this module needs no pygame import.
-KEY_W, KEY_A, KEY_S, KEY_D, KEY_Q, KEY_E = (ord(c) for c in "wasdqe")
-KEYS_SHIFT = (1073742049, 1073742053)  # K_LSHIFT, K_RSHIFT
+KEYS_SHIFT = (KEY_LSHIFT, KEY_RSHIFT)
 
 
 def ground_height(mesh, x: float, z: float) -> float:
@@ -238,3 +237,12 @@ def camera_orbit_system(world: World) -> None:
         world.set(cam, "camera", "orbit.running", True)
         orbit = world.get(cam, "camera", "orbit")
     world.set(cam, "camera", "position", orbit_position(target, distance, orbit_azimuth(orbit, time_s), pitch))
+
+
+def install(world: World) -> None:
+    """The camera plugin: its store and the input resources are the scene's; nothing to add."""
+
+
+SYSTEMS = (("update", camera_control_system), ("update", camera_orbit_system),
+           # framing needs the mesh: right after the generation plugin's systems
+           ("generation", camera_system))

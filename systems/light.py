@@ -10,14 +10,15 @@ import math
 
 import numpy as np
 
-from engine.transform import orbit_angles, orbit_azimuth, orbit_position
-from engine.world import World
+from relief.engine.components import LIGHT_DIRECTIONAL, LIGHT_POINT
+from relief.engine.keys import KEY_L, KEY_SPACE
+from relief.engine.transform import orbit_angles, orbit_azimuth, orbit_position
+from relief.engine.world import World
 
 from .camera import terrain_bounds
-from .shading import LIGHT_DIRECTIONAL, LIGHT_POINT
 
-KEY_TOGGLE_ORBIT = 32  # pygame.K_SPACE
-KEY_FIX_LIGHT = 108  # pygame.K_l
+KEY_TOGGLE_ORBIT = KEY_SPACE
+KEY_FIX_LIGHT = KEY_L
 
 
 def light_system(world: World) -> None:
@@ -97,10 +98,20 @@ def light_controls_system(world: World) -> None:
             fix_light_at_camera(world)
 
 
+def install(world: World) -> None:
+    """The light plugin: its store is the scene's; nothing to add."""
+
+
+SYSTEMS = (("update", light_controls_system), ("update", light_orbit_system),
+           # automatic placement needs the mesh: right after the generation plugin's systems
+           ("generation", light_system))
+
 __all__ = [
     "LIGHT_DIRECTIONAL",
     "LIGHT_POINT",
+    "SYSTEMS",
     "fix_light_at_camera",
+    "install",
     "light_controls_system",
     "light_orbit_system",
     "light_system",

@@ -18,11 +18,9 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, parallel_kernel
-from engine.world import World
-
-LIGHT_DIRECTIONAL = 0
-LIGHT_POINT = 1
+from relief.engine.components import LIGHT_POINT
+from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.world import World
 
 
 @inline_kernel
@@ -175,3 +173,12 @@ def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[
         world.put(entity, name, buf)
         out.append(buf)
     return out
+
+
+def install(world: World) -> None:
+    """The shading plugin: the terrain's lit and ambient-only colours, per vertex and per triangle."""
+    for name in ("vertex_colors", "vertex_ambient", "triangle_colors", "triangle_ambient"):
+        world.register_array(name)
+
+
+SYSTEMS = (("shading", shading_system),)

@@ -1,7 +1,7 @@
 """The scenes behind the golden images (shared by the test and tools/regen_golden.py)."""
 
-from engine.preset import apply_overrides
-from engine.sources import builtin_presets, resolve
+from relief.engine.preset import apply_overrides
+from relief.engine.sources import builtin_presets, resolve
 
 SIZE = ["render.width=128", "render.height=96"]
 

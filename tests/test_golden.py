@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from engine.app import render_frame
-from engine.files import save_rgb_png
+from relief.engine.app import render_frame
+from relief.engine.files import save_rgb_png
 
 from .golden_scenes import SCENES, scene_preset
 

@@ -4,7 +4,7 @@
 import importlib.util
 from pathlib import Path
 
-from engine.sources import resolve
+from relief.engine.sources import resolve
 
 ROOT = Path(__file__).resolve().parent.parent
 

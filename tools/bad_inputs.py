@@ -93,7 +93,7 @@ def main() -> None:
         for args in cases(d):
             previous = d / "previous.png"
             previous.write_bytes(b"previous output")
-            proc = subprocess.run([sys.executable, "-m", "engine.cli", *args], capture_output=True, text=True,
+            proc = subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", *args], capture_output=True, text=True,
                                   timeout=300, cwd=d)
             err = proc.stderr.strip().splitlines()
             ok_status = proc.returncode == 2

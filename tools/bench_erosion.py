@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from systems.generation.erosion import speed  # noqa: E402
+from relief.systems.generation.erosion import speed  # noqa: E402
 
 
 def main() -> None:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from engine.app import build_world, core_schedule  # noqa: E402
-from engine.sources import resolve  # noqa: E402
+from relief.engine.app import build_world, core_schedule  # noqa: E402
+from relief.engine.sources import resolve  # noqa: E402
 
 
 def main() -> None:

@@ -17,9 +17,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from engine.cli import BenchScene  # noqa: E402
-from engine.preset import apply_overrides  # noqa: E402
-from engine.sources import resolve  # noqa: E402
+from relief.engine.commands.bench import BenchScene  # noqa: E402
+from relief.engine.preset import apply_overrides  # noqa: E402
+from relief.engine.sources import resolve  # noqa: E402
 
 BLOCK = 10
 

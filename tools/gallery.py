@@ -8,10 +8,10 @@ sys.path.insert(0, str(ROOT))
 
 from PIL import Image, ImageDraw  # noqa: E402
 
-from engine.app import render_frame  # noqa: E402
-from engine.files import atomic_write  # noqa: E402
-from engine.preset import apply_overrides  # noqa: E402
-from engine.sources import resolve  # noqa: E402
+from relief.engine.app import render_frame  # noqa: E402
+from relief.engine.files import atomic_write  # noqa: E402
+from relief.engine.preset import apply_overrides  # noqa: E402
+from relief.engine.sources import resolve  # noqa: E402
 
 PRESETS = ["default", "rolling-hills", "alpine", "archipelago", "desert", "usgs-real1"]
 TILE = (360, 270)

@@ -6,7 +6,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from engine.preset import MATERIAL_FIELDS, SCHEMA, TOP_LEVEL, defaults, iter_fields  # noqa: E402
+from relief.engine.preset import MATERIAL_FIELDS, SCHEMA, TOP_LEVEL, defaults, iter_fields  # noqa: E402
 
 HEADER = """# Preset reference
 

@@ -20,7 +20,7 @@ import time
 def launch(source: str, cache: str, out: str) -> float:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "engine.cli", "render", source, "-o", out], env=env, check=True,
+    subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", "render", source, "-o", out], env=env, check=True,
                    stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
 

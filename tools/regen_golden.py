@@ -6,8 +6,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from engine.app import render_frame  # noqa: E402
-from engine.files import save_rgb_png  # noqa: E402
+from relief.engine.app import render_frame  # noqa: E402
+from relief.engine.files import save_rgb_png  # noqa: E402
 from tests.golden_scenes import SCENES, scene_preset  # noqa: E402
 
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.world import World
+from relief.engine.components import FRACTALS, GENERATORS
+from relief.engine.world import World
 
 from .erosion import Cancelled, hydraulic, thermal
-from .generators import GENERATORS, diamond_square, hills
+from .generators import diamond_square, hills
 from .mesh import Mesh, build_mesh
-from .noise import FRACTALS, normalise, perlin_heightmap
+from .noise import normalise, perlin_heightmap
 
 __all__ = ["Mesh", "build_mesh", "perlin_heightmap", "heightmap_system", "mesh_system"]
 
@@ -43,7 +44,7 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain
         return h
     work = h.astype(np.float64)
     if settings["droplets"] > 0:
-        from engine.progress import Progress
+        from relief.engine.progress import Progress
 
         seed = terrain_seed if settings["seed"] is None else settings["seed"]
         bar = Progress(settings["droplets"], "eroding")
@@ -100,3 +101,11 @@ def mesh_system(world: World) -> None:
         float(shape["max_height"]), np.asarray(bands["up_to"], np.float32), None if water < 0 else water,
     )
     world.put(terrain, "mesh", mesh)
+
+
+def install(world: World) -> None:
+    """The generation plugin: the terrain's ``mesh`` store (the heightmap store is the scene's)."""
+    world.register_array("mesh")
+
+
+SYSTEMS = (("generation", heightmap_system), ("generation", mesh_system))

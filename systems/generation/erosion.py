@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import inline_kernel, kernel, parallel_kernel
 
 
 class Cancelled(Exception):

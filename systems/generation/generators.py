@@ -9,12 +9,9 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import inline_kernel, kernel, parallel_kernel
 
 from .noise import _hash3, hash_u32
-
-GENERATORS = ("perlin", "diamond_square", "hills")
-HILL_SHAPES = ("dome", "gauss")
 
 
 @inline_kernel

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from engine.jit import kernel, parallel_kernel
+from relief.engine.jit import kernel, parallel_kernel
 
 CHUNK = 16  # cells per chunk side: 512 triangles, small enough to cull tightly
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, parallel_kernel
+from relief.engine.components import BILLOW, FBM, FRACTALS
+from relief.engine.jit import inline_kernel, parallel_kernel
 
 N_GRADIENTS = 16
 _ANGLES = 2.0 * np.pi * np.arange(N_GRADIENTS) / N_GRADIENTS
@@ -98,8 +99,6 @@ def _perlin_points_kernel(x, y, seed, gx, gy, out):
         out[i] = _perlin(x[i], y[i], seed, gx, gy)
 
 
-FRACTALS = ("fbm", "ridged", "billow")
-FBM, RIDGED, BILLOW = 0, 1, 2
 
 
 @inline_kernel

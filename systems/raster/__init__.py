@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine.jit import num_threads
-from engine.transform import frustum_planes
-from engine.world import World
+from relief.engine.jit import num_threads
+from relief.engine.transform import frustum_planes
+from relief.engine.world import World
 
 from .kernels import (
     MAX_POLY,
@@ -26,7 +26,7 @@ from .kernels import (
     vertex_kernel,
 )
 
-__all__ = ["RasterBuffers", "draw_triangles", "ensure_targets", "raster_system", "vertex_system"]
+__all__ = ["SYSTEMS", "RasterBuffers", "draw_triangles", "ensure_targets", "install", "raster_system", "vertex_system"]
 
 
 @dataclass
@@ -196,3 +196,12 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     buffers.draw(triangles, np.zeros(1, np.int32), none if flat else colors, none, colors if flat else none,
                  none, flat, None, 0, float(far), np.asarray(background, np.int64), color, depth)
     return color, depth
+
+
+def install(world: World) -> None:
+    """The raster plugin: its per-frame buffers (the framebuffer and depth buffer are allocated
+    at the settings' size by the raster system itself)."""
+    world.insert_resource("raster_buffers", RasterBuffers())
+
+
+SYSTEMS = (("raster", vertex_system), ("raster", raster_system))

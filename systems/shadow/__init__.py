@@ -11,16 +11,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine.jit import num_threads
-from engine.transform import look_at, perspective
-from engine.world import World
-from systems.camera import terrain_bounds
-from systems.raster.kernels import band_split_kernel, chunk_rows_kernel
-from systems.shading import LIGHT_POINT
+from relief.engine.components import LIGHT_POINT
+from relief.engine.jit import num_threads
+from relief.engine.transform import look_at, perspective
+from relief.engine.world import World
+from relief.systems.camera import terrain_bounds
+from relief.systems.raster.kernels import band_split_kernel, chunk_rows_kernel
 
 from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel
 
-__all__ = ["ShadowMap", "directional_light_matrix", "orthographic", "point_light_matrix", "shadow_system"]
+__all__ = ["SYSTEMS", "ShadowMap", "directional_light_matrix", "install", "orthographic", "point_light_matrix", "shadow_system"]
 
 SLOPE_FACTOR = 2.0  # texels of depth slope added per texel of filter reach (see _slope_factor)
 CONSTANT_BIAS = 2e-4  # in [0, 1] depth units
@@ -166,3 +166,11 @@ def shadow_system(world: World) -> None:
     shadow.passes += 1
     world.mark_changed("shadow")
     world.resource("frame_stats").counters["shadow_passes"] = shadow.passes
+
+
+def install(world: World) -> None:
+    """The shadow plugin: the light's ``shadow`` map store."""
+    world.register_array("shadow")
+
+
+SYSTEMS = (("shadow", shadow_system),)

@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from engine.jit import inline_kernel, parallel_kernel
-from systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point
+from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 

@@ -4,9 +4,9 @@ import numpy as np
 import pygame
 import pytest
 
-from engine.app import build_world, core_schedule, render_frame, run_window
-from engine.preset import apply_overrides, defaults
-from engine.transform import orbit_angles
+from relief.engine.app import build_world, core_schedule, render_frame, run_window
+from relief.engine.preset import apply_overrides, defaults
+from relief.engine.transform import orbit_angles
 
 
 def small(*overrides):
@@ -147,7 +147,7 @@ def test_window_loop_orbits_zooms_resizes_and_quits():
 
 
 def test_present_wraps_the_framebuffer_without_copying():
-    from systems.present import wrap_framebuffer
+    from relief.systems.window.present import wrap_framebuffer
 
     pygame.display.init()
     try:
@@ -165,8 +165,8 @@ def test_window_reloads_the_preset_file_and_keeps_the_scene_on_a_bad_edit(tmp_pa
     import os
     import time
 
-    from engine.preset import load_preset_file
-    from systems.reload import PresetWatch
+    from relief.engine.preset import load_preset_file
+    from relief.systems.window.reload import PresetWatch
 
     path = tmp_path / "live.yaml"
     path.write_text("terrain: {size: 33, seed: 1}\nrender: {width: 64, height: 48, shadow_map: 128}\n")
@@ -202,8 +202,8 @@ def test_window_reloads_the_preset_file_and_keeps_the_scene_on_a_bad_edit(tmp_pa
 
 def test_the_window_can_tell_a_first_launch_from_a_later_one():
     # The splash says "Compiling..." only when the kernels' on-disk cache is missing.
-    from engine.jit import cache_is_warm
-    from systems.generation.noise import _perlin_points_kernel, perlin
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.generation.noise import _perlin_points_kernel, perlin
 
     perlin(np.zeros(2), np.zeros(2))  # compiled (or loaded) and cached now
     assert cache_is_warm(_perlin_points_kernel) is True

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from engine.cli import COMMANDS, main
+from relief.engine.commands.cli import COMMANDS, main
 
 SMALL = ["--set", "terrain.size=33", "--size", "64x48"]
 
@@ -125,7 +125,7 @@ def test_bad_option_is_status_2_from_argparse(capsys):
 
 
 def test_installed_entry_point_no_traceback(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "engine.cli", "render", "--set", "light.type=laser", "-o",
+    proc = subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", "render", "--set", "light.type=laser", "-o",
                            str(tmp_path / "x.png")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
@@ -136,7 +136,7 @@ def test_explore_without_a_display_says_so_instead_of_running_unseen():
     import os
 
     env = {k: v for k, v in os.environ.items() if k not in ("SDL_VIDEODRIVER", "DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.run([sys.executable, "-m", "engine.cli", "explore", "--set", "terrain.size=17"],
+    proc = subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", "explore", "--set", "terrain.size=17"],
                           capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 2
     assert "relief: error: no display to open a window on" in proc.stderr

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from PIL import Image, ImageSequence
 
-from engine.cli import main
-from engine.demo import output_kind
+from relief.engine.commands.cli import main
+from relief.engine.commands.demo import output_kind
 
 SMALL = ["--set", "terrain.size=33", "--set", "render.shadow_map=128", "--size", "48x36"]
 

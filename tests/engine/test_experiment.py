@@ -4,8 +4,8 @@ import json
 
 from PIL import Image
 
-from engine.experiment import experiment
-from engine.sources import resolve
+from relief.engine.commands.bench.experiment import experiment
+from relief.engine.sources import resolve
 
 
 def test_tiny_experiment_writes_json_and_plots(tmp_path):

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from engine.app import scene_heightmap, scene_mesh
-from engine.cli import main
-from engine.export import quads
-from engine.heightmaps import load_heightmap
-from engine.sources import resolve
+from relief.engine.app import scene_heightmap, scene_mesh
+from relief.engine.commands.cli import main
+from relief.engine.commands.export import quads
+from relief.engine.heightmaps import load_heightmap
+from relief.engine.sources import resolve
 
 SMALL = ["--set", "terrain.size=17"]
 
@@ -84,7 +84,7 @@ def test_glb_loads_in_trimesh_with_normals_and_vertex_colours(tmp_path, capsys):
 def test_splat_map_weights_sum_to_255_and_follow_the_bands(tmp_path, capsys):
     from PIL import Image
 
-    from systems.generation.mesh import assign_bands
+    from relief.systems.generation.mesh import assign_bands
 
     out = tmp_path / "splat.png"
     assert main(["export", *SMALL, "--map", "splat", "-o", str(out)]) == 0
@@ -101,7 +101,7 @@ def test_splat_map_weights_sum_to_255_and_follow_the_bands(tmp_path, capsys):
 def test_normal_map_decodes_to_the_surface_normals(tmp_path, capsys):
     from PIL import Image
 
-    from systems.generation.mesh import surface_normals
+    from relief.systems.generation.mesh import surface_normals
 
     out = tmp_path / "normal.png"
     assert main(["export", *SMALL, "--map", "normal", "-o", str(out)]) == 0

@@ -13,10 +13,10 @@ import numpy as np
 import pygame
 import pytest
 
-from engine.app import run_window
-from engine.errors import ReliefError
-from engine.files import atomic_write
-from engine.preset import apply_overrides, defaults
+from relief.engine.app import run_window
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write
+from relief.engine.preset import apply_overrides, defaults
 
 
 def test_disk_full_keeps_the_previous_file(tmp_path):
@@ -47,7 +47,7 @@ def test_a_process_killed_mid_write_leaves_the_previous_file(tmp_path):
     target.write_bytes(b"the previous export")
     script = textwrap.dedent(f"""
         import sys, time
-        from engine.files import atomic_write
+        from relief.engine.files import atomic_write
         def slow(f):
             for _ in range(1000):
                 f.write(b"x" * (1 << 20))

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from engine.errors import ReliefError
-from engine.files import atomic_write, save_rgb_png
-from engine.heightmaps import load_heightmap, save_heightmap
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write, save_rgb_png
+from relief.engine.heightmaps import load_heightmap, save_heightmap
 
 
 def test_16_bit_round_trip_is_exact(tmp_path):

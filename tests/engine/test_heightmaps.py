@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from engine.errors import ReliefError
-from engine.heightmaps import heightmap_size, load_heightmap, save_heightmap
+from relief.engine.errors import ReliefError
+from relief.engine.heightmaps import heightmap_size, load_heightmap, save_heightmap
 
 
 @pytest.fixture

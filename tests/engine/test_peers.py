@@ -11,9 +11,9 @@ import os
 import numpy as np
 import pytest
 
-from engine.errors import ReliefError
-from engine.preset import apply_overrides
-from engine.sources import resolve
+from relief.engine.errors import ReliefError
+from relief.engine.preset import apply_overrides
+from relief.engine.sources import resolve
 
 REQUIRED = os.environ.get("RELIEF_REQUIRE_PEERS") == "1"
 
@@ -26,7 +26,7 @@ def _skip_or_fail(why: str):
 
 @pytest.fixture(scope="module")
 def gl():
-    from engine.peers import gl_context
+    from relief.engine.commands.bench.peers import gl_context
 
     try:
         ctx = gl_context()
@@ -48,8 +48,8 @@ def _scene(*overrides):
     (("light.type=point", "light.position=[40, 90, 40]"), 2.5, 0.9),
 ])
 def test_the_gl_peer_draws_the_same_picture(gl, overrides, mean, close):
-    from engine.cli import BenchScene
-    from engine.peers import GLPeer
+    from relief.engine.commands.bench.peers import GLPeer
+    from relief.engine.commands.bench import BenchScene
 
     relief = BenchScene(_scene(*overrides))
     relief.frame()
@@ -69,7 +69,7 @@ def test_the_gl_peer_draws_the_same_picture(gl, overrides, mean, close):
 
 
 def test_peer_bench_reports_both_renderers(gl):
-    from engine.peers import peer_bench
+    from relief.engine.commands.bench.peers import peer_bench
 
     r = peer_bench(_scene(), frames=4, moving_light=True)
     assert r["relief_ms"] > 0 and r["peer_ms"] > 0
@@ -79,8 +79,8 @@ def test_peer_bench_reports_both_renderers(gl):
 
 
 def test_the_moving_light_turns_the_peers_shadows(gl):
-    from engine.cli import BenchScene
-    from engine.peers import GLPeer
+    from relief.engine.commands.bench.peers import GLPeer
+    from relief.engine.commands.bench import BenchScene
 
     scene = BenchScene(_scene("light.direction=[-1, -0.3, -0.2]"), moving_light=True)
     peer = GLPeer(scene.world, moving_light=True)
@@ -95,7 +95,7 @@ def test_the_moving_light_turns_the_peers_shadows(gl):
 
 
 def test_noise_bench_times_both_libraries():
-    from engine.peers import noise_bench
+    from relief.engine.commands.bench.peers import noise_bench
 
     try:
         r = noise_bench(size=128, repeats=2)
@@ -107,7 +107,7 @@ def test_noise_bench_times_both_libraries():
 
 
 def test_a_missing_peer_is_one_clear_error(monkeypatch, capsys):
-    from engine.cli import main
+    from relief.engine.commands.cli import main
 
     real_import = builtins.__import__
 
@@ -126,7 +126,7 @@ def test_a_missing_peer_is_one_clear_error(monkeypatch, capsys):
 
 
 def test_the_gl_peer_refuses_what_it_cannot_draw_alike(capsys):
-    from engine.cli import main
+    from relief.engine.commands.cli import main
 
     args = ["bench", "--set", "terrain.size=33", "--size", "64x48", "--peer", "gl", "--frames", "2"]
     assert main([*args, "--set", "render.shading=flat"]) == 2

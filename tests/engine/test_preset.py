@@ -5,9 +5,9 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from engine.errors import PresetError, ReliefError
-from engine.preset import apply_overrides, defaults, iter_fields, load_preset_file, validate
-from engine.sources import builtin_presets, resolve
+from relief.engine.errors import PresetError, ReliefError
+from relief.engine.preset import apply_overrides, defaults, iter_fields, load_preset_file, validate
+from relief.engine.sources import builtin_presets, resolve
 
 
 def test_empty_document_is_the_defaults():
@@ -184,7 +184,7 @@ def test_docs_presets_md_is_generated_from_the_schema():
 
 @pytest.mark.parametrize("name", sorted(builtin_presets()))
 def test_preset_show_loads_back_to_the_same_preset(tmp_path, capsys, name):
-    from engine.cli import main
+    from relief.engine.commands.cli import main
 
     assert main(["preset", "show", name, "--set", "terrain.seed=5"]) == 0
     text = capsys.readouterr().out
@@ -207,7 +207,7 @@ def test_every_key_refuses_a_wrong_type(key):
 
 @given(st.text(alphabet=st.characters(codec="utf-8"), max_size=120))
 def test_random_yaml_text_loads_or_raises_relief_error(text):
-    from engine.preset import parse_yaml
+    from relief.engine.preset import parse_yaml
 
     try:
         validate(parse_yaml(text, "fuzz.yaml"), "fuzz.yaml")

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from engine.transform import frustum_planes, look_at, orbit_angles, orbit_position, perspective
+from relief.engine.transform import frustum_planes, look_at, orbit_angles, orbit_position, perspective
 
 coord = st.floats(-1000, 1000, allow_nan=False)
 vec = st.tuples(coord, coord, coord).map(np.array)

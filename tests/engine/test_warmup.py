@@ -10,11 +10,11 @@ import pytest
 FRAME = """
 import json, os
 os.environ["RELIEF_NO_COMPILE_HELPER"] = "1"
-from engine.app import render_frame
-from engine.preset import apply_overrides
-from engine.sources import resolve
-from systems.raster import kernels as rk
-from systems.shading import gouraud_kernel
+from relief.engine.app import render_frame
+from relief.engine.preset import apply_overrides
+from relief.engine.sources import resolve
+from relief.systems.raster import kernels as rk
+from relief.systems.shading import gouraud_kernel
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
 stats = {k.py_func.__name__: (sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))
          for k in (rk.vertex_kernel, rk.cull_chunks_kernel, rk.chunk_rows_kernel, rk.varyings_kernel,
@@ -26,7 +26,7 @@ print(json.dumps(stats))
 @pytest.mark.slow
 def test_the_helper_compiles_what_the_frame_needs(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
-    subprocess.run([sys.executable, "-m", "engine.warmup"], env=env, check=True, timeout=900)
+    subprocess.run([sys.executable, "-m", "relief.engine.app.warmup"], env=env, check=True, timeout=900)
     out = subprocess.run([sys.executable, "-c", FRAME], env=env, check=True, capture_output=True, text=True,
                          timeout=900)
     stats = json.loads(out.stdout.splitlines()[-1])
@@ -38,17 +38,17 @@ def test_the_helper_compiles_what_the_frame_needs(tmp_path):
 
 
 def test_no_helper_when_the_cache_is_warm(monkeypatch):
-    from engine import warmup
-    from systems.raster.kernels import raster_kernel
+    from relief.engine.app import warmup
+    from relief.systems.raster.kernels import raster_kernel
 
-    monkeypatch.setattr("engine.jit.cache_is_warm", lambda kernel: kernel is raster_kernel)
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is raster_kernel)
     assert warmup.start() is None
-    monkeypatch.setattr("engine.jit.cache_is_warm", lambda kernel: None)  # numba does not say
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: None)  # numba does not say
     assert warmup.start() is None
 
 
 def test_a_cold_cache_starts_the_helper_and_the_frame_waits_for_it(monkeypatch):
-    from engine import warmup
+    from relief.engine.app import warmup
 
     started = []
 
@@ -61,11 +61,11 @@ def test_a_cold_cache_starts_the_helper_and_the_frame_waits_for_it(monkeypatch):
         def wait(self):
             FakeProcess.waits += 1
 
-    monkeypatch.setattr("engine.jit.cache_is_warm", lambda kernel: False)
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: False)
     monkeypatch.setattr(warmup.subprocess, "Popen", FakeProcess)
     monkeypatch.delenv("RELIEF_NO_COMPILE_HELPER", raising=False)
     helper = warmup.start()
-    assert started == [[sys.executable, "-m", "engine.warmup"]]
+    assert started == [[sys.executable, "-m", "relief.engine.app.warmup"]]
     helper.system(None)
     helper.system(None)  # later frames do not wait again
     assert FakeProcess.waits == 1

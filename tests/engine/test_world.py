@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from engine.schedule import FrameStats, Schedule
-from engine.world import World
+from relief.engine.schedule import FrameStats, Schedule
+from relief.engine.world import World
 
 POSE = np.dtype([("x", np.float64), ("v", np.float32, 3)])
 

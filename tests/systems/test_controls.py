@@ -4,11 +4,11 @@ import numpy as np
 import pygame
 import pytest
 
-from engine.app import build_world, core_schedule, run_window
-from engine.heightmaps import load_heightmap, save_heightmap
-from engine.preset import apply_overrides, defaults, load_preset_file
-from systems.camera import KEY_W, KEYS_SHIFT, ground_height
-from systems.controls import KEY_F, KEY_F1, KEY_F12, KMOD_CTRL
+from relief.engine.app import build_world, core_schedule, run_window
+from relief.engine.heightmaps import load_heightmap, save_heightmap
+from relief.engine.preset import apply_overrides, defaults, load_preset_file
+from relief.systems.camera import KEY_W, KEYS_SHIFT, ground_height
+from relief.systems.window.controls import KEY_F, KEY_F1, KEY_F12, KMOD_CTRL
 
 
 def small(*overrides):
@@ -44,7 +44,7 @@ def test_pan_moves_camera_and_target_together():
 
 
 def test_zoom_keeps_the_point_under_the_cursor():
-    from systems.camera import _point_under_cursor
+    from relief.systems.camera import _point_under_cursor
 
     world, schedule = ready()
     cursor = (30, 50)
@@ -157,7 +157,7 @@ def test_window_keys_files_and_drops(tmp_path):
 
 
 def test_names_never_overwrite(tmp_path):
-    from systems.controls import free_name
+    from relief.systems.window.controls import free_name
 
     (tmp_path / "relief-screenshot-001.png").write_bytes(b"x")
     assert free_name("relief-screenshot", ".png", tmp_path).name == "relief-screenshot-002.png"

@@ -6,10 +6,10 @@ import numpy as np
 import pygame
 import pytest
 
-from engine.app import build_world, core_schedule, run_window
-from engine.preset import apply_overrides, defaults
-from engine.transform import orbit_angles
-from systems.light import KEY_FIX_LIGHT, KEY_TOGGLE_ORBIT
+from relief.engine.app import build_world, core_schedule, run_window
+from relief.engine.preset import apply_overrides, defaults
+from relief.engine.transform import orbit_angles
+from relief.systems.light import KEY_FIX_LIGHT, KEY_TOGGLE_ORBIT
 
 
 def small(*overrides):

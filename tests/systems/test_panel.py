@@ -5,9 +5,9 @@ import pygame
 import pygame_gui
 import pytest
 
-from engine.app import run_window
-from engine.preset import apply_overrides, defaults
-from systems.panel import PANEL_WIDTH, get_key, set_key
+from relief.engine.app import run_window
+from relief.engine.preset import apply_overrides, defaults
+from relief.systems.window.panel import PANEL_WIDTH, get_key, set_key
 
 
 def small():
@@ -69,7 +69,7 @@ def test_band_edges_are_panel_keys():
 
 
 def test_panel_follows_a_scene_changed_elsewhere(tmp_path):
-    from engine.heightmaps import save_heightmap
+    from relief.engine.heightmaps import save_heightmap
 
     dropped = tmp_path / "map.png"
     save_heightmap(dropped, np.tile(np.linspace(0, 1, 50, dtype=np.float32), (50, 1)))

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from systems.shading import LIGHT_DIRECTIONAL, LIGHT_POINT, flat_kernel, gouraud_kernel, light_vector
+from relief.engine.components import LIGHT_DIRECTIONAL, LIGHT_POINT
+from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector
 
 
 def unit(v):

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from engine.app import build_world, core_schedule
-from engine.heightmaps import save_heightmap
-from engine.preset import apply_overrides, defaults, validate
-from systems.shadow import directional_light_matrix, point_light_matrix
+from relief.engine.app import build_world, core_schedule
+from relief.engine.heightmaps import save_heightmap
+from relief.engine.preset import apply_overrides, defaults, validate
+from relief.systems.shadow import directional_light_matrix, point_light_matrix
 
 SIZE = 101  # samples: x and z from 0 to 100
 BOX = (40, 50)  # the box covers samples 40..50 in rows and columns
@@ -183,11 +183,11 @@ def test_light_projections_cover_the_terrain():
 
 def test_the_shadow_map_is_the_same_however_its_rows_are_split():
     # One band per thread, split by estimated work: any split must give the same map.
-    from engine.app import build_world, core_schedule
-    from engine.preset import apply_overrides
-    from engine.sources import resolve
-    from systems.shadow import CONSTANT_BIAS, _slope_factor
-    from systems.shadow.kernels import shadow_raster_kernel
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
+    from relief.systems.shadow.kernels import shadow_raster_kernel
 
     world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=65", "render.shadows=true"], "t"))
     core_schedule().run(world)

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from engine.app import build_world, core_schedule
-from engine.preset import apply_overrides, defaults
-from systems.generation.erosion import brush, hydraulic, thermal
-from systems.generation.noise import perlin_heightmap
+from relief.engine.app import build_world, core_schedule
+from relief.engine.preset import apply_overrides, defaults
+from relief.systems.generation.erosion import brush, hydraulic, thermal
+from relief.systems.generation.noise import perlin_heightmap
 
 
 def terrain(size=97):
@@ -76,7 +76,7 @@ def test_erosion_from_the_preset_is_baked_into_the_heightmap():
 
 
 def test_batching_does_not_change_the_result_and_reports_progress():
-    import systems.generation.erosion as erosion
+    import relief.systems.generation.erosion as erosion
 
     h0 = terrain(65)
     a, b = h0.copy(), h0.copy()
@@ -108,7 +108,7 @@ def test_parts_are_deterministic_and_conserve_mass():
 
 
 def test_a_cancelled_erosion_keeps_the_terrain_without_it():
-    from systems.generation.erosion import Cancelled
+    from relief.systems.generation.erosion import Cancelled
 
     calls = []
 
@@ -133,8 +133,8 @@ def test_the_window_progress_draws_and_esc_cancels():
     import pygame
     import pytest
 
-    from engine.app import _window_progress
-    from systems.generation.erosion import Cancelled
+    from relief.systems.generation.erosion import Cancelled
+    from relief.systems.window.loop import window_progress as _window_progress
 
     pygame.display.init()
     pygame.font.init()

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from engine.app import build_world, core_schedule
-from engine.errors import PresetError
-from engine.preset import apply_overrides, defaults
-from systems.generation.generators import diamond_square, hills
+from relief.engine.app import build_world, core_schedule
+from relief.engine.errors import PresetError
+from relief.engine.preset import apply_overrides, defaults
+from relief.systems.generation.generators import diamond_square, hills
 
 
 @pytest.mark.parametrize("size", [2, 17, 100, 257])

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from systems.generation.mesh import CHUNK, assign_bands, build_mesh
+from relief.systems.generation.mesh import CHUNK, assign_bands, build_mesh
 
 
 def ref_normals(h, spacing, max_height):

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from systems.generation.noise import SINGLE_OCTAVE_BOUND, fbm, hash_u32, octave_tables, perlin, perlin_heightmap
+from relief.systems.generation.noise import SINGLE_OCTAVE_BOUND, fbm, hash_u32, octave_tables, perlin, perlin_heightmap
 
 M = 0xFFFFFFFF
 
@@ -124,7 +124,7 @@ def test_bad_size_raises():
 @pytest.mark.parametrize("fractal", ["fbm", "ridged", "billow"])
 @pytest.mark.parametrize("warp", [0.0, 0.1])
 def test_tileable_maps_wrap_exactly(fractal, warp):
-    from systems.generation.noise import fractal_samples
+    from relief.systems.generation.noise import fractal_samples
 
     size = 48
     # One sample past the right and bottom edges must equal the first column and row.
@@ -139,7 +139,7 @@ def test_tileable_maps_wrap_exactly(fractal, warp):
 
 
 def test_untiled_maps_do_not_wrap():
-    from systems.generation.noise import fractal_samples
+    from relief.systems.generation.noise import fractal_samples
 
     ext = fractal_samples(49, 49, 1.0 / 48, 7, 3, 5, 0.5, 2.0)
     assert np.abs(ext[:, 48] - ext[:, 0]).max() > 0.05

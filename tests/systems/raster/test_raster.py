@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from engine.transform import look_at, perspective
-from systems.raster import draw_triangles
-from systems.raster.kernels import SUBPIXEL
+from relief.engine.transform import look_at, perspective
+from relief.systems.raster import draw_triangles
+from relief.systems.raster.kernels import SUBPIXEL
 
 W = H = 8
 # clip = (x, y, 0, z): with world (ndc_x * d, ndc_y * d, d) a vertex lands at its ndc at depth d.
@@ -255,7 +255,7 @@ def test_bands_of_rows_change_nothing(case, parts):
 
 
 def test_band_split_balances_triangles_and_pixels():
-    from systems.raster.kernels import TRIANGLE_COST, band_split_kernel
+    from relief.systems.raster.kernels import TRIANGLE_COST, band_split_kernel
 
     height = 100
     # Two chunks: 300 triangles over rows 0-9, 100 over rows 50-99; no pixels last frame.
@@ -282,9 +282,9 @@ def test_band_split_balances_triangles_and_pixels():
 def test_a_frame_is_the_same_on_one_thread_and_on_two():
     import numba
 
-    from engine.app import render_frame
-    from engine.preset import apply_overrides
-    from engine.sources import resolve
+    from relief.engine.app import render_frame
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
 
     preset = apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true"], "test")
     before = numba.get_num_threads()

@@ -18,7 +18,8 @@ from typing import Any
 
 import yaml
 
-from .errors import PresetError, ReliefError
+from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADINGS, SHADOW_FILTERS
+from relief.engine.errors import PresetError, ReliefError
 
 # What one mesh vertex costs across the systems' buffers, in bytes: position, normal (24), height
 # and band (8), two triangles' indices (24), lit and ambient colours (24), vertex stage (clip,
@@ -105,13 +106,13 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                         f"{MAX_TERRAIN_SIZE}² needs {terrain_memory(MAX_TERRAIN_SIZE ** 2)}"),
         "seed": Field("int", 1, "noise seed; the same seed gives the same terrain", 0, 2**31 - 1),
         "generator": Field("enum", "perlin", "heightmap generator: Perlin noise (the settings below), "
-                           "diamond-square or the hill algorithm", choices=("perlin", "diamond_square", "hills")),
+                           "diamond-square or the hill algorithm", choices=GENERATORS),
         "grid": Field("int", 4, "Perlin grid cells across the map at the base octave", 1, 1024),
         "octaves": Field("int", 6, "number of noise octaves summed (fBm)", 1, 16),
         "persistence": Field("float", 0.5, "amplitude factor from one octave to the next", 0.0, 1.0),
         "lacunarity": Field("float", 2.0, "frequency factor from one octave to the next", 1.0, 8.0),
         "fractal": Field("enum", "fbm", "how octaves combine: fbm (smooth sum), ridged (sharp crests), "
-                         "billow (rounded, puffy)", choices=("fbm", "ridged", "billow")),
+                         "billow (rounded, puffy)", choices=FRACTALS),
         "warp": {
             "strength": Field("float", 0.0, "domain warping: how far samples are pushed, as a fraction of the map",
                               0.0, 1.0),
@@ -127,7 +128,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                 open_lo=True),
             "radius_max": Field("float", 0.2, "hill algorithm: largest radius, fraction of the map", 0.0, 1.0,
                                 open_lo=True),
-            "shape": Field("enum", "dome", "hill algorithm: dome (r² - d²) or gauss", choices=("dome", "gauss")),
+            "shape": Field("enum", "dome", "hill algorithm: dome (r² - d²) or gauss", choices=HILL_SHAPES),
         },
         "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
         "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
@@ -149,7 +150,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "far": Field("float", 5000.0, "far clipping distance (must exceed near)", 0.0, 1e9, open_lo=True),
     },
     "light": {
-        "type": Field("enum", "directional", "light kind", choices=("directional", "point")),
+        "type": Field("enum", "directional", "light kind", choices=LIGHT_KINDS),
         "direction": Field("vec3", [0.8, -0.5, -0.35], "direction the light travels (directional)"),
         "position": Field("vec3", None, "light position (point lights; null puts it above the terrain)", nullable=True),
         "ambient": Field("float", 0.25, "ambient term of the shading formula", 0.0, 1.0),
@@ -165,11 +166,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "render": {
         "width": Field("int", 800, "frame width in pixels", 1, MAX_IMAGE_SIZE),
         "height": Field("int", 600, "frame height in pixels", 1, MAX_IMAGE_SIZE),
-        "shading": Field("enum", "gouraud", "shading model", choices=("flat", "gouraud")),
+        "shading": Field("enum", "gouraud", "shading model", choices=SHADINGS),
         "background": Field("color", [135, 180, 225], "sky colour behind the terrain"),
         "shadows": Field("bool", True, "cast shadows with a shadow map"),
         "shadow_map": Field("int", 1024, "shadow map size in texels per side", 64, 8192),
-        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=("none", "pcf3", "pcf5")),
+        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=SHADOW_FILTERS),
     },
     "erosion": {
         "droplets": Field("int", 0, "hydraulic erosion: water droplets to run (0: none; ~0.6 per map cell is "

@@ -19,12 +19,13 @@ import time
 
 import numpy as np
 
-from systems.camera import terrain_bounds
-from systems.shading import LIGHT_POINT, light_vector
-from systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix
-
-from .errors import ReliefError
-from .jit import num_threads
+from relief.engine.commands.bench import BenchScene
+from relief.engine.components import LIGHT_POINT
+from relief.engine.errors import ReliefError
+from relief.engine.jit import num_threads
+from relief.systems.camera import terrain_bounds
+from relief.systems.shading import light_vector
+from relief.systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix
 
 BLOCK = 10  # frames of one renderer before the other's turn
 
@@ -48,7 +49,7 @@ def noise_bench(size: int = 4096, octaves: int = 6, repeats: int = 5, grid: floa
     """Median seconds of Relief's fBm map and of pyfastnoisesimd's Perlin fBm grid of the same
     size, octaves, lacunarity 2, gain 0.5 and base frequency, both on ``num_threads()`` threads,
     alternating run by run (after one warm-up each)."""
-    from systems.generation.noise import fbm, normalise
+    from relief.systems.generation.noise import fbm, normalise
 
     fns = _fastnoise()
     threads = num_threads()
@@ -323,8 +324,6 @@ class GLPeer:
 
 def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     """Relief's and llvmpipe's median frame times on ``preset``, in alternating blocks."""
-    from .cli import BenchScene
-
     relief = BenchScene(preset, moving_light)
     peer = GLPeer(relief.world, moving_light)
     try:

@@ -7,12 +7,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import time
 from collections.abc import Sequence
 
-from .errors import ReliefError
+from relief.engine.errors import ReliefError
 
 COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets", "preset", "compare-generators")
 
@@ -137,7 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _scene(args: argparse.Namespace):
-    from .sources import parse_size, resolve
+    from relief.engine.sources import parse_size, resolve
 
     size = parse_size(args.size) if getattr(args, "size", None) else None
     return resolve(args.source, args.overrides, size)
@@ -145,7 +143,7 @@ def _scene(args: argparse.Namespace):
 
 def _run(args: argparse.Namespace) -> int:
     if args.command == "presets":
-        from .sources import builtin_presets, describe
+        from relief.engine.sources import builtin_presets, describe
 
         presets = builtin_presets()
         width = max(len(n) for n in presets)
@@ -153,8 +151,8 @@ def _run(args: argparse.Namespace) -> int:
             print(f"{name:<{width}}  {describe(path)}")
         return 0
     if args.command == "compare-generators":
-        from .compare import compare
-        from .files import check_writable
+        from relief.engine.commands.compare import compare
+        from relief.engine.files import check_writable
 
         if args.output:
             check_writable(args.output)
@@ -167,36 +165,36 @@ def _run(args: argparse.Namespace) -> int:
             print(f"wrote {args.output}")
         return 0
     if args.command == "preset":
-        from .preset import dump_preset
+        from relief.engine.preset import dump_preset
 
         print(dump_preset(_scene(args)), end="")
         return 0
     if args.command == "explore":
-        from .app import run_window
+        from relief.engine.app import run_window
 
         if args.frames is not None and args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
-        from .sources import watched_file
+        from relief.engine.sources import watched_file
 
         preset = _scene(args)
         path = watched_file(args.source)
         watch = None
         if path is not None:
-            from systems.reload import PresetWatch
+            from relief.systems.window.reload import PresetWatch
 
             watch = PresetWatch(path, list(args.overrides))
         run_window(preset, max_frames=args.frames, watch=watch)
         return 0
     if args.command == "render":
-        from .app import render_frame
-        from .files import check_writable, save_rgb_png
+        from relief.engine.app import render_frame
+        from relief.engine.files import check_writable, save_rgb_png
 
         check_writable(args.output)
         out = save_rgb_png(args.output, render_frame(_scene(args)))
         print(f"wrote {out}")
         return 0
     if args.command == "demo":
-        from .demo import default_frames, write_demo
+        from relief.engine.commands.demo import default_frames, write_demo
 
         preset = _scene(args)
         frames = args.frames if args.frames is not None else default_frames(preset, args.fps)
@@ -204,8 +202,8 @@ def _run(args: argparse.Namespace) -> int:
         print(f"wrote {out} ({frames} frames at {args.fps:g} fps)")
         return 0
     if args.command in ("heightmap", "export"):
-        from .export import export
-        from .heightmaps import is_heightmap
+        from relief.engine.commands.export import export
+        from relief.engine.heightmaps import is_heightmap
 
         if args.command == "heightmap" and not is_heightmap(args.output):
             raise ReliefError(f"{args.output}: expected a heightmap output (.png, .tif, .r16, .raw, .npy); "
@@ -222,7 +220,7 @@ def _run(args: argparse.Namespace) -> int:
         if args.frames is not None and args.frames < 1:
             raise ReliefError(f"--frames: expected a positive integer, got {args.frames}")
         if args.noise is not None:
-            from .peers import noise_bench, print_noise
+            from relief.engine.commands.bench.peers import noise_bench, print_noise
 
             if not 16 <= args.noise <= 8192:
                 raise ReliefError(f"--noise: expected a map size from 16 to 8192, got {args.noise}")
@@ -230,15 +228,14 @@ def _run(args: argparse.Namespace) -> int:
             return 0
         args.frames = args.frames or 50
         if args.experiment:
-            from .experiment import experiment
+            from relief.engine.commands.bench.experiment import experiment
 
             for path in experiment(_scene(args), args.experiment, frames=min(args.frames, 10)):
                 print(f"wrote {path}")
             return 0
         if args.erosion:
-            from systems.generation.erosion import speed
-
-            from .jit import num_threads
+            from relief.engine.jit import num_threads
+            from relief.systems.generation.erosion import speed
 
             droplets = args.frames * 10_000
             parts = _scene(args)["erosion"]["parts"]
@@ -250,15 +247,17 @@ def _run(args: argparse.Namespace) -> int:
                     print(f"{r['size']}²: {droplets:,} droplets in {r['seconds']:.2f} s = {r['droplets_per_s']:,.0f} droplets/s")
             return 0
         if args.peer:
-            from .peers import peer_bench, print_peer
+            from relief.engine.commands.bench.peers import peer_bench, print_peer
 
             report = peer_bench(_scene(args), args.frames, moving_light=args.moving_light)
             report["source"] = args.source or "default"
             _report(report, args.json, print_peer)
             return 0
+        from relief.engine.commands.bench import bench, print_bench
+
         report = bench(_scene(args), args.frames, moving_light=args.moving_light)
         report["source"] = args.source or "default"
-        _report(report, args.json, _print_bench)
+        _report(report, args.json, print_bench)
         return 0
     raise AssertionError(args.command)
 
@@ -268,109 +267,6 @@ def _report(report: dict, as_json: bool, printer) -> None:
         print(json.dumps(report, indent=2))
     else:
         printer(report)
-
-
-class BenchScene:
-    """A headless world to time frame by frame (also used by tools/bench_shadows.py, which
-    interleaves several scenes in one process so that their ratio is fair)."""
-
-    def __init__(self, preset: dict, moving_light: bool = False) -> None:
-        from .app import build_world, core_schedule
-
-        t0 = time.perf_counter()
-        self.world = build_world(preset)
-        self.schedule = core_schedule()
-        self.schedule.run(self.world)
-        self.first_frame_ms = (time.perf_counter() - t0) * 1e3
-        self.present = _OffscreenPresent(self.world)
-        self.moving_light = moving_light
-        self.frame_ms: list[float] = []
-        self.per_system: dict[str, list[float]] = {}
-
-    def frame(self) -> float:
-        """One frame whose camera (and, with moving_light, light) changed: every per-view system
-        runs, as while exploring. Returns its milliseconds."""
-        import numpy as np
-
-        world = self.world
-        world.mark_changed("camera")
-        if self.moving_light:
-            lt = world.resource("scene").light
-            c, s = np.cos(0.01), np.sin(0.01)  # turn the light 0.57 degrees around +y
-            d = world.get(lt, "light", "direction")
-            world.set(lt, "light", "direction", [c * d[0] + s * d[2], d[1], -s * d[0] + c * d[2]])
-        start = time.perf_counter()
-        self.schedule.run(world)
-        present_ms = self.present()
-        ms = (time.perf_counter() - start) * 1e3
-        self.frame_ms.append(ms)
-        for name, t in (*world.resource("frame_stats").systems_ms.items(), ("present", present_ms)):
-            self.per_system.setdefault(name, []).append(t)
-        return ms
-
-
-def bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
-    """Time ``frames`` headless frames of ``preset`` (see :class:`BenchScene`); generation runs
-    once, in the warm-up frame, whose time (with JIT compilation or cache loading) is reported
-    apart as ``first_frame_ms``."""
-    import numpy as np
-
-    from .jit import num_threads
-
-    scene = BenchScene(preset, moving_light)
-    for _ in range(frames):
-        scene.frame()
-    world, frame_ms, per_system, first_frame_ms = scene.world, scene.frame_ms, scene.per_system, scene.first_frame_ms
-    stats = world.resource("frame_stats")
-    mesh = world.get(world.resource("scene").terrain, "mesh")
-    settings = world.resource("settings")
-    return {
-        "frame_ms": statistics.median(frame_ms),
-        "frame_ms_min": min(frame_ms),
-        "systems": {k: statistics.median(v) for k, v in per_system.items()},
-        "triangles": mesh.n_triangles,
-        "triangles_considered": stats.counters.get("triangles_considered", 0),
-        "covered_pixels": int(np.isfinite(world.resource("depth")).sum()),
-        "width": settings.width,
-        "height": settings.height,
-        "frames": frames,
-        "first_frame_ms": first_frame_ms,
-        "threads": num_threads(),
-        "shadows": bool(settings.shadows),
-        "moving_light": moving_light,
-    }
-
-
-class _OffscreenPresent:
-    """The present step without a window: blit the framebuffer into a display-format surface."""
-
-    def __init__(self, world) -> None:
-        import os
-
-        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-        import pygame
-
-        from systems.present import wrap_framebuffer
-
-        fb = world.resource("framebuffer")
-        self._source = wrap_framebuffer(fb)
-        self._target = pygame.Surface((fb.shape[1], fb.shape[0]), depth=32)
-
-    def __call__(self) -> float:
-        t0 = time.perf_counter()
-        self._target.blit(self._source, (0, 0))
-        return (time.perf_counter() - t0) * 1e3
-
-
-def _print_bench(r: dict) -> None:
-    light = "moving light" if r["moving_light"] else "still light"
-    shadows = f"shadows, {light}" if r["shadows"] else "no shadows"
-    print(f"{r['source']}: {r['width']}x{r['height']}, {r['triangles']:,} triangles "
-          f"({r['triangles_considered']:,} in view), {shadows}, {r['threads']} threads, {r['frames']} frames")
-    print(f"  frame     {r['frame_ms']:8.2f} ms median  (min {r['frame_ms_min']:.2f})")
-    for name, ms in r["systems"].items():
-        print(f"  {name:<9} {ms:8.2f} ms")
-    print(f"  first frame (build + JIT or cache load): {r['first_frame_ms']:.0f} ms")
 
 
 if __name__ == "__main__":

@@ -18,10 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
-from .errors import ReliefError
-from .files import atomic_write, check_writable
-from .heightmaps import SUFFIXES, save_heightmap
+from relief.engine.app import scene_heightmap, scene_mesh
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write, check_writable
+from relief.engine.heightmaps import SUFFIXES, save_heightmap
+from relief.systems.generation.mesh import assign_bands, surface_normals
 
 MESH_SUFFIXES = (".obj", ".glb")
 EXPORT_SUFFIXES = (*SUFFIXES, *MESH_SUFFIXES)
@@ -124,8 +127,6 @@ def splat_images(heights: np.ndarray, up_to: np.ndarray) -> list[np.ndarray]:
     """Material weights per heightmap pixel, four bands per ``(H, W, 4) uint8`` RGBA image:
     255 in the channel of the pixel's band (the renderer's rule), 0 elsewhere, so the weights of
     every pixel sum to 255."""
-    from systems.generation.mesh import assign_bands
-
     band = assign_bands(np.asarray(heights, np.float32), up_to)
     n_images = (len(up_to) + 3) // 4
     out = []
@@ -140,16 +141,12 @@ def splat_images(heights: np.ndarray, up_to: np.ndarray) -> list[np.ndarray]:
 def normal_image(heights: np.ndarray, cell_size: float, max_height: float) -> np.ndarray:
     """A tangent-space normal map ``(H, W, 3) uint8`` (OpenGL convention: red +x = +column,
     green +y = towards image row 0, blue out of the surface), ``round((n + 1) / 2 * 255)``."""
-    from systems.generation.mesh import surface_normals
-
     n = surface_normals(heights, cell_size, max_height)
     tangent = np.stack([n[..., 0], -n[..., 2], n[..., 1]], axis=-1)
     return np.rint((tangent + 1.0) * 127.5).astype(np.uint8)
 
 
 def _save_png(path: Path, pixels: np.ndarray, mode: str) -> Path:
-    from PIL import Image
-
     image = Image.fromarray(np.ascontiguousarray(pixels), mode)
     return atomic_write(path, lambda f: image.save(f, format="PNG"))
 
@@ -157,8 +154,6 @@ def _save_png(path: Path, pixels: np.ndarray, mode: str) -> Path:
 def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     """A splat or normal map, aligned pixel for pixel with the heightmap, as PNG. Splat maps of
     more than four bands continue in ``OUT.1.png``, ``OUT.2.png`` …"""
-    from .app import scene_heightmap
-
     if output.suffix.lower() != ".png":
         raise ReliefError(f"{output}: --map {kind} writes PNG; name the output .png")
     heights = scene_heightmap(preset)
@@ -177,8 +172,6 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
            kind: str = "height") -> list[Path]:
     """Export the preset's terrain to ``output`` in the format its extension names (``kind``
     picks a splat or normal map instead of the heightmap, as PNG)."""
-    from .app import scene_heightmap, scene_mesh
-
     output = Path(output)
     suffix = output.suffix.lower()
     if kind != "height":

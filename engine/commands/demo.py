@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from .app import build_world, core_schedule
-from .errors import ReliefError
-from .files import atomic_write, check_writable, save_rgb_png
-from .progress import Progress
+from relief.engine.app import build_world, core_schedule
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write, check_writable, save_rgb_png
+from relief.engine.progress import Progress
 
 FORMATS = {".gif": "GIF", ".png": "PNG", ".apng": "PNG"}
 

@@ -12,7 +12,7 @@ The helper calls the kernels with tiny arrays of the same types as the real fram
 compiles exactly the variants the frame needs (``tests/engine/test_warmup.py`` checks that the
 frame then compiles none of them). If the helper fails, the frame compiles them itself.
 
-    python -m engine.warmup        # what the helper runs (compiles the raster stage, exits)
+    python -m relief.engine.app.warmup        # what the helper runs (compiles the raster stage, exits)
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ import sys
 
 import numpy as np
 
-from engine.world import World
+from relief.engine.world import World
 
 
 def compile_raster_stage() -> None:
     """Call every kernel of the vertex and raster systems once, with the frame's argument types."""
-    from engine.transform import frustum_planes, look_at, perspective
-    from systems.raster import draw_triangles
-    from systems.raster.kernels import chunk_rows_kernel, cull_chunks_kernel
+    from relief.engine.transform import frustum_planes, look_at, perspective
+    from relief.systems.raster import draw_triangles
+    from relief.systems.raster.kernels import chunk_rows_kernel, cull_chunks_kernel
 
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1], [1, 0, 1]], np.float32)
     tris = np.array([[0, 3, 1], [0, 2, 3]], np.int32)
@@ -61,9 +61,8 @@ class Helper:
 def cache_warm() -> bool | None:
     """Whether the raster kernel is in numba's disk cache (this launch loads rather than
     compiles); None when numba does not say."""
-    from systems.raster.kernels import raster_kernel
-
-    from .jit import cache_is_warm
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.raster.kernels import raster_kernel
 
     return cache_is_warm(raster_kernel)
 
@@ -74,7 +73,7 @@ def start() -> Helper | None:
     if os.environ.get("RELIEF_NO_COMPILE_HELPER") or cache_warm() is not False:
         return None
     try:
-        process = subprocess.Popen([sys.executable, "-m", "engine.warmup"], stdin=subprocess.DEVNULL,
+        process = subprocess.Popen([sys.executable, "-m", "relief.engine.app.warmup"], stdin=subprocess.DEVNULL,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None  # no helper: this process compiles everything, as it would anyway

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pygame
 
-from engine.world import World
+from relief.engine.world import World
+from relief.systems.window.panel import layout, toggle_panel
 
 ORBIT_BUTTON = 0  # left mouse button, index into event.buttons
 PAN_BUTTONS = (1, 2)  # middle and right
@@ -62,8 +63,6 @@ def input_system(world: World) -> None:
             inp.keys_down.clear()  # a key released in another window must not stay held
     if inp.resize is not None:
         if panel is not None:
-            from systems.panel import layout
-
             panel.manager.set_window_resolution(inp.resize)
             if panel.visible:
                 panel.build(world.resource("preset"), inp.resize)
@@ -76,6 +75,4 @@ def input_system(world: World) -> None:
     shortcut = pygame.KMOD_CTRL | pygame.KMOD_META  # Ctrl+P saves a preset instead
     if panel is not None and not fly and any(
             k == pygame.K_p and not m & shortcut for k, m in zip(inp.keys_pressed, inp.mods, strict=True)):
-        from systems.panel import toggle_panel
-
         toggle_panel(world)

@@ -11,9 +11,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from engine.errors import ReliefError
-from engine.preset import apply_overrides, load_preset_file
-from engine.world import World
+from relief.engine.errors import ReliefError
+from relief.engine.preset import apply_overrides, load_preset_file
+from relief.engine.scene import apply_preset
+from relief.engine.world import World
 
 CHECK_EVERY_S = 0.5
 
@@ -42,8 +43,6 @@ class PresetWatch:
 
 def preset_reload_system(world: World) -> None:
     """Every CHECK_EVERY_S, reload the watched preset if its file changed."""
-    from engine.app import apply_preset
-
     watch: PresetWatch = world.resource("preset_watch")
     now = time.monotonic()
     if now < watch.next_check:

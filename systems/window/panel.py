@@ -18,8 +18,11 @@ import pygame
 import pygame_gui
 from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel, UIScrollingContainer
 
-from engine.errors import ReliefError
-from engine.world import World
+from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS
+from relief.engine.errors import ReliefError
+from relief.engine.scene import apply_preset
+from relief.engine.world import World
+from relief.systems.light import fix_light_at_camera
 
 PANEL_WIDTH = 320
 ROW = 25
@@ -58,10 +61,10 @@ SLIDERS: list[tuple[str, str, float, float, bool]] = [
     ("thermal rate", "erosion.thermal.rate", 0.0, 1.0, False),
 ]
 CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
-    ("generator", "terrain.generator", ("perlin", "diamond_square", "hills")),
-    ("fractal", "terrain.fractal", ("fbm", "ridged", "billow")),
-    ("hill shape", "terrain.hills.shape", ("dome", "gauss")),
-    ("light", "light.type", ("directional", "point")),
+    ("generator", "terrain.generator", GENERATORS),
+    ("fractal", "terrain.fractal", FRACTALS),
+    ("hill shape", "terrain.hills.shape", HILL_SHAPES),
+    ("light", "light.type", LIGHT_KINDS),
     ("shading", "render.shading", ("gouraud", "flat")),
     ("shadows", "render.shadow_filter", ("pcf3", "pcf5", "none", "off")),
 ]
@@ -207,9 +210,6 @@ def toggle_panel(world: World) -> None:
 
 def panel_system(world: World) -> None:
     """Apply the panel's edits and button presses."""
-    from engine.app import apply_preset
-    from systems.light import fix_light_at_camera
-
     panel: Panel = world.resource("panel")
     if not panel.pending and not panel.actions:
         current = world.resource("preset")

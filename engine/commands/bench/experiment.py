@@ -16,9 +16,10 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from .cli import BenchScene
-from .errors import ReliefError
-from .preset import apply_overrides
+from relief.engine.commands.bench import BenchScene
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write
+from relief.engine.preset import apply_overrides
 
 MAPS = [(300, d) for d in (8, 6, 4, 3, 2, 1)] + [(513, 1), (1025, 1)]
 COVERAGE = (0.25, 0.5, 1.0)
@@ -69,8 +70,6 @@ def plot(report: dict, folder: Path) -> list[Path]:
         import matplotlib.pyplot as plt
     except ImportError:
         return []
-    from .files import atomic_write
-
     written = []
     rows = report["results"]
     resolutions = sorted({(r["width"], r["height"]) for r in rows})
@@ -122,8 +121,6 @@ def _save(fig, path: Path, atomic_write) -> Path:
 
 
 def experiment(base: dict[str, Any], folder: str | Path, frames: int = 10, **kw) -> list[Path]:
-    from .files import atomic_write
-
     folder = Path(folder)
     if not folder.parent.is_dir():
         raise ReliefError(f"{folder}: folder {folder.parent} does not exist")

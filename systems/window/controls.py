@@ -23,16 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.errors import ReliefError
-from engine.world import World
-
-# pygame key codes and modifier masks (SDL's), so this module runs headless without pygame.
-KEY_F, KEY_G, KEY_H, KEY_R, KEY_T, KEY_S, KEY_P = (ord(c) for c in "fghrtsp")
-KEY_TAB = 9
-KEY_F1 = 1073741882
-KEY_F12 = 1073741893
-KMOD_CTRL = 0x0040 | 0x0080
-KMOD_META = 0x0400 | 0x0800  # Cmd on macOS
+from relief.engine.components import Controls
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write, save_rgb_png
+from relief.engine.heightmaps import is_heightmap, save_heightmap
+from relief.engine.keys import KEY_F, KEY_F1, KEY_F12, KEY_G, KEY_H, KEY_P, KEY_R, KEY_S, KEY_T, KEY_TAB, KMOD_CTRL, KMOD_META
+from relief.engine.preset import dump_preset, load_preset_file
+from relief.engine.scene import apply_camera, apply_preset
+from relief.engine.sources import heightmap_preset
+from relief.engine.world import World
 
 HELP = [
     ("left drag", "orbit around the target"),
@@ -80,10 +79,6 @@ def current_preset(world: World) -> dict:
 
 
 def _save(world: World, what: str, folder: Path | None) -> Path:
-    from engine.files import atomic_write, save_rgb_png
-    from engine.heightmaps import save_heightmap
-    from engine.preset import dump_preset
-
     if what == "heightmap":
         path = free_name("relief-heightmap", ".png", folder)
         return save_heightmap(path, world.get(world.resource("scene").terrain, "heightmap"), bits=16)
@@ -95,11 +90,6 @@ def _save(world: World, what: str, folder: Path | None) -> Path:
 
 def _open(world: World, file: str) -> str:
     """Open a dropped heightmap or preset; returns what to tell the user."""
-    from engine.app import apply_preset
-    from engine.heightmaps import is_heightmap
-    from engine.preset import load_preset_file
-    from engine.sources import heightmap_preset
-
     path = Path(file)
     current = world.resource("preset")
     if is_heightmap(path):
@@ -136,8 +126,6 @@ def controls_system(world: World) -> None:
     if inp.pressed(KEY_T):
         controls.show_systems = not controls.show_systems
     if inp.pressed(KEY_R):
-        from engine.app import apply_camera
-
         apply_camera(world, world.resource("preset")["camera"])
         controls.say("view reset", now)
     for what, key, mod in (("heightmap", KEY_S, KMOD_CTRL | KMOD_META), ("screenshot", KEY_F12, 0),
@@ -152,3 +140,11 @@ def controls_system(world: World) -> None:
             controls.say(_open(world, file), now)
         except ReliefError as exc:
             controls.say(f"not opened: {exc}", now, 8.0)
+
+
+def install(world: World) -> None:
+    """The controls plugin: the explorer's modes and HUD message (the ``controls`` resource)."""
+    world.insert_resource("controls", Controls())
+
+
+SYSTEMS = (("update", controls_system),)

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from .app import build_world, render_frame
-from .files import atomic_write
-from .preset import apply_overrides
+from relief.engine.app import build_world, render_frame
+from relief.engine.files import atomic_write
+from relief.engine.preset import apply_overrides
 
 VARIANTS: list[tuple[str, list[str]]] = [
     ("perlin fbm", ["terrain.generator=perlin", "terrain.fractal=fbm"]),
@@ -33,7 +33,7 @@ COLUMNS = 4
 
 def generation_ms(preset: dict[str, Any], runs: int = 5) -> float:
     """Median milliseconds of the heightmap generator alone (first run excluded: JIT)."""
-    from systems.generation import generate
+    from relief.systems.generation import generate
 
     world = build_world(preset)
     row = world.table("terrain_noise").data[world.table("terrain_noise").row(world.resource("scene").terrain)]

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pygame
 
-from engine.world import World
+from relief.engine.world import World
+from relief.systems.window.controls import HELP
 
 HUD_REFRESH_S = 0.5
 
@@ -59,8 +60,6 @@ def _hud_text(window: Window, world: World) -> str:
 
 
 def _help_surface(font: pygame.font.Font) -> pygame.Surface:
-    from systems.controls import HELP
-
     keys = [font.render(key, True, (255, 230, 150)) for key, _ in HELP]
     whats = [font.render(what, True, (255, 255, 255)) for _, what in HELP]
     column = max(k.get_width() for k in keys) + 24
@@ -133,3 +132,16 @@ def _draw_error(window: Window, world: World, screen: pygame.Surface) -> None:
     for surface in window.error_surfaces:
         screen.blit(surface, (8, y))
         y += 20
+
+
+class OffscreenPresent:
+    """The present step without a window: blit the framebuffer into a display-format surface."""
+
+    def __init__(self, fb: np.ndarray) -> None:
+        self._source = wrap_framebuffer(fb)
+        self._target = pygame.Surface((fb.shape[1], fb.shape[0]), depth=32)
+
+    def __call__(self) -> float:
+        t0 = time.perf_counter()
+        self._target.blit(self._source, (0, 0))
+        return (time.perf_counter() - t0) * 1e3

@@ -1,0 +1,110 @@
+"""The window loop: open the display, show a splash while the first frame compiles, then
+events -> update -> draw -> flip -> tick until Esc or the close button.
+
+Everything here touches pygame; the app (``relief.engine.app.run_window``) composes the world
+and the schedule and hands them to :func:`run`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import pygame
+import pygame_gui
+
+from relief.engine.errors import ReliefError
+from relief.engine.world import World
+from relief.systems.generation.erosion import Cancelled
+from relief.systems.window.input import input_system
+from relief.systems.window.panel import Panel, panel_system
+from relief.systems.window.present import Window, present_system
+
+MAX_FPS = 144
+
+# The window plugin's systems, on top of the app's core schedule (the panel after the core's
+# update systems). The preset watcher joins the input stage when a preset file is explored.
+SYSTEMS = (("input", input_system), ("update", panel_system), ("present", present_system))
+
+
+def open_display(width: int, height: int, title: str) -> pygame.Surface:
+    """A resizable window, or a ReliefError that says why there is none."""
+    try:
+        pygame.display.init()
+        pygame.font.init()
+    except pygame.error as exc:
+        raise ReliefError(f"cannot open a window: {exc}") from None
+    if pygame.display.get_driver() in ("offscreen", "dummy") and "SDL_VIDEODRIVER" not in os.environ:
+        # SDL fell back to an invisible display: better to say so than to run unseen.
+        raise ReliefError("no display to open a window on (is DISPLAY or WAYLAND_DISPLAY set?); "
+                          "`relief render` draws frames without one")
+    pygame.display.set_caption(title)
+    try:
+        return pygame.display.set_mode((width, height), pygame.RESIZABLE)
+    except pygame.error as exc:
+        raise ReliefError(f"cannot open a window: {exc}") from None
+
+
+def install(world: World, width: int, height: int) -> None:
+    """The window plugin's resources, once the display is open: the present step's state, the
+    parameter panel and the in-window progress bar."""
+    world.insert_resource("window", Window())
+    world.insert_resource("panel", Panel(pygame_gui.UIManager((width, height))))
+    world.insert_resource("progress_hook", window_progress)
+
+
+def run(world: World, schedule, max_frames: int | None = None,
+        on_frame: Callable[[World, int], None] | None = None) -> None:
+    """Run ``schedule`` once a frame on the wall clock until the user quits or ``max_frames``."""
+    clock = world.resource("clock")
+    frames = 0
+    pacer = pygame.time.Clock()
+    last = time.perf_counter()
+    while True:
+        now = time.perf_counter()
+        # Clamp dt so a stalled frame (a drag of the window, a regeneration) does not jump.
+        clock.dt_s = min(now - last, 0.1)
+        clock.time_s += clock.dt_s
+        last = now
+        schedule.run(world)
+        frames += 1
+        if on_frame is not None:
+            on_frame(world, frames)
+        if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
+            break
+        pacer.tick(MAX_FPS)  # sleep off what is left of the frame: no busy loop when idle
+
+
+def close() -> None:
+    pygame.quit()
+
+
+def window_progress(label: str, done: int, total: int) -> None:
+    """Show a long job's progress in the window between its batches; Esc or closing the window
+    cancels it (raises relief.systems.generation.erosion.Cancelled)."""
+    screen = pygame.display.get_surface()
+    if screen is None:
+        return
+    for event in pygame.event.get((pygame.QUIT, pygame.KEYDOWN)):
+        if event.type == pygame.QUIT or event.key == pygame.K_ESCAPE:
+            raise Cancelled
+    w, h = screen.get_size()
+    width = max(10, min(420, w - 40))
+    x, y = (w - width) // 2, h // 2
+    pygame.draw.rect(screen, (24, 28, 34), (x - 12, y - 34, width + 24, 64))
+    pygame.draw.rect(screen, (70, 74, 80), (x, y, width, 14))
+    pygame.draw.rect(screen, (90, 170, 255), (x, y, int(width * done / max(total, 1)), 14))
+    font = pygame.font.Font(None, 22)
+    screen.blit(font.render(f"{label}: {100 * done // max(total, 1)} %   (Esc cancels)", True, (235, 235, 235)),
+                (x, y - 26))
+    pygame.display.flip()
+
+
+def splash(screen: pygame.Surface, text: str) -> None:
+    screen.fill((30, 34, 40))
+    font = pygame.font.Font(None, 26)
+    label = font.render(text, True, (230, 230, 230))
+    screen.blit(label, label.get_rect(center=screen.get_rect().center))
+    pygame.display.flip()
+    pygame.event.pump()
