@@ -30,7 +30,8 @@ def compile_raster_stage() -> None:
     """Call every kernel of the vertex and raster systems once, with the frame's argument types."""
     from relief.engine.transform import frustum_planes, look_at, perspective
     from relief.systems.raster import draw_triangles
-    from relief.systems.raster.kernels import chunk_rows_kernel, cull_chunks_kernel
+    from relief.systems.raster.kernels import cull_chunks_kernel
+    from relief.systems.raster.primitives import chunk_rows_kernel
 
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1], [1, 0, 1]], np.float32)
     tris = np.array([[0, 3, 1], [0, 2, 3]], np.int32)

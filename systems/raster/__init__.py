@@ -18,13 +18,12 @@ from .kernels import (
     MAX_POLY,
     N_CLIP,
     N_VARY,
-    band_split_kernel,
-    chunk_rows_kernel,
     cull_chunks_kernel,
     raster_kernel,
     varyings_kernel,
     vertex_kernel,
 )
+from .primitives import band_split_kernel, chunk_rows_kernel
 
 __all__ = ["SYSTEMS", "RasterBuffers", "draw_triangles", "ensure_targets", "install", "raster_system", "vertex_system"]
 

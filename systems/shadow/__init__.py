@@ -16,7 +16,7 @@ from relief.engine.jit import num_threads
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
-from relief.systems.raster.kernels import band_split_kernel, chunk_rows_kernel
+from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel
 
 from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel
 

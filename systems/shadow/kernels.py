@@ -22,7 +22,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.jit import inline_kernel, parallel_kernel
-from relief.systems.raster.kernels import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point
+from relief.systems.raster.primitives import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point, viewport
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 
@@ -46,8 +46,7 @@ def light_vertex_kernel(world_pos, light_from_world, size, light_tex, screen, de
         usable[i] = ok
         if ok:
             iw = 1.0 / cw
-            screen[i, 0] = np.int64(np.rint((cx * iw * 0.5 + 0.5) * size * SUBPIXEL))
-            screen[i, 1] = np.int64(np.rint((0.5 - cy * iw * 0.5) * size * SUBPIXEL))
+            screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, size, size)
             depth[i] = cz * iw * 0.5 + 0.5
         else:
             screen[i, 0] = 0
@@ -148,7 +147,7 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     here to +inf).
 
     The map is split into bands of rows, one per thread: band p is rows ``bounds[p]`` to
-    ``bounds[p + 1] - 1`` (split by :func:`~systems.raster.kernels.band_split_kernel`, so that the
+    ``bounds[p + 1] - 1`` (split by :func:`~relief.systems.raster.primitives.band_split_kernel`, so that the
     bands' work is about equal). Each thread counts the texels the last pass covered in each of
     its rows (``row_texels``, for the next split), clears its band and draws every triangle that
     reaches it, clipped to it, skipping whole chunks whose ``chunk_rows`` miss it. Threads never

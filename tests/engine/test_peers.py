@@ -48,8 +48,8 @@ def _scene(*overrides):
     (("light.type=point", "light.position=[40, 90, 40]"), 2.5, 0.9),
 ])
 def test_the_gl_peer_draws_the_same_picture(gl, overrides, mean, close):
-    from relief.engine.commands.bench.peers import GLPeer
     from relief.engine.commands.bench import BenchScene
+    from relief.engine.commands.bench.peers import GLPeer
 
     relief = BenchScene(_scene(*overrides))
     relief.frame()
@@ -79,8 +79,8 @@ def test_peer_bench_reports_both_renderers(gl):
 
 
 def test_the_moving_light_turns_the_peers_shadows(gl):
-    from relief.engine.commands.bench.peers import GLPeer
     from relief.engine.commands.bench import BenchScene
+    from relief.engine.commands.bench.peers import GLPeer
 
     scene = BenchScene(_scene("light.direction=[-1, -0.3, -0.2]"), moving_light=True)
     peer = GLPeer(scene.world, moving_light=True)

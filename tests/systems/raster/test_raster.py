@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from relief.engine.transform import look_at, perspective
 from relief.systems.raster import draw_triangles
-from relief.systems.raster.kernels import SUBPIXEL
+from relief.systems.raster.primitives import SUBPIXEL
 
 W = H = 8
 # clip = (x, y, 0, z): with world (ndc_x * d, ndc_y * d, d) a vertex lands at its ndc at depth d.
@@ -255,7 +255,7 @@ def test_bands_of_rows_change_nothing(case, parts):
 
 
 def test_band_split_balances_triangles_and_pixels():
-    from relief.systems.raster.kernels import TRIANGLE_COST, band_split_kernel
+    from relief.systems.raster.primitives import TRIANGLE_COST, band_split_kernel
 
     height = 100
     # Two chunks: 300 triangles over rows 0-9, 100 over rows 50-99; no pixels last frame.

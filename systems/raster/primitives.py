@@ -1,0 +1,169 @@
+"""Raster primitives shared by the main pass (``kernels.py``) and the shadow pass
+(``relief.systems.shadow.kernels``): fixed-point screen coordinates, the point transform, pixel
+bounds and exact integer edge functions with the top-left rule, and the banding of a target's
+rows (each chunk's row range, clearing rows, splitting rows into bands of equal work).
+
+numba's disk cache is keyed by each kernel's own file: after editing this module, clear the
+cache (``__pycache__/*.nbi``, ``*.nbc``) so that the kernels that inline these helpers recompile.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from relief.engine.jit import inline_kernel, kernel
+
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+HALF_PIXEL = SUBPIXEL // 2
+
+# Guard band: vertices within GUARD * w of the centre are rasterised without x/y clipping;
+# beyond, triangles are clipped to the guard band so fixed-point screen coordinates stay small.
+GUARD = 4.0
+
+
+@inline_kernel
+def transform_point(m, world_pos, i):
+    """``m @ (x, y, z, 1)`` for row i of a (N, 3) float32 array, in float64."""
+    x = np.float64(world_pos[i, 0])
+    y = np.float64(world_pos[i, 1])
+    z = np.float64(world_pos[i, 2])
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3],
+            m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3])
+
+
+@inline_kernel
+def viewport(x, y, iw, width, height):
+    """Clip-space x, y (with ``iw`` = 1 / w) to fixed-point screen coordinates on a
+    ``width`` x ``height`` target: x to the right, y down (row 0 at the top)."""
+    return (np.int64(np.rint((x * iw * 0.5 + 0.5) * width * SUBPIXEL)),
+            np.int64(np.rint((0.5 - y * iw * 0.5) * height * SUBPIXEL)))
+
+
+@inline_kernel
+def _owns_zero(ax, ay, bx, by):
+    # Top-left rule for an edge a -> b of a triangle with positive area in y-down coordinates:
+    # pixels exactly on the edge belong to it if it is a left edge (going up) or a top edge
+    # (horizontal, going right). Reversing the edge flips the answer, so of two triangles
+    # sharing an edge exactly one owns the pixels on it.
+    dy = by - ay
+    return dy < 0 or (dy == 0 and bx > ax)
+
+
+@inline_kernel
+def pixel_bounds(x0, y0, x1, y1, x2, y2, width, height):
+    """The pixels (i_lo..i_hi, j_lo..j_hi) whose centres (i * SUBPIXEL + HALF_PIXEL) lie in the
+    fixed-point triangle's bounding box, clipped to the target; empty when lo > hi."""
+    i_lo = max(0, (min(x0, min(x1, x2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    i_hi = min(width - 1, (max(x0, max(x1, x2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    j_lo = max(0, (min(y0, min(y1, y2)) - HALF_PIXEL + SUBPIXEL - 1) >> SUBPIXEL_BITS)
+    j_hi = min(height - 1, (max(y0, max(y1, y2)) - HALF_PIXEL) >> SUBPIXEL_BITS)
+    return i_lo, i_hi, j_lo, j_hi
+
+
+@inline_kernel
+def edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo):
+    """Top-left biases and edge functions at pixel (i_lo, j_lo) of a positive-area triangle.
+
+    The edge function of edge p->q at s is (qx - px) * (sy - py) - (qy - py) * (sx - px); e0 is
+    the edge opposite vertex 0 (1->2), so e0 / area is vertex 0's barycentric weight. Each
+    biased value is >= 0 exactly where the pixel is covered.
+    """
+    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
+    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
+    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
+    px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
+    py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
+    e0 = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0
+    e1 = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2) + bias1
+    e2 = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0) + bias2
+    return bias0, bias1, bias2, e0, e1, e2
+
+
+@inline_kernel
+def edge_steps(x0, y0, x1, y1, x2, y2):
+    """How the edge functions of :func:`edge_setup` change per pixel to the right (the three
+    ``_dx``) and per row down (the three ``_dy``)."""
+    return ((y1 - y2) * SUBPIXEL, (y2 - y0) * SUBPIXEL, (y0 - y1) * SUBPIXEL,
+            (x2 - x1) * SUBPIXEL, (x0 - x2) * SUBPIXEL, (x1 - x0) * SUBPIXEL)
+
+
+@kernel
+def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
+    """The fixed-point row range ``rows[k] = (lo, hi)`` of a ``size``-row target that chunk k's
+    bounding box can reach through ``clip_from_world`` (every row if part of the box is behind
+    the eye). The main pass and the shadow pass use it to skip chunks outside a band."""
+    m = clip_from_world
+    for k in range(chunk_min.shape[0]):
+        lo = np.inf
+        hi = -np.inf
+        for corner in range(8):
+            x = chunk_max[k, 0] if corner & 1 else chunk_min[k, 0]
+            y = chunk_max[k, 1] if corner & 2 else chunk_min[k, 1]
+            z = chunk_max[k, 2] if corner & 4 else chunk_min[k, 2]
+            cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
+            cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
+            if not (cw > 0.0):
+                lo = -np.inf
+                hi = np.inf
+                break
+            v = (0.5 - cy / cw * 0.5) * size * SUBPIXEL
+            lo = min(lo, v)
+            hi = max(hi, v)
+        rows[k, 0] = np.int64(max(lo, -1e15)) - SUBPIXEL
+        rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
+
+
+@inline_kernel
+def clear_rows(depth, lo, hi, counts):
+    """Set rows lo..hi-1 of a depth buffer to +inf, first counting each row's finite values
+    into ``counts`` (what the last frame covered there, for the next band split)."""
+    for j in range(lo, hi):
+        count = 0
+        for i in range(depth.shape[1]):
+            count += np.int64(depth[j, i] < np.inf)
+            depth[j, i] = np.inf
+        counts[j] = count
+
+
+# Relative cost of a triangle's setup against one covered pixel, for balancing the bands.
+TRIANGLE_COST = 4.0
+
+
+@kernel
+def band_split_kernel(chunk_rows, visible, n_visible, cum, row_pixels, cost, bounds):
+    """Split the target's rows into ``len(bounds) - 1`` bands of about equal work: each visible
+    chunk's triangles spread over the rows it reaches, plus the pixels each row covered in the
+    previous frame (``row_pixels``). Writes ``bounds`` (first row of each band, then the row
+    count); ``cost`` is (H + 1,) float64 scratch."""
+    height = row_pixels.shape[0]
+    parts = bounds.shape[0] - 1
+    for j in range(height + 1):
+        cost[j] = 0.0
+    for n in range(n_visible):
+        k = visible[n]
+        r0 = min(max(chunk_rows[k, 0] >> SUBPIXEL_BITS, 0), height - 1)
+        r1 = min(max(chunk_rows[k, 1] >> SUBPIXEL_BITS, 0), height - 1)
+        per_row = TRIANGLE_COST * (cum[n + 1] - cum[n]) / (r1 - r0 + 1)
+        cost[r0] += per_row
+        cost[r1 + 1] -= per_row
+    run = 0.0
+    total = 0.0
+    for j in range(height):
+        run += cost[j]
+        cost[j] = run + row_pixels[j]
+        total += cost[j]
+    bounds[0] = 0
+    acc = 0.0
+    p = 1
+    for j in range(height):
+        acc += cost[j]
+        while p < parts and acc >= total * p / parts:
+            bounds[p] = j + 1
+            p += 1
+    while p < parts:
+        bounds[p] = height
+        p += 1
+    bounds[parts] = height
