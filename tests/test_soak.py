@@ -4,9 +4,14 @@
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 from relief.engine.sources import resolve
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+pytestmark = pytest.mark.slow  # end to end, seconds
 
 
 def test_short_soak_does_not_grow():

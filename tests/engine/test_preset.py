@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from relief.engine.errors import PresetError, ReliefError
-from relief.engine.preset import apply_overrides, defaults, iter_fields, load_preset_file, validate
+from relief.engine.preset import apply_overrides, defaults, dump_preset, iter_fields, load_preset_file, parse_yaml, validate
 from relief.engine.sources import builtin_presets, resolve
 
 
@@ -163,11 +163,17 @@ def test_random_documents_load_or_raise_preset_errors(doc):
 
 @given(documents())
 def test_random_documents_survive_a_yaml_round_trip(doc):
-    text = yaml.safe_dump(doc)
+    """A document means the same after a trip through YAML text: the same preset, or the same
+    error; and a valid preset dumped by ``dump_preset`` loads back to itself."""
     try:
-        validate(yaml.safe_load(text), "fuzz.yaml")
-    except ReliefError:
-        pass
+        direct = validate(doc, "fuzz.yaml")
+    except ReliefError as exc:
+        with pytest.raises(ReliefError) as again:
+            validate(yaml.safe_load(yaml.safe_dump(doc, sort_keys=False)), "fuzz.yaml")
+        assert str(again.value) == str(exc)
+        return
+    assert validate(yaml.safe_load(yaml.safe_dump(doc, sort_keys=False)), "fuzz.yaml") == direct
+    assert validate(parse_yaml(dump_preset(direct), "dumped.yaml"), "dumped.yaml") == direct
 
 
 def test_docs_presets_md_is_generated_from_the_schema():
@@ -207,9 +213,12 @@ def test_every_key_refuses_a_wrong_type(key):
 
 @given(st.text(alphabet=st.characters(codec="utf-8"), max_size=120))
 def test_random_yaml_text_loads_or_raises_relief_error(text):
-    from relief.engine.preset import parse_yaml
-
+    """Any text is a complete preset or one ReliefError that names the file (never another
+    exception, never a half-filled preset)."""
     try:
-        validate(parse_yaml(text, "fuzz.yaml"), "fuzz.yaml")
-    except ReliefError:
-        pass
+        preset = validate(parse_yaml(text, "fuzz.yaml"), "fuzz.yaml")
+    except ReliefError as exc:
+        assert str(exc).startswith("fuzz.yaml")
+        return
+    assert set(preset) == set(defaults())
+    assert all(set(preset[k]) == set(v) for k, v in defaults().items() if isinstance(v, dict))

@@ -39,6 +39,7 @@ def _scene(*overrides):
     return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", *overrides], "test")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("overrides", "mean", "close"), [
     ((), 0.5, 0.99),
     (("render.shadow_filter=pcf3",), 0.5, 0.99),
@@ -68,6 +69,7 @@ def test_the_gl_peer_draws_the_same_picture(gl, overrides, mean, close):
     assert (diff <= 8).mean() > close
 
 
+@pytest.mark.slow
 def test_peer_bench_reports_both_renderers(gl):
     from relief.engine.commands.bench.peers import peer_bench
 
@@ -78,6 +80,7 @@ def test_peer_bench_reports_both_renderers(gl):
     assert r["mean_abs_difference"] < 3  # the light turned alike in both
 
 
+@pytest.mark.slow
 def test_the_moving_light_turns_the_peers_shadows(gl):
     from relief.engine.commands.bench import BenchScene
     from relief.engine.commands.bench.peers import GLPeer
@@ -94,6 +97,7 @@ def test_the_moving_light_turns_the_peers_shadows(gl):
         peer.release()
 
 
+@pytest.mark.slow
 def test_noise_bench_times_both_libraries():
     from relief.engine.commands.bench.peers import noise_bench
 

@@ -143,6 +143,7 @@ def test_explore_without_a_display_says_so_instead_of_running_unseen():
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_compare_generators_table_and_grid(tmp_path, capsys):
     out = tmp_path / "grid.png"
     assert main(["compare-generators", "--set", "terrain.size=33", "-o", str(out)]) == 0
@@ -153,6 +154,7 @@ def test_compare_generators_table_and_grid(tmp_path, capsys):
         assert im.size == (4 * 320, 2 * 240)
 
 
+@pytest.mark.slow
 def test_bench_erosion_json(capsys):
     assert main(["bench", "--erosion", "--frames", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

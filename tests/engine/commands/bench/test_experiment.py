@@ -2,10 +2,13 @@
 
 import json
 
+import pytest
 from PIL import Image
 
 from relief.engine.commands.bench.experiment import experiment
 from relief.engine.sources import resolve
+
+pytestmark = pytest.mark.slow  # end to end, seconds
 
 
 def test_tiny_experiment_writes_json_and_plots(tmp_path):

@@ -1,0 +1,46 @@
+"""The camera: automatic framing, orbit and zoom from the input resource."""
+
+import numpy as np
+import pytest
+
+from relief.engine.app import build_world, core_schedule
+from relief.engine.preset import apply_overrides, defaults
+from relief.engine.transform import orbit_angles
+
+
+def small(*overrides):
+    return apply_overrides(defaults(), ["terrain.size=65", "render.width=96", "render.height=72", *overrides], "test")
+
+
+def test_auto_framing_shows_the_whole_terrain():
+    world = build_world(small())
+    core_schedule().run(world)
+    cam = world.resource("scene").camera
+    m = world.get(cam, "camera", "clip_from_view") @ world.get(cam, "camera", "view_from_world")
+    mesh = world.get(world.resource("scene").terrain, "mesh")
+    clip = np.c_[mesh.world_pos, np.ones(mesh.n_vertices)] @ m.T
+    ndc = clip[:, :3] / clip[:, 3:]
+    assert (clip[:, 3] > 0).all() and (np.abs(ndc[:, :2]) < 1).all()
+    assert np.abs(ndc[:, 0]).max() > 0.6  # and fills a good part of the frame
+
+
+def test_orbit_and_zoom_control():
+    world = build_world(small())
+    schedule = core_schedule()
+    schedule.run(world)
+    cam = world.resource("scene").camera
+    target = world.get(cam, "camera", "target").copy()
+    d0, yaw0, _ = orbit_angles(world.get(cam, "camera", "position"), target)
+    inp = world.resource("input")
+    inp.orbit_dx = 100.0
+    schedule.run(world)
+    d1, yaw1, _ = orbit_angles(world.get(cam, "camera", "position"), target)
+    assert d1 == pytest.approx(d0) and yaw1 != pytest.approx(yaw0)
+    inp.orbit_dx, inp.orbit_dy = 0.0, 1e5  # drag far past the pole: pitch stays below it
+    schedule.run(world)
+    _, _, pitch = orbit_angles(world.get(cam, "camera", "position"), target)
+    assert np.degrees(pitch) <= 89.0 + 1e-9
+    inp.orbit_dy, inp.zoom_steps = 0.0, 3.0
+    schedule.run(world)
+    d2, _, _ = orbit_angles(world.get(cam, "camera", "position"), target)
+    assert d2 < d0
