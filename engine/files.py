@@ -131,7 +131,7 @@ def load_heightmap_image(path: str | Path, luminance: bool = False) -> np.ndarra
     Accepts 8-bit (``L``), 16-bit (``I;16``, or ``I`` within 0–65535) and RGB(A) images whose
     three channels are equal; other colour images only with ``luminance`` (their luma, 8-bit).
     Refuses palette images, images smaller than 2×2, and images larger than
-    :data:`~engine.preset.MAX_IMAGE_SIZE` on a side before decoding them.
+    :data:`~relief.engine.preset.MAX_IMAGE_SIZE` on a side before decoding them.
     """
     path = Path(path)
     try:

@@ -16,7 +16,7 @@ what was expected and what was given. Any key can be overridden on the command l
 `--set KEY=VALUE` (a YAML value), e.g. `--set terrain.seed=7 --set camera.fov_y=45` or
 `--set materials.0.up_to=0.25`.
 
-This file is generated from the schema in `engine/preset.py` by `python tools/gen_preset_docs.py`.
+This file is generated from the schema in `engine/preset/schema.py` by `python tools/gen_preset_docs.py`.
 """
 
 
