@@ -9,11 +9,16 @@
 
 Values are linear heights in [0, 1]; row 0 is heightmap row 0 (``flip_y`` reverses the rows,
 for engines that put the origin at the bottom). Every write is atomic.
+
+``.r16``/``.raw`` and ``.npy`` files are memory-mapped, not read: the heightmap is a
+:class:`MappedHeights` over the file's own samples (uint16 or float, as stored), which yields
+normalised float32 only for the part that is sliced out of it, so a 16385² file (512 MB as
+.r16) opens without being read into memory. Their size is limited by the disk, not by
+``MAX_IMAGE_SIZE``; images (PNG, TIFF) are decoded whole and keep that limit.
 """
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
@@ -22,7 +27,61 @@ from PIL import Image
 
 from .errors import ReliefError
 from .files import atomic_write, image_size, load_heightmap_image
-from .preset import MAX_IMAGE_SIZE
+
+# Largest side of a memory-mapped heightmap: far beyond any disk here (2**20² samples of 16 bits
+# are 2 TiB), only there so that a corrupt header is a clear error rather than an overflow.
+MAX_MAPPED_SIZE = 1 << 20
+# Samples scanned at once when checking a mapped file's values (bounded memory: 64 MB of float32).
+SCAN_SAMPLES = 1 << 24
+
+
+class MappedHeights:
+    """A heightmap over a memory-mapped file: ``shape``, ``ndim`` and ``dtype`` (float32) like
+    an array; indexing returns normalised float32 for just the part asked for
+    (``h[::4, ::4]`` reads a sixteenth of the file); ``np.asarray(h)`` converts all of it.
+
+    Parameters
+    ----------
+    raw : (H, W) numpy.memmap of the file's samples (uint16 or float), possibly a reversed view
+    divisor : float, what a sample is divided by to give the normalised height (65535 for
+        16-bit samples, 1 for floats): division, as the in-memory loaders did, so the heights
+        are the same to the bit
+    """
+
+    dtype = np.dtype(np.float32)
+    ndim = 2
+
+    def __init__(self, raw: np.ndarray, divisor: float) -> None:
+        self.raw = raw
+        self.divisor = divisor
+        self.shape = raw.shape
+
+    @property
+    def nbytes(self) -> int:
+        return self.shape[0] * self.shape[1] * 4
+
+    def __getitem__(self, key) -> np.ndarray:
+        part = np.asarray(self.raw[key])
+        if self.divisor == 1.0 and part.dtype == np.float32:
+            return np.array(part, np.float32)  # a copy: the map stays read-only
+        return (part / self.divisor).astype(np.float32)
+
+    def __array__(self, dtype=None, copy=None):
+        out = self[:, :]
+        return out if dtype is None else out.astype(dtype)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def astype(self, dtype) -> np.ndarray:
+        return np.asarray(self, dtype)
+
+    def copy(self) -> np.ndarray:
+        """All of it, in memory."""
+        return self[:, :]
+
+    def flipped(self) -> MappedHeights:
+        return MappedHeights(self.raw[::-1], self.divisor)
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 RAW_SUFFIXES = (".r16", ".raw")
@@ -43,10 +102,11 @@ def _suffix(path: Path, what: str) -> str:
 def _raw_side(path: Path, n_bytes: int) -> int:
     side = math.isqrt(n_bytes // 2)
     if n_bytes % 2 or side * side * 2 != n_bytes or side < 2:
-        raise ReliefError(f"{path}: {n_bytes} bytes match no square 16-bit heightmap "
-                          "(a .r16/.raw file holds side x side little-endian 16-bit samples)")
-    if side > MAX_IMAGE_SIZE:
-        raise ReliefError(f"{path}: heightmap is {side}x{side} samples; the limit is {MAX_IMAGE_SIZE} on a side")
+        raise ReliefError(f"{path}: {n_bytes:,} bytes match no square 16-bit heightmap "
+                          "(a .r16/.raw file holds side x side little-endian 16-bit samples; "
+                          "a truncated or partly copied file does not)")
+    if side > MAX_MAPPED_SIZE:
+        raise ReliefError(f"{path}: heightmap is {side}x{side} samples; the limit is {MAX_MAPPED_SIZE} on a side")
     return side
 
 
@@ -70,42 +130,55 @@ def heightmap_size(path: str | Path) -> tuple[int, int]:
     return shape[1], shape[0]
 
 
-def load_heightmap(path: str | Path, *, flip_y: bool = False, luminance: bool = False) -> np.ndarray:
-    """Load any supported heightmap as ``(H, W) float32`` in [0, 1]."""
+def load_heightmap(path: str | Path, *, flip_y: bool = False, luminance: bool = False) -> np.ndarray | MappedHeights:
+    """Load any supported heightmap with values in [0, 1]: ``(H, W) float32`` for images, a
+    :class:`MappedHeights` over the file for ``.r16``/``.raw``/``.npy`` (nothing is read into
+    memory but what is sliced out of it)."""
     path = Path(path)
     suffix = _suffix(path, "file")
     if suffix in IMAGE_SUFFIXES:
         h = load_heightmap_image(path, luminance=luminance)
-    else:
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise ReliefError(f"{path}: cannot read heightmap: {exc.strerror or exc}") from None
-        if suffix in RAW_SUFFIXES:
-            side = _raw_side(path, len(data))
-            h = (np.frombuffer(data, "<u2").reshape(side, side) / 65535.0).astype(np.float32)
-        else:
-            h = _npy_heights(path, data)
-    return np.ascontiguousarray(h[::-1]) if flip_y else h
-
-
-def _npy_heights(path: Path, data: bytes) -> np.ndarray:
+        return np.ascontiguousarray(h[::-1]) if flip_y else h
     try:
-        a = np.load(io.BytesIO(data), allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise ReliefError(f"{path}: not a readable .npy array: {exc}") from None
-    if a.ndim != 2 or min(a.shape) < 2:
-        raise ReliefError(f"{path}: expected a 2-D array of at least 2x2, got shape {a.shape}")
-    if max(a.shape) > MAX_IMAGE_SIZE:
-        raise ReliefError(f"{path}: heightmap is {a.shape[1]}x{a.shape[0]}; the limit is {MAX_IMAGE_SIZE} on a side")
+        if suffix in RAW_SUFFIXES:
+            side = _raw_side(path, path.stat().st_size)
+            h = MappedHeights(np.memmap(path, "<u2", "r", shape=(side, side)), 65535.0)
+        else:
+            h = _npy_heights(path)
+    except OSError as exc:
+        raise ReliefError(f"{path}: cannot read heightmap: {exc.strerror or exc}") from None
+    return h.flipped() if flip_y else h
+
+
+def _npy_heights(path: Path) -> MappedHeights:
+    try:
+        a = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (ValueError, EOFError) as exc:
+        raise ReliefError(f"{path}: not a readable .npy array (or a truncated one): {exc}") from None
+    if not isinstance(a, np.ndarray) or a.ndim != 2 or min(a.shape) < 2:
+        raise ReliefError(f"{path}: expected a 2-D array of at least 2x2, got shape {getattr(a, 'shape', None)}")
+    if max(a.shape) > MAX_MAPPED_SIZE:
+        raise ReliefError(f"{path}: heightmap is {a.shape[1]}x{a.shape[0]}; the limit is {MAX_MAPPED_SIZE} on a side")
     if a.dtype.kind not in "fiu":
         raise ReliefError(f"{path}: expected a numeric array, got dtype {a.dtype}")
-    a = a.astype(np.float32)
-    if not np.isfinite(a).all():
+    lo, hi = _value_range(a)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ReliefError(f"{path}: the array holds NaN or infinite values")
-    if a.min() < 0.0 or a.max() > 1.0:
-        raise ReliefError(f"{path}: heights must lie in [0, 1], got {a.min():g} to {a.max():g}")
-    return a
+    if lo < 0.0 or hi > 1.0:
+        raise ReliefError(f"{path}: heights must lie in [0, 1], got {lo:g} to {hi:g}")
+    return MappedHeights(a, 1.0)
+
+
+def _value_range(a: np.ndarray) -> tuple[float, float]:
+    """(min, max) of a mapped array, scanned in blocks of rows (NaN if any value is NaN)."""
+    step = max(1, SCAN_SAMPLES // a.shape[1])
+    lo, hi = math.inf, -math.inf
+    for r in range(0, a.shape[0], step):
+        block = np.asarray(a[r:r + step], np.float32)
+        if not np.isfinite(block).all():
+            return math.nan, math.nan
+        lo, hi = min(lo, float(block.min())), max(hi, float(block.max()))
+    return lo, hi
 
 
 def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, flip_y: bool = False) -> Path:

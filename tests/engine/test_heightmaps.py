@@ -5,7 +5,7 @@ import pytest
 from PIL import Image
 
 from relief.engine.errors import ReliefError
-from relief.engine.heightmaps import heightmap_size, load_heightmap, save_heightmap
+from relief.engine.heightmaps import MappedHeights, heightmap_size, load_heightmap, save_heightmap
 
 
 @pytest.fixture
@@ -85,3 +85,68 @@ def test_output_errors(tmp_path):
         save_heightmap(tmp_path / "h.r16", np.zeros((2, 2)), bits=8)
     with pytest.raises(ReliefError, match="RAW heightmaps are square"):
         save_heightmap(tmp_path / "h.r16", np.zeros((2, 3)))
+
+
+# -- memory-mapped sources -------------------------------------------------------------------
+
+def test_r16_and_npy_are_memory_mapped_and_equal_to_reading_them_whole(tmp_path):
+    rng = np.random.default_rng(3)
+    levels = rng.integers(0, 65536, (37, 37)).astype("<u2")
+    levels.tofile(tmp_path / "h.r16")
+    floats = rng.random((20, 31), dtype=np.float64)
+    np.save(tmp_path / "h.npy", floats)
+    np.save(tmp_path / "h32.npy", floats.astype(np.float32))
+    for name, whole in (("h.r16", (levels / 65535.0).astype(np.float32)), ("h.npy", floats.astype(np.float32)),
+                        ("h32.npy", floats.astype(np.float32))):
+        h = load_heightmap(tmp_path / name)
+        assert isinstance(h, MappedHeights) and isinstance(h.raw, np.memmap)  # not read into memory
+        assert h.shape == whole.shape and h.dtype == np.float32
+        assert np.array_equal(np.asarray(h), whole)  # the same heights, to the bit
+        assert np.array_equal(h[::3, 1::2], whole[::3, 1::2])
+        assert np.array_equal(np.asarray(load_heightmap(tmp_path / name, flip_y=True)), whole[::-1])
+        part = h[:2, :2]
+        part[:] = 0.5  # a slice is the caller's copy: the map itself stays as the file says
+        assert np.array_equal(h[:2, :2], whole[:2, :2])
+
+
+def test_mapped_heightmaps_may_exceed_the_image_limit_and_get_a_mesh_step(tmp_path):
+    from relief.engine.preset import MAX_IMAGE_SIZE, MAX_TERRAIN_SIZE
+    from relief.engine.sources import resolve
+
+    side = MAX_IMAGE_SIZE + 9  # 8201: refused before (read whole); now mapped
+    raw = np.memmap(tmp_path / "big.r16", "<u2", "w+", shape=(side, side))
+    raw[:, :] = np.arange(side, dtype="<u2")[None, :]
+    raw.flush()
+    del raw
+    h = load_heightmap(tmp_path / "big.r16")
+    assert h.shape == (side, side)
+    assert np.array_equal(h[side - 1, ::4100], (np.array([0, 4100, 8200]) / 65535.0).astype(np.float32))
+    preset = resolve(str(tmp_path / "big.r16"))
+    detail = preset["terrain"]["detail"]
+    assert detail == 3 and (-(-side // detail)) ** 2 <= MAX_TERRAIN_SIZE**2 < (-(-side // (detail - 1))) ** 2
+    assert "detail 3" in preset["description"]
+
+
+@pytest.mark.parametrize("cut", [1, 2, 1000])
+def test_truncated_mapped_files_are_one_clear_error(tmp_path, cut):
+    np.save(tmp_path / "h.npy", np.zeros((64, 64), np.float32))
+    data = (tmp_path / "h.npy").read_bytes()
+    (tmp_path / "t.npy").write_bytes(data[:-cut])
+    with pytest.raises(ReliefError, match="truncated"):
+        load_heightmap(tmp_path / "t.npy")
+    np.zeros((64, 64), "<u2").tofile(tmp_path / "h.r16")
+    (tmp_path / "t.r16").write_bytes((tmp_path / "h.r16").read_bytes()[:-2 * cut])
+    with pytest.raises(ReliefError, match="truncated"):
+        load_heightmap(tmp_path / "t.r16")
+
+
+def test_a_mapped_npy_out_of_range_or_with_nan_is_refused(tmp_path):
+    a = np.zeros((40, 40), np.float32)
+    a[39, 39] = 1.5  # in the last block scanned
+    np.save(tmp_path / "hi.npy", a)
+    with pytest.raises(ReliefError, match=r"\[0, 1\], got 0 to 1.5"):
+        load_heightmap(tmp_path / "hi.npy")
+    a[39, 39] = np.nan
+    np.save(tmp_path / "nan.npy", a)
+    with pytest.raises(ReliefError, match="NaN"):
+        load_heightmap(tmp_path / "nan.npy")
