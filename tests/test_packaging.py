@@ -4,6 +4,7 @@ repository's folders, and nothing else at the top of site-packages."""
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tomllib
 import venv
 import zipfile
@@ -61,17 +62,22 @@ def test_the_wheel_installs_only_relief(tmp_path):
     assert not any(n.startswith(("relief/tests", "relief/tools")) for n in names)
 
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, with_pip=False, system_site_packages=True)  # dependencies: this interpreter's
+    venv.create(env_dir, with_pip=False)
     python = env_dir / "bin" / "python"
     site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                                capture_output=True, text=True, check=True).stdout.strip())
     assert not site.exists() or not any(site.iterdir())  # a fresh environment
+    # The dependencies are this interpreter's: a path line puts its site-packages on the new
+    # environment's path (without processing its .pth files, so its editable relief stays out).
+    site.mkdir(parents=True, exist_ok=True)
+    deps = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
+    (site / "_dependencies.pth").write_text("\n".join(sorted(deps)) + "\n")
     # --target, not --prefix: pip would uninstall this interpreter's own (editable) relief first
     subprocess.run([*pip, "install", "--no-deps", "--no-index", "-q", "--target", str(site), str(wheel)],
                    check=True, timeout=600)
     # (--target puts the `relief` script in site/bin, where an ordinary install puts it in the
     # environment's bin: not a package)
-    top = {p.name for p in site.iterdir() if p.name not in ("__pycache__", "bin")}
+    top = {p.name for p in site.iterdir() if p.name not in ("__pycache__", "bin", "_dependencies.pth")}
     assert {t for t in top if not t.endswith(".dist-info")} == {"relief"}
     out = subprocess.run([str(python), "-m", "relief", "presets"], capture_output=True, text=True, timeout=120,
                          cwd=tmp_path)
