@@ -78,6 +78,30 @@ def _save_image(path: str | Path, image: Image.Image) -> Path:
     return atomic_write(path, lambda f: image.save(f, format="PNG"))
 
 
+# What a rendered frame can be written as, by the output's extension.
+FRAME_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP", ".tif": "TIFF", ".tiff": "TIFF"}
+
+
+def check_frame_output(path: str | Path) -> Path:
+    """Fail early unless ``path`` is a writable file name whose extension names a frame format."""
+    path = check_writable(path)
+    if path.suffix.lower() not in FRAME_FORMATS:
+        raise ReliefError(f"{path}: expected an image name ending in {', '.join(FRAME_FORMATS)}, "
+                          f"got {path.suffix or 'no extension'!r}")
+    return path
+
+
+def save_rgb_image(path: str | Path, pixels: np.ndarray) -> Path:
+    """Save an ``(H, W, 3) uint8`` frame, atomically, in the format its extension names."""
+    path = check_frame_output(path)
+    if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) uint8 array, got {pixels.shape} {pixels.dtype}")
+    image = Image.fromarray(np.ascontiguousarray(pixels), "RGB")
+    fmt = FRAME_FORMATS[path.suffix.lower()]
+    options = {"quality": 92} if fmt in ("JPEG", "WEBP") else {}
+    return atomic_write(path, lambda f: image.save(f, format=fmt, **options))
+
+
 def save_rgb_png(path: str | Path, pixels: np.ndarray) -> Path:
     """Save an ``(H, W, 3) uint8`` frame as PNG, atomically."""
     if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] != 3:

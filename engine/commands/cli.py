@@ -6,7 +6,9 @@ Errors a user can cause exit with status 2 and one message on stderr, never a tr
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
+import os
 import sys
 from collections.abc import Sequence
 
@@ -42,10 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(p)
     p.add_argument("--frames", type=int, default=None, help=argparse.SUPPRESS)  # tests: stop after N frames
 
-    p = sub.add_parser("render", help="render one frame to a PNG, headless",
-                       description="Render one frame of the scene without a window and write it as PNG.")
+    p = sub.add_parser("render", help="render one frame to an image (PNG, JPEG, WebP, TIFF), headless",
+                       description="Render one frame of the scene without a window and write it in the format "
+                                   "the output's extension names: .png, .jpg/.jpeg, .webp, .tif/.tiff.")
     _add_scene_options(p)
-    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the PNG to write")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the image to write (.png, .jpg, .webp, .tif)")
 
     p = sub.add_parser("demo", help="render a light-orbit animation to a GIF, an APNG or a folder of PNGs",
                        description="Render the light circling the terrain (and the camera too, if the preset "
@@ -122,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or (argv[0] not in COMMANDS and not argv[0].startswith("-")):
+        if argv and (near := _misspelt_command(argv[0])):
+            print(f"relief: error: {argv[0]!r} is not a command; did you mean {near}? (see relief --help)", file=sys.stderr)
+            return 2
         argv.insert(0, "explore")  # `relief` and `relief SOURCE` explore
     args = build_parser().parse_args(argv)
     try:
@@ -132,6 +138,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("relief: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`relief presets | head -1`): not an error of ours. Point stdout
+        # at /dev/null so that the interpreter's final flush does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+def _misspelt_command(word: str) -> str | None:
+    """The command ``word`` is a slip of, unless it is something to explore (a file, a
+    built-in preset, a name with a preset or heightmap extension)."""
+    from pathlib import Path
+
+    from relief.engine.heightmaps import is_heightmap
+    from relief.engine.sources import builtin_presets
+
+    path = Path(word)
+    if path.exists() or word in builtin_presets() or is_heightmap(path) or path.suffix.lower() in (".yaml", ".yml"):
+        return None
+    near = difflib.get_close_matches(word, COMMANDS, n=1, cutoff=0.6)
+    return near[0] if near else None
 
 
 def _scene(args: argparse.Namespace):
@@ -187,10 +213,10 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.command == "render":
         from relief.engine.app import render_frame
-        from relief.engine.files import check_writable, save_rgb_png
+        from relief.engine.files import check_frame_output, save_rgb_image
 
-        check_writable(args.output)
-        out = save_rgb_png(args.output, render_frame(_scene(args)))
+        check_frame_output(args.output)
+        out = save_rgb_image(args.output, render_frame(_scene(args)))
         print(f"wrote {out}")
         return 0
     if args.command == "demo":

@@ -160,3 +160,37 @@ def test_bench_erosion_json(capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["droplets"] == 10_000 and [m["size"] for m in report["maps"]] == [513, 1025, 2049]
     assert all(m["droplets_per_s"] > 0 for m in report["maps"])
+
+
+def test_render_writes_the_format_its_extension_names(tmp_path, capsys):
+    from PIL import Image
+
+    for name, fmt in (("x.jpg", "JPEG"), ("x.webp", "WEBP"), ("x.tiff", "TIFF"), ("x.png", "PNG")):
+        assert main(["render", "--set", "terrain.size=17", "--size", "32x24", "-o", str(tmp_path / name)]) == 0
+        with Image.open(tmp_path / name) as image:
+            assert image.format == fmt and image.size == (32, 24)
+    capsys.readouterr()
+    for name in ("x.txt", "noextension", "folder/"):
+        assert main(["render", "-o", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "expected an image name ending in .png, .jpg" in err, err
+        assert not (tmp_path / name).exists()
+
+
+def test_a_misspelt_command_is_named_not_taken_as_a_source(capsys):
+    for word, near in (("rendr", "render"), ("explor", "explore"), ("benhc", "bench")):
+        assert main([word, "-o", "x.png"]) == 2
+        err = capsys.readouterr().err
+        assert err == f"relief: error: {word!r} is not a command; did you mean {near}? (see relief --help)\n"
+    assert main(["alpne"]) == 2  # no command is near: the SOURCE error, as before
+    assert "expected a preset .yaml" in capsys.readouterr().err
+
+
+def test_a_closed_pipe_is_no_traceback():
+    import subprocess
+    import sys
+
+    out = subprocess.run(f"{sys.executable} -m relief presets | head -1", shell=True, capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.startswith("alpine") and out.stdout.count("\n") == 1
+    assert out.stderr == ""
