@@ -35,6 +35,8 @@ def make_files(d: Path) -> None:
     big[29:33] = zlib.crc32(bytes(big[12:29])).to_bytes(4, "big")
     (d / "huge.png").write_bytes(bytes(big))
     (d / "odd.r16").write_bytes(b"\0" * 1001)
+    np.save(d / "whole.npy", np.zeros((64, 64), np.float32))
+    (d / "truncated.npy").write_bytes((d / "whole.npy").read_bytes()[:-100])
     np.save(d / "range.npy", np.full((4, 4), 3.0))
     docs = {
         "empty_list.yaml": "[]\n",
@@ -63,7 +65,7 @@ def cases(d: Path) -> list[list[str]]:
     out = str(d / "previous.png")
     render = [["render", str(d / n), "-o", out] for n in (
         "empty.png", "truncated.png", "text.png", "colour.png", "palette.png", "one.png", "huge.png",
-        "odd.r16", "range.npy", "empty_list.yaml", "syntax.yaml", "unknown.yaml", "type.yaml",
+        "odd.r16", "range.npy", "truncated.npy", "empty_list.yaml", "syntax.yaml", "unknown.yaml", "type.yaml",
         "negative.yaml", "zero.yaml", "nan.yaml", "inf.yaml", "absurd.yaml", "enum.yaml", "near_far.yaml",
         "missing_map.yaml", "python_tag.yaml", "bomb.yaml", "latin1.yaml", "nothing.yaml", "notes.txt")]
     options = [
@@ -81,6 +83,10 @@ def cases(d: Path) -> list[list[str]]:
         ["demo", "-o", str(d / "previous.mp4")],
         ["demo", "--fps", "0", "-o", str(d / "previous.gif")],
         ["bench", "--frames", "0"],
+        ["render", "-o", str(d / "previous.txt")],
+        ["render", "-o", str(d / "previous")],
+        ["rendr", "-o", out],
+        ["explor"],
     ]
     return render + options
 
