@@ -124,7 +124,7 @@ def heightmap_size(path: str | Path) -> tuple[int, int]:
     except OSError as exc:
         raise ReliefError(f"{path}: cannot read heightmap: {exc.strerror or exc}") from None
     except ValueError as exc:
-        raise ReliefError(f"{path}: not a readable .npy array: {exc}") from None
+        raise ReliefError(f"{path}: not a readable .npy array (or a truncated one): {exc}") from None
     if len(shape) != 2:
         raise ReliefError(f"{path}: expected a 2-D array, got shape {shape}")
     return shape[1], shape[0]

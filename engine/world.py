@@ -220,6 +220,26 @@ class World:
             return [int(e) for e in store.entities[: len(store)]]
         return list(self._arrays[name].items)
 
+    def single(self, name: str) -> int:
+        """The one entity that has component ``name`` (the scene's camera, light, terrain);
+        a KeyError unless there is exactly one."""
+        store = self._tables[name] if name in self._tables else self._arrays.get(name)
+        if store is None:
+            raise KeyError(f"no component {name!r}")
+        if len(store) != 1:
+            raise KeyError(f"{len(store)} entities have a {name!r} component, expected exactly one")
+        if isinstance(store, TableStore):
+            return int(store.entities[0])
+        return next(iter(store.items))
+
+    def row(self, name: str, entity: int | None = None) -> np.void:
+        """An entity's row of table ``name`` (the single entity's when ``entity`` is None), as a
+        view: ``row["position"]``, ``row["orbit"]["t0"]`` read the live values. A system reads
+        through it and writes through :meth:`set`, which records the change. Valid until the
+        next entity gets a ``name`` component (the table may then grow)."""
+        store = self._tables[name]
+        return store.data[store.row(self.single(name) if entity is None else entity)]
+
     # -- resources ----------------------------------------------------------------------------
     def insert_resource(self, name: str, value: Any) -> None:
         self._resources[name] = _Resource(value, self.tick)

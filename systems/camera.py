@@ -19,7 +19,7 @@ DEFAULT_YAW = 0.0  # from the +z side: +x to the right, row 0 far away, like the
 
 
 def terrain_bounds(world: World) -> tuple[np.ndarray, np.ndarray] | None:
-    terrain = world.resource("scene").terrain
+    terrain = world.single("terrain_shape")
     if not world.has(terrain, "mesh"):
         return None
     mesh = world.get(terrain, "mesh")
@@ -85,15 +85,16 @@ def _point_under_cursor(world: World, cursor: tuple[int, int]) -> np.ndarray | N
     x, y = cursor
     if not (0 <= y < depth.shape[0] and 0 <= x < depth.shape[1]) or not np.isfinite(depth[y, x]):
         return None
-    cam = world.resource("scene").camera
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
     w = float(depth[y, x])  # view distance along the axis
-    clip_from_world = world.get(cam, "camera", "clip_from_view") @ world.get(cam, "camera", "view_from_world")
+    clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
     ndc = np.array([(x + 0.5) / depth.shape[1] * 2 - 1, 1 - (y + 0.5) / depth.shape[0] * 2, 0.0, 1.0])
     far_point = np.linalg.inv(clip_from_world) @ ndc
     far_point = far_point[:3] / far_point[3]
-    position = world.get(cam, "camera", "position")
+    position = cam_row["position"]
     ray = far_point - position
-    forward = _basis(position, world.get(cam, "camera", "target"), world.get(cam, "camera", "up"))[2]
+    forward = _basis(position, cam_row["target"], cam_row["up"])[2]
     return position + ray * (w / float(ray @ forward))
 
 
@@ -102,13 +103,15 @@ def camera_control_system(world: World) -> None:
     Q/E, mouse look) — time-based — and keep the camera above the ground."""
     inp = world.resource("input")
     controls = world.resource("controls") if world.has_resource("controls") else None
-    cam = world.resource("scene").camera
-    position = np.asarray(world.get(cam, "camera", "position"), np.float64).copy()
-    target = np.asarray(world.get(cam, "camera", "target"), np.float64).copy()
-    up = np.asarray(world.get(cam, "camera", "up"), np.float64)
-    near = float(world.get(cam, "camera", "near"))
-    far = float(world.get(cam, "camera", "far"))
-    mesh = world.get(world.resource("scene").terrain, "mesh") if world.has(world.resource("scene").terrain, "mesh") else None
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
+    position = np.asarray(cam_row["position"], np.float64).copy()
+    target = np.asarray(cam_row["target"], np.float64).copy()
+    up = np.asarray(cam_row["up"], np.float64)
+    near = float(cam_row["near"])
+    far = float(cam_row["far"])
+    terrain = world.single("terrain_shape")
+    mesh = world.get(terrain, "mesh") if world.has(terrain, "mesh") else None
     moved = False
 
     if controls is not None and controls.fly:
@@ -124,7 +127,7 @@ def camera_control_system(world: World) -> None:
             right, cam_up, _ = _basis(position, target, up)
             settings = world.resource("settings")
             scale = 2.0 * float(np.linalg.norm(target - position)) * math.tan(
-                math.radians(float(world.get(cam, "camera", "fov_y"))) / 2) / settings.height
+                math.radians(float(cam_row["fov_y"])) / 2) / settings.height
             shift = (-inp.pan_dx * right + inp.pan_dy * cam_up) * scale  # the grabbed point follows the pointer
             position, target = position + shift, target + shift
             moved = True
@@ -194,13 +197,12 @@ def _fly(world: World, inp, controls, mesh, position: np.ndarray, target: np.nda
 
 def camera_system(world: World) -> None:
     """Frame the terrain if the preset left the camera automatic; update the matrices."""
-    cam = world.resource("scene").camera
-    table = world.table("camera")
-    row = table.data[table.row(cam)]
+    cam = world.single("camera")
+    row = world.row("camera", cam)
     if (row["auto_position"] or row["auto_target"]) and world.changed("mesh"):
         bounds = terrain_bounds(world)
         if bounds is not None:
-            mesh = world.get(world.resource("scene").terrain, "mesh")
+            mesh = world.get(world.single("terrain_shape"), "mesh")
             median_y = float(np.median(mesh.world_pos[:, 1]))
             settings = world.resource("settings")
             position, target = framing(*bounds, float(row["fov_y"]), settings.width / settings.height, median_y)
@@ -224,18 +226,19 @@ def camera_system(world: World) -> None:
 def camera_orbit_system(world: World) -> None:
     """Circle the camera around its target at constant distance and pitch
     (``animation.camera_orbit``), driven by the clock."""
-    cam = world.resource("scene").camera
-    orbit = world.get(cam, "camera", "orbit")
-    if not orbit["enabled"] or world.get(cam, "camera", "auto_position") or world.get(cam, "camera", "auto_target"):
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
+    orbit = cam_row["orbit"]
+    if not orbit["enabled"] or cam_row["auto_position"] or cam_row["auto_target"]:
         return  # an automatic camera is framed once the terrain exists; orbit from there
     time_s = world.resource("clock").time_s
-    target = np.asarray(world.get(cam, "camera", "target"), np.float64)
-    distance, yaw, pitch = orbit_angles(world.get(cam, "camera", "position"), target)
+    target = np.asarray(cam_row["target"], np.float64)
+    distance, yaw, pitch = orbit_angles(cam_row["position"], target)
     if not orbit["running"]:
         world.set(cam, "camera", "orbit.t0", time_s)
         world.set(cam, "camera", "orbit.azimuth0", yaw)
         world.set(cam, "camera", "orbit.running", True)
-        orbit = world.get(cam, "camera", "orbit")
+        orbit = cam_row["orbit"]
     world.set(cam, "camera", "position", orbit_position(target, distance, orbit_azimuth(orbit, time_s), pitch))
 
 

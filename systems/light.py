@@ -26,43 +26,45 @@ def light_system(world: World) -> None:
     once the terrain's mesh exists."""
     if not world.changed("mesh"):
         return
-    lt = world.resource("scene").light
+    lt = world.single("light")
+    light_row = world.row("light", lt)
     bounds = terrain_bounds(world)
     if bounds is None:
         return
     lo, hi = bounds
-    if world.get(lt, "light", "auto_position"):
+    if light_row["auto_position"]:
         extent = float(max(hi[0] - lo[0], hi[2] - lo[2]))
         position = np.array([(lo[0] + hi[0]) / 2, hi[1] + 0.5 * extent, (lo[2] + hi[2]) / 2])
         world.set(lt, "light", "position", position)
         world.set(lt, "light", "auto_position", False)
-    if world.get(lt, "light", "orbit.auto_centre"):
+    if light_row["orbit"]["auto_centre"]:
         world.set(lt, "light", "orbit.centre", (lo + hi) / 2.0)
         world.set(lt, "light", "orbit.auto_centre", False)
 
 
 def light_orbit_system(world: World) -> None:
     """Move an orbiting light along its orbit at the clock's time."""
-    lt = world.resource("scene").light
-    orbit = world.get(lt, "light", "orbit")
+    lt = world.single("light")
+    light_row = world.row("light", lt)
+    orbit = light_row["orbit"]
     if not orbit["enabled"]:
         if orbit["running"]:
             world.set(lt, "light", "orbit.running", False)
         return
-    if orbit["auto_centre"] or world.get(lt, "light", "auto_position"):
+    if orbit["auto_centre"] or light_row["auto_position"]:
         return  # placed once the terrain exists (light_system); start from there
     time_s = world.resource("clock").time_s
-    kind = int(world.get(lt, "light", "kind"))
+    kind = int(light_row["kind"])
     centre = np.asarray(orbit["centre"], np.float64)
     if kind == LIGHT_POINT:
-        offset = np.asarray(world.get(lt, "light", "position"), np.float64) - centre
+        offset = np.asarray(light_row["position"], np.float64) - centre
     else:
-        offset = -np.asarray(world.get(lt, "light", "direction"), np.float64)
+        offset = -np.asarray(light_row["direction"], np.float64)
     if not orbit["running"]:
         world.set(lt, "light", "orbit.t0", time_s)
         world.set(lt, "light", "orbit.azimuth0", orbit_angles(offset, np.zeros(3))[1])
         world.set(lt, "light", "orbit.running", True)
-        orbit = world.get(lt, "light", "orbit")
+        orbit = light_row["orbit"]
     unit = orbit_position(np.zeros(3), 1.0, orbit_azimuth(orbit, time_s), math.radians(float(orbit["elevation_deg"])))
     if kind == LIGHT_POINT:
         radius = float(np.linalg.norm(offset)) or 1.0
@@ -74,14 +76,17 @@ def light_orbit_system(world: World) -> None:
 def fix_light_at_camera(world: World) -> None:
     """Put the light where the camera is: a point light at its position, a directional light
     shining along its view direction."""
-    scene = world.resource("scene")
-    position = np.asarray(world.get(scene.camera, "camera", "position"), np.float64)
-    target = np.asarray(world.get(scene.camera, "camera", "target"), np.float64)
-    if int(world.get(scene.light, "light", "kind")) == LIGHT_POINT:
-        world.set(scene.light, "light", "position", position)
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
+    lt = world.single("light")
+    light_row = world.row("light", lt)
+    position = np.asarray(cam_row["position"], np.float64)
+    target = np.asarray(cam_row["target"], np.float64)
+    if int(light_row["kind"]) == LIGHT_POINT:
+        world.set(lt, "light", "position", position)
     else:
-        world.set(scene.light, "light", "direction", target - position)
-    world.set(scene.light, "light", "orbit.running", False)  # an orbit restarts from here
+        world.set(lt, "light", "direction", target - position)
+    world.set(lt, "light", "orbit.running", False)  # an orbit restarts from here
 
 
 def light_controls_system(world: World) -> None:
@@ -89,10 +94,11 @@ def light_controls_system(world: World) -> None:
     keys = world.resource("input").keys_pressed
     if not keys:
         return
-    lt = world.resource("scene").light
+    lt = world.single("light")
+    light_row = world.row("light", lt)
     for key in keys:
         if key == KEY_TOGGLE_ORBIT:
-            world.set(lt, "light", "orbit.enabled", not world.get(lt, "light", "orbit.enabled"))
+            world.set(lt, "light", "orbit.enabled", not light_row["orbit"]["enabled"])
         elif key == KEY_FIX_LIGHT:
             world.set(lt, "light", "orbit.enabled", False)
             fix_light_at_camera(world)

@@ -137,27 +137,31 @@ def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.n
 def shading_system(world: World) -> None:
     """Recompute vertex (or triangle) colours, lit and ambient-only, when the mesh, materials,
     light or camera changed."""
-    scene = world.resource("scene")
-    if not world.has(scene.terrain, "mesh"):
+    terrain = world.single("terrain_shape")
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
+    lt = world.single("light")
+    light_row = world.row("light", lt)
+    if not world.has(terrain, "mesh"):
         return
     if not world.changed("mesh", "materials", "light", "camera", "settings"):
         return
     settings = world.resource("settings")
-    mesh = world.get(scene.terrain, "mesh")
-    bands = world.get(scene.terrain, "materials")
-    eye = np.asarray(world.get(scene.camera, "camera", "position"), np.float64)
-    kind = int(world.get(scene.light, "light", "kind"))
-    light = light_vector(kind, world.get(scene.light, "light", "direction"), world.get(scene.light, "light", "position"))
-    light_color = (np.asarray(world.get(scene.light, "light", "color"), np.float32) / np.float32(255.0))
-    ambient = float(world.get(scene.light, "light", "ambient"))
+    mesh = world.get(terrain, "mesh")
+    bands = world.get(terrain, "materials")
+    eye = np.asarray(cam_row["position"], np.float64)
+    kind = int(light_row["kind"])
+    light = light_vector(kind, light_row["direction"], light_row["position"])
+    light_color = (np.asarray(light_row["color"], np.float32) / np.float32(255.0))
+    ambient = float(light_row["ambient"])
     args = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")),
             kind, light, light_color, eye, ambient)
     if settings.shading == "flat":
         names = ("triangle_colors", "triangle_ambient")
-        flat_kernel(mesh.world_pos, mesh.triangles, *args, *_buffers(world, scene.terrain, names, mesh.n_triangles))
+        flat_kernel(mesh.world_pos, mesh.triangles, *args, *_buffers(world, terrain, names, mesh.n_triangles))
     else:
         names = ("vertex_colors", "vertex_ambient")
-        gouraud_kernel(mesh.world_pos, mesh.normals, *args, *_buffers(world, scene.terrain, names, mesh.n_vertices))
+        gouraud_kernel(mesh.world_pos, mesh.normals, *args, *_buffers(world, terrain, names, mesh.n_vertices))
     for name in names:
         world.mark_changed(name)
 

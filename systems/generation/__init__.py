@@ -20,7 +20,7 @@ def heightmap_system(world: World) -> None:
     heightmaps); erosion is baked into the heightmap, so exports carry it."""
     if not world.changed("terrain_noise", "erosion"):
         return
-    terrain = world.resource("scene").terrain
+    terrain = world.single("terrain_shape")
     row = world.table("terrain_noise").data[world.table("terrain_noise").row(terrain)]
     if not row["generated"]:
         return
@@ -90,7 +90,7 @@ def mesh_system(world: World) -> None:
     """Rebuild the mesh when the heightmap, its shape settings or the material bands changed."""
     if not world.changed("heightmap", "terrain_shape", "materials"):
         return
-    terrain = world.resource("scene").terrain
+    terrain = world.single("terrain_shape")
     if not world.has(terrain, "heightmap"):
         return
     shape = world.table("terrain_shape").data[world.table("terrain_shape").row(terrain)]

@@ -108,7 +108,7 @@ def ensure_targets(world: World) -> None:
 
 def vertex_system(world: World) -> None:
     """Transform the mesh to clip space and find the chunks inside the view frustum."""
-    terrain = world.resource("scene").terrain
+    terrain = world.single("terrain_shape")
     if not world.has(terrain, "mesh"):
         return
     if not world.changed("mesh", "camera", "settings"):
@@ -117,8 +117,9 @@ def vertex_system(world: World) -> None:
     settings = world.resource("settings")
     buffers: RasterBuffers = world.resource("raster_buffers")
     buffers.fit_mesh(mesh.n_vertices, mesh.n_chunks)
-    cam = world.resource("scene").camera
-    clip_from_world = world.get(cam, "camera", "clip_from_view") @ world.get(cam, "camera", "view_from_world")
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
+    clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
     vertex_kernel(mesh.world_pos, clip_from_world, settings.width, settings.height,
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.n_visible = cull_chunks_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
@@ -138,23 +139,26 @@ def raster_system(world: World) -> None:
     framebuffer = world.resource("framebuffer")
     depth = world.resource("depth")
     buffers: RasterBuffers = world.resource("raster_buffers")
-    scene = world.resource("scene")
+    terrain = world.single("terrain_shape")
+    cam = world.single("camera")
+    cam_row = world.row("camera", cam)
+    lt = world.single("light")
     background = np.asarray(settings.background, np.int64)
-    if not world.has(scene.terrain, "mesh") or buffers.clip is None:
+    if not world.has(terrain, "mesh") or buffers.clip is None:
         framebuffer[:] = background.astype(np.uint8)
         depth.fill(np.inf)
         world.mark_changed("framebuffer")
         return
-    mesh = world.get(scene.terrain, "mesh")
+    mesh = world.get(terrain, "mesh")
     buffers.fit_frame(settings.height, max(1, num_threads()))
     flat = settings.shading == "flat"
     names = ("triangle_colors", "triangle_ambient") if flat else ("vertex_colors", "vertex_ambient")
-    colors = [world.get(scene.terrain, n) for n in names]
+    colors = [world.get(terrain, n) for n in names]
     lit, ambient = (buffers.no_colors, buffers.no_colors) if flat else colors
     tri_lit, tri_amb = colors if flat else (buffers.no_colors, buffers.no_colors)
-    shadow = world.get(scene.light, "shadow") if settings.shadows and world.has(scene.light, "shadow") else None
+    shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
     buffers.draw(mesh.triangles, mesh.chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow,
-                 settings.pcf_radius, float(world.get(scene.camera, "camera", "far")), background, framebuffer, depth)
+                 settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth)
     world.mark_changed("framebuffer")
 
 

@@ -131,23 +131,25 @@ def _slope_factor(radius: int) -> float:
 def shadow_system(world: World) -> None:
     """Render the shadow map when the light, the terrain or the shadow settings changed."""
     settings = world.resource("settings")
-    scene = world.resource("scene")
-    if not settings.shadows or not world.has(scene.terrain, "mesh"):
+    terrain = world.single("terrain_shape")
+    lt = world.single("light")
+    light_row = world.row("light", lt)
+    if not settings.shadows or not world.has(terrain, "mesh"):
         return
     if not world.changed("light", "mesh", "settings"):
         return
-    mesh = world.get(scene.terrain, "mesh")
+    mesh = world.get(terrain, "mesh")
     lo, hi = terrain_bounds(world)
-    point = int(world.get(scene.light, "light", "kind")) == LIGHT_POINT
+    point = int(light_row["kind"]) == LIGHT_POINT
     if point:
-        light_from_world = point_light_matrix(world.get(scene.light, "light", "position"), lo, hi)
+        light_from_world = point_light_matrix(light_row["position"], lo, hi)
     else:
-        light_from_world = directional_light_matrix(world.get(scene.light, "light", "direction"), lo, hi)
-    if world.has(scene.light, "shadow") and world.get(scene.light, "shadow").size == settings.shadow_map:
-        shadow = world.get(scene.light, "shadow")
+        light_from_world = directional_light_matrix(light_row["direction"], lo, hi)
+    if world.has(lt, "shadow") and world.get(lt, "shadow").size == settings.shadow_map:
+        shadow = world.get(lt, "shadow")
     else:
         shadow = ShadowMap(settings.shadow_map, np.full((settings.shadow_map,) * 2, np.inf, np.float32))
-        world.put(scene.light, "shadow", shadow)
+        world.put(lt, "shadow", shadow)
     shadow.fit(mesh, max(1, num_threads()))
     shadow.light_from_world = light_from_world
     shadow.affine = not point

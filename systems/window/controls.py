@@ -64,15 +64,15 @@ def free_name(stem: str, suffix: str, folder: Path | None = None) -> Path:
 def current_preset(world: World) -> dict:
     """The scene as it is now, as a preset: the camera and light where they are."""
     preset = copy.deepcopy(world.resource("preset"))
-    scene = world.resource("scene")
+    cam_row, light_row = world.row("camera"), world.row("light")
     cam = preset["camera"]
-    cam["position"] = np.asarray(world.get(scene.camera, "camera", "position"), float).round(6).tolist()
-    cam["target"] = np.asarray(world.get(scene.camera, "camera", "target"), float).round(6).tolist()
+    cam["position"] = np.asarray(cam_row["position"], float).round(6).tolist()
+    cam["target"] = np.asarray(cam_row["target"], float).round(6).tolist()
     light = preset["light"]
-    light["direction"] = np.asarray(world.get(scene.light, "light", "direction"), float).round(6).tolist()
+    light["direction"] = np.asarray(light_row["direction"], float).round(6).tolist()
     if light["type"] == "point":
-        light["position"] = np.asarray(world.get(scene.light, "light", "position"), float).round(6).tolist()
-    light["orbit"]["enabled"] = bool(world.get(scene.light, "light", "orbit.enabled"))
+        light["position"] = np.asarray(light_row["position"], float).round(6).tolist()
+    light["orbit"]["enabled"] = bool(light_row["orbit"]["enabled"])
     settings = world.resource("settings")
     preset["render"]["width"], preset["render"]["height"] = settings.width, settings.height
     return preset
@@ -81,7 +81,7 @@ def current_preset(world: World) -> dict:
 def _save(world: World, what: str, folder: Path | None) -> Path:
     if what == "heightmap":
         path = free_name("relief-heightmap", ".png", folder)
-        return save_heightmap(path, world.get(world.resource("scene").terrain, "heightmap"), bits=16)
+        return save_heightmap(path, world.get(world.single("terrain_shape"), "heightmap"), bits=16)
     if what == "screenshot":
         return save_rgb_png(free_name("relief-screenshot", ".png", folder), world.resource("framebuffer"))
     text = dump_preset(current_preset(world)).encode("utf-8")

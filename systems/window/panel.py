@@ -216,7 +216,8 @@ def panel_system(world: World) -> None:
         if panel.visible and current is not panel.shown:  # changed elsewhere: show its values
             panel.build(current, pygame.display.get_surface().get_size())
         return
-    scene = world.resource("scene")
+    lt = world.single("light")
+    light_row = world.row("light", lt)
     controls = world.resource("controls")
     now = world.resource("clock").time_s
     previous = world.resource("preset")
@@ -236,9 +237,9 @@ def panel_system(world: World) -> None:
     except ReliefError as exc:
         controls.say(f"not applied: {exc}", now, 8.0)
     if "light orbit" in panel.actions:  # like Space: the light starts or stops where it is
-        world.set(scene.light, "light", "orbit.enabled", not bool(world.get(scene.light, "light", "orbit.enabled")))
+        world.set(lt, "light", "orbit.enabled", not bool(light_row["orbit"]["enabled"]))
     if "fix light at camera" in panel.actions:
-        world.set(scene.light, "light", "orbit.enabled", False)
+        world.set(lt, "light", "orbit.enabled", False)
         fix_light_at_camera(world)
     panel.actions.clear()
 

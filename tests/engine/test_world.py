@@ -112,3 +112,30 @@ def test_mark_changed_and_resources():
     assert w.changed_tick("fb") == tick + 5
     with pytest.raises(KeyError):
         w.resource("missing")
+
+
+def test_single_and_row_views():
+    import numpy as np
+
+    from relief.engine.world import World
+
+    world = World()
+    world.register_table("camera", np.dtype([("position", np.float64, 3), ("fov_y", np.float64)]))
+    world.register_array("mesh")
+    with pytest.raises(KeyError, match="0 entities"):
+        world.single("camera")
+    cam = world.spawn()
+    world.insert(cam, "camera", fov_y=60.0)
+    world.insert(cam, "mesh", "m")
+    assert world.single("camera") == cam and world.single("mesh") == cam
+    row = world.row("camera")
+    tick = world.changed_tick("camera")
+    world.tick += 1
+    world.set(cam, "camera", "position", [1.0, 2.0, 3.0])
+    assert row["position"].tolist() == [1.0, 2.0, 3.0] and row["fov_y"] == 60.0  # a live view
+    assert world.changed_tick("camera") > tick
+    other = world.spawn()
+    world.insert(other, "camera")
+    with pytest.raises(KeyError, match="2 entities"):
+        world.single("camera")
+    assert world.row("camera", other)["fov_y"] == 0.0
