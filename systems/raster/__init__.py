@@ -90,11 +90,10 @@ class RasterBuffers:
         varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not flat, shadows, self.vary)
         band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
                           self.bounds)
-        raster_kernel(triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds,
-                      self.clip, self.screen, self.inv_w, self.outcode, self.vary, lit, ambient, light_tex,
-                      tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius, far,
-                      background, color, depth, self.row_pixels,
-                      self.poly, self.p_screen, self.p_inv_w, self.p_vary)
+        raster_kernel((triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds),
+                      (self.clip, self.screen, self.inv_w, self.outcode, self.vary), (lit, ambient, light_tex),
+                      (tri_lit, tri_amb, flat), (shadows, affine, shadow_map, block, radius), (far, color, depth),
+                      (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary))
 
 
 def ensure_targets(world: World) -> None:

@@ -195,15 +195,18 @@ def shadow_factor(u, v, d, shadow_map, block, radius):
 
 
 @inline_kernel
-def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, far, color, depth, row_lo, row_hi):
+def _fill_triangle(screen, inv_w, vary, a, b, c, t, faces, shadow, target, row_lo, row_hi):
     """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
-    into rows ``row_lo`` to ``row_hi - 1`` of color/depth. ``t`` indexes ``tri_lit``/``tri_amb``
-    when ``flat``.
+    into rows ``row_lo`` to ``row_hi - 1`` of the target. ``t`` indexes the face colours when
+    flat. The groups (see :func:`raster_kernel`): ``faces`` = (tri_lit, tri_amb, flat),
+    ``shadow`` = (shadows, affine, shadow_map, block, radius), ``target`` = (far, color, depth).
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
     """
+    tri_lit, tri_amb, flat = faces
+    shadows, affine, shadow_map, block, radius = shadow
+    far, color, depth = target
     x0 = screen[a, 0]
     y0 = screen[a, 1]
     x1 = screen[b, 0]
@@ -331,12 +334,17 @@ def _plane_distance(v, plane):
 
 
 @kernel
-def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, far, width, height, color, depth, row_lo, row_hi,
-                   poly, p_screen, p_inv_w, p_vary):
+def _clip_and_fill(clip, i0, i1, i2, t, colors, faces, shadow, target, row_lo, row_hi, scratch):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
     clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
-    rows ``p_*``, and fan it into triangles."""
+    rows ``p_*``, and fan it into triangles. ``colors`` = (lit, ambient, light_tex), the raw
+    vertex values; ``scratch`` = (poly, p_screen, p_inv_w, p_vary); the rest as the fill's."""
+    lit, ambient, light_tex = colors
+    flat = faces[2]
+    shadows = shadow[0]
+    depth = target[2]
+    height, width = depth.shape
+    poly, p_screen, p_inv_w, p_vary = scratch
     src = poly[0]
     dst = poly[1]
     for row, v in enumerate((i0, i1, i2)):
@@ -381,15 +389,11 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
         for k in range(N_VARY):
             p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
-        _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
-                       shadow_map, block, radius, far, color, depth, row_lo, row_hi)
+        _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, faces, shadow, target, row_lo, row_hi)
 
 
 @parallel_kernel
-def raster_kernel(triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds,
-                  clip, screen, inv_w, outcode, vary, lit, ambient, light_tex, tri_lit, tri_amb,
-                  flat, shadows, affine, shadow_map, block, radius, far, background, color, depth, row_pixels,
-                  poly, p_screen, p_inv_w, p_vary):
+def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch):
     """Draw the visible chunks' triangles into ``color`` and ``depth``, one band of rows per
     thread.
 
@@ -400,30 +404,39 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum, chunk_rows, b
     pixel, so there are no per-thread buffers to clear and merge; each pixel is drawn by one
     thread in triangle order, so the picture does not depend on the number of bands.
 
-    Parameters
+    Parameters (grouped in tuples, as a shader's inputs are)
     ----------
-    triangles : (T, 3) int32
-    chunk_start : (K,) int32, first triangle of each chunk
-    visible : (K,) int32, visible chunk ids (first ``n_visible`` valid); cum : (K+1,) int64
-    chunk_rows : (K, 2) int64, fixed-point rows each chunk can reach (:func:`chunk_rows_kernel`)
-    bounds : (P + 1,) int64, band rows (:func:`band_split_kernel`)
-    clip, screen, inv_w, outcode : vertex-stage outputs (see :func:`vertex_kernel`)
-    vary : (N, N_VARY) float32, premultiplied varyings (see :func:`varyings_kernel`)
-    lit, ambient : (N, 3) float32 raw vertex colours; light_tex : (N, 4) float32, homogeneous
-        shadow-map texel position (U, V, D, W) of each vertex (for clipping)
-    tri_lit, tri_amb : (T, 3) float32 triangle colours, used when ``flat``
-    shadows : bool; affine : bool, W = 1 for every vertex (directional light);
-    shadow_map : (S, S) float32; block : (S, S, 2) float32, its min and max over each
-        (2 radius + 1)² block; radius : int, PCF radius (0: hard)
-    far : float, fragments further than this are dropped
-    background : (3,) int64
-    color : (H, W, 3) uint8 and depth : (H, W) float32 (view distance, +inf where empty), out
-    row_pixels : (H,) int64, out: covered pixels per row of the frame these buffers held before
-    poly, p_screen, p_inv_w, p_vary : per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP)
-        float64, (P, MAX_POLY, 2) int64, (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
+    work = (triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds)
+        triangles : (T, 3) int32; chunk_start : (K,) int32, first triangle of each chunk;
+        visible : (K,) int32, visible chunk ids (first ``n_visible`` valid); cum : (K+1,) int64;
+        chunk_rows : (K, 2) int64, fixed-point rows each chunk can reach (:func:`chunk_rows_kernel`);
+        bounds : (P + 1,) int64, band rows (:func:`band_split_kernel`)
+    vertices = (clip, screen, inv_w, outcode, vary)
+        the vertex stage's outputs (:func:`vertex_kernel`) and the premultiplied varyings
+        (N, N_VARY) float32 (:func:`varyings_kernel`)
+    colors = (lit, ambient, light_tex)
+        raw vertex colours (N, 3) float32 and homogeneous shadow-map texel positions
+        (U, V, D, W) (N, 4) float32, for clipping
+    faces = (tri_lit, tri_amb, flat)
+        (T, 3) float32 triangle colours, used when ``flat``
+    shadow = (shadows, affine, shadow_map, block, radius)
+        bool; bool, W = 1 for every vertex (directional light); (S, S) float32; (S, S, 2)
+        float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard)
+    target = (far, color, depth)
+        fragments further than ``far`` are dropped; color (H, W, 3) uint8 and depth (H, W)
+        float32 (view distance, +inf where empty), out
+    frame = (background, row_pixels)
+        (3,) int64; (H,) int64, out: covered pixels per row of the frame these buffers held before
+    scratch = (poly, p_screen, p_inv_w, p_vary)
+        per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP) float64, (P, MAX_POLY, 2) int64,
+        (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
     """
+    triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
+    clip, screen, inv_w, outcode, vary = vertices
+    far, color, depth = target
+    background, row_pixels = frame
+    poly, p_screen, p_inv_w, p_vary = scratch
     n_bands = bounds.shape[0] - 1
-    height = depth.shape[0]
     width = depth.shape[1]
     bg0 = np.uint8(background[0])
     bg1 = np.uint8(background[1])
@@ -460,9 +473,7 @@ def raster_kernel(triangles, chunk_start, visible, n_visible, cum, chunk_rows, b
                     y2 = screen[i2, 1]
                     if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
                         continue  # misses this band
-                    _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                                   shadow_map, block, radius, far, color, depth, lo, hi)
+                    _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, faces, shadow, target, lo, hi)
                 else:
-                    _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
-                                   flat, shadows, affine, shadow_map, block, radius, far,
-                                   width, height, color, depth, lo, hi, poly[p], p_screen[p], p_inv_w[p], p_vary[p])
+                    _clip_and_fill(clip, i0, i1, i2, t, colors, faces, shadow, target, lo, hi,
+                                   (poly[p], p_screen[p], p_inv_w[p], p_vary[p]))
