@@ -195,18 +195,15 @@ def shadow_factor(u, v, d, shadow_map, block, radius):
 
 
 @inline_kernel
-def _fill_triangle(screen, inv_w, vary, a, b, c, t, faces, shadow, target, row_lo, row_hi):
+def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
+                   shadow_map, block, radius, far, color, depth, row_lo, row_hi):
     """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
-    into rows ``row_lo`` to ``row_hi - 1`` of the target. ``t`` indexes the face colours when
-    flat. The groups (see :func:`raster_kernel`): ``faces`` = (tri_lit, tri_amb, flat),
-    ``shadow`` = (shadows, affine, shadow_map, block, radius), ``target`` = (far, color, depth).
+    into rows ``row_lo`` to ``row_hi - 1`` of color/depth. ``t`` indexes ``tri_lit``/``tri_amb``
+    when ``flat``.
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
     """
-    tri_lit, tri_amb, flat = faces
-    shadows, affine, shadow_map, block, radius = shadow
-    far, color, depth = target
     x0 = screen[a, 0]
     y0 = screen[a, 1]
     x1 = screen[b, 0]
@@ -334,17 +331,12 @@ def _plane_distance(v, plane):
 
 
 @kernel
-def _clip_and_fill(clip, i0, i1, i2, t, colors, faces, shadow, target, row_lo, row_hi, scratch):
+def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                   shadow_map, block, radius, far, width, height, color, depth, row_lo, row_hi,
+                   poly, p_screen, p_inv_w, p_vary):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
     clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
-    rows ``p_*``, and fan it into triangles. ``colors`` = (lit, ambient, light_tex), the raw
-    vertex values; ``scratch`` = (poly, p_screen, p_inv_w, p_vary); the rest as the fill's."""
-    lit, ambient, light_tex = colors
-    flat = faces[2]
-    shadows = shadow[0]
-    depth = target[2]
-    height, width = depth.shape
-    poly, p_screen, p_inv_w, p_vary = scratch
+    rows ``p_*``, and fan it into triangles."""
     src = poly[0]
     dst = poly[1]
     for row, v in enumerate((i0, i1, i2)):
@@ -389,7 +381,8 @@ def _clip_and_fill(clip, i0, i1, i2, t, colors, faces, shadow, target, row_lo, r
         for k in range(N_VARY):
             p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
-        _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, faces, shadow, target, row_lo, row_hi)
+        _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
+                       shadow_map, block, radius, far, color, depth, row_lo, row_hi)
 
 
 @parallel_kernel
@@ -431,11 +424,17 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP) float64, (P, MAX_POLY, 2) int64,
         (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
     """
+    # Unpacked here, outside the parallel loop: tuples captured by the loop body cost ~9 % of the
+    # raster (measured; the arrays' aliasing is then unknown to the compiler).
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
+    lit, ambient, light_tex = colors
+    tri_lit, tri_amb, flat = faces
+    shadows, affine, shadow_map, block, radius = shadow
     far, color, depth = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary = scratch
+    height = depth.shape[0]
     n_bands = bounds.shape[0] - 1
     width = depth.shape[1]
     bg0 = np.uint8(background[0])
@@ -473,7 +472,9 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
                     y2 = screen[i2, 1]
                     if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
                         continue  # misses this band
-                    _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, faces, shadow, target, lo, hi)
+                    _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                                   shadow_map, block, radius, far, color, depth, lo, hi)
                 else:
-                    _clip_and_fill(clip, i0, i1, i2, t, colors, faces, shadow, target, lo, hi,
-                                   (poly[p], p_screen[p], p_inv_w[p], p_vary[p]))
+                    _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
+                                   flat, shadows, affine, shadow_map, block, radius, far,
+                                   width, height, color, depth, lo, hi, poly[p], p_screen[p], p_inv_w[p], p_vary[p])
