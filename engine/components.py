@@ -122,6 +122,7 @@ class RenderSettings:
     shadows: bool = False
     shadow_map: int = 1024
     shadow_filter: str = "none"
+    lod_max_error_px: float = 0.0  # render.lod.max_error_px: 0 draws the full mesh
 
     @property
     def pcf_radius(self) -> int:

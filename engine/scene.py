@@ -101,7 +101,8 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
     h = None
     if t["heightmap"] is not None and (reload_source or differs("terrain", "detail")):
         h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
-        check_detail(h, t["detail"])
+        if preset["render"]["lod"]["max_error_px"] == 0:  # with LOD the mesh is never built whole
+            check_detail(h, t["detail"])
 
     if reload_source or any(differs("terrain", k) for k in (*_NOISE_KEYS, "fractal", "warp", "tileable", "generator",
                                                             "diamond_square", "hills")):
@@ -162,6 +163,7 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
             settings.width, settings.height = r["width"], r["height"]
         settings.shading, settings.background = r["shading"], tuple(r["background"])
         settings.shadows, settings.shadow_map, settings.shadow_filter = r["shadows"], r["shadow_map"], r["shadow_filter"]
+        settings.lod_max_error_px = r["lod"]["max_error_px"]
         world.mark_changed("settings")
     world.insert_resource("preset", preset)
 

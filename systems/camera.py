@@ -20,6 +20,8 @@ DEFAULT_YAW = 0.0  # from the +z side: +x to the right, row 0 far away, like the
 
 def terrain_bounds(world: World) -> tuple[np.ndarray, np.ndarray] | None:
     terrain = world.single("terrain_shape")
+    if world.resource("settings").lod_max_error_px > 0:
+        return world.get(terrain, "lod").bounds() if world.has(terrain, "lod") else None
     if not world.has(terrain, "mesh"):
         return None
     mesh = world.get(terrain, "mesh")
@@ -58,7 +60,10 @@ KEYS_SHIFT = (KEY_LSHIFT, KEY_RSHIFT)
 
 
 def ground_height(mesh, x: float, z: float) -> float:
-    """The terrain surface's height at (x, z), bilinear over the mesh grid (-inf off the map)."""
+    """The terrain surface's height at (x, z), bilinear over the mesh grid (-inf off the map);
+    ``mesh`` may also be the terrain's level of detail, which answers from the heightmap."""
+    if hasattr(mesh, "height_at"):
+        return mesh.height_at(x, z)
     spacing = float(mesh.world_pos[1, 0] - mesh.world_pos[0, 0]) if mesh.cols > 1 else 1.0
     u, v = x / spacing, z / spacing
     if not (0.0 <= u <= mesh.cols - 1 and 0.0 <= v <= mesh.rows - 1):
@@ -112,6 +117,8 @@ def camera_control_system(world: World) -> None:
     far = float(cam_row["far"])
     terrain = world.single("terrain_shape")
     mesh = world.get(terrain, "mesh") if world.has(terrain, "mesh") else None
+    if world.resource("settings").lod_max_error_px > 0:  # the frame's mesh is not a grid: ask the heightmap
+        mesh = world.get(terrain, "lod") if world.has(terrain, "lod") else None
     moved = False
 
     if controls is not None and controls.fly:
@@ -199,11 +206,14 @@ def camera_system(world: World) -> None:
     """Frame the terrain if the preset left the camera automatic; update the matrices."""
     cam = world.single("camera")
     row = world.row("camera", cam)
-    if (row["auto_position"] or row["auto_target"]) and world.changed("mesh"):
+    if (row["auto_position"] or row["auto_target"]) and world.changed("mesh", "lod"):
         bounds = terrain_bounds(world)
         if bounds is not None:
-            mesh = world.get(world.single("terrain_shape"), "mesh")
-            median_y = float(np.median(mesh.world_pos[:, 1]))
+            terrain = world.single("terrain_shape")
+            if world.has(terrain, "lod") and world.resource("settings").lod_max_error_px > 0:
+                median_y = world.get(terrain, "lod").median_height()
+            else:
+                median_y = float(np.median(world.get(terrain, "mesh").world_pos[:, 1]))
             settings = world.resource("settings")
             position, target = framing(*bounds, float(row["fov_y"]), settings.width / settings.height, median_y)
             if not row["auto_target"]:  # keep the given target, view it from the same offset

@@ -24,7 +24,7 @@ KEY_FIX_LIGHT = KEY_L
 def light_system(world: World) -> None:
     """Place an automatic point light above the terrain, and centre an automatic orbit on it,
     once the terrain's mesh exists."""
-    if not world.changed("mesh"):
+    if not world.changed("mesh", "lod"):
         return
     lt = world.single("light")
     light_row = world.row("light", lt)

@@ -161,6 +161,12 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "shadows": Field("bool", True, "cast shadows with a shadow map"),
         "shadow_map": Field("int", 1024, "shadow map size in texels per side", 64, 8192),
         "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=SHADOW_FILTERS),
+        "lod": {
+            "max_error_px": Field("float", 0.0, "level of detail: how far, in pixels on screen, the drawn surface may "
+                                  "stand from the full-resolution one (0: draw the full mesh; about 1 draws big "
+                                  "maps at a cost that does not grow with the map; terrain.detail is then unused)",
+                                  0.0, 64.0),
+        },
     },
     "erosion": {
         "droplets": Field("int", 0, "hydraulic erosion: water droplets to run (0: none; ~0.6 per map cell is "

@@ -87,10 +87,14 @@ def generate(row) -> np.ndarray:
 
 
 def mesh_system(world: World) -> None:
-    """Rebuild the mesh when the heightmap, its shape settings or the material bands changed."""
-    if not world.changed("heightmap", "terrain_shape", "materials"):
-        return
+    """Rebuild the mesh when the heightmap, its shape settings or the material bands changed
+    (with ``render.lod`` on, the LOD plugin builds each frame's mesh instead)."""
     terrain = world.single("terrain_shape")
+    if world.resource("settings").lod_max_error_px > 0:
+        return
+    lod_mesh = world.has(terrain, "mesh") and world.get(terrain, "mesh").rows == 1  # LOD was on: no grid
+    if not world.changed("heightmap", "terrain_shape", "materials") and not lod_mesh:
+        return
     if not world.has(terrain, "heightmap"):
         return
     shape = world.table("terrain_shape").data[world.table("terrain_shape").row(terrain)]

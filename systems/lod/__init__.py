@@ -1,0 +1,210 @@
+"""Level of detail: draw what the screen needs, not what the map holds (``render.lod``).
+
+With ``render.lod.max_error_px > 0`` the terrain is not meshed whole. When the heightmap or its
+shape changes, :func:`lod_build_system` builds the terrain's ``lod`` component, a
+:class:`TerrainLOD`: the error pyramid of the quadtree of nodes (see ``kernels.py``), a few
+bytes per node. Every frame whose view changed, :func:`lod_select_system` picks the nodes whose
+projected error is within the bound and builds the frame's ``mesh`` from them (one chunk per
+node), which the shading, shadow and raster systems draw as they draw the full mesh. A frame's
+mesh holds a few hundred nodes whatever the map's size; the heightmap may be memory-mapped
+(only the samples of the selected nodes are read).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from relief.engine.transform import frustum_planes
+from relief.engine.world import World
+from relief.systems.generation.mesh import Mesh
+
+from .kernels import NODE, NODE_TRIANGLES, NODE_VERTICES, frame_mesh_kernel, level_error_kernel, monotone_kernel, select_kernel
+
+MAX_NODES = 1 << 16
+
+
+@dataclass
+class TerrainLOD:
+    """The terrain's ``lod`` component: the heightmap's samples and the node pyramid."""
+
+    samples: np.ndarray  # (R, C) the heightmap's own samples (float32, or a uint16 / float memmap)
+    divisor: float  # samples / divisor = normalised height
+    max_height: float
+    cell_size: float
+    water: float  # normalised water level (-1: none)
+    up_to: np.ndarray  # (B,) float32 band edges
+    err: np.ndarray  # every level's node errors, flattened (float32, world units)
+    lo: np.ndarray  # every node's lowest and highest sample (world)
+    hi: np.ndarray
+    offsets: np.ndarray  # (L + 1,) int64, where each level starts in err / lo / hi
+    dims: np.ndarray  # (L + 1, 2) int64, (ny, nx) nodes per level
+    skirt: np.ndarray  # (L + 1,) float64, skirt depth of a node of each level (world)
+    nodes: np.ndarray = field(default_factory=lambda: np.zeros((MAX_NODES, 3), np.int64))
+    stack: np.ndarray = field(default_factory=lambda: np.zeros((4 * MAX_NODES, 3), np.int64))
+    selected: int = 0
+
+    @property
+    def top(self) -> int:
+        return len(self.dims) - 1
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.samples.shape
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The whole terrain's box (as the full mesh's chunks would give it)."""
+        rows, cols = self.shape
+        k = slice(self.offsets[self.top], None)
+        y_lo = float(self.lo[k].min())
+        if self.water >= 0:
+            y_lo = max(y_lo, self.water * self.max_height)
+        return (np.array([0.0, y_lo, 0.0]),
+                np.array([(cols - 1) * self.cell_size, float(self.hi[k].max()), (rows - 1) * self.cell_size]))
+
+    def median_height(self) -> float:
+        """The median surface height (world), from a subsample of at most 257² samples."""
+        rows, cols = self.shape
+        step = max(1, max(rows, cols) // 256)
+        y = np.asarray(self.samples[::step, ::step], np.float64) / self.divisor
+        if self.water >= 0:
+            y = np.maximum(y, self.water)
+        return float(np.median(y) * self.max_height)
+
+    def height_at(self, x: float, z: float) -> float:
+        """The full-resolution surface height at (x, z), as the full mesh interpolates it
+        (-inf off the map)."""
+        rows, cols = self.shape
+        u, v = x / self.cell_size, z / self.cell_size
+        if not (0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1):
+            return -math.inf
+        c0, r0 = min(int(u), cols - 2), min(int(v), rows - 2)
+        fu, fv = u - c0, v - r0
+        y = np.asarray(self.samples[r0:r0 + 2, c0:c0 + 2], np.float64) / self.divisor
+        if self.water >= 0:
+            y = np.maximum(y, self.water)
+        top = y[0, 0] * (1 - fu) + y[0, 1] * fu
+        bottom = y[1, 0] * (1 - fu) + y[1, 1] * fu
+        return float((top * (1 - fv) + bottom * fv) * self.max_height)
+
+
+def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size: float, water: float | None,
+              up_to: np.ndarray) -> TerrainLOD:
+    """The node pyramid of a heightmap's samples: one pass over the map per level."""
+    rows, cols = samples.shape
+    levels = 1
+    while NODE << (levels - 1) < max(rows, cols) - 1:
+        levels += 1
+    errs, los, his, dims = [], [], [], []
+    for level in range(levels):
+        span = NODE << level
+        shape = (max(1, -(-(rows - 1) // span)), max(1, -(-(cols - 1) // span)))
+        err, lo, hi = (np.empty(shape, np.float32) for _ in range(3))
+        level_error_kernel(samples, float(divisor), float(max_height), level, err, lo, hi)
+        if errs:
+            monotone_kernel(errs[-1], err)
+        errs.append(err)
+        los.append(lo)
+        his.append(hi)
+        dims.append(shape)
+    # A node's skirt closes the gap to a coarser neighbour: the gap along a shared edge is at
+    # most the coarser node's error, and the errors grow with the level, so a skirt as deep as
+    # the largest error two levels up covers neighbours up to two levels coarser; the top
+    # levels take the largest error of all.
+    level_max = [float(e.max()) for e in errs]
+    skirt = np.array([max(level_max[min(level + 2, levels - 1)], 1e-3 * max_height) * 1.05 + 1e-3 * cell_size
+                      for level in range(levels)])
+    offsets = np.concatenate([[0], np.cumsum([e.size for e in errs])]).astype(np.int64)
+    return TerrainLOD(samples=samples, divisor=float(divisor), max_height=float(max_height), cell_size=float(cell_size),
+                      water=-1.0 if water is None else float(water), up_to=np.asarray(up_to, np.float32),
+                      err=np.concatenate([e.ravel() for e in errs]), lo=np.concatenate([x.ravel() for x in los]),
+                      hi=np.concatenate([x.ravel() for x in his]), offsets=offsets, dims=np.array(dims, np.int64),
+                      skirt=skirt)
+
+
+def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_deg: float, height_px: int,
+           max_error_px: float) -> np.ndarray:
+    """The selected nodes, (n, 3) int64 rows of (level, i, j)."""
+    k_factor = height_px / (2.0 * math.tan(math.radians(fov_y_deg) / 2.0))
+    rows, cols = lod.shape
+    n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt,
+                      np.asarray(eye, np.float64), frustum_planes(clip_from_world), k_factor, float(max_error_px),
+                      rows, cols, lod.nodes, lod.stack)
+    if n < 0:
+        raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes in view")
+    lod.selected = n
+    return lod.nodes[:n]
+
+
+def frame_mesh(lod: TerrainLOD, nodes: np.ndarray) -> Mesh:
+    """The selected nodes as one mesh, a chunk per node."""
+    n = len(nodes)
+    nv, nt = n * NODE_VERTICES, n * NODE_TRIANGLES
+    world_pos = np.empty((nv, 3), np.float32)
+    normals = np.empty((nv, 3), np.float32)
+    heights = np.empty(nv, np.float32)
+    band = np.empty(nv, np.int32)
+    triangles = np.empty((nt, 3), np.int32)
+    chunk_start = np.empty(n, np.int32)
+    chunk_end = np.empty(n, np.int32)
+    chunk_min = np.empty((n, 3), np.float32)
+    chunk_max = np.empty((n, 3), np.float32)
+    frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to,
+                      np.ascontiguousarray(nodes), n, lod.skirt, world_pos, normals, heights, band, triangles,
+                      chunk_start, chunk_end, chunk_min, chunk_max)
+    return Mesh(rows=1, cols=nv, world_pos=world_pos, normals=normals, heights=heights, band=band,
+                triangles=triangles, chunk_start=chunk_start, chunk_end=chunk_end, chunk_min=chunk_min,
+                chunk_max=chunk_max)
+
+
+def lod_enabled(world: World) -> bool:
+    return world.resource("settings").lod_max_error_px > 0
+
+
+def lod_build_system(world: World) -> None:
+    """Build the node pyramid when the heightmap, its shape or the bands changed (LOD on)."""
+    if not lod_enabled(world):
+        return
+    terrain = world.single("terrain_shape")
+    if not world.has(terrain, "heightmap"):
+        return
+    if world.has(terrain, "lod") and not world.changed("heightmap", "terrain_shape", "materials"):
+        return
+    shape = world.row("terrain_shape", terrain)
+    h = world.get(terrain, "heightmap")
+    samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
+    water = float(shape["water_level"])
+    world.put(terrain, "lod", build_lod(samples, divisor, float(shape["max_height"]), float(shape["cell_size"]),
+                                        None if water < 0 else water,
+                                        np.asarray(world.get(terrain, "materials")["up_to"], np.float32)))
+
+
+def lod_select_system(world: World) -> None:
+    """Pick the nodes the view needs and build the frame's mesh from them, when the view or
+    the terrain changed."""
+    if not lod_enabled(world):
+        return
+    terrain = world.single("terrain_shape")
+    if not world.has(terrain, "lod") or not world.changed("lod", "camera", "settings"):
+        return
+    lod = world.get(terrain, "lod")
+    cam_row = world.row("camera")
+    settings = world.resource("settings")
+    clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
+    nodes = select(lod, cam_row["position"], clip_from_world, float(cam_row["fov_y"]), settings.height,
+                   settings.lod_max_error_px)
+    world.put(terrain, "mesh", frame_mesh(lod, nodes))
+    stats = world.resource("frame_stats")
+    stats.counters["lod_nodes"] = int(len(nodes))
+
+
+def install(world: World) -> None:
+    """The LOD plugin: the terrain's ``lod`` store (the frame's mesh goes into ``mesh``)."""
+    world.register_array("lod")
+
+
+# The selection needs this frame's camera (the camera system ends the generation stage) and
+# the shadow pass needs its mesh: first in the shadow stage.
+SYSTEMS = (("generation", lod_build_system), ("shadow", lod_select_system))

@@ -1,0 +1,301 @@
+"""Level-of-detail kernels: the error pyramid, the node selection, the frame mesh.
+
+A node of level L covers ``NODE * 2**L`` cells per side of the heightmap and is drawn as a
+``NODE x NODE``-cell grid whose vertices are the heightmap's own samples at a stride of ``2**L``
+(clamped to the last row and column at the map's far edges), triangulated as the full mesh is
+(DESIGN.md: the diagonal (r, c)-(r+1, c+1)). Level 0 is the full resolution.
+
+A node's geometric error is the largest vertical distance, in world units, between its drawn
+surface and the full-resolution samples under it, made monotone (never less than any child's).
+The selection splits a node while its projected error ``K * error / distance`` exceeds the
+bound in pixels (``K = height_px / (2 tan(fov_y / 2))``, the distance from the eye to the node's
+box), so flat ground stays coarse whatever its distance and rough ground refines.
+
+Neighbouring nodes of different levels do not share their edge vertices: each node hangs a
+skirt (a vertical strip below its border, shaded as the border) deep enough to close the gap
+against any coarser neighbour, so no background shows through.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+
+NODE = 16  # cells per node side: (NODE + 1)² vertices, 2 NODE² triangles, 4 NODE skirt quads
+NODE_VERTICES = (NODE + 1) * (NODE + 1) + 4 * NODE
+NODE_TRIANGLES = 2 * NODE * NODE + 8 * NODE
+
+
+@inline_kernel
+def _sample(h, divisor, r, c):
+    return np.float64(h[r, c]) / divisor
+
+
+@parallel_kernel
+def level_error_kernel(h, divisor, max_height, level, err, lo, hi):
+    """For every node of ``level``: the largest |full-resolution sample - drawn surface| under
+    it (world units) into ``err``, and the min and max sample heights (world) into lo, hi."""
+    rows, cols = h.shape
+    stride = np.int64(1) << level
+    span = NODE * stride
+    ny, nx = err.shape
+    for n in prange(ny * nx):
+        i = np.int64(n // nx)
+        j = np.int64(n % nx)
+        r_lo = i * span
+        c_lo = j * span
+        r_end = min(r_lo + span, rows - 1)
+        c_end = min(c_lo + span, cols - 1)
+        worst = 0.0
+        y_lo = np.inf
+        y_hi = -np.inf
+        for ra in range(r_lo, r_end, stride):
+            rb = min(ra + stride, rows - 1)
+            for ca in range(c_lo, c_end, stride):
+                cb = min(ca + stride, cols - 1)
+                h00 = _sample(h, divisor, ra, ca)
+                h01 = _sample(h, divisor, ra, cb)
+                h10 = _sample(h, divisor, rb, ca)
+                h11 = _sample(h, divisor, rb, cb)
+                for r in range(ra, rb + 1):
+                    v = (r - ra) / (rb - ra)
+                    for c in range(ca, cb + 1):
+                        u = (c - ca) / (cb - ca)
+                        if u >= v:  # triangle (a, e, b): above the diagonal
+                            s = h00 + u * (h01 - h00) + v * (h11 - h01)
+                        else:  # triangle (a, d, e)
+                            s = h00 + v * (h10 - h00) + u * (h11 - h10)
+                        x = _sample(h, divisor, r, c)
+                        d = abs(x - s)
+                        if d > worst:
+                            worst = d
+                        if x < y_lo:
+                            y_lo = x
+                        if x > y_hi:
+                            y_hi = x
+        err[i, j] = np.float32(worst * max_height)
+        lo[i, j] = np.float32(y_lo * max_height)
+        hi[i, j] = np.float32(y_hi * max_height)
+
+
+@kernel
+def monotone_kernel(fine, coarse):
+    """``coarse[i, j] = max(coarse[i, j], its four children in fine)``."""
+    ny, nx = coarse.shape
+    fy, fx = fine.shape
+    for i in range(ny):
+        for j in range(nx):
+            m = coarse[i, j]
+            for a in range(2):
+                for b in range(2):
+                    y = 2 * i + a
+                    x = 2 * j + b
+                    if y < fy and x < fx and fine[y, x] > m:
+                        m = fine[y, x]
+            coarse[i, j] = m
+
+
+@inline_kernel
+def _box_distance(eye, x0, x1, y0, y1, z0, z1):
+    dx = max(x0 - eye[0], 0.0, eye[0] - x1)
+    dy = max(y0 - eye[1], 0.0, eye[1] - y1)
+    dz = max(z0 - eye[2], 0.0, eye[2] - z1)
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@inline_kernel
+def _outside(planes, x0, x1, y0, y1, z0, z1):
+    for p in range(planes.shape[0]):
+        a = planes[p, 0]
+        b = planes[p, 1]
+        c = planes[p, 2]
+        x = x1 if a >= 0 else x0
+        y = y1 if b >= 0 else y0
+        z = z1 if c >= 0 else z0
+        if a * x + b * y + c * z + planes[p, 3] < 0:
+            return True
+    return False
+
+
+@kernel
+def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_factor, tau, rows, cols, out, stack):
+    """Select the nodes to draw, coarse to fine, into ``out`` (level, i, j) rows; returns how
+    many (-1 if ``out`` is too small). ``err``, ``lo``, ``hi``: every level's nodes, flattened
+    (level L from ``offsets[L]``, ``dims[L]`` = (ny, nx)); ``top`` the coarsest level; ``cells``
+    the world size of a cell; ``skirt`` per level, how far a node's box reaches below its lowest
+    sample; ``planes`` the view frustum (inside: a x + b y + c z + d >= 0)."""
+    n_out = 0
+    n_stack = 0
+    ny, nx = dims[top, 0], dims[top, 1]
+    for i in range(ny):
+        for j in range(nx):
+            stack[n_stack, 0] = top
+            stack[n_stack, 1] = i
+            stack[n_stack, 2] = j
+            n_stack += 1
+    while n_stack > 0:
+        n_stack -= 1
+        level = stack[n_stack, 0]
+        i = stack[n_stack, 1]
+        j = stack[n_stack, 2]
+        if i >= dims[level, 0] or j >= dims[level, 1]:
+            continue  # a child beyond the map's far edge
+        k = offsets[level] + i * dims[level, 1] + j
+        span = NODE << level
+        x0 = j * span * cells
+        x1 = min(j * span + span, cols - 1) * cells
+        z0 = i * span * cells
+        z1 = min(i * span + span, rows - 1) * cells
+        y0 = lo[k] - skirt[level]
+        y1 = hi[k]
+        if _outside(planes, x0, x1, y0, y1, z0, z1):
+            continue
+        d = _box_distance(eye, x0, x1, y0, y1, z0, z1)
+        if level == 0 or (d > 0.0 and k_factor * err[k] <= tau * d):
+            if n_out >= out.shape[0]:
+                return -1
+            out[n_out, 0] = level
+            out[n_out, 1] = i
+            out[n_out, 2] = j
+            n_out += 1
+            continue
+        # children, pushed so that the nearest-to-origin is drawn first (any order is correct)
+        for a in range(1, -1, -1):
+            for b in range(1, -1, -1):
+                stack[n_stack, 0] = level - 1
+                stack[n_stack, 1] = 2 * i + a
+                stack[n_stack, 2] = 2 * j + b
+                n_stack += 1
+    return n_out
+
+
+@parallel_kernel
+def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, n_nodes, skirt,
+                      world_pos, normals, heights, band, triangles, chunk_start, chunk_end, chunk_min, chunk_max):
+    """Build the selected nodes' vertices (full-resolution samples, normals by central
+    differences of the full-resolution heightmap, bands by the sample's height), their
+    triangles and skirts, and one chunk (triangle range and box) per node."""
+    rows, cols = h.shape
+    g = NODE + 1
+    for n in prange(n_nodes):
+        level = nodes[n, 0]
+        stride = np.int64(1) << level
+        r_lo = nodes[n, 1] * NODE * stride
+        c_lo = nodes[n, 2] * NODE * stride
+        v0 = n * NODE_VERTICES
+        depth = skirt[level]
+        for a in range(g):
+            r = min(r_lo + a * stride, rows - 1)
+            for b in range(g):
+                c = min(c_lo + b * stride, cols - 1)
+                v = v0 + a * g + b
+                x = _sample(h, divisor, r, c)
+                surface = max(x, water)
+                world_pos[v, 0] = np.float32(c * cells)
+                world_pos[v, 1] = np.float32(surface * max_height)
+                world_pos[v, 2] = np.float32(r * cells)
+                c0 = c - 1 if c > 0 else c
+                c1 = c + 1 if c < cols - 1 else c
+                r0 = r - 1 if r > 0 else r
+                r1 = r + 1 if r < rows - 1 else r
+                if surface > x:  # under the water plane: flat
+                    dydx = 0.0
+                    dydz = 0.0
+                else:
+                    dydx = (_sample(h, divisor, r, c1) - _sample(h, divisor, r, c0)) * max_height / ((c1 - c0) * cells)
+                    dydz = (_sample(h, divisor, r1, c) - _sample(h, divisor, r0, c)) * max_height / ((r1 - r0) * cells)
+                inv = 1.0 / np.sqrt(dydx * dydx + 1.0 + dydz * dydz)
+                normals[v, 0] = np.float32(-dydx * inv)
+                normals[v, 1] = np.float32(inv)
+                normals[v, 2] = np.float32(-dydz * inv)
+                heights[v] = np.float32(x)
+                bnd = up_to.shape[0] - 1
+                for q in range(up_to.shape[0] - 1, -1, -1):
+                    if np.float32(x) <= up_to[q]:
+                        bnd = q
+                band[v] = bnd
+        # skirts: a copy of each border vertex, ``depth`` lower, walking the border counter-
+        # clockwise seen from above: top row left to right, right column down, bottom row
+        # right to left, left column up
+        # (none along the map's own border, where no neighbour leaves a gap: a skirt there would
+        # show as a wall from outside the map)
+        s0 = v0 + g * g
+        top_edge = r_lo == 0
+        left_edge = c_lo == 0
+        bottom_edge = r_lo + NODE * stride >= rows - 1
+        right_edge = c_lo + NODE * stride >= cols - 1
+        for e in range(4 * NODE):
+            if e < NODE:
+                a, b = 0, e
+                outer = top_edge
+            elif e < 2 * NODE:
+                a, b = e - NODE, NODE
+                outer = right_edge
+            elif e < 3 * NODE:
+                a, b = NODE, 3 * NODE - e
+                outer = bottom_edge
+            else:
+                a, b = 4 * NODE - e, 0
+                outer = left_edge
+            src = v0 + a * g + b
+            for axis in range(3):
+                world_pos[s0 + e, axis] = world_pos[src, axis]
+                normals[s0 + e, axis] = normals[src, axis]
+            if not outer:
+                world_pos[s0 + e, 1] = np.float32(world_pos[src, 1] - depth)
+            heights[s0 + e] = heights[src]
+            band[s0 + e] = band[src]
+        t = n * NODE_TRIANGLES
+        chunk_start[n] = t
+        for a in range(NODE):
+            for b in range(NODE):
+                p = v0 + a * g + b
+                triangles[t, 0] = p
+                triangles[t, 1] = p + g + 1
+                triangles[t, 2] = p + 1
+                triangles[t + 1, 0] = p
+                triangles[t + 1, 1] = p + g
+                triangles[t + 1, 2] = p + g + 1
+                t += 2
+        for e in range(4 * NODE):
+            f = e + 1 if e + 1 < 4 * NODE else 0
+            if e < NODE:
+                a, b = 0, e
+            elif e < 2 * NODE:
+                a, b = e - NODE, NODE
+            elif e < 3 * NODE:
+                a, b = NODE, 3 * NODE - e
+            else:
+                a, b = 4 * NODE - e, 0
+            if f < NODE:
+                fa, fb = 0, f
+            elif f < 2 * NODE:
+                fa, fb = f - NODE, NODE
+            elif f < 3 * NODE:
+                fa, fb = NODE, 3 * NODE - f
+            else:
+                fa, fb = 4 * NODE - f, 0
+            top0 = v0 + a * g + b
+            top1 = v0 + fa * g + fb
+            low0 = s0 + e
+            low1 = s0 + f
+            # the border runs clockwise seen from outside the node's top, so (top0, low0, top1)
+            # faces outwards
+            triangles[t, 0] = top0
+            triangles[t, 1] = top1
+            triangles[t, 2] = low0
+            triangles[t + 1, 0] = top1
+            triangles[t + 1, 1] = low1
+            triangles[t + 1, 2] = low0
+            t += 2
+        chunk_end[n] = t
+        for axis in range(3):
+            m_lo = np.inf
+            m_hi = -np.inf
+            for v in range(v0, v0 + NODE_VERTICES):
+                m_lo = min(m_lo, world_pos[v, axis])
+                m_hi = max(m_hi, world_pos[v, axis])
+            chunk_min[n, axis] = m_lo
+            chunk_max[n, axis] = m_hi

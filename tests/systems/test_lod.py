@@ -1,0 +1,179 @@
+"""Level of detail: the error pyramid and the selection against slow references, the frame mesh,
+no cracks from any camera, and fidelity to the full mesh."""
+
+import math
+
+import numpy as np
+import pytest
+
+from relief.engine.app import build_world, core_schedule
+from relief.engine.sources import resolve
+from relief.engine.transform import frustum_planes, look_at, perspective
+from relief.systems.generation.mesh import surface_normals
+from relief.systems.lod import build_lod, frame_mesh, select
+from relief.systems.lod.kernels import NODE, NODE_TRIANGLES, NODE_VERTICES
+
+
+def rough(n, seed=0):
+    rng = np.random.default_rng(seed)
+    h = np.cumsum(np.cumsum(rng.normal(size=(n, n)), 0), 1)
+    h = (h - h.min()) / (h.max() - h.min())
+    return h.astype(np.float32)
+
+
+def drawn_error(h, level, i, j, max_height):
+    """Slow reference: the largest |sample - node surface| under node (level, i, j)."""
+    rows, cols = h.shape
+    s = 1 << level
+    r0, c0 = i * NODE * s, j * NODE * s
+    worst = 0.0
+    for r in range(r0, min(r0 + NODE * s, rows - 1) + 1):
+        for c in range(c0, min(c0 + NODE * s, cols - 1) + 1):
+            ra = min(r0 + (min((r - r0) // s, NODE - 1)) * s, rows - 1)
+            ca = min(c0 + (min((c - c0) // s, NODE - 1)) * s, cols - 1)
+            rb, cb = min(ra + s, rows - 1), min(ca + s, cols - 1)
+            v = (r - ra) / (rb - ra) if rb > ra else 0.0
+            u = (c - ca) / (cb - ca) if cb > ca else 0.0
+            h00, h01, h10, h11 = (float(h[ra, ca]), float(h[ra, cb]), float(h[rb, ca]), float(h[rb, cb]))
+            surface = h00 + u * (h01 - h00) + v * (h11 - h01) if u >= v else h00 + v * (h10 - h00) + u * (h11 - h10)
+            worst = max(worst, abs(float(h[r, c]) - surface))
+    return worst * max_height
+
+
+def test_node_errors_match_a_slow_reference_and_grow_with_the_level():
+    h = rough(75)  # 74 cells: a ragged last node on both axes
+    lod = build_lod(h, 1.0, 10.0, 1.0, None, np.array([1.0], np.float32))
+    assert lod.top == 3 and lod.dims.tolist() == [[5, 5], [3, 3], [2, 2], [1, 1]]
+    for level in range(lod.top + 1):
+        ny, nx = lod.dims[level]
+        err = lod.err[lod.offsets[level]:lod.offsets[level + 1]].reshape(ny, nx)
+        for i in range(ny):
+            for j in range(nx):
+                exact = drawn_error(h, level, i, j, 10.0)
+                assert err[i, j] >= exact - 1e-4  # monotone: at least its own error ...
+                if level == 0:
+                    assert err[i, j] == pytest.approx(0.0, abs=1e-5)  # full resolution draws every sample
+                else:
+                    children = [lod.err[lod.offsets[level - 1] + y * lod.dims[level - 1][1] + x]
+                                for y in (2 * i, 2 * i + 1) for x in (2 * j, 2 * j + 1)
+                                if y < lod.dims[level - 1][0] and x < lod.dims[level - 1][1]]
+                    assert err[i, j] == pytest.approx(max(exact, *children), abs=1e-4)  # ... and no more
+
+
+def reference_select(lod, eye, planes, k_factor, tau):
+    """Slow reference: the same rule, recursively in Python."""
+    rows, cols = lod.shape
+    out = []
+
+    def visit(level, i, j):
+        if i >= lod.dims[level][0] or j >= lod.dims[level][1]:
+            return
+        k = lod.offsets[level] + i * lod.dims[level][1] + j
+        span = NODE << level
+        box_lo = np.array([j * span, lod.lo[k] - lod.skirt[level], i * span], float)
+        box_hi = np.array([min(j * span + span, cols - 1), lod.hi[k], min(i * span + span, rows - 1)], float)
+        box_lo[[0, 2]] *= lod.cell_size
+        box_hi[[0, 2]] *= lod.cell_size
+        corner = np.where(planes[:, :3] >= 0, box_hi, box_lo)
+        if ((corner * planes[:, :3]).sum(1) + planes[:, 3] < 0).any():
+            return
+        d = float(np.linalg.norm(np.maximum(np.maximum(box_lo - eye, 0.0), eye - box_hi)))
+        if level == 0 or (d > 0 and k_factor * lod.err[k] <= tau * d):
+            out.append((level, i, j))
+            return
+        for a in (0, 1):
+            for b in (0, 1):
+                visit(level - 1, 2 * i + a, 2 * j + b)
+
+    for i in range(lod.dims[lod.top][0]):
+        for j in range(lod.dims[lod.top][1]):
+            visit(lod.top, i, j)
+    return sorted(out)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_selection_matches_a_brute_force_reference(seed):
+    rng = np.random.default_rng(seed)
+    h = rough(257, seed)
+    lod = build_lod(h, 1.0, 60.0, 1.0, None, np.array([0.5, 1.0], np.float32))
+    eye = np.array([rng.uniform(-50, 300), rng.uniform(5, 150), rng.uniform(-50, 300)])
+    target = np.array([rng.uniform(0, 256), 20.0, rng.uniform(0, 256)])
+    clip_from_world = perspective(60.0, 4 / 3, 0.5, 5000.0) @ look_at(eye, target, (0, 1, 0))
+    tau = rng.choice([0.5, 1.0, 4.0])
+    nodes = select(lod, eye, clip_from_world, 60.0, 600, tau)
+    k_factor = 600 / (2 * math.tan(math.radians(30)))
+    assert sorted(map(tuple, nodes.tolist())) == reference_select(lod, eye, frustum_planes(clip_from_world), k_factor, tau)
+
+
+def test_flat_ground_stays_coarse_and_rough_ground_refines():
+    flat = np.full((513, 513), 0.25, np.float32)
+    lod = build_lod(flat, 1.0, 50.0, 1.0, None, np.array([1.0], np.float32))
+    eye = np.array([256.0, 20.0, -5.0])
+    clip_from_world = perspective(60.0, 4 / 3, 0.5, 5000.0) @ look_at(eye, (256, 0, 256), (0, 1, 0))
+    nodes = select(lod, eye, clip_from_world, 60.0, 600, 1.0)
+    assert set(nodes[:, 0].tolist()) == {lod.top}  # one node for a flat map, even right under the eye
+    lod = build_lod(rough(513), 1.0, 50.0, 1.0, None, np.array([1.0], np.float32))
+    nodes = select(lod, eye, clip_from_world, 60.0, 600, 1.0)
+    assert nodes[:, 0].min() == 0 and len(nodes) > 20  # rough ground near the eye at full resolution
+
+
+def test_the_frame_mesh_takes_samples_normals_and_bands_from_the_full_heightmap():
+    h = rough(129)
+    up_to = np.array([0.3, 0.7, 1.0], np.float32)
+    lod = build_lod(h, 1.0, 30.0, 2.0, None, up_to)
+    nodes = np.array([[2, 0, 1], [0, 3, 2]], np.int64)
+    mesh = frame_mesh(lod, nodes)
+    assert mesh.world_pos.shape == (2 * NODE_VERTICES, 3) and mesh.triangles.shape == (2 * NODE_TRIANGLES, 3)
+    full_normals = surface_normals(h, 2.0, 30.0)
+    g = NODE + 1
+    for n, (level, i, j) in enumerate(nodes):
+        s = 1 << level
+        rr = np.minimum(i * NODE * s + np.arange(g) * s, 128)
+        cc = np.minimum(j * NODE * s + np.arange(g) * s, 128)
+        grid = slice(n * NODE_VERTICES, n * NODE_VERTICES + g * g)
+        np.testing.assert_allclose(mesh.world_pos[grid, 1].reshape(g, g), h[np.ix_(rr, cc)] * 30.0, rtol=1e-6)
+        np.testing.assert_allclose(mesh.world_pos[grid, 0].reshape(g, g), np.broadcast_to(cc * 2.0, (g, g)))
+        np.testing.assert_allclose(mesh.normals[grid].reshape(g, g, 3), full_normals[np.ix_(rr, cc)], atol=1e-6)
+        expected_band = np.searchsorted(up_to, h[np.ix_(rr, cc)], side="left").clip(0, 2)
+        assert np.array_equal(mesh.band[grid].reshape(g, g), expected_band)
+    # every chunk is one node, whose box holds its vertices
+    assert mesh.n_chunks == 2 and (mesh.chunk_end - mesh.chunk_start == NODE_TRIANGLES).all()
+    for n in range(2):
+        v = mesh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES]
+        assert (v >= mesh.chunk_min[n]).all() and (v <= mesh.chunk_max[n]).all()
+
+
+def _render(overrides, position, target, size=(240, 180)):
+    preset = resolve(None, ["terrain.size=257", "terrain.octaves=8", "render.shadows=false",
+                            "render.background=[255, 0, 255]", f"camera.position={list(position)}",
+                            f"camera.target={list(target)}", *overrides], size)
+    world = build_world(preset)
+    core_schedule().run(world)
+    return world.resource("framebuffer").copy(), world.resource("depth").copy(), world
+
+
+def test_no_crack_pixel_from_random_cameras():
+    """Background pixels where the full mesh has terrain all around are cracks."""
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        target = [rng.uniform(30, 220), 10.0, rng.uniform(30, 220)]
+        position = [target[0] + rng.uniform(-150, 150), rng.uniform(15, 120), target[2] + rng.uniform(-150, 150)]
+        _, full_depth, _ = _render([], position, target)
+        color, depth, world = _render(["render.lod.max_error_px=1"], position, target)
+        covered = np.isfinite(full_depth)
+        inside = covered.copy()
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                inside &= np.roll(np.roll(covered, dy, 0), dx, 1)
+        holes = inside & ~np.isfinite(depth)
+        assert holes.sum() == 0, (position, target)
+        assert world.resource("frame_stats").counters["lod_nodes"] > 0
+
+
+def test_lod_stays_close_to_the_full_mesh_and_draws_fewer_triangles():
+    position, target = [128.0, 140.0, -90.0], [128.0, 0.0, 128.0]
+    full, _, world_full = _render(["render.shadows=true"], position, target, (400, 300))
+    lod, _, world = _render(["render.shadows=true", "render.lod.max_error_px=1"], position, target, (400, 300))
+    assert np.abs(full.astype(np.int64) - lod).mean() < 1.5
+    full_tris = world_full.resource("frame_stats").counters["triangles_considered"]
+    assert world.resource("frame_stats").counters["triangles_considered"] < full_tris
