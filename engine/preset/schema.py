@@ -163,9 +163,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=SHADOW_FILTERS),
         "lod": {
             "max_error_px": Field("float", 0.0, "level of detail: how far, in pixels on screen, the drawn surface may "
-                                  "stand from the full-resolution one (0: draw the full mesh; about 1 draws big "
-                                  "maps at a cost that does not grow with the map; terrain.detail is then unused)",
-                                  0.0, 64.0),
+                                  "stand from the full-resolution one, its vertices at most 4x that apart (0: draw "
+                                  "the full mesh; 1 draws big maps at a cost set by the screen, not the map; "
+                                  "terrain.detail is then unused)", 0.0, 64.0),
         },
     },
     "erosion": {

@@ -24,6 +24,11 @@ from relief.systems.generation.mesh import Mesh
 from .kernels import NODE, NODE_TRIANGLES, NODE_VERTICES, frame_mesh_kernel, level_error_kernel, monotone_kernel, select_kernel
 
 MAX_NODES = 1 << 16
+# Gouraud shading interpolates the full-resolution normals between a node's vertices, so the
+# vertices are also kept at most this many times the error bound apart on screen: on a 2049²
+# map framed whole at 1280x720 the picture is then 0.92/255 from the full mesh's (1.7 with 8x,
+# 2.5 without this bound), for 145 k triangles instead of 8.4 M.
+SPACING_FACTOR = 4.0
 
 
 @dataclass
@@ -125,13 +130,13 @@ def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size:
 
 
 def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_deg: float, height_px: int,
-           max_error_px: float) -> np.ndarray:
+           max_error_px: float, spacing_px: float = math.inf) -> np.ndarray:
     """The selected nodes, (n, 3) int64 rows of (level, i, j)."""
     k_factor = height_px / (2.0 * math.tan(math.radians(fov_y_deg) / 2.0))
     rows, cols = lod.shape
     n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt,
                       np.asarray(eye, np.float64), frustum_planes(clip_from_world), k_factor, float(max_error_px),
-                      rows, cols, lod.nodes, lod.stack)
+                      float(spacing_px), rows, cols, lod.nodes, lod.stack)
     if n < 0:
         raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes in view")
     lod.selected = n
@@ -194,7 +199,7 @@ def lod_select_system(world: World) -> None:
     settings = world.resource("settings")
     clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
     nodes = select(lod, cam_row["position"], clip_from_world, float(cam_row["fov_y"]), settings.height,
-                   settings.lod_max_error_px)
+                   settings.lod_max_error_px, SPACING_FACTOR * settings.lod_max_error_px)
     world.put(terrain, "mesh", frame_mesh(lod, nodes))
     stats = world.resource("frame_stats")
     stats.counters["lod_nodes"] = int(len(nodes))

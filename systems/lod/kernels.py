@@ -120,12 +120,15 @@ def _outside(planes, x0, x1, y0, y1, z0, z1):
 
 
 @kernel
-def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_factor, tau, rows, cols, out, stack):
+def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_factor, tau, spacing_px, rows, cols, out, stack):
     """Select the nodes to draw, coarse to fine, into ``out`` (level, i, j) rows; returns how
     many (-1 if ``out`` is too small). ``err``, ``lo``, ``hi``: every level's nodes, flattened
     (level L from ``offsets[L]``, ``dims[L]`` = (ny, nx)); ``top`` the coarsest level; ``cells``
     the world size of a cell; ``skirt`` per level, how far a node's box reaches below its lowest
-    sample; ``planes`` the view frustum (inside: a x + b y + c z + d >= 0)."""
+    sample; ``planes`` the view frustum (inside: a x + b y + c z + d >= 0). A node is drawn when
+    its projected error is at most ``tau`` pixels and its vertices at most ``spacing_px`` pixels
+    apart (Gouraud shading interpolates between vertices: the spacing bounds how far the
+    full-resolution normals are spread)."""
     n_out = 0
     n_stack = 0
     ny, nx = dims[top, 0], dims[top, 1]
@@ -153,7 +156,7 @@ def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_
         if _outside(planes, x0, x1, y0, y1, z0, z1):
             continue
         d = _box_distance(eye, x0, x1, y0, y1, z0, z1)
-        if level == 0 or (d > 0.0 and k_factor * err[k] <= tau * d):
+        if level == 0 or (d > 0.0 and k_factor * err[k] <= tau * d and k_factor * cells * (1 << level) <= spacing_px * d):
             if n_out >= out.shape[0]:
                 return -1
             out[n_out, 0] = level
