@@ -39,22 +39,13 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
     doc = {"terrain": {"heightmap": str(path.resolve()),
                        "max_height": base["terrain"]["max_height"] * scale},
            "camera": {"far": base["camera"]["far"] * max(1.0, scale)}}
-    detail = mesh_detail(w, h)
-    if detail > 1:
-        # Until the level of detail draws big maps by what the screen needs, a map larger than
-        # the mesh limit is drawn at the finest step that fits, and the preset says so.
-        doc["terrain"]["detail"] = detail
-        doc["description"] = (f"{path.name} ({w}x{h}), drawn at terrain.detail {detail}: every {detail}th sample "
-                              f"(the mesh limit is {MAX_TERRAIN_SIZE}x{MAX_TERRAIN_SIZE} vertices)")
+    if w * h > MAX_TERRAIN_SIZE**2:
+        # Too big for the full mesh: drawn by the level of detail at full resolution, and the
+        # preset says so (`relief preset show`).
+        doc["render"] = {"lod": {"max_error_px": 1.0}}
+        doc["description"] = (f"{path.name} ({w}x{h}), drawn with the level of detail (render.lod.max_error_px 1): "
+                              f"larger than the full mesh's limit of {MAX_TERRAIN_SIZE}x{MAX_TERRAIN_SIZE} vertices")
     return validate(doc, str(path))
-
-
-def mesh_detail(width: int, height: int) -> int:
-    """The smallest mesh step that keeps a width x height heightmap within the mesh limit."""
-    detail = 1
-    while -(-width // detail) * -(-height // detail) > MAX_TERRAIN_SIZE**2:
-        detail += 1
-    return detail
 
 
 def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[int, int] | None = None) -> dict[str, Any]:

@@ -221,6 +221,10 @@ def camera_system(world: World) -> None:
                 target = row["target"].copy()
             if row["auto_position"]:
                 world.set(cam, "camera", "position", position)
+                # a big map framed from afar must not be cut by the far plane
+                reach = float(np.linalg.norm(position - target) + np.linalg.norm(bounds[1] - bounds[0]))
+                if reach > row["far"]:
+                    world.set(cam, "camera", "far", reach)
             world.set(cam, "camera", "target", target)
             world.set(cam, "camera", "auto_position", False)
             world.set(cam, "camera", "auto_target", False)

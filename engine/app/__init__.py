@@ -63,7 +63,9 @@ def scene_heightmap(preset: dict[str, Any]) -> np.ndarray:
 
 
 def scene_mesh(preset: dict[str, Any]):
-    """The preset's terrain mesh and material bands (generation only, no rendering)."""
+    """The preset's terrain mesh and material bands (generation only, no rendering): the full
+    grid, whatever ``render.lod`` says."""
+    preset = {**preset, "render": {**preset["render"], "lod": {**preset["render"]["lod"], "max_error_px": 0.0}}}
     world = build_world(preset)
     Schedule().add("generation", heightmap_system).add("generation", mesh_system).run(world)
     terrain = world.resource("scene").terrain

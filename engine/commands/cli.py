@@ -100,6 +100,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also render the scene with OpenGL on Mesa's llvmpipe (moderngl, headless EGL; "
                         "pip install -e '.[bench]') in the same process and print both median frame times "
                         "and their ratio")
+    p.add_argument("--scale", action="store_true",
+                   help="instead: frame time, triangles, LOD nodes and peak memory for generated maps of each --sizes "
+                        "(default 257,1025,4097,8193), framed whole, with render.lod.max_error_px (default 1), each in "
+                        "its own process; with -o DIR also a plot, DIR/scale.png")
+    p.add_argument("--sizes", metavar="N,N,...", help="with --scale: the map sizes")
+    p.add_argument("--flight", action="store_true",
+                   help="instead: a scripted flight low across the map, --frames steps (default 600): median and "
+                        "worst frame")
+    p.add_argument("-o", "--output", metavar="DIR", help="with --scale: the folder for the plot")
     p.add_argument("--noise", metavar="N", nargs="?", type=int, const=4096,
                    help="instead: time an N x N (16 to 8192, default 4096) 6-octave fBm map against pyfastnoisesimd "
                         "(see the README to install it), --frames runs each, and print the ratio")
@@ -252,6 +261,25 @@ def _run(args: argparse.Namespace) -> int:
                 raise ReliefError(f"--noise: expected a map size from 16 to 8192, got {args.noise}")
             _report(noise_bench(args.noise, repeats=args.frames or 5), args.json, print_noise)
             return 0
+        if args.scale:
+            from relief.engine.commands.bench.scale import DEFAULT_SIZES, plot_scale, print_scale, scale_bench
+
+            sizes = _sizes(args.sizes) if args.sizes else list(DEFAULT_SIZES)
+            max_error = _scene(args)["render"]["lod"]["max_error_px"] or 1.0
+            report = scale_bench(args.source, args.overrides, sizes, args.frames or 20, args.size or "1280x720", max_error)
+            _report(report, args.json, print_scale)
+            if args.output:
+                print(f"wrote {plot_scale(report, args.output)}", file=sys.stderr if args.json else sys.stdout)
+            return 0
+        if args.flight:
+            from relief.engine.commands.bench.scale import flight_bench, print_flight
+
+            report = flight_bench(_scene(args), args.frames or 600)
+            report["source"] = args.source or "default"
+            _report(report, args.json, print_flight)
+            return 0
+        if args.output:
+            raise ReliefError("-o: only bench --scale writes a file (its plot)")
         args.frames = args.frames or 50
         if args.experiment:
             from relief.engine.commands.bench.experiment import experiment
@@ -286,6 +314,16 @@ def _run(args: argparse.Namespace) -> int:
         _report(report, args.json, print_bench)
         return 0
     raise AssertionError(args.command)
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(x) for x in text.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or any(not 17 <= n <= 16385 for n in sizes):
+        raise ReliefError(f"--sizes: expected map sizes from 17 to 16385 separated by commas, got {text!r}")
+    return sizes
 
 
 def _report(report: dict, as_json: bool, printer) -> None:

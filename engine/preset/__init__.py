@@ -22,6 +22,7 @@ from relief.engine.errors import PresetError, ReliefError
 from relief.engine.preset.schema import (  # noqa: F401 (the schema's public names, re-exported)
     MATERIAL_FIELDS,
     MAX_IMAGE_SIZE,
+    MAX_LOD_TERRAIN_SIZE,
     MAX_TERRAIN_SIZE,
     ROOT,
     ROOT_KEYS,
@@ -173,6 +174,10 @@ def _cross_checks(p: dict[str, Any], source: str) -> None:
     if t["tileable"] and t["generator"] != "perlin":
         raise PresetError(source, "terrain.tileable", "false with the diamond_square and hills generators (only perlin tiles)",
                           t["tileable"])
+    if t["heightmap"] is None and t["size"] > MAX_TERRAIN_SIZE and p["render"]["lod"]["max_error_px"] == 0:
+        raise PresetError(source, "terrain.size", f"an integer in [2, {MAX_TERRAIN_SIZE}] without the level of detail "
+                          f"(set render.lod.max_error_px, e.g. 1, for up to {MAX_LOD_TERRAIN_SIZE}; the full mesh of a "
+                          f"{t['size']}² map would need {terrain_memory(t['size'] ** 2)})", t["size"])
     if t["heightmap"] is None and t["detail"] >= t["size"]:
         raise PresetError(source, "terrain.detail", f"a step smaller than terrain.size ({t['size']})", t["detail"])
 

@@ -17,6 +17,8 @@ from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KI
 BYTES_PER_SAMPLE = 202
 # Largest terrain we accept: 4097² samples is 16.8 M vertices, about 3.4 GB of buffers.
 MAX_TERRAIN_SIZE = 4097
+# With the level of detail only the heightmap (4 bytes a sample) and the nodes in view are held.
+MAX_LOD_TERRAIN_SIZE = 16385
 
 
 def terrain_memory(samples: int) -> str:
@@ -91,9 +93,9 @@ MATERIAL_FIELDS: dict[str, Field] = {
 
 SCHEMA: dict[str, dict[str, Field]] = {
     "terrain": {
-        "size": Field("int", 257, "samples per side of a generated map", 2, MAX_TERRAIN_SIZE,
-                      explain=lambda n: f"a {int(n)}² terrain would need {terrain_memory(int(n) ** 2)}; "
-                                        f"{MAX_TERRAIN_SIZE}² needs {terrain_memory(MAX_TERRAIN_SIZE ** 2)}"),
+        "size": Field("int", 257, f"samples per side of a generated map (above {MAX_TERRAIN_SIZE} only with "
+                      "render.lod.max_error_px > 0)", 2, MAX_LOD_TERRAIN_SIZE,
+                      explain=lambda n: f"a {int(n)}² heightmap alone needs {int(n) ** 2 * 4 / 2**30:.1f} GB"),
         "seed": Field("int", 1, "noise seed; the same seed gives the same terrain", 0, 2**31 - 1),
         "generator": Field("enum", "perlin", "heightmap generator: Perlin noise (the settings below), "
                            "diamond-square or the hill algorithm", choices=GENERATORS),

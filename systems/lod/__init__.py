@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from relief.engine.components import LIGHT_POINT
 from relief.engine.transform import frustum_planes
 from relief.engine.world import World
 from relief.systems.generation.mesh import Mesh
@@ -50,6 +51,7 @@ class TerrainLOD:
     nodes: np.ndarray = field(default_factory=lambda: np.zeros((MAX_NODES, 3), np.int64))
     stack: np.ndarray = field(default_factory=lambda: np.zeros((4 * MAX_NODES, 3), np.int64))
     selected: int = 0
+    drawn: np.ndarray | None = None  # the nodes the terrain's mesh holds now
 
     @property
     def top(self) -> int:
@@ -164,6 +166,30 @@ def frame_mesh(lod: TerrainLOD, nodes: np.ndarray) -> Mesh:
                 chunk_max=chunk_max)
 
 
+# The shadow map's casters: the light's own selection, made when the light (not the camera)
+# moves, with errors within this fraction of a shadow-map texel and vertices at most this many
+# texels apart.
+CASTER_ERROR_TEXELS = 0.5
+CASTER_SPACING_TEXELS = 2.0
+FAR_AWAY = 1e7  # an eye this far along the light sees every node at (almost) the same distance
+
+
+def caster_nodes(lod: TerrainLOD, direction: np.ndarray, shadow_map: int) -> np.ndarray:
+    """The nodes a directional light's shadow map needs: errors and vertex spacing bounded in
+    texels of a map fitted to the terrain, the same for every node (an orthographic view)."""
+    lo, hi = lod.bounds()
+    texel = float(np.linalg.norm(hi - lo)) / shadow_map
+    d = np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    eye = (lo + hi) / 2.0 - d * FAR_AWAY
+    rows, cols = lod.shape
+    n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt, eye,
+                      np.zeros((0, 4), np.float64), FAR_AWAY / texel, CASTER_ERROR_TEXELS, CASTER_SPACING_TEXELS,
+                      rows, cols, lod.nodes, lod.stack)
+    if n < 0:
+        raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes for the shadow map")
+    return lod.nodes[:n].copy()
+
+
 def lod_enabled(world: World) -> bool:
     return world.resource("settings").lod_max_error_px > 0
 
@@ -187,27 +213,51 @@ def lod_build_system(world: World) -> None:
 
 
 def lod_select_system(world: World) -> None:
-    """Pick the nodes the view needs and build the frame's mesh from them, when the view or
-    the terrain changed."""
+    """Pick the nodes the view needs and build the frame's mesh from them when the view or the
+    terrain changed (keeping the mesh when the same nodes come out); pick the shadow map's
+    casters when the light or the terrain changed."""
     if not lod_enabled(world):
         return
     terrain = world.single("terrain_shape")
-    if not world.has(terrain, "lod") or not world.changed("lod", "camera", "settings"):
+    if not world.has(terrain, "lod"):
         return
     lod = world.get(terrain, "lod")
-    cam_row = world.row("camera")
+    if world.changed("lod", "camera", "settings") or not world.has(terrain, "mesh"):
+        cam_row = world.row("camera")
+        settings = world.resource("settings")
+        clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
+        nodes = select(lod, cam_row["position"], clip_from_world, float(cam_row["fov_y"]), settings.height,
+                       settings.lod_max_error_px, SPACING_FACTOR * settings.lod_max_error_px)
+        world.resource("frame_stats").counters["lod_nodes"] = int(len(nodes))
+        if lod.drawn is None or world.changed("lod") or not np.array_equal(lod.drawn, nodes):
+            lod.drawn = nodes.copy()
+            world.put(terrain, "mesh", frame_mesh(lod, nodes))
+    _select_casters(world, terrain, lod)
+
+
+def _select_casters(world: World, terrain: int, lod: TerrainLOD) -> None:
+    """The shadow map's casters: a directional light's own selection when the light or the
+    terrain changed; a point light (a perspective map from inside the scene) uses the frame's
+    mesh, redrawing the map when it changes."""
     settings = world.resource("settings")
-    clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
-    nodes = select(lod, cam_row["position"], clip_from_world, float(cam_row["fov_y"]), settings.height,
-                   settings.lod_max_error_px, SPACING_FACTOR * settings.lod_max_error_px)
-    world.put(terrain, "mesh", frame_mesh(lod, nodes))
-    stats = world.resource("frame_stats")
-    stats.counters["lod_nodes"] = int(len(nodes))
+    if not settings.shadows:
+        return
+    light_row = world.row("light")
+    if int(light_row["kind"]) == LIGHT_POINT:
+        if world.changed("mesh", "light") or not world.has(terrain, "shadow_caster"):
+            world.put(terrain, "shadow_caster", world.get(terrain, "mesh"))
+        return
+    if world.has(terrain, "shadow_caster") and not world.changed("light", "lod", "settings") \
+            and world.get(terrain, "shadow_caster") is not world.get(terrain, "mesh"):
+        return
+    world.put(terrain, "shadow_caster", frame_mesh(lod, caster_nodes(lod, light_row["direction"], settings.shadow_map)))
 
 
 def install(world: World) -> None:
-    """The LOD plugin: the terrain's ``lod`` store (the frame's mesh goes into ``mesh``)."""
+    """The LOD plugin: the terrain's ``lod`` store and its shadow casters (the frame's mesh
+    goes into ``mesh``)."""
     world.register_array("lod")
+    world.register_array("shadow_caster")
 
 
 # The selection needs this frame's camera (the camera system ends the generation stage) and

@@ -85,7 +85,7 @@ class RasterBuffers:
         visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
         ``shadow`` is the light's ShadowMap, or None for no shadows."""
         shadows = shadow is not None
-        shadow_map, light_tex, block = (shadow.depth, shadow.light_tex, shadow.block) if shadows else self.no_shadow
+        shadow_map, light_tex, block = (shadow.depth, shadow.receiver_tex, shadow.block) if shadows else self.no_shadow
         affine = shadow.affine if shadows else True
         varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not flat, shadows, self.vary)
         band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,

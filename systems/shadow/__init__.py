@@ -35,7 +35,11 @@ class ShadowMap:
     depth: np.ndarray  # (S, S) float32, biased depth in [0, 1]; +inf where nothing was drawn
     light_from_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     affine: bool = True  # an orthographic (directional) light: W = 1 everywhere
-    light_tex: np.ndarray | None = None  # (N, 4) float32, each vertex's homogeneous (U, V, D, W)
+    light_tex: np.ndarray | None = None  # (N, 4) float32, each caster vertex's homogeneous (U, V, D, W)
+    # The same for the vertices the main pass draws: light_tex itself when the map is drawn from
+    # the frame's mesh; with the level of detail the casters are the light's own selection of
+    # nodes and this follows the camera's mesh without redrawing the map.
+    receiver_tex: np.ndarray | None = None
     block: np.ndarray | None = None  # (S, S, 2): the map's min and max over each PCF block
     _block_filter: BlockMinMax | None = None
     passes: int = 0  # how many times the pass has run (tests, statistics)
@@ -49,6 +53,7 @@ class ShadowMap:
     _bounds: np.ndarray | None = None
     _row_texels: np.ndarray | None = None
     _row_cost: np.ndarray | None = None
+    _receiver_scratch: tuple = ()
 
     def fit(self, mesh, parts: int) -> None:
         """(Re)allocate the pass's buffers for ``mesh`` and ``parts`` bands, only when they change."""
@@ -129,16 +134,25 @@ def _slope_factor(radius: int) -> float:
 
 
 def shadow_system(world: World) -> None:
-    """Render the shadow map when the light, the terrain or the shadow settings changed."""
+    """Render the shadow map when the light, the casters or the shadow settings changed; with
+    separate casters (the level of detail's ``shadow_caster`` mesh), only place the frame
+    mesh's vertices on the map when just the camera's mesh changed."""
     settings = world.resource("settings")
     terrain = world.single("terrain_shape")
     lt = world.single("light")
     light_row = world.row("light", lt)
     if not settings.shadows or not world.has(terrain, "mesh"):
         return
-    if not world.changed("light", "mesh", "settings"):
+    receivers = world.get(terrain, "mesh")
+    separate = world.has(terrain, "shadow_caster") and settings.lod_max_error_px > 0
+    mesh = world.get(terrain, "shadow_caster") if separate else receivers
+    redraw = world.changed("light", "settings", "shadow_caster" if separate else "mesh") or not world.has(lt, "shadow")
+    if not redraw:
+        if separate and world.changed("mesh"):
+            shadow = world.get(lt, "shadow")
+            _place_receivers(shadow, receivers)
+            world.mark_changed("shadow")
         return
-    mesh = world.get(terrain, "mesh")
     lo, hi = terrain_bounds(world)
     point = int(light_row["kind"]) == LIGHT_POINT
     if point:
@@ -165,9 +179,24 @@ def shadow_system(world: World) -> None:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:
             shadow._block_filter = BlockMinMax(shadow.size, settings.pcf_radius)
         shadow._block_filter(shadow.depth, shadow.block)
+    if separate:
+        _place_receivers(shadow, receivers)
+    else:
+        shadow.receiver_tex = shadow.light_tex
     shadow.passes += 1
     world.mark_changed("shadow")
     world.resource("frame_stats").counters["shadow_passes"] = shadow.passes
+
+
+def _place_receivers(shadow: ShadowMap, receivers) -> None:
+    """The receivers' homogeneous shadow-map positions (their screen, depth and usable flags
+    are scratch: the map is not drawn from them)."""
+    n = receivers.n_vertices
+    if shadow.receiver_tex is None or shadow.receiver_tex is shadow.light_tex or len(shadow.receiver_tex) != n:
+        shadow.receiver_tex = np.empty((n, 4), np.float32)
+        shadow._receiver_scratch = (np.empty((n, 2), np.int64), np.empty(n, np.float32), np.empty(n, np.bool_))
+    light_vertex_kernel(receivers.world_pos, shadow.light_from_world, shadow.size, shadow.receiver_tex,
+                        *shadow._receiver_scratch)
 
 
 def install(world: World) -> None:

@@ -109,7 +109,7 @@ def test_r16_and_npy_are_memory_mapped_and_equal_to_reading_them_whole(tmp_path)
         assert np.array_equal(h[:2, :2], whole[:2, :2])
 
 
-def test_mapped_heightmaps_may_exceed_the_image_limit_and_get_a_mesh_step(tmp_path):
+def test_mapped_heightmaps_may_exceed_the_image_limit_and_open_with_the_level_of_detail(tmp_path):
     from relief.engine.preset import MAX_IMAGE_SIZE, MAX_TERRAIN_SIZE
     from relief.engine.sources import resolve
 
@@ -121,10 +121,10 @@ def test_mapped_heightmaps_may_exceed_the_image_limit_and_get_a_mesh_step(tmp_pa
     h = load_heightmap(tmp_path / "big.r16")
     assert h.shape == (side, side)
     assert np.array_equal(h[side - 1, ::4100], (np.array([0, 4100, 8200]) / 65535.0).astype(np.float32))
-    preset = resolve(str(tmp_path / "big.r16"))
-    detail = preset["terrain"]["detail"]
-    assert detail == 3 and (-(-side // detail)) ** 2 <= MAX_TERRAIN_SIZE**2 < (-(-side // (detail - 1))) ** 2
-    assert "detail 3" in preset["description"]
+    preset = resolve(str(tmp_path / "big.r16"))  # beyond the full mesh's limit: the level of detail draws it
+    assert side > MAX_TERRAIN_SIZE and preset["render"]["lod"]["max_error_px"] == 1.0
+    assert preset["terrain"]["detail"] == 1 and "level of detail" in preset["description"]
+    assert resolve(str(tmp_path / "h.r16") if (tmp_path / "h.r16").exists() else None)["render"]["lod"]["max_error_px"] == 0
 
 
 @pytest.mark.parametrize("cut", [1, 2, 1000])

@@ -177,3 +177,51 @@ def test_lod_stays_close_to_the_full_mesh_and_draws_fewer_triangles():
     assert np.abs(full.astype(np.int64) - lod).mean() < 1.5
     full_tris = world_full.resource("frame_stats").counters["triangles_considered"]
     assert world.resource("frame_stats").counters["triangles_considered"] < full_tris
+
+
+def test_big_generated_maps_need_the_level_of_detail_and_are_framed_whole():
+    from relief.engine.errors import PresetError
+
+    with pytest.raises(PresetError, match=r"terrain.size: expected an integer in \[2, 4097\] without the level of detail"):
+        resolve(None, ["terrain.size=4099"])
+    preset = resolve(None, ["terrain.size=4099", "render.lod.max_error_px=1", "terrain.max_height=640",
+                            "render.shadows=false"], (160, 90))
+    world = build_world(preset)
+    core_schedule().run(world)
+    cam = world.row("camera")
+    assert cam["far"] > 4098  # the far plane moved out to the framed map
+    depth = world.resource("depth")
+    assert np.isfinite(depth).mean() > 0.3  # the whole map shows, not its near edge
+    mesh = world.get(world.single("terrain_shape"), "mesh")
+    assert mesh.n_triangles < 400_000  # the nodes in view, not the 33 M triangles of the grid
+
+
+def test_export_meshes_the_full_grid_even_with_lod(tmp_path):
+    from relief.engine.commands.export import export
+
+    preset = resolve(None, ["terrain.size=33", "render.lod.max_error_px=2"])
+    (obj, _mtl) = export(preset, tmp_path / "t.obj")
+    text = obj.read_text()
+    assert text.count("\nv ") == 33 * 33
+
+
+def test_the_shadow_map_follows_the_light_not_the_camera():
+    preset = resolve(None, ["terrain.size=257", "terrain.octaves=8", "render.lod.max_error_px=1",
+                            "render.shadow_map=256"], (160, 120))
+    world = build_world(preset)
+    schedule = core_schedule()
+    schedule.run(world)
+    shadow = world.get(world.single("light"), "shadow")
+    passes = shadow.passes
+    cam = world.single("camera")
+    for step in range(3):  # fly: new nodes every frame, the same casters
+        position = world.row("camera", cam)["position"].copy()
+        world.set(cam, "camera", "position", position + np.array([25.0, -10.0, 30.0]))
+        schedule.run(world)
+        mesh = world.get(world.single("terrain_shape"), "mesh")
+        assert shadow.passes == passes and len(shadow.receiver_tex) == mesh.n_vertices
+    lit_before = world.resource("framebuffer").copy()
+    world.set(world.single("light"), "light", "direction", [0.6, -0.4, 0.3])
+    schedule.run(world)
+    assert shadow.passes == passes + 1  # the light moved: the map is drawn again
+    assert not np.array_equal(world.resource("framebuffer"), lit_before)

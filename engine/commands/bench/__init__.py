@@ -61,7 +61,7 @@ def bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
         scene.frame()
     world, frame_ms, per_system, first_frame_ms = scene.world, scene.frame_ms, scene.per_system, scene.first_frame_ms
     stats = world.resource("frame_stats")
-    mesh = world.get(world.resource("scene").terrain, "mesh")
+    mesh = world.get(world.single("terrain_shape"), "mesh")
     settings = world.resource("settings")
     return {
         "frame_ms": statistics.median(frame_ms),
@@ -77,7 +77,16 @@ def bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
         "threads": num_threads(),
         "shadows": bool(settings.shadows),
         "moving_light": moving_light,
+        "lod_nodes": stats.counters.get("lod_nodes", 0),
+        "peak_rss_mb": peak_rss_mb(),
     }
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory so far, in MB (Linux reports kB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def print_bench(r: dict) -> None:

@@ -194,3 +194,24 @@ def test_a_closed_pipe_is_no_traceback():
                          timeout=120)
     assert out.stdout.startswith("alpine") and out.stdout.count("\n") == 1
     assert out.stderr == ""
+
+
+@pytest.mark.slow
+def test_bench_scale_and_flight(tmp_path, capsys):
+    import json
+
+    assert main(["bench", "--scale", "--sizes", "65,129", "--frames", "2", "--size", "96x64", "--json",
+                 "--set", "render.shadow_map=128", "-o", str(tmp_path)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [r["size"] for r in report["sizes"]] == [65, 129] and report["sizes"][0]["vs_smallest"] == 1.0
+    assert all(r["lod_nodes"] > 0 and r["peak_mb"] > 50 and r["frame_ms"] > 0 for r in report["sizes"])
+    assert (tmp_path / "scale.png").stat().st_size > 1000
+    assert main(["bench", "--flight", "--frames", "12", "--size", "96x64", "--json", "--set", "terrain.size=129",
+                 "--set", "render.lod.max_error_px=1", "--set", "render.shadow_map=128"]) == 0
+    flight = json.loads(capsys.readouterr().out)
+    assert flight["frames"] == 12 and flight["frame_ms_max"] >= flight["frame_ms"] > 0 and flight["lod_nodes_median"] > 0
+
+
+def test_bench_scale_refuses_bad_sizes(capsys):
+    assert main(["bench", "--scale", "--sizes", "8,abc"]) == 2
+    assert "--sizes: expected map sizes from 17 to 16385" in capsys.readouterr().err
