@@ -28,8 +28,8 @@ def test_every_builtin_preset_loads():
     [
         ({"terrain": {"sze": 3}}, "terrain.sze", "did you mean 'size'"),
         ({"terain": {}}, "terain", "did you mean 'terrain'"),
-        ({"terrain": {"size": "big"}}, "terrain.size", "an integer in [2, 4097]"),
-        ({"terrain": {"size": 1}}, "terrain.size", "an integer in [2, 4097]"),
+        ({"terrain": {"size": "big"}}, "terrain.size", "an integer in [2, 16385]"),
+        ({"terrain": {"size": 1}}, "terrain.size", "an integer in [2, 16385]"),
         ({"terrain": {"size": True}}, "terrain.size", "an integer"),
         ({"terrain": {"max_height": float("nan")}}, "terrain.max_height", "a number"),
         ({"terrain": {"max_height": 0}}, "terrain.max_height", "(0, 100000]"),
