@@ -52,7 +52,8 @@ def _hud_text(window: Window, world: World) -> str:
     tris = stats.counters.get("triangles_considered", 0)
     controls = world.resource("controls")
     mode = ("walk" if controls.walk else "fly") if controls.fly else "orbit"
-    text = f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles   {mode}   H: help"
+    nodes = f" ({stats.counters['lod_nodes']:,} LOD nodes)" if world.resource("settings").lod_max_error_px > 0 else ""
+    text = f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles{nodes}   {mode}   H: help"
     if controls.show_systems:
         busy = [(name, ms) for name, ms in stats.systems_ms.items() if ms >= 0.05]
         text += "   |   " + "  ".join(f"{name} {ms:.1f}" for name, ms in busy)
