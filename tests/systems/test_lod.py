@@ -214,7 +214,7 @@ def test_the_shadow_map_follows_the_light_not_the_camera():
     shadow = world.get(world.single("light"), "shadow")
     passes = shadow.passes
     cam = world.single("camera")
-    for step in range(3):  # fly: new nodes every frame, the same casters
+    for _ in range(3):  # fly: new nodes every frame, the same casters
         position = world.row("camera", cam)["position"].copy()
         world.set(cam, "camera", "position", position + np.array([25.0, -10.0, 30.0]))
         schedule.run(world)
