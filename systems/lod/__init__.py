@@ -52,6 +52,7 @@ class TerrainLOD:
     stack: np.ndarray = field(default_factory=lambda: np.zeros((4 * MAX_NODES, 3), np.int64))
     selected: int = 0
     drawn: np.ndarray | None = None  # the nodes the terrain's mesh holds now
+    frame: FrameMesh = field(default_factory=lambda: FrameMesh())
 
     @property
     def top(self) -> int:
@@ -145,25 +146,63 @@ def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_
     return lod.nodes[:n]
 
 
+def node_keys(nodes: np.ndarray) -> np.ndarray:
+    """One int64 per (level, i, j) row."""
+    return (nodes[:, 0] << 42) | (nodes[:, 1] << 21) | nodes[:, 2]
+
+
+class FrameMesh:
+    """The frame's mesh, kept from frame to frame: a slot of vertices, triangles and a chunk per
+    node. When the selection changes, only the nodes that came into view are built (into the
+    slots of those that left, whose chunks are emptied); the buffers grow, rebuilt whole, only
+    when more nodes are in view than they have slots for."""
+
+    def __init__(self) -> None:
+        self.capacity = 0
+        self.keys = np.zeros(0, np.int64)  # the node in each slot, -1 for a free one
+        self.mesh: Mesh | None = None
+
+    def _allocate(self, capacity: int) -> None:
+        nv, nt = capacity * NODE_VERTICES, capacity * NODE_TRIANGLES
+        self.mesh = Mesh(rows=1, cols=nv, world_pos=np.zeros((nv, 3), np.float32), normals=np.zeros((nv, 3), np.float32),
+                         heights=np.zeros(nv, np.float32), band=np.zeros(nv, np.int32),
+                         triangles=np.zeros((nt, 3), np.int32),
+                         chunk_start=(np.arange(capacity, dtype=np.int32) * NODE_TRIANGLES),
+                         chunk_end=(np.arange(capacity, dtype=np.int32) * NODE_TRIANGLES),
+                         chunk_min=np.zeros((capacity, 3), np.float32), chunk_max=np.zeros((capacity, 3), np.float32))
+        self.capacity = capacity
+        self.keys = np.full(capacity, -1, np.int64)
+
+    def update(self, lod: TerrainLOD, nodes: np.ndarray) -> tuple[Mesh, int]:
+        """Make the mesh hold exactly ``nodes``; returns it and how many nodes were built."""
+        keys = node_keys(nodes)
+        if len(nodes) > self.capacity:
+            # headroom for the nodes that come into view before others leave; every slot costs
+            # the vertex stage and the shading whether it is drawn or not
+            self._allocate(len(nodes) + max(len(nodes) // 8, 16))
+        live = self.keys >= 0
+        leaving = live & ~np.isin(self.keys, keys)
+        self.keys[leaving] = -1
+        m = self.mesh
+        m.chunk_end[leaving] = m.chunk_start[leaving]  # an emptied slot draws nothing
+        entering = ~np.isin(keys, self.keys[self.keys >= 0])
+        slots = np.flatnonzero(self.keys < 0)[: int(entering.sum())]
+        if len(slots) < int(entering.sum()):  # more came than left: grow, building everything
+            self._allocate(len(nodes) + max(len(nodes) // 8, 16))
+            return self.update(lod, nodes)
+        self.keys[slots] = keys[entering]
+        built = np.ascontiguousarray(nodes[entering])
+        frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to, built,
+                          slots.astype(np.int64), len(built), lod.skirt, m.world_pos, m.normals, m.heights, m.band,
+                          m.triangles, m.chunk_start, m.chunk_end, m.chunk_min, m.chunk_max)
+        return m, len(built)
+
+
 def frame_mesh(lod: TerrainLOD, nodes: np.ndarray) -> Mesh:
-    """The selected nodes as one mesh, a chunk per node."""
-    n = len(nodes)
-    nv, nt = n * NODE_VERTICES, n * NODE_TRIANGLES
-    world_pos = np.empty((nv, 3), np.float32)
-    normals = np.empty((nv, 3), np.float32)
-    heights = np.empty(nv, np.float32)
-    band = np.empty(nv, np.int32)
-    triangles = np.empty((nt, 3), np.int32)
-    chunk_start = np.empty(n, np.int32)
-    chunk_end = np.empty(n, np.int32)
-    chunk_min = np.empty((n, 3), np.float32)
-    chunk_max = np.empty((n, 3), np.float32)
-    frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to,
-                      np.ascontiguousarray(nodes), n, lod.skirt, world_pos, normals, heights, band, triangles,
-                      chunk_start, chunk_end, chunk_min, chunk_max)
-    return Mesh(rows=1, cols=nv, world_pos=world_pos, normals=normals, heights=heights, band=band,
-                triangles=triangles, chunk_start=chunk_start, chunk_end=chunk_end, chunk_min=chunk_min,
-                chunk_max=chunk_max)
+    """The nodes as one new mesh, node n in chunk n."""
+    frame = FrameMesh()
+    frame._allocate(len(nodes))
+    return frame.update(lod, nodes)[0]
 
 
 # The shadow map's casters: the light's own selection, made when the light (not the camera)
@@ -231,7 +270,9 @@ def lod_select_system(world: World) -> None:
         world.resource("frame_stats").counters["lod_nodes"] = int(len(nodes))
         if lod.drawn is None or world.changed("lod") or not np.array_equal(lod.drawn, nodes):
             lod.drawn = nodes.copy()
-            world.put(terrain, "mesh", frame_mesh(lod, nodes))
+            mesh, built = lod.frame.update(lod, nodes)
+            world.resource("frame_stats").counters["lod_nodes_built"] = built
+            world.put(terrain, "mesh", mesh)
     _select_casters(world, terrain, lod)
 
 

@@ -175,11 +175,11 @@ def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_
 
 
 @parallel_kernel
-def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, n_nodes, skirt,
+def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots, n_nodes, skirt,
                       world_pos, normals, heights, band, triangles, chunk_start, chunk_end, chunk_min, chunk_max):
-    """Build the selected nodes' vertices (full-resolution samples, normals by central
-    differences of the full-resolution heightmap, bands by the sample's height), their
-    triangles and skirts, and one chunk (triangle range and box) per node."""
+    """Build nodes' vertices (full-resolution samples, normals by central differences of the
+    full-resolution heightmap, bands by the sample's height), their triangles and skirts, and
+    their chunk (triangle range and box), node n into slot ``slots[n]`` of the mesh buffers."""
     rows, cols = h.shape
     g = NODE + 1
     for n in prange(n_nodes):
@@ -187,7 +187,8 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, n_node
         stride = np.int64(1) << level
         r_lo = nodes[n, 1] * NODE * stride
         c_lo = nodes[n, 2] * NODE * stride
-        v0 = n * NODE_VERTICES
+        slot = slots[n]
+        v0 = slot * NODE_VERTICES
         depth = skirt[level]
         for a in range(g):
             r = min(r_lo + a * stride, rows - 1)
@@ -250,8 +251,8 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, n_node
                 world_pos[s0 + e, 1] = np.float32(world_pos[src, 1] - depth)
             heights[s0 + e] = heights[src]
             band[s0 + e] = band[src]
-        t = n * NODE_TRIANGLES
-        chunk_start[n] = t
+        t = slot * NODE_TRIANGLES
+        chunk_start[slot] = t
         for a in range(NODE):
             for b in range(NODE):
                 p = v0 + a * g + b
@@ -293,12 +294,12 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, n_node
             triangles[t + 1, 1] = low1
             triangles[t + 1, 2] = low0
             t += 2
-        chunk_end[n] = t
+        chunk_end[slot] = t
         for axis in range(3):
             m_lo = np.inf
             m_hi = -np.inf
             for v in range(v0, v0 + NODE_VERTICES):
                 m_lo = min(m_lo, world_pos[v, axis])
                 m_hi = max(m_hi, world_pos[v, axis])
-            chunk_min[n, axis] = m_lo
-            chunk_max[n, axis] = m_hi
+            chunk_min[slot, axis] = m_lo
+            chunk_max[slot, axis] = m_hi

@@ -70,8 +70,10 @@ class ShadowMap:
         if self._chunks_of is not mesh.chunk_start:  # a new mesh
             self._chunk_rows = np.empty((mesh.n_chunks, 2), np.int64)
             self._chunks = np.arange(mesh.n_chunks, dtype=np.int32)
-            self._cum = np.concatenate([[0], np.cumsum(mesh.chunk_end - mesh.chunk_start)]).astype(np.int64)
+            self._cum = np.zeros(mesh.n_chunks + 1, np.int64)
             self._chunks_of = mesh.chunk_start
+        # every pass: a mesh kept from frame to frame (the level of detail's) changes its chunks
+        np.cumsum(mesh.chunk_end - mesh.chunk_start, out=self._cum[1:])
         if self._bounds is None or len(self._bounds) != parts + 1:
             self._bounds = np.zeros(parts + 1, np.int64)
 

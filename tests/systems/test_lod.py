@@ -225,3 +225,29 @@ def test_the_shadow_map_follows_the_light_not_the_camera():
     schedule.run(world)
     assert shadow.passes == passes + 1  # the light moved: the map is drawn again
     assert not np.array_equal(world.resource("framebuffer"), lit_before)
+
+
+def test_the_frame_mesh_builds_only_the_nodes_that_come_into_view():
+    from relief.systems.lod import FrameMesh, node_keys
+
+    lod = build_lod(rough(257), 1.0, 40.0, 1.0, None, np.array([1.0], np.float32))
+    first = np.array([[1, 0, 0], [1, 0, 1], [0, 4, 4], [2, 1, 1]], np.int64)
+    second = np.array([[1, 0, 1], [0, 4, 4], [0, 4, 5], [0, 5, 4], [3, 1, 0]], np.int64)
+    frame = FrameMesh()
+    mesh, built = frame.update(lod, first)
+    assert built == 4
+    mesh, built = frame.update(lod, second)
+    assert built == 3  # (1, 0, 1) and (0, 4, 4) stay where they are
+    fresh = frame_mesh(lod, second)
+    drawn = {}
+    for slot, key in enumerate(frame.keys):
+        tris = mesh.chunk_end[slot] - mesh.chunk_start[slot]
+        if key < 0:
+            assert tris == 0  # a slot that was left draws nothing
+            continue
+        assert tris == NODE_TRIANGLES
+        drawn[int(key)] = mesh.world_pos[slot * NODE_VERTICES:(slot + 1) * NODE_VERTICES]
+    keys = node_keys(second)
+    assert sorted(drawn) == sorted(keys.tolist())
+    for n, key in enumerate(keys):
+        np.testing.assert_array_equal(drawn[int(key)], fresh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES])
