@@ -12,12 +12,18 @@ mesh holds a few hundred nodes whatever the map's size; the heightmap may be mem
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from relief.engine.components import LIGHT_POINT
+from relief.engine.errors import ReliefError
+from relief.engine.files import atomic_write
 from relief.engine.transform import frustum_planes
 from relief.engine.world import World
 from relief.systems.generation.mesh import Mesh
@@ -98,9 +104,9 @@ class TerrainLOD:
         return float((top * (1 - fv) + bottom * fv) * self.max_height)
 
 
-def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size: float, water: float | None,
-              up_to: np.ndarray) -> TerrainLOD:
-    """The node pyramid of a heightmap's samples: one pass over the map per level."""
+def node_pyramid(samples: np.ndarray, divisor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every level's node errors, lowest and highest samples, in normalised heights (flattened,
+    coarse levels last), and (ny, nx) per level: one pass over the map per level."""
     rows, cols = samples.shape
     levels = 1
     while NODE << (levels - 1) < max(rows, cols) - 1:
@@ -110,26 +116,87 @@ def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size:
         span = NODE << level
         shape = (max(1, -(-(rows - 1) // span)), max(1, -(-(cols - 1) // span)))
         err, lo, hi = (np.empty(shape, np.float32) for _ in range(3))
-        level_error_kernel(samples, float(divisor), float(max_height), level, err, lo, hi)
+        level_error_kernel(samples, float(divisor), 1.0, level, err, lo, hi)
         if errs:
             monotone_kernel(errs[-1], err)
         errs.append(err)
         los.append(lo)
         his.append(hi)
         dims.append(shape)
+    return (np.concatenate([e.ravel() for e in errs]), np.concatenate([x.ravel() for x in los]),
+            np.concatenate([x.ravel() for x in his]), np.array(dims, np.int64))
+
+
+# The pyramid of a heightmap file is cached beside it, as FILE.relief-lod.npz (or, where that
+# folder cannot be written, under ~/.cache/relief/lod/), keyed by the file's size, modification
+# time, shape, sample type and row order: a changed file is never read through a stale pyramid.
+CACHE_VERSION = 1
+
+
+def _cache_key(samples: np.ndarray, divisor: float) -> dict | None:
+    filename = getattr(samples, "filename", None)
+    if filename is None:
+        return None  # generated or decoded in memory: nothing on disk to key it by
+    try:
+        st = os.stat(filename)
+    except OSError:
+        return None
+    return {"version": CACHE_VERSION, "node": NODE, "size": st.st_size, "mtime_ns": st.st_mtime_ns,
+            "shape": list(samples.shape), "dtype": str(samples.dtype), "divisor": float(divisor),
+            "flipped": bool(samples.strides[0] < 0), "file": os.path.abspath(filename)}
+
+
+def cache_paths(filename: str) -> list[Path]:
+    source = Path(filename).resolve()
+    digest = hashlib.sha1(str(source).encode("utf-8")).hexdigest()[:16]
+    return [source.with_name(source.name + ".relief-lod.npz"),
+            Path.home() / ".cache" / "relief" / "lod" / f"{source.name}-{digest}.npz"]
+
+
+def cached_pyramid(samples: np.ndarray, divisor: float):
+    """The pyramid from the cache if a valid one is there, else built and cached."""
+    key = _cache_key(samples, divisor)
+    if key is None:
+        return node_pyramid(samples, divisor)
+    text = json.dumps(key, sort_keys=True)
+    for path in cache_paths(key["file"]):
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if str(data["key"]) == text:
+                    return data["err"], data["lo"], data["hi"], data["dims"]
+        except (OSError, ValueError, KeyError, EOFError):
+            continue  # missing, unreadable or another version: build it
+    pyramid = node_pyramid(samples, divisor)
+    err, lo, hi, dims = pyramid
+    for path in cache_paths(key["file"]):
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(path, lambda f: np.savez(f, key=np.array(text), err=err, lo=lo, hi=hi, dims=dims))
+            break
+        except (OSError, ReliefError):
+            continue  # a read-only folder: try the next place; without a cache it is only slower
+    return pyramid
+
+
+def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size: float, water: float | None,
+              up_to: np.ndarray) -> TerrainLOD:
+    """The terrain's level of detail over a heightmap's samples (the pyramid from the cache
+    when the samples are a file's)."""
+    err, lo, hi, dims = cached_pyramid(samples, divisor)
+    levels = len(dims)
+    offsets = np.concatenate([[0], np.cumsum(dims[:, 0] * dims[:, 1])]).astype(np.int64)
+    scale = np.float32(max_height)
+    err, lo, hi = err * scale, lo * scale, hi * scale
     # A node's skirt closes the gap to a coarser neighbour: the gap along a shared edge is at
     # most the coarser node's error, and the errors grow with the level, so a skirt as deep as
     # the largest error two levels up covers neighbours up to two levels coarser; the top
     # levels take the largest error of all.
-    level_max = [float(e.max()) for e in errs]
+    level_max = [float(err[offsets[k]:offsets[k + 1]].max()) for k in range(levels)]
     skirt = np.array([max(level_max[min(level + 2, levels - 1)], 1e-3 * max_height) * 1.05 + 1e-3 * cell_size
                       for level in range(levels)])
-    offsets = np.concatenate([[0], np.cumsum([e.size for e in errs])]).astype(np.int64)
     return TerrainLOD(samples=samples, divisor=float(divisor), max_height=float(max_height), cell_size=float(cell_size),
                       water=-1.0 if water is None else float(water), up_to=np.asarray(up_to, np.float32),
-                      err=np.concatenate([e.ravel() for e in errs]), lo=np.concatenate([x.ravel() for x in los]),
-                      hi=np.concatenate([x.ravel() for x in his]), offsets=offsets, dims=np.array(dims, np.int64),
-                      skirt=skirt)
+                      err=err, lo=lo, hi=hi, offsets=offsets, dims=dims, skirt=skirt)
 
 
 def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_deg: float, height_px: int,

@@ -251,3 +251,60 @@ def test_the_frame_mesh_builds_only_the_nodes_that_come_into_view():
     assert sorted(drawn) == sorted(keys.tolist())
     for n, key in enumerate(keys):
         np.testing.assert_array_equal(drawn[int(key)], fresh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES])
+
+
+def test_the_pyramid_of_a_file_is_cached_beside_it_and_rebuilt_when_the_file_changes(tmp_path, monkeypatch):
+    import os
+
+    import relief.systems.lod as lod_module
+    from relief.engine.heightmaps import load_heightmap
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    path = tmp_path / "map.r16"
+    levels = (rough(129) * 65535).astype("<u2")
+    levels.tofile(path)
+    builds = []
+    real = lod_module.node_pyramid
+    monkeypatch.setattr(lod_module, "node_pyramid", lambda s, d: builds.append(1) or real(s, d))
+    up_to = np.array([1.0], np.float32)
+
+    def pyramid(flip=False):
+        h = load_heightmap(path, flip_y=flip)
+        return build_lod(h.raw, h.divisor, 20.0, 1.0, None, up_to)
+
+    first = pyramid()
+    cache = tmp_path / "map.r16.relief-lod.npz"
+    assert cache.exists() and len(builds) == 1
+    again = pyramid()
+    assert len(builds) == 1 and np.array_equal(again.err, first.err) and np.array_equal(again.hi, first.hi)
+    assert not np.array_equal(pyramid(flip=True).err, first.err) and len(builds) == 2  # other row order
+    levels[:10, :10] = 0
+    levels.tofile(path)
+    os.utime(path, ns=(os.stat(path).st_atime_ns, os.stat(path).st_mtime_ns + 10**9))
+    changed = pyramid()
+    assert len(builds) == 3 and not np.array_equal(changed.lo, first.lo)  # the edit is seen
+    fresh = build_lod(np.asarray(load_heightmap(path)), 1.0, 20.0, 1.0, None, up_to)  # in memory: no cache
+    np.testing.assert_allclose(changed.err, fresh.err, atol=1e-5)
+
+
+def test_an_unwritable_folder_caches_the_pyramid_in_the_home_cache(tmp_path, monkeypatch):
+    import relief.systems.lod as lod_module
+    from relief.engine.errors import ReliefError
+    from relief.engine.heightmaps import load_heightmap
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    (rough(65) * 65535).astype("<u2").tofile(tmp_path / "m.r16")
+    real = lod_module.atomic_write
+
+    def refuse_beside(path, write):  # as a read-only folder would (root ignores chmod)
+        if path.parent == tmp_path:
+            raise ReliefError(f"{path}: cannot write: Permission denied")
+        return real(path, write)
+
+    monkeypatch.setattr(lod_module, "atomic_write", refuse_beside)
+    h = load_heightmap(tmp_path / "m.r16")
+    build_lod(h.raw, h.divisor, 10.0, 1.0, None, np.array([1.0], np.float32))
+    assert not (tmp_path / "m.r16.relief-lod.npz").exists()
+    (cached,) = (tmp_path / "home" / ".cache" / "relief" / "lod").glob("m.r16-*.npz")
+    monkeypatch.setattr(lod_module, "node_pyramid", lambda s, d: pytest.fail("rebuilt despite the cache"))
+    build_lod(h.raw, h.divisor, 10.0, 1.0, None, np.array([1.0], np.float32))  # read from the home cache
