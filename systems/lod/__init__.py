@@ -240,13 +240,31 @@ class FrameMesh:
         self.capacity = capacity
         self.keys = np.full(capacity, -1, np.int64)
 
+    def _grow(self, capacity: int) -> None:
+        """More slots, the built ones copied over (their triangles' vertex numbers stay valid:
+        slot k's vertices and triangles start at the same offsets in the bigger buffers)."""
+        old, keys = self.mesh, self.keys
+        self._allocate(capacity)
+        new, n = self.mesh, len(keys)
+        nv, nt = n * NODE_VERTICES, n * NODE_TRIANGLES
+        for name in ("world_pos", "normals", "heights", "band"):
+            getattr(new, name)[:nv] = getattr(old, name)
+        new.triangles[:nt] = old.triangles
+        for name in ("chunk_start", "chunk_end", "chunk_min", "chunk_max"):
+            getattr(new, name)[:n] = getattr(old, name)
+        self.keys[:n] = keys
+
     def update(self, lod: TerrainLOD, nodes: np.ndarray) -> tuple[Mesh, int]:
         """Make the mesh hold exactly ``nodes``; returns it and how many nodes were built."""
         keys = node_keys(nodes)
         if len(nodes) > self.capacity:
             # headroom for the nodes that come into view before others leave; every slot costs
             # the vertex stage and the shading whether it is drawn or not
-            self._allocate(len(nodes) + max(len(nodes) // 8, 16))
+            capacity = len(nodes) + max(len(nodes) // 8, 16)
+            if self.mesh is None:
+                self._allocate(capacity)
+            else:
+                self._grow(capacity)
         live = self.keys >= 0
         leaving = live & ~np.isin(self.keys, keys)
         self.keys[leaving] = -1
@@ -254,9 +272,10 @@ class FrameMesh:
         m.chunk_end[leaving] = m.chunk_start[leaving]  # an emptied slot draws nothing
         entering = ~np.isin(keys, self.keys[self.keys >= 0])
         slots = np.flatnonzero(self.keys < 0)[: int(entering.sum())]
-        if len(slots) < int(entering.sum()):  # more came than left: grow, building everything
-            self._allocate(len(nodes) + max(len(nodes) // 8, 16))
-            return self.update(lod, nodes)
+        if len(slots) < int(entering.sum()):  # more came than left: grow, keeping what is built
+            self._grow(len(nodes) + max(len(nodes) // 4, 16))
+            slots = np.flatnonzero(self.keys < 0)[: int(entering.sum())]
+            m = self.mesh
         self.keys[slots] = keys[entering]
         built = np.ascontiguousarray(nodes[entering])
         frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to, built,

@@ -308,3 +308,26 @@ def test_an_unwritable_folder_caches_the_pyramid_in_the_home_cache(tmp_path, mon
     (cached,) = (tmp_path / "home" / ".cache" / "relief" / "lod").glob("m.r16-*.npz")
     monkeypatch.setattr(lod_module, "node_pyramid", lambda s, d: pytest.fail("rebuilt despite the cache"))
     build_lod(h.raw, h.divisor, 10.0, 1.0, None, np.array([1.0], np.float32))  # read from the home cache
+
+
+def test_the_frame_mesh_grows_keeping_what_it_built():
+    from relief.systems.lod import FrameMesh
+
+    lod = build_lod(rough(257), 1.0, 40.0, 1.0, None, np.array([1.0], np.float32))
+    few = np.array([[0, i, 0] for i in range(4)], np.int64)
+    many = np.array([[0, i, j] for i in range(16) for j in range(4)], np.int64)  # 64 nodes: more than the slots
+    frame = FrameMesh()
+    frame.update(lod, few)
+    capacity = frame.capacity
+    mesh, built = frame.update(lod, many)
+    assert frame.capacity > capacity and built == len(many) - len(few)
+    fresh = frame_mesh(lod, many)
+    order = {int(k): slot for slot, k in enumerate(frame.keys) if k >= 0}
+    from relief.systems.lod import node_keys
+
+    for n, key in enumerate(node_keys(many)):
+        slot = order[int(key)]
+        np.testing.assert_array_equal(mesh.world_pos[slot * NODE_VERTICES:(slot + 1) * NODE_VERTICES],
+                                      fresh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES])
+        tris = mesh.triangles[mesh.chunk_start[slot]:mesh.chunk_end[slot]]
+        assert tris.min() >= slot * NODE_VERTICES and tris.max() < (slot + 1) * NODE_VERTICES

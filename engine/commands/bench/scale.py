@@ -127,6 +127,13 @@ def flight_bench(preset: dict, frames: int) -> dict:
         mesh = world.get(terrain, "mesh")
         lo, hi = mesh.chunk_min.min(0).astype(float), mesh.chunk_max.max(0).astype(float)
     cam = world.single("camera")
+    # Start on the path, untimed: the jump there from the framed view is a teleport, not flight.
+    position, target = flight_path(lo, hi, 0.0)
+    world.set(cam, "camera", "position", position)
+    world.set(cam, "camera", "target", target)
+    scene.frame()
+    scene.frame_ms.clear()
+    scene.per_system.clear()
     nodes = []
     for k in range(frames):
         position, target = flight_path(lo, hi, k / max(frames - 1, 1))
@@ -139,6 +146,8 @@ def flight_bench(preset: dict, frames: int) -> dict:
     return {"frames": frames, "frame_ms": statistics.median(ms), "frame_ms_p99": float(np.percentile(ms, 99)),
             "frame_ms_max": max(ms), "worst_vs_median": max(ms) / statistics.median(ms),
             "lod_nodes_median": int(statistics.median(nodes)), "width": settings.width, "height": settings.height,
+            "worst_frame": int(np.argmax(ms)),
+            "worst_frame_systems": {k: v[int(np.argmax(ms))] for k, v in scene.per_system.items() if len(v) == len(ms)},
             "systems": {k: statistics.median(v) for k, v in scene.per_system.items()},
             "first_frame_ms": scene.first_frame_ms}
 
@@ -148,5 +157,7 @@ def print_flight(r: dict) -> None:
     print(f"  frame   {r['frame_ms']:8.2f} ms median, {r['frame_ms_p99']:.2f} ms 99th percentile, "
           f"{r['frame_ms_max']:.2f} ms worst ({r['worst_vs_median']:.2f}x the median)")
     print(f"  nodes   {r['lod_nodes_median']} in view (median)")
+    slow = ", ".join(f"{k} {v:.1f}" for k, v in r["worst_frame_systems"].items() if v >= 1.0)
+    print(f"  worst frame ({r['worst_frame']}): {slow}")
     for name, ms in r["systems"].items():
         print(f"  {name:<11} {ms:8.2f} ms")
