@@ -331,3 +331,39 @@ def test_the_frame_mesh_grows_keeping_what_it_built():
                                       fresh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES])
         tris = mesh.triangles[mesh.chunk_start[slot]:mesh.chunk_end[slot]]
         assert tris.min() >= slot * NODE_VERTICES and tris.max() < (slot + 1) * NODE_VERTICES
+
+
+def test_exploring_with_lod_in_the_window_orbits_flies_and_changes_terrain():
+    import pygame
+
+    from relief.engine.app import run_window
+    from relief.engine.preset import apply_overrides
+    from relief.engine.scene import apply_preset
+
+    preset = resolve(None, ["terrain.size=129", "render.lod.max_error_px=1", "render.shadow_map=128"], (120, 90))
+    seen = {}
+
+    def post(kind, **attrs):
+        pygame.event.post(pygame.event.Event(kind, **attrs))
+
+    def on_frame(world, n):
+        seen[n] = world.resource("frame_stats").counters.get("lod_nodes", 0)
+        if n == 1:
+            post(pygame.MOUSEMOTION, pos=(50, 50), rel=(60, 20), buttons=(1, 0, 0))
+        elif n == 2:
+            post(pygame.MOUSEWHEEL, x=0, y=3, precise_x=0.0, precise_y=3.0, flipped=False)
+        elif n == 3:
+            post(pygame.KEYDOWN, key=pygame.K_f, mod=0, unicode="f", scancode=9)
+            post(pygame.KEYDOWN, key=pygame.K_w, mod=0, unicode="w", scancode=26)
+        elif n == 8:
+            current = world.resource("preset")
+            apply_preset(world, apply_overrides(current, ["terrain.seed=9"], "test"), previous=current)
+        elif n == 12:
+            post(pygame.QUIT)
+
+    world = run_window(preset, max_frames=40, on_frame=on_frame)
+    assert max(seen) == 13 and all(seen[n] > 0 for n in seen)
+    lod = world.get(world.single("terrain_shape"), "lod")
+    cam = world.row("camera")
+    assert cam["position"][1] >= lod.height_at(cam["position"][0], cam["position"][2])  # never under the ground
+    assert np.isfinite(world.resource("depth")).any()
