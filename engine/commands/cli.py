@@ -176,7 +176,32 @@ def _scene(args: argparse.Namespace):
     return resolve(args.source, args.overrides, size)
 
 
+# What a first launch (numba's disk cache empty) takes on the project's two-core machines.
+COLD_RENDER_S = "15-20 s"
+COLD_GENERATION_S = "5-10 s"
+
+
+def _say_if_compiling(command: str) -> None:
+    """On a first launch, say at once (on stderr) that the kernels compile and for how long,
+    rather than stay silent until the first frame."""
+    from relief.engine.jit import cache_is_warm
+
+    if command in ("heightmap", "export"):
+        from relief.systems.generation.noise import _fbm_kernel
+
+        cold, what, seconds = cache_is_warm(_fbm_kernel) is False, "the terrain generator", COLD_GENERATION_S
+    else:
+        from relief.engine.app import warmup
+
+        cold, what, seconds = warmup.cache_warm() is False, "the renderer", COLD_RENDER_S
+    if cold:
+        print(f"relief: compiling {what} (the first launch only: about {seconds}; later launches load it "
+              "from the cache)", file=sys.stderr, flush=True)
+
+
 def _run(args: argparse.Namespace) -> int:
+    if args.command in ("explore", "render", "demo", "heightmap", "export", "bench", "compare-generators"):
+        _say_if_compiling(args.command)
     if args.command == "presets":
         from relief.engine.sources import builtin_presets, describe
 

@@ -215,3 +215,18 @@ def test_bench_scale_and_flight(tmp_path, capsys):
 def test_bench_scale_refuses_bad_sizes(capsys):
     assert main(["bench", "--scale", "--sizes", "8,abc"]) == 2
     assert "--sizes: expected map sizes from 17 to 16385" in capsys.readouterr().err
+
+
+def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
+    from relief.engine.app import warmup
+
+    monkeypatch.setattr(warmup, "cache_warm", lambda: False)
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: False)
+    assert main(["render", "--set", "terrain.size=17", "--size", "16x12", "-o", str(tmp_path / "a.png")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("relief: compiling the renderer (the first launch only: about 15-20 s")
+    assert main(["heightmap", "--set", "terrain.size=17", "-o", str(tmp_path / "h.png")]) == 0
+    assert "relief: compiling the terrain generator" in capsys.readouterr().err
+    monkeypatch.setattr(warmup, "cache_warm", lambda: True)
+    assert main(["render", "--set", "terrain.size=17", "--size", "16x12", "-o", str(tmp_path / "b.png")]) == 0
+    assert "compiling" not in capsys.readouterr().err  # a later launch says nothing
