@@ -174,6 +174,20 @@ def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_
     return n_out
 
 
+@inline_kernel
+def _border(e):
+    """Border vertex ``e`` of a node, walking counter-clockwise seen from above: its grid row and
+    column, and its side (0 top row left to right, 1 right column down, 2 bottom row right to
+    left, 3 left column up)."""
+    if e < NODE:
+        return 0, e, 0
+    if e < 2 * NODE:
+        return e - NODE, NODE, 1
+    if e < 3 * NODE:
+        return NODE, 3 * NODE - e, 2
+    return 4 * NODE - e, 0, 3
+
+
 @parallel_kernel
 def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots, n_nodes, skirt,
                       world_pos, normals, heights, band, triangles, chunk_start, chunk_end, chunk_min, chunk_max):
@@ -220,9 +234,7 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots,
                     if np.float32(x) <= up_to[q]:
                         bnd = q
                 band[v] = bnd
-        # skirts: a copy of each border vertex, ``depth`` lower, walking the border counter-
-        # clockwise seen from above: top row left to right, right column down, bottom row
-        # right to left, left column up
+        # skirts: a copy of each border vertex (see _border), ``depth`` lower
         # (none along the map's own border, where no neighbour leaves a gap: a skirt there would
         # show as a wall from outside the map)
         s0 = v0 + g * g
@@ -231,18 +243,8 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots,
         bottom_edge = r_lo + NODE * stride >= rows - 1
         right_edge = c_lo + NODE * stride >= cols - 1
         for e in range(4 * NODE):
-            if e < NODE:
-                a, b = 0, e
-                outer = top_edge
-            elif e < 2 * NODE:
-                a, b = e - NODE, NODE
-                outer = right_edge
-            elif e < 3 * NODE:
-                a, b = NODE, 3 * NODE - e
-                outer = bottom_edge
-            else:
-                a, b = 4 * NODE - e, 0
-                outer = left_edge
+            a, b, side = _border(e)
+            outer = (top_edge, right_edge, bottom_edge, left_edge)[side]
             src = v0 + a * g + b
             for axis in range(3):
                 world_pos[s0 + e, axis] = world_pos[src, axis]
@@ -265,22 +267,8 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots,
                 t += 2
         for e in range(4 * NODE):
             f = e + 1 if e + 1 < 4 * NODE else 0
-            if e < NODE:
-                a, b = 0, e
-            elif e < 2 * NODE:
-                a, b = e - NODE, NODE
-            elif e < 3 * NODE:
-                a, b = NODE, 3 * NODE - e
-            else:
-                a, b = 4 * NODE - e, 0
-            if f < NODE:
-                fa, fb = 0, f
-            elif f < 2 * NODE:
-                fa, fb = f - NODE, NODE
-            elif f < 3 * NODE:
-                fa, fb = NODE, 3 * NODE - f
-            else:
-                fa, fb = 4 * NODE - f, 0
+            a, b, _ = _border(e)
+            fa, fb, _ = _border(f)
             top0 = v0 + a * g + b
             top1 = v0 + fa * g + fb
             low0 = s0 + e
