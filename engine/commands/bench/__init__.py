@@ -94,7 +94,8 @@ def print_bench(r: dict) -> None:
     shadows = f"shadows, {light}" if r["shadows"] else "no shadows"
     print(f"{r['source']}: {r['width']}x{r['height']}, {r['triangles']:,} triangles "
           f"({r['triangles_considered']:,} in view), {shadows}, {r['threads']} threads, {r['frames']} frames")
-    print(f"  frame     {r['frame_ms']:8.2f} ms median  (min {r['frame_ms_min']:.2f})")
+    width = max(len("frame"), *(len(name) for name in r["systems"]))
+    print(f"  {'frame':<{width}} {r['frame_ms']:8.2f} ms median  (min {r['frame_ms_min']:.2f})")
     for name, ms in r["systems"].items():
-        print(f"  {name:<9} {ms:8.2f} ms")
+        print(f"  {name:<{width}} {ms:8.2f} ms")
     print(f"  first frame (build + JIT or cache load): {r['first_frame_ms']:.0f} ms")

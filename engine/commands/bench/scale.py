@@ -159,5 +159,6 @@ def print_flight(r: dict) -> None:
     print(f"  nodes   {r['lod_nodes_median']} in view (median)")
     slow = ", ".join(f"{k} {v:.1f}" for k, v in r["worst_frame_systems"].items() if v >= 1.0)
     print(f"  worst frame ({r['worst_frame']}): {slow}")
+    width = max(len(name) for name in r["systems"])
     for name, ms in r["systems"].items():
-        print(f"  {name:<11} {ms:8.2f} ms")
+        print(f"  {name:<{width}} {ms:8.2f} ms")

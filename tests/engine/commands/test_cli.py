@@ -230,3 +230,12 @@ def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
     monkeypatch.setattr(warmup, "cache_warm", lambda: True)
     assert main(["render", "--set", "terrain.size=17", "--size", "16x12", "-o", str(tmp_path / "b.png")]) == 0
     assert "compiling" not in capsys.readouterr().err  # a later launch says nothing
+
+
+def test_the_bench_table_lines_up_whatever_the_system_names(capsys):
+    assert main(["bench", "--set", "terrain.size=17", "--size", "32x24", "--frames", "2"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines()
+            if line.startswith("  ") and not line.startswith("  first frame")]
+    assert len(rows) > 5 and any("light_controls" in line for line in rows)
+    columns = {line.index(" ms") for line in rows}
+    assert len(columns) == 1, rows  # every figure ends in the same column
