@@ -56,7 +56,6 @@ class TerrainLOD:
     skirt: np.ndarray  # (L + 1,) float64, skirt depth of a node of each level (world)
     nodes: np.ndarray = field(default_factory=lambda: np.zeros((MAX_NODES, 3), np.int64))
     stack: np.ndarray = field(default_factory=lambda: np.zeros((4 * MAX_NODES, 3), np.int64))
-    selected: int = 0
     drawn: np.ndarray | None = None  # the nodes the terrain's mesh holds now
     frame: FrameMesh = field(default_factory=lambda: FrameMesh())
 
@@ -209,7 +208,6 @@ def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_
                       float(spacing_px), rows, cols, lod.nodes, lod.stack)
     if n < 0:
         raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes in view")
-    lod.selected = n
     return lod.nodes[:n]
 
 
