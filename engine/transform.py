@@ -97,3 +97,19 @@ def orbit_azimuth(orbit, time_s: float) -> float:
     +x, so counter-clockwise seen from above means a decreasing azimuth."""
     turn = 2.0 * np.pi * (time_s - float(orbit["t0"])) / float(orbit["period_s"])
     return float(orbit["azimuth0"]) + (turn if orbit["clockwise"] else -turn)
+
+
+def grid_cell(u: float, v: float, rows: int, cols: int) -> tuple[int, int, float, float] | None:
+    """The cell of a ``rows x cols`` sample grid holding grid point (u = column, v = row) and
+    the fractions across it, (r0, c0, fu, fv); None off the grid."""
+    if not (0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1):
+        return None
+    c0, r0 = min(int(u), cols - 2), min(int(v), rows - 2)
+    return r0, c0, u - c0, v - r0
+
+
+def bilinear(patch, fu: float, fv: float):
+    """Bilinear interpolation in a 2x2 ``patch`` (rows, then columns) at fractions fu, fv."""
+    top = patch[0, 0] * (1 - fu) + patch[0, 1] * fu
+    bottom = patch[1, 0] * (1 - fu) + patch[1, 1] * fu
+    return top * (1 - fv) + bottom * fv

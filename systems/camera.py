@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from relief.engine.keys import KEY_A, KEY_D, KEY_E, KEY_LSHIFT, KEY_Q, KEY_RSHIFT, KEY_S, KEY_W
-from relief.engine.transform import look_at, orbit_angles, orbit_azimuth, orbit_position, perspective
+from relief.engine.transform import bilinear, grid_cell, look_at, orbit_angles, orbit_azimuth, orbit_position, perspective
 from relief.engine.world import World
 
 ORBIT_RADIANS_PER_PIXEL = 0.008
@@ -65,15 +65,12 @@ def ground_height(mesh, x: float, z: float) -> float:
     if hasattr(mesh, "height_at"):
         return mesh.height_at(x, z)
     spacing = float(mesh.world_pos[1, 0] - mesh.world_pos[0, 0]) if mesh.cols > 1 else 1.0
-    u, v = x / spacing, z / spacing
-    if not (0.0 <= u <= mesh.cols - 1 and 0.0 <= v <= mesh.rows - 1):
+    cell = grid_cell(x / spacing, z / spacing, mesh.rows, mesh.cols)
+    if cell is None:
         return -math.inf
-    c0, r0 = min(int(u), mesh.cols - 2), min(int(v), mesh.rows - 2)
-    fu, fv = u - c0, v - r0
+    r0, c0, fu, fv = cell
     y = mesh.world_pos[:, 1].reshape(mesh.rows, mesh.cols)
-    top = y[r0, c0] * (1 - fu) + y[r0, c0 + 1] * fu
-    bottom = y[r0 + 1, c0] * (1 - fu) + y[r0 + 1, c0 + 1] * fu
-    return float(top * (1 - fv) + bottom * fv)
+    return float(bilinear(y[r0:r0 + 2, c0:c0 + 2], fu, fv))
 
 
 def _basis(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ import numpy as np
 from relief.engine.components import LIGHT_POINT
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write
-from relief.engine.transform import frustum_planes
+from relief.engine.transform import bilinear, frustum_planes, grid_cell
 from relief.engine.world import World
 from relief.systems.generation.mesh import Mesh
 
@@ -89,18 +89,14 @@ class TerrainLOD:
     def height_at(self, x: float, z: float) -> float:
         """The full-resolution surface height at (x, z), as the full mesh interpolates it
         (-inf off the map)."""
-        rows, cols = self.shape
-        u, v = x / self.cell_size, z / self.cell_size
-        if not (0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1):
+        cell = grid_cell(x / self.cell_size, z / self.cell_size, *self.shape)
+        if cell is None:
             return -math.inf
-        c0, r0 = min(int(u), cols - 2), min(int(v), rows - 2)
-        fu, fv = u - c0, v - r0
+        r0, c0, fu, fv = cell
         y = np.asarray(self.samples[r0:r0 + 2, c0:c0 + 2], np.float64) / self.divisor
         if self.water >= 0:
             y = np.maximum(y, self.water)
-        top = y[0, 0] * (1 - fu) + y[0, 1] * fu
-        bottom = y[1, 0] * (1 - fu) + y[1, 1] * fu
-        return float((top * (1 - fv) + bottom * fv) * self.max_height)
+        return float(bilinear(y, fu, fv) * self.max_height)
 
 
 def node_pyramid(samples: np.ndarray, divisor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -202,12 +198,17 @@ def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_
            max_error_px: float, spacing_px: float = math.inf) -> np.ndarray:
     """The selected nodes, (n, 3) int64 rows of (level, i, j)."""
     k_factor = height_px / (2.0 * math.tan(math.radians(fov_y_deg) / 2.0))
+    return _select(lod, eye, frustum_planes(clip_from_world), k_factor, max_error_px, spacing_px, "in view")
+
+
+def _select(lod: TerrainLOD, eye, planes: np.ndarray, k_factor: float, tau: float, spacing: float, what: str) -> np.ndarray:
+    """Run the selection kernel into the LOD's node buffer; a view of the selected rows."""
     rows, cols = lod.shape
     n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt,
-                      np.asarray(eye, np.float64), frustum_planes(clip_from_world), k_factor, float(max_error_px),
-                      float(spacing_px), rows, cols, lod.nodes, lod.stack)
+                      np.asarray(eye, np.float64), planes, float(k_factor), float(tau), float(spacing),
+                      rows, cols, lod.nodes, lod.stack)
     if n < 0:
-        raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes in view")
+        raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes {what}")
     return lod.nodes[:n]
 
 
@@ -219,8 +220,8 @@ def node_keys(nodes: np.ndarray) -> np.ndarray:
 class FrameMesh:
     """The frame's mesh, kept from frame to frame: a slot of vertices, triangles and a chunk per
     node. When the selection changes, only the nodes that came into view are built (into the
-    slots of those that left, whose chunks are emptied); the buffers grow, rebuilt whole, only
-    when more nodes are in view than they have slots for."""
+    slots of those that left, whose chunks are emptied); when more come than there are free
+    slots, the buffers grow, keeping what they hold."""
 
     def __init__(self) -> None:
         self.capacity = 0
@@ -255,14 +256,11 @@ class FrameMesh:
     def update(self, lod: TerrainLOD, nodes: np.ndarray) -> tuple[Mesh, int]:
         """Make the mesh hold exactly ``nodes``; returns it and how many nodes were built."""
         keys = node_keys(nodes)
-        if len(nodes) > self.capacity:
-            # headroom for the nodes that come into view before others leave; every slot costs
-            # the vertex stage and the shading whether it is drawn or not
-            capacity = len(nodes) + max(len(nodes) // 8, 16)
-            if self.mesh is None:
-                self._allocate(capacity)
-            else:
-                self._grow(capacity)
+        # headroom for the nodes that come into view before others leave; every slot costs the
+        # vertex stage and the shading whether it is drawn or not
+        capacity = len(nodes) + max(len(nodes) // 8, 16)
+        if self.mesh is None:
+            self._allocate(capacity)
         live = self.keys >= 0
         leaving = live & ~np.isin(self.keys, keys)
         self.keys[leaving] = -1
@@ -271,7 +269,7 @@ class FrameMesh:
         entering = ~np.isin(keys, self.keys[self.keys >= 0])
         slots = np.flatnonzero(self.keys < 0)[: int(entering.sum())]
         if len(slots) < int(entering.sum()):  # more came than left: grow, keeping what is built
-            self._grow(len(nodes) + max(len(nodes) // 4, 16))
+            self._grow(capacity)
             slots = np.flatnonzero(self.keys < 0)[: int(entering.sum())]
             m = self.mesh
         self.keys[slots] = keys[entering]
@@ -304,13 +302,8 @@ def caster_nodes(lod: TerrainLOD, direction: np.ndarray, shadow_map: int) -> np.
     texel = float(np.linalg.norm(hi - lo)) / shadow_map
     d = np.asarray(direction, np.float64) / np.linalg.norm(direction)
     eye = (lo + hi) / 2.0 - d * FAR_AWAY
-    rows, cols = lod.shape
-    n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt, eye,
-                      np.zeros((0, 4), np.float64), FAR_AWAY / texel, CASTER_ERROR_TEXELS, CASTER_SPACING_TEXELS,
-                      rows, cols, lod.nodes, lod.stack)
-    if n < 0:
-        raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes for the shadow map")
-    return lod.nodes[:n].copy()
+    return _select(lod, eye, np.zeros((0, 4), np.float64), FAR_AWAY / texel, CASTER_ERROR_TEXELS,
+                   CASTER_SPACING_TEXELS, "for the shadow map").copy()
 
 
 def lod_enabled(world: World) -> bool:
