@@ -6,6 +6,7 @@
 | ``.tif`` / ``.tiff`` | 8- or 16-bit grayscale | 16-bit |
 | ``.r16`` / ``.raw`` | 16-bit little-endian, square, no header (Unity, Unreal) | same |
 | ``.npy`` | 2-D float array with values in [0, 1] | float32 (exact) |
+| ``.zarr`` | a world of ``relief world build`` (engine/worldstore.py) | — |
 
 Values are linear heights in [0, 1]; row 0 is heightmap row 0 (``flip_y`` reverses the rows,
 for engines that put the origin at the bottom). Every write is atomic.
@@ -85,7 +86,8 @@ class MappedHeights:
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 RAW_SUFFIXES = (".r16", ".raw")
-SUFFIXES = (*IMAGE_SUFFIXES, *RAW_SUFFIXES, ".npy")
+WORLD_SUFFIX = ".zarr"  # a tiled world (engine/worldstore.py): read like a .npy, never written here
+SUFFIXES = (*IMAGE_SUFFIXES, *RAW_SUFFIXES, ".npy", WORLD_SUFFIX)
 
 
 def is_heightmap(path: str | Path) -> bool:
@@ -116,6 +118,10 @@ def heightmap_size(path: str | Path) -> tuple[int, int]:
     suffix = _suffix(path, "file")
     if suffix in IMAGE_SUFFIXES:
         return image_size(path)
+    if suffix == WORLD_SUFFIX:
+        from .worldstore import world_size
+
+        return world_size(path)
     try:
         if suffix in RAW_SUFFIXES:
             side = _raw_side(path, path.stat().st_size)
@@ -139,6 +145,11 @@ def load_heightmap(path: str | Path, *, flip_y: bool = False, luminance: bool = 
     if suffix in IMAGE_SUFFIXES:
         h = load_heightmap_image(path, luminance=luminance)
         return np.ascontiguousarray(h[::-1]) if flip_y else h
+    if suffix == WORLD_SUFFIX:
+        from .worldstore import world_heights
+
+        h = world_heights(path)
+        return h.flipped() if flip_y else h
     try:
         if suffix in RAW_SUFFIXES:
             side = _raw_side(path, path.stat().st_size)
@@ -185,6 +196,9 @@ def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, fli
     """Write a heightmap in [0, 1] in the format its name says (``bits`` applies to PNG)."""
     path = Path(path)
     suffix = _suffix(path, "output")
+    if suffix == WORLD_SUFFIX:
+        raise ReliefError(f"{path}: worlds are written by `relief world build`; write the heightmap as "
+                          ".png, .tif, .r16, .raw or .npy")
     if bits not in (8, 16):
         raise ReliefError(f"--bits: expected 8 or 16, got {bits}")
     if bits == 8 and suffix != ".png":

@@ -1,4 +1,5 @@
-"""What a SOURCE on the command line means: a built-in preset name, a preset file, a PNG."""
+"""What a SOURCE on the command line means: a built-in preset name, a preset file, a heightmap
+file or a world (WORLD.zarr)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from typing import Any
 from .errors import ReliefError
 from .heightmaps import heightmap_size, is_heightmap
 from .preset import MAX_TERRAIN_SIZE, apply_overrides, defaults, load_preset_file, parse_yaml, validate
+from .worldstore import is_world
 
 DEFAULT_PRESET = "default"
 
@@ -48,6 +50,42 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
     return validate(doc, str(path))
 
 
+def world_preset(path: Path) -> dict[str, Any]:
+    """The preset a world was built from, over the world's heights: its materials, light and
+    render settings, its terrain's proportions kept at the world's size (``max_height`` scaled
+    as for a heightmap file), the camera framing the whole world, and the level of detail on
+    where the full mesh could not hold it."""
+    from .worldstore import check_complete, tiling_of
+
+    attrs, _ = check_complete(path)
+    rows, cols = tiling_of(attrs).shape
+    doc = dict(attrs["preset"])
+    doc.pop("description", None)
+    terrain = dict(doc.get("terrain", {}))
+    for key in ("size", "seed", "generator", "grid", "octaves", "persistence", "lacunarity"):
+        terrain.pop(key, None)
+    terrain["heightmap"] = str(path.resolve())
+    terrain["max_height"] = float(attrs["max_height"])
+    terrain["cell_size"] = float(attrs["cell_size"])
+    doc["terrain"] = terrain
+    doc.pop("erosion", None)  # baked into the world
+    scale = float(attrs["scale"])
+    camera = dict(doc.get("camera", {}))
+    if scale != 1.0:
+        camera.pop("position", None)
+        camera.pop("target", None)
+        camera["far"] = float(camera.get("far", defaults()["camera"]["far"])) * scale
+    doc["camera"] = camera
+    if rows * cols > MAX_TERRAIN_SIZE**2:
+        render = dict(doc.get("render", {}))
+        lod = dict(render.get("lod", {}))
+        lod["max_error_px"] = lod.get("max_error_px") or 1.0
+        render["lod"] = lod
+        doc["render"] = render
+    doc["description"] = f"{path.name}: a {cols}x{rows} world of {attrs['tiling']['tiles_x']}x{attrs['tiling']['tiles_y']} tiles"
+    return validate(doc, str(path))
+
+
 def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[int, int] | None = None) -> dict[str, Any]:
     """The effective preset for a SOURCE (None: the built-in default), ``--set`` items and a
     ``--size``."""
@@ -57,6 +95,8 @@ def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[
     path = Path(source)
     if source in builtins and not path.exists():
         preset, name = load_preset_file(builtins[source]), str(builtins[source])
+    elif is_world(path):
+        preset, name = world_preset(path), str(path)
     elif is_heightmap(path):
         if not path.exists():
             raise ReliefError(f"{source}: no such heightmap file")
@@ -65,7 +105,7 @@ def resolve(source: str | None, overrides: list[str] | None = None, size: tuple[
         preset, name = load_preset_file(path), str(path)
     else:
         known = ", ".join(builtins)
-        raise ReliefError(f"{source}: expected a preset .yaml, a heightmap (.png, .tif, .r16, .raw, .npy) "
+        raise ReliefError(f"{source}: expected a preset .yaml, a heightmap (.png, .tif, .r16, .raw, .npy), a world .zarr "
                           f"or a built-in preset ({known})")
     if overrides:
         preset = apply_overrides(preset, overrides, name)

@@ -11,13 +11,15 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from relief.engine.errors import ReliefError
 
-COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets", "preset", "compare-generators")
+COMMANDS = ("explore", "render", "demo", "heightmap", "export", "bench", "presets", "preset", "compare-generators",
+            "world")
 
-SOURCE_HELP = ("a preset .yaml, a heightmap .png, or the name of a built-in preset "
-               "(see `relief presets`); default: the built-in default")
+SOURCE_HELP = ("a preset .yaml, a heightmap (.png, .tif, .r16, .raw, .npy), a world .zarr, or the name of a "
+               "built-in preset (see `relief presets`); default: the built-in default")
 
 
 def _add_scene_options(p: argparse.ArgumentParser, size: bool = True) -> None:
@@ -108,7 +110,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flight", action="store_true",
                    help="instead: a scripted flight low across the map, --frames steps (default 600): median and "
                         "worst frame")
-    p.add_argument("-o", "--output", metavar="DIR", help="with --scale: the folder for the plot")
+    p.add_argument("--seams", metavar="TILES", nargs="?", type=int, const=4,
+                   help="instead: build an eroded world of TILESxTILES tiles (default 4) of --tile-size and erode the "
+                        "same world in one piece; print their differences in the tiles' overlap bands and inside "
+                        "them (with -o DIR also DIR/seams.png)")
+    p.add_argument("--world", action="store_true",
+                   help="instead: time world builds of --sizes tiles a side (default 4,8,16) of --tile-size on 1 and "
+                        "2 worker processes: tiles per second")
+    p.add_argument("--tile-size", type=int, default=513, metavar="N", help="with --seams or --world: samples a tile side")
+    p.add_argument("-o", "--output", metavar="DIR", help="with --scale or --seams: the folder for the plot")
     p.add_argument("--noise", metavar="N", nargs="?", type=int, const=4096,
                    help="instead: time an N x N (16 to 8192, default 4096) 6-octave fBm map against pyfastnoisesimd "
                         "(see the README to install it), --frames runs each, and print the ratio")
@@ -122,6 +132,36 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("presets", help="list the built-in presets",
                    description="List the built-in presets with their descriptions.")
+
+    p = sub.add_parser("world", help="build a tiled world on dask into a zarr store, or describe one",
+                       description="Worlds bigger than one map: `relief world build SOURCE -o WORLD.zarr --tiles 4x4 "
+                                   "--tile-size 513` generates (and erodes) the preset's terrain in tiles on dask "
+                                   "(this machine's cores, or a cluster with --scheduler) into a zarr store; "
+                                   "`relief world info WORLD.zarr` describes one. Every command opens a WORLD.zarr "
+                                   "as a SOURCE.")
+    world = p.add_subparsers(dest="world_command", metavar="ACTION", required=True)
+    w = world.add_parser("build", help="generate a world in tiles into WORLD.zarr",
+                         description="Generate the preset's terrain at the world's size, tile by tile, as dask "
+                                     "tasks: tiles share their border samples (4x4 tiles of 513 make a 2049x2049 "
+                                     "world). Without erosion the world equals `relief heightmap` of the preset at "
+                                     "that size; with erosion, each tile erodes with a halo and neighbours blend "
+                                     "across it. The world keeps the preset's proportions (its height grows with "
+                                     "its side) and erosion.droplets its density per sample.")
+    _add_scene_options(w, size=False)
+    w.add_argument("-o", "--output", required=True, metavar="WORLD.zarr", help="the store to write")
+    w.add_argument("--tiles", required=True, metavar="COLSxROWS", help="tiles across and down, e.g. 8x8")
+    w.add_argument("--tile-size", required=True, type=int, metavar="N",
+                   help="samples on a tile's side, 2**k + 1 (513, 1025, 2049, ...)")
+    w.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running dask scheduler, e.g. tcp://10.0.0.5:8786 (default: worker processes on this "
+                        "machine); its workers need Relief installed and the store's folder at the same path")
+    w.add_argument("--workers", type=int, metavar="N", help="without --scheduler: worker processes (default: one per core)")
+    w.add_argument("--resume", action="store_true",
+                   help="finish an interrupted build of the same settings, skipping the tiles already written")
+    w = world.add_parser("info", help="describe a world: size, tiles, levels, how it was built, how far",
+                         description="Describe WORLD.zarr: its size, tiling, mip levels, generator and erosion, "
+                                     "and how many tiles its build has written.")
+    w.add_argument("store", metavar="WORLD.zarr")
 
     p = sub.add_parser("preset", help="show a preset with every default filled in",
                        description="Print the effective preset of SOURCE (defaults filled in, --set applied) "
@@ -157,7 +197,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _misspelt_command(word: str) -> str | None:
     """The command ``word`` is a slip of, unless it is something to explore (a file, a
     built-in preset, a name with a preset or heightmap extension)."""
-    from pathlib import Path
 
     from relief.engine.heightmaps import is_heightmap
     from relief.engine.sources import builtin_presets
@@ -224,6 +263,15 @@ def _run(args: argparse.Namespace) -> int:
         if args.output:
             print(f"wrote {args.output}")
         return 0
+    if args.command == "world":
+        from relief.engine.commands import world
+
+        if args.world_command == "info":
+            print("\n".join(world.info(args.store)))
+            return 0
+        if Path(args.output).suffix.lower() != ".zarr":
+            raise ReliefError(f"{args.output}: expected a world store name ending in .zarr")
+        return world.main_build(args, _scene(args))
     if args.command == "preset":
         from relief.engine.preset import dump_preset
 
@@ -296,6 +344,17 @@ def _run(args: argparse.Namespace) -> int:
             if args.output:
                 print(f"wrote {plot_scale(report, args.output)}", file=sys.stderr if args.json else sys.stdout)
             return 0
+        if args.seams is not None:
+            from relief.engine.commands.bench.world import print_seams, seams_bench
+
+            _report(seams_bench(_scene(args), args.seams, args.tile_size, None, args.output), args.json, print_seams)
+            return 0
+        if args.world:
+            from relief.engine.commands.bench.world import print_world, world_bench
+
+            sides = _sizes(args.sizes, 1, 32, "tiles a side") if args.sizes else [4, 8, 16]
+            _report(world_bench(_scene(args), sides, args.tile_size, [1, 2], args.frames or 1), args.json, print_world)
+            return 0
         if args.flight:
             from relief.engine.commands.bench.scale import flight_bench, print_flight
 
@@ -341,13 +400,13 @@ def _run(args: argparse.Namespace) -> int:
     raise AssertionError(args.command)
 
 
-def _sizes(text: str) -> list[int]:
+def _sizes(text: str, lo: int = 17, hi: int = 16385, what: str = "map sizes") -> list[int]:
     try:
         sizes = [int(x) for x in text.split(",")]
     except ValueError:
         sizes = []
-    if not sizes or any(not 17 <= n <= 16385 for n in sizes):
-        raise ReliefError(f"--sizes: expected map sizes from 17 to 16385 separated by commas, got {text!r}")
+    if not sizes or any(not lo <= n <= hi for n in sizes):
+        raise ReliefError(f"--sizes: expected {what} from {lo} to {hi} separated by commas, got {text!r}")
     return sizes
 
 

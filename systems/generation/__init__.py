@@ -12,7 +12,7 @@ from .generators import diamond_square, hills
 from .mesh import Mesh, build_mesh
 from .noise import normalise, perlin_heightmap
 
-__all__ = ["Mesh", "build_mesh", "perlin_heightmap", "heightmap_system", "mesh_system"]
+__all__ = ["Mesh", "build_mesh", "erode", "perlin_heightmap", "heightmap_system", "mesh_system"]
 
 
 def heightmap_system(world: World) -> None:
@@ -28,7 +28,9 @@ def heightmap_system(world: World) -> None:
     if world.has_resource("erosion"):
         hook = world.resource("progress_hook") if world.has_resource("progress_hook") else None
         try:
-            h = erode(h, world.resource("erosion"), int(row["seed"]), world.table("terrain_shape"), terrain, hook)
+            shape = world.table("terrain_shape")
+            h = erode(h, world.resource("erosion"), int(row["seed"]), float(shape.get(terrain, "max_height")),
+                      float(shape.get(terrain, "cell_size")), hook)
         except Cancelled:
             if world.has_resource("controls"):
                 world.resource("controls").say("erosion cancelled: showing the terrain without it",
@@ -36,8 +38,10 @@ def heightmap_system(world: World) -> None:
     world.put(terrain, "heightmap", h)
 
 
-def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain: int, hook=None) -> np.ndarray:
-    """Apply the preset's ``erosion`` section to a normalised heightmap (a new float32 array).
+def erode(h: np.ndarray, settings: dict, terrain_seed: int, max_height: float, cell_size: float,
+          hook=None) -> np.ndarray:
+    """Apply the preset's ``erosion`` section to a normalised heightmap (a new float32 array);
+    ``max_height`` and ``cell_size`` (world units) turn the thermal talus angle into a slope.
     ``hook(label, done, total)`` (the window's progress display) may raise :class:`Cancelled`."""
     thermal_settings = settings["thermal"]
     if settings["droplets"] == 0 and thermal_settings["iterations"] == 0:
@@ -63,9 +67,7 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, shape_table, terrain
         finally:
             bar.close()
     if thermal_settings["iterations"] > 0:
-        max_height = float(shape_table.get(terrain, "max_height"))
-        cell = float(shape_table.get(terrain, "cell_size"))
-        talus = np.tan(np.radians(thermal_settings["talus_deg"])) * cell / max_height  # world slope -> per cell
+        talus = np.tan(np.radians(thermal_settings["talus_deg"])) * cell_size / max_height  # world slope -> per cell
         thermal(work, thermal_settings["iterations"], talus, thermal_settings["rate"])
     return np.clip(work, 0.0, 1.0).astype(np.float32)
 

@@ -118,8 +118,10 @@ def _accumulate(out, r, noise, amp, mode, inv_bound):
 
 
 @parallel_kernel
-def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode, gx, gy, out):
-    """Fractal noise over a rows x cols map; ``scale`` is base-octave lattice cells per sample.
+def _fbm_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, periods, mode, gx, gy, out):
+    """Fractal noise over a rows x cols map whose first sample is sample (row0, col0) of the
+    whole map (a tile of a world; 0, 0 for a map of its own); ``scale`` is base-octave lattice
+    cells per sample.
 
     Octave o samples the lattice at ``freqs[o]`` times the base frequency, offset by
     (offx[o], offy[o]), repeating every ``periods[o]`` cells (0: never). ``mode`` FBM sums the
@@ -143,23 +145,25 @@ def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode
             seed = seeds[o]
             f = freqs[o] * scale
             off = offx[o]
-            y = r * f + offy[o]
+            y = (row0 + r) * f + offy[o]
             y0 = np.floor(y)
             fy = y - y0
             iy = np.int64(y0)
             v = _fade(fy)
-            start = 0
+            # Columns are counted on the whole map here (col0 .. col0 + cols - 1).
+            start = col0
+            stop = col0 + cols
             last_ix = np.int64(-1) << 62
             g10x = g10y = g11x = g11y = 0.0
-            while start < cols:
+            while start < stop:
                 x0 = np.floor(start * f + off)
                 ix = np.int64(x0)
                 # The run: samples start..end-1, all in cell ix (x grows with c). The estimate
                 # from the division may be one off by rounding; the two loops settle it exactly.
-                end = min(cols, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
+                end = min(stop, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
                 while end > start + 1 and np.floor((end - 1) * f + off) > x0:
                     end -= 1
-                while end < cols and np.floor(end * f + off) == x0:
+                while end < stop and np.floor(end * f + off) == x0:
                     end += 1
                 if ix == last_ix + 1:  # the previous cell's right gradients are this one's left
                     g00x, g00y, g01x, g01y = g10x, g10y, g11x, g11y
@@ -171,13 +175,13 @@ def _fbm_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode
                 last_ix = ix
                 for c in range(start, end):
                     x = c * f + off
-                    noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
+                    noise[c - col0] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
                 start = end
             _accumulate(out, r, noise, amps[o], mode, inv_bound)
 
 
 @parallel_kernel
-def _fbm_warp_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods, mode,
+def _fbm_warp_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, periods, mode,
                      warp, warp_freq, warp_seeds, warp_period, gx, gy, out):
     """:func:`_fbm_kernel` with domain warping (a kernel of its own, so that maps without warp —
     the default — do not pay for compiling it): each sample is first displaced by ``warp`` base
@@ -191,8 +195,8 @@ def _fbm_warp_kernel(rows, cols, scale, freqs, amps, offx, offy, seeds, periods,
         bx = np.empty(cols, np.float64)
         by = np.empty(cols, np.float64)
         for c in range(cols):
-            x0 = c * scale
-            y0 = r * scale
+            x0 = (col0 + c) * scale
+            y0 = (row0 + r) * scale
             wx = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[0], warp_period, gx, gy)
             wy = _perlin_periodic(x0 * warp_freq + 0.5, y0 * warp_freq + 0.5, warp_seeds[1], warp_period, gx, gy)
             bx[c] = x0 + warp * wx * inv_bound
@@ -278,9 +282,10 @@ def fbm(size: int, seed: int, grid: float, octaves: int, persistence: float, lac
 
 def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, octaves: int, persistence: float,
                     lacunarity: float, fractal: str = "fbm", warp: float = 0.0, warp_frequency: float = 2.0,
-                    tileable: bool = False) -> np.ndarray:
+                    tileable: bool = False, row0: int = 0, col0: int = 0) -> np.ndarray:
     """The noise of :func:`fbm` at samples ``step`` map-widths apart (tests use it to look
-    one sample past a tileable map's edge)."""
+    one sample past a tileable map's edge), from sample (``row0``, ``col0``) on: a tile of a
+    bigger map, the same values to the bit as the whole map's there (worlds are built so)."""
     freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, persistence, lacunarity)
     periods = np.zeros(octaves, np.int64)
     if tileable:
@@ -293,11 +298,12 @@ def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, o
     out = np.empty((rows, cols), np.float64)
     mode = FRACTALS.index(fractal)
     if warp > 0.0:
-        _fbm_warp_kernel(rows, cols, float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode,
+        _fbm_warp_kernel(rows, cols, np.int64(row0), np.int64(col0), float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode,
                          float(warp) * float(grid), float(warp_frequency) / float(grid), warp_seeds, warp_period,
                          GRAD_X, GRAD_Y, out)
     else:
-        _fbm_kernel(rows, cols, float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode, GRAD_X, GRAD_Y, out)
+        _fbm_kernel(rows, cols, np.int64(row0), np.int64(col0), float(grid) * step, freqs, amps, offx, offy, seeds,
+                    periods, mode, GRAD_X, GRAD_Y, out)
     return out
 
 

@@ -1,0 +1,253 @@
+"""relief world build / info: tiled worlds on a dask LocalCluster of two worker processes
+(127.0.0.1 only), stored as zarr; equal to the single-piece map, resumable to the same bytes,
+and every user mistake one clear line."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+
+from relief.engine.commands import world
+from relief.engine.commands.cli import main
+from relief.engine.errors import ReliefError
+from relief.engine.sources import resolve
+from relief.engine.worldstore import MANIFEST, parse_tiling, read_manifest
+from relief.systems.generation import erode
+from relief.systems.generation.noise import perlin_heightmap
+
+ERODED = ["erosion.droplets=1500", "erosion.lifetime=12", "erosion.radius=2"]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", env={"NUMBA_NUM_THREADS": "1"}) as c:
+        yield c
+
+
+def build(tmp_path, cluster, tiles="2x2", tile_size=33, overrides=(), name="w.zarr", **kw):
+    preset = resolve(None, list(overrides))
+    out = tmp_path / name
+    world.build(preset, "default", str(out), parse_tiling(tiles, tile_size), scheduler=cluster.scheduler_address,
+                say=lambda _: None, **kw)
+    return out, preset
+
+
+def store_bytes(path: Path) -> dict[str, str]:
+    """Every file of a store and the digest of its bytes."""
+    return {str(f.relative_to(path)): hashlib.sha256(f.read_bytes()).hexdigest()
+            for f in sorted(path.rglob("*")) if f.is_file()}
+
+
+def single_piece(preset, size):
+    t = preset["terrain"]
+    return perlin_heightmap(size, t["seed"], t["grid"], t["octaves"], t["persistence"], t["lacunarity"],
+                            t["fractal"], t["warp"]["strength"], t["warp"]["frequency"], t["tileable"])
+
+
+@pytest.mark.parametrize("overrides", [(), ("terrain.fractal=ridged", "terrain.warp.strength=0.2"),
+                                       ("terrain.tileable=true",)])
+def test_a_world_equals_the_single_piece_map_to_the_bit(tmp_path, cluster, overrides):
+    out, preset = build(tmp_path, cluster, "3x3", 33, overrides)
+    group = zarr.open_group(str(out), mode="r")
+    whole = single_piece(preset, 97)
+    assert np.array_equal(group["height/0"][:], whole)
+    for level in range(1, group.attrs["levels"] + 1):  # the mips are every 2**l-th sample
+        assert np.array_equal(group[f"height/{level}"][:], whole[::1 << level, ::1 << level])
+    assert group.attrs["levels"] == 1 and read_manifest(out)["complete"]
+
+
+def test_a_long_world_is_the_first_rows_of_the_square_one(tmp_path, cluster):
+    out, preset = build(tmp_path, cluster, "3x1", 33)
+    h = zarr.open_group(str(out), mode="r")["height/0"][:]
+    assert h.shape == (33, 97)
+    raw = world.tasks.raw_noise(world.tasks.Spec("", parse_tiling("3x3", 33), preset["terrain"], None, 0, 0, 1, 1),
+                                0, 0, 33, 97)
+    assert np.allclose(h, (raw - raw.min()) / (raw.max() - raw.min()), atol=1e-6)
+
+
+def test_a_world_is_a_source_like_any_heightmap(tmp_path, cluster, capsys):
+    """2x2 tiles of 129 are the default preset's 257² map: its render is the default's, exactly."""
+    out, _ = build(tmp_path, cluster, "2x2", 129)
+    assert main(["render", str(out), "--size", "96x72", "-o", str(tmp_path / "w.png")]) == 0
+    assert main(["render", "--size", "96x72", "-o", str(tmp_path / "d.png")]) == 0
+    from PIL import Image
+
+    a = np.asarray(Image.open(tmp_path / "w.png"))
+    b = np.asarray(Image.open(tmp_path / "d.png"))
+    assert np.array_equal(a, b)
+    assert list(tmp_path.glob("w.zarr.relief-height-*.npy"))  # decoded once, beside the store
+    assert main(["world", "info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "257 x 257 samples" in text and "complete: 4 of 4 tiles" in text
+
+
+def test_eroded_tiles_blend_without_seams(tmp_path, cluster):
+    out, preset = build(tmp_path, cluster, "3x3", 65, ERODED)
+    tiled = zarr.open_group(str(out), mode="r")["height/0"][:]
+    assert not (out / "scratch").exists()  # the eroded halos are gone once the world is done
+    whole = single_piece(preset, 193)
+    assert not np.array_equal(tiled, whole)  # eroded
+    settings = dict(preset["erosion"], droplets=round(1500 / 257**2 * whole.size))
+    attrs = zarr.open_group(str(out), mode="r").attrs
+    single = erode(whole, settings, 1, attrs["max_height"], attrs["cell_size"])
+    diff = np.abs(tiled.astype(np.float64) - single)
+    halo = world.erosion_halo(preset["erosion"])
+    band = np.zeros(tiled.shape, bool)
+    for k in (64, 128):
+        band[k - halo:k + halo + 1] = True
+        band[:, k - halo:k + halo + 1] = True
+    # Different droplets never agree sample for sample; the seams must be no worse than inside.
+    assert diff[band].mean() <= 1.2 * diff[~band].mean()
+    # No step across a border: neighbouring samples across it differ like neighbours anywhere.
+    steps = np.abs(np.diff(tiled.astype(np.float64), axis=1))
+    assert steps[:, 63:65].max() <= 1.5 * np.percentile(steps, 99.9)
+
+
+def test_an_eroded_world_is_deterministic(tmp_path, cluster):
+    a, _ = build(tmp_path, cluster, "2x2", 65, ERODED, name="a.zarr")
+    b, _ = build(tmp_path, cluster, "2x2", 65, ERODED, name="b.zarr")
+    assert store_bytes(a) == store_bytes(b)
+
+
+def test_an_interrupted_build_resumes_to_the_same_bytes(tmp_path, cluster, monkeypatch):
+    clean, _ = build(tmp_path, cluster, "3x3", 65, ERODED, name="clean.zarr")
+    calls = {"n": 0}
+    real = world.write_manifest
+
+    def dies_after_a_few(path, manifest):
+        real(path, manifest)
+        calls["n"] += 1
+        if calls["n"] == 8:  # after the range and a few eroded tiles: the process dies here
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(world, "write_manifest", dies_after_a_few)
+    with pytest.raises(KeyboardInterrupt):
+        build(tmp_path, cluster, "3x3", 65, ERODED, name="cut.zarr")
+    monkeypatch.setattr(world, "write_manifest", real)
+    cut = tmp_path / "cut.zarr"
+    manifest = read_manifest(cut)
+    assert not manifest.get("complete") and 0 < len(manifest["eroded"]) < 9
+    (cut / "height" / "0" / "c" / "0").mkdir(parents=True, exist_ok=True)
+    (cut / "height" / "0" / "c" / "0" / "0.0123abcd.partial").write_bytes(b"half a chunk")  # a write cut short
+    with pytest.raises(ReliefError, match="not finished"):
+        resolve(str(cut))
+    build(tmp_path, cluster, "3x3", 65, ERODED, name="cut.zarr", resume=True)
+    assert store_bytes(cut) == store_bytes(clean)
+
+
+@pytest.mark.slow
+def test_a_killed_build_process_resumes_to_the_same_bytes(tmp_path, cluster):
+    """SIGKILL on the whole build (driver and its workers) mid-way, then --resume."""
+    clean, _ = build(tmp_path, cluster, "6x6", 65, ERODED, name="clean.zarr")
+    cut = tmp_path / "cut.zarr"
+    args = [sys.executable, "-m", "relief", "world", "build", "-o", str(cut), "--tiles", "6x6", "--tile-size", "65",
+            "--workers", "1", *[f"--set={o}" for o in ERODED]]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if (cut / MANIFEST).exists() and len(read_manifest(cut).get("eroded", [])) >= 3:
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    manifest = read_manifest(cut)
+    assert not manifest.get("complete")
+    code = main(["world", "build", "-o", str(cut), "--tiles", "6x6", "--tile-size", "65", "--resume",
+                 "--scheduler", cluster.scheduler_address, *[f"--set={o}" for o in ERODED]])
+    assert code == 0
+    assert store_bytes(cut) == store_bytes(clean)
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_build_changes_nothing(tmp_path):
+    """dask runs the dead worker's tiles again elsewhere: the same bytes as a quiet build."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as local:
+        clean, _ = build(tmp_path, local, "6x6", 65, ERODED, name="clean.zarr")
+        with Client(local) as client:
+            pids = list(client.run(os.getpid).values())
+        killed = tmp_path / "killed.zarr"
+
+        def kill_one():
+            while not ((killed / MANIFEST).exists() and len(read_manifest(killed).get("eroded", [])) >= 4):
+                time.sleep(0.005)
+            os.kill(pids[0], signal.SIGKILL)
+
+        killer = threading.Thread(target=kill_one, daemon=True)
+        killer.start()
+        build(tmp_path, local, "6x6", 65, ERODED, name="killed.zarr")
+        killer.join(5)
+        with Client(local) as client:
+            assert pids[0] not in client.run(os.getpid).values()  # it did die (the nanny started another)
+    assert store_bytes(killed) == store_bytes(clean)
+
+
+def test_a_missing_or_damaged_chunk_is_one_clear_error(tmp_path, cluster, capsys):
+    out, _ = build(tmp_path, cluster, "2x2", 33)
+    chunk = next(p for p in sorted((out / "height" / "0").rglob("*")) if p.is_file() and p.name != "zarr.json")
+    data = chunk.read_bytes()
+    chunk.unlink()
+    assert main(["render", str(out), "--size", "32x24", "-o", str(tmp_path / "x.png")]) == 2
+    assert "no data at row" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+    chunk.write_bytes(data[: len(data) // 2])
+    assert main(["render", str(out), "--size", "32x24", "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "damaged" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--tiles", "4x4", "--tile-size", "500"], "2\\*\\*k \\+ 1"),
+    (["--tiles", "4by4", "--tile-size", "513"], "COLSxROWS"),
+    (["--tiles", "0x3", "--tile-size", "513"], "COLSxROWS"),
+    (["--tiles", "64x64", "--tile-size", "33"], "limit is 1024"),
+    (["--tiles", "2x2", "--tile-size", "33", "--set", "erosion.droplets=10"], "overlap their neighbours"),
+    (["--tiles", "2x2", "--tile-size", "33", "--set", "terrain.generator=hills"], "worlds are built with perlin"),
+    (["--tiles", "2x2", "--tile-size", "33", "--scheduler", "tcp://127.0.0.1:9"], "no dask scheduler answers"),
+])
+def test_build_mistakes_are_one_clear_line(tmp_path, capsys, args, message):
+    out = tmp_path / "w.zarr"
+    assert main(["world", "build", "-o", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error:" in err
+    import re
+
+    assert re.search(message, err), err
+    assert not out.exists()
+
+
+def test_existing_stores_are_never_written_over(tmp_path, cluster, capsys):
+    out, _ = build(tmp_path, cluster, "2x2", 33)
+    before = store_bytes(out)
+    base = ["world", "build", "-o", str(out), "--tile-size", "33", "--scheduler", cluster.scheduler_address]
+    assert main([*base, "--tiles", "2x2"]) == 2
+    assert "already exists; add --resume" in capsys.readouterr().err
+    assert main([*base, "--tiles", "3x2", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "built with other settings" in err and "tiling" in err
+    assert main([*base, "--tiles", "2x2", "--resume"]) == 0  # finished: nothing to do
+    assert store_bytes(out) == before
+    other = tmp_path / "other.zarr"
+    zarr.open_group(str(other), mode="w").create_array("x", shape=(4,), dtype="f4")
+    for args in (["render", str(other), "-o", str(tmp_path / "x.png")], ["world", "info", str(other)],
+                 [*base[:2], "-o", str(other), *base[4:], "--tiles", "2x2", "--resume"]):
+        assert main(args) == 2
+        assert "not a Relief world" in capsys.readouterr().err
+    assert main(["world", "info", str(tmp_path / "none.zarr")]) == 2
+    assert "no such world" in capsys.readouterr().err
+    assert main(["world", "build", "-o", str(tmp_path / "w.npy"), "--tiles", "2x2", "--tile-size", "33"]) == 2
+    assert "ending in .zarr" in capsys.readouterr().err
+    json.dumps(read_manifest(out))  # still a readable manifest
