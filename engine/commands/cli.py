@@ -79,6 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--flip-y", action="store_true",
                        help="reverse the rows (for engines that put heightmap row 0 at the bottom)")
         if name == "export":
+            p.add_argument("--tile", type=int, metavar="N",
+                           help="instead of one file: a grid of N x N heightmaps sharing their borders "
+                                "(N = 2**k + 1, as Unity and Unreal tile terrain) into the folder OUT, named "
+                                "tile_xX_yY.FORMAT")
+            p.add_argument("--format", default="r16", choices=("r16", "raw", "png", "tif", "npy"),
+                           help="with --tile: the tiles' format (default r16)")
             p.add_argument("--map", choices=("height", "splat", "normal"), default="height",
                            help="with a .png output: the heightmap (default), a material splat map "
                                 "(RGBA, one channel per band, weights summing to 255) or a normal map")
@@ -316,6 +322,15 @@ def _run(args: argparse.Namespace) -> int:
         if args.command == "heightmap" and not is_heightmap(args.output):
             raise ReliefError(f"{args.output}: expected a heightmap output (.png, .tif, .r16, .raw, .npy); "
                               "meshes are written by `relief export`")
+        if getattr(args, "tile", None) is not None:
+            from relief.engine.commands.export import export_tiles
+
+            if args.map != "height" or args.bits != 16:
+                raise ReliefError("--tile writes heightmap tiles (16-bit or float); --map and --bits do not apply")
+            written = export_tiles(_scene(args), args.output, args.tile, args.format, flip_y=args.flip_y)
+            print(f"wrote {len(written)} tiles of {args.tile} into {args.output} ({written[0].name} ... "
+                  f"{written[-1].name})")
+            return 0
         written = export(_scene(args), args.output, bits=args.bits, flip_y=args.flip_y,
                          kind=getattr(args, "map", "height"))
         if args.bits == 8:

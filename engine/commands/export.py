@@ -190,3 +190,44 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
             return [write_glb(output, mesh, bands)]
         return list(write_obj(output, mesh, bands))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
+
+
+TILE_FORMATS = ("r16", "raw", "png", "tif", "npy")
+
+
+def export_tiles(preset: dict[str, Any], folder: str | Path, tile: int, fmt: str = "r16", *,
+                 flip_y: bool = False) -> list[Path]:
+    """Cut the preset's heightmap into a grid of ``tile`` x ``tile`` heightmaps that share their
+    border samples (as Unity's and Unreal's terrain tiles do), named ``tile_x{X}_y{Y}.{fmt}``
+    with x0_y0 at heightmap row 0 (with ``flip_y``, at the last row: each tile's rows reversed
+    and the tiles numbered from that end, for engines whose origin is at the bottom). A
+    memory-mapped source (a world, a .r16 or .npy) is read a tile at a time."""
+    if fmt not in TILE_FORMATS:
+        raise ReliefError(f"--format: expected one of {', '.join(TILE_FORMATS)}, got {fmt!r}")
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ReliefError(f"{folder}: --tile writes a folder of tiles; this is a file")
+    if folder.suffix.lower() in EXPORT_SUFFIXES:
+        raise ReliefError(f"{folder}: --tile writes a folder of tiles; name a folder, e.g. tiles/")
+    heights = scene_heightmap(preset)
+    rows, cols = heights.shape
+    cells = tile - 1
+    if tile < 2 or (rows - 1) % cells or (cols - 1) % cells:
+        fits = [n + 1 for n in range(1, min(rows, cols)) if (rows - 1) % n == 0 and (cols - 1) % n == 0]
+        hint = ", ".join(str(n) for n in fits if n >= 33) or "none of 33 or more"
+        raise ReliefError(f"--tile {tile}: a {cols}x{rows} map does not cut into tiles of {tile} sharing their "
+                          f"borders (its side less one must be a multiple of {max(cells, 1)}); tile sizes that "
+                          f"fit: {hint}")
+    tiles_y, tiles_x = (rows - 1) // cells, (cols - 1) // cells
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReliefError(f"{folder}: cannot create the folder: {exc.strerror or exc}") from None
+    written = []
+    for ty in range(tiles_y):
+        for tx in range(tiles_x):
+            part = heights[ty * cells:ty * cells + tile, tx * cells:tx * cells + tile]
+            name_y = tiles_y - 1 - ty if flip_y else ty
+            written.append(save_heightmap(folder / f"tile_x{tx}_y{name_y}.{fmt}", part, flip_y=flip_y))
+    return written
+

@@ -251,3 +251,20 @@ def test_existing_stores_are_never_written_over(tmp_path, cluster, capsys):
     assert main(["world", "build", "-o", str(tmp_path / "w.npy"), "--tiles", "2x2", "--tile-size", "33"]) == 2
     assert "ending in .zarr" in capsys.readouterr().err
     json.dumps(read_manifest(out))  # still a readable manifest
+
+
+def test_a_world_exports_as_a_grid_of_tiles_sharing_borders(tmp_path, cluster, capsys):
+    out, _ = build(tmp_path, cluster, "2x2", 65)
+    h = zarr.open_group(str(out), mode="r")["height/0"][:]
+    folder = tmp_path / "tiles"
+    assert main(["export", str(out), "-o", str(folder), "--tile", "33", "--format", "npy"]) == 0
+    assert "wrote 16 tiles of 33" in capsys.readouterr().out
+    for ty in range(4):
+        for tx in range(4):
+            tile = np.load(folder / f"tile_x{tx}_y{ty}.npy")
+            assert np.array_equal(tile, h[32 * ty:32 * ty + 33, 32 * tx:32 * tx + 33])
+    assert main(["export", str(out), "-o", str(tmp_path / "up"), "--tile", "65", "--flip-y"]) == 0
+    bottom = np.fromfile(tmp_path / "up" / "tile_x0_y0.r16", "<u2").reshape(65, 65)
+    assert np.array_equal(bottom, np.rint(h[64:129][::-1, :65].astype(np.float64) * 65535).astype("<u2"))
+    assert main(["export", str(out), "-o", str(tmp_path / "bad"), "--tile", "50"]) == 2
+    assert "tile sizes that fit: 33, 65, 129" in capsys.readouterr().err and not (tmp_path / "bad").exists()
