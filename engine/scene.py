@@ -29,7 +29,7 @@ from relief.engine.components import (
 )
 from relief.engine.errors import ReliefError
 from relief.engine.heightmaps import load_heightmap
-from relief.engine.preset import MAX_TERRAIN_SIZE, terrain_memory
+from relief.engine.preset import MAX_TERRAIN_SIZE, terrain_memory, water_level
 from relief.engine.schedule import FrameStats
 from relief.engine.world import World
 
@@ -125,10 +125,11 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
     if differs("erosion") or (previous is not None and preset["erosion"]["thermal"]["iterations"] and
                               any(differs("terrain", k) for k in ("max_height", "cell_size"))):
         world.insert_resource("erosion", preset["erosion"])  # the heightmap system re-erodes
-    if any(differs("terrain", k) for k in _SHAPE_KEYS):
+    if any(differs("terrain", k) for k in _SHAPE_KEYS) or (t["water_level"] == "auto" and differs("materials")):
         for key in ("max_height", "cell_size", "detail"):
             world.set(terrain, "terrain_shape", key, t[key])
-        world.set(terrain, "terrain_shape", "water_level", -1.0 if t["water_level"] is None else t["water_level"])
+        level = water_level(preset)
+        world.set(terrain, "terrain_shape", "water_level", -1.0 if level is None else level)
     if differs("materials"):
         world.put(terrain, "materials", materials_array(preset["materials"]))
 

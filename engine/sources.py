@@ -3,12 +3,14 @@ file or a world (WORLD.zarr)."""
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
 from .errors import ReliefError
 from .heightmaps import heightmap_size, is_heightmap
 from .preset import MAX_TERRAIN_SIZE, apply_overrides, defaults, load_preset_file, parse_yaml, validate
+from .preset.schema import LAND_MATERIALS
 from .worldstore import is_world
 
 DEFAULT_PRESET = "default"
@@ -38,8 +40,10 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
     if w < 2 or h < 2:
         raise ReliefError(f"{path}: heightmap is {w}x{h} pixels; it needs at least 2x2")
     scale = (max(w, h) - 1) / (base["terrain"]["size"] - 1)
+    # A heightmap is land as it is: no water plane, and land bands (its valleys are not a lake).
     doc = {"terrain": {"heightmap": str(path.resolve()),
-                       "max_height": base["terrain"]["max_height"] * scale},
+                       "max_height": base["terrain"]["max_height"] * scale, "water_level": None},
+           "materials": copy.deepcopy(LAND_MATERIALS),
            "camera": {"far": base["camera"]["far"] * max(1.0, scale)}}
     if w * h > MAX_TERRAIN_SIZE**2:
         # Too big for the full mesh: drawn by the level of detail at full resolution, and the

@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -220,6 +221,9 @@ def world_heights(path: str | Path):
     attrs, manifest = check_complete(path)
     cache = cache_path(path, attrs, manifest)
     if not cache.exists():
+        rows, cols = tiling_of(attrs).shape
+        print(f"relief: decoding {path.name} ({cols}x{rows}) into {cache.name} beside it, once: "
+              f"{rows * cols * 4 / 2**20:,.0f} MB", file=sys.stderr, flush=True)
         decode_height(path, cache)
     return MappedHeights(np.load(cache, mmap_mode="r", allow_pickle=False), 1.0)
 

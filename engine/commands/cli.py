@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead: time world builds of --sizes tiles a side (default 4,8,16) of --tile-size on 1 and "
                         "2 worker processes: tiles per second")
     p.add_argument("--tile-size", type=int, default=513, metavar="N", help="with --seams or --world: samples a tile side")
-    p.add_argument("-o", "--output", metavar="DIR", help="with --scale or --seams: the folder for the plot")
+    p.add_argument("-o", "--output", metavar="DIR", help="with --scale, --seams or --world: the folder for the plot")
     p.add_argument("--noise", metavar="N", nargs="?", type=int, const=4096,
                    help="instead: time an N x N (16 to 8192, default 4096) 6-octave fBm map against pyfastnoisesimd "
                         "(see the README to install it), --frames runs each, and print the ratio")
@@ -368,7 +368,12 @@ def _run(args: argparse.Namespace) -> int:
             from relief.engine.commands.bench.world import print_world, world_bench
 
             sides = _sizes(args.sizes, 1, 32, "tiles a side") if args.sizes else [4, 8, 16]
-            _report(world_bench(_scene(args), sides, args.tile_size, [1, 2], args.frames or 1), args.json, print_world)
+            report = world_bench(_scene(args), sides, args.tile_size, [1, 2], args.frames or 1)
+            _report(report, args.json, print_world)
+            if args.output:
+                from relief.engine.commands.bench.world import plot_world
+
+                print(f"wrote {plot_world(report, args.output)}", file=sys.stderr if args.json else sys.stdout)
             return 0
         if args.flight:
             from relief.engine.commands.bench.scale import flight_bench, print_flight
@@ -378,7 +383,7 @@ def _run(args: argparse.Namespace) -> int:
             _report(report, args.json, print_flight)
             return 0
         if args.output:
-            raise ReliefError("-o: only bench --scale writes a file (its plot)")
+            raise ReliefError("-o: only bench --scale, --seams and --world write files (their plots)")
         args.frames = args.frames or 50
         if args.experiment:
             from relief.engine.commands.bench.experiment import experiment

@@ -50,6 +50,8 @@ def check_value(f: Field, value: Any, source: str, key: str) -> Any:
         if f.nullable:
             return None
         raise fail
+    if isinstance(value, str) and value in f.words:
+        return value
     kind = f.kind
     if kind == "bool":
         if not isinstance(value, bool):
@@ -123,6 +125,8 @@ def _validate_materials(value: Any, source: str) -> list[dict[str, Any]]:
                 out[name] = check_value(f, band[name], source, f"{key}.{name}")
             elif name == "name":
                 out[name] = f"band{i}"
+            elif name == "water":
+                out[name] = str(band.get("name", "")).strip().lower() == "water"
             else:
                 out[name] = copy.deepcopy(f.default)
         bands.append(out)
@@ -301,3 +305,14 @@ class _Dumper(yaml.SafeDumper):
 
 
 _Dumper.add_representer(list, _Dumper.represent_list)
+
+
+def water_level(preset: dict[str, Any]) -> float | None:
+    """The normalised height below which the preset draws flat water, or None for none:
+    ``terrain.water_level`` as given, or for ``auto`` the top of the bands marked water."""
+    level = preset["terrain"]["water_level"]
+    if level != "auto":
+        return level
+    tops = [b["up_to"] for b in preset["materials"] if b["water"]]
+    return max(tops) if tops else None
+

@@ -45,6 +45,7 @@ class Field:
     choices: tuple[str, ...] = ()
     nullable: bool = False
     explain: Any = None  # optional: value -> why it is refused, appended to the expectation
+    words: tuple[str, ...] = ()  # strings accepted besides the kind's values (e.g. "auto")
 
     def expected(self) -> str:
         if self.kind == "enum":
@@ -67,19 +68,27 @@ class Field:
                 text += " < " + _num(self.hi) if self.open_hi else " <= " + _num(self.hi)
         else:
             text = {"bool": "true or false", "str": "a string"}[self.kind]
-        return text + (" or null" if self.nullable else "")
+        return text + "".join(f", {w}" for w in self.words) + (" or null" if self.nullable else "")
 
 
 def _num(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else str(x)
 
 
+# A heightmap or DEM opened as SOURCE gets land bands: its low ground is valleys, not a lake.
+LAND_MATERIALS: list[dict[str, Any]] = [
+    {"name": "valley", "up_to": 0.25, "color": [96, 128, 72], "kd": 0.8, "ks": 0.03, "shininess": 8.0, "water": False},
+    {"name": "forest", "up_to": 0.55, "color": [62, 100, 52], "kd": 0.8, "ks": 0.04, "shininess": 8.0, "water": False},
+    {"name": "rock", "up_to": 0.85, "color": [130, 118, 104], "kd": 0.85, "ks": 0.08, "shininess": 16.0, "water": False},
+    {"name": "snow", "up_to": 1.00, "color": [240, 240, 246], "kd": 0.9, "ks": 0.25, "shininess": 32.0, "water": False},
+]
+
 DEFAULT_MATERIALS: list[dict[str, Any]] = [
-    {"name": "water", "up_to": 0.30, "color": [38, 84, 170], "kd": 0.7, "ks": 0.6, "shininess": 64.0},
-    {"name": "sand", "up_to": 0.33, "color": [194, 178, 128], "kd": 0.8, "ks": 0.05, "shininess": 8.0},
-    {"name": "grass", "up_to": 0.60, "color": [70, 140, 60], "kd": 0.8, "ks": 0.05, "shininess": 8.0},
-    {"name": "rock", "up_to": 0.82, "color": [128, 120, 112], "kd": 0.8, "ks": 0.1, "shininess": 16.0},
-    {"name": "snow", "up_to": 1.00, "color": [245, 245, 250], "kd": 0.9, "ks": 0.3, "shininess": 32.0},
+    {"name": "water", "up_to": 0.30, "color": [38, 84, 170], "kd": 0.7, "ks": 0.6, "shininess": 64.0, "water": True},
+    {"name": "sand", "up_to": 0.33, "color": [194, 178, 128], "kd": 0.8, "ks": 0.05, "shininess": 8.0, "water": False},
+    {"name": "grass", "up_to": 0.60, "color": [70, 140, 60], "kd": 0.8, "ks": 0.05, "shininess": 8.0, "water": False},
+    {"name": "rock", "up_to": 0.82, "color": [128, 120, 112], "kd": 0.8, "ks": 0.1, "shininess": 16.0, "water": False},
+    {"name": "snow", "up_to": 1.00, "color": [245, 245, 250], "kd": 0.9, "ks": 0.3, "shininess": 32.0, "water": False},
 ]
 
 MATERIAL_FIELDS: dict[str, Field] = {
@@ -89,6 +98,8 @@ MATERIAL_FIELDS: dict[str, Field] = {
     "kd": Field("float", 0.8, "diffuse reflectivity", 0.0, 4.0),
     "ks": Field("float", 0.1, "specular reflectivity", 0.0, 4.0),
     "shininess": Field("float", 16.0, "specular exponent", 0.0, 10000.0, open_lo=True),
+    "water": Field("bool", False, "the band is water: with terrain.water_level auto, the surface below its top is "
+                   "a flat water plane (default: true for a band named water)"),
 }
 
 SCHEMA: dict[str, dict[str, Field]] = {
@@ -125,9 +136,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
         "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
         "detail": Field("int", 1, "mesh step: use every n-th sample", 1, 64),
-        "water_level": Field("float", 0.30, "normalised height below which the surface is drawn as flat water "
-                             "(the heightmap keeps its values; the default matches the default water band); "
-                             "null for none", 0.0, 1.0, nullable=True),
+        "water_level": Field("float", "auto", "normalised height below which the surface is drawn as flat water "
+                             "(the heightmap keeps its values); auto: the top of the bands marked water (none if "
+                             "no band is); null: no water", 0.0, 1.0, nullable=True, words=("auto",)),
         "heightmap": Field("path", None, "heightmap file (.png, .tif, .r16/.raw, .npy; relative to the preset file); "
                            "replaces generation", nullable=True),
         "flip_y": Field("bool", False, "reverse the heightmap file's rows (for engines whose row 0 is at the bottom)"),

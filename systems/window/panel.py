@@ -20,6 +20,7 @@ from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UI
 
 from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS
 from relief.engine.errors import ReliefError
+from relief.engine.preset import water_level
 from relief.engine.scene import apply_preset
 from relief.engine.world import World
 from relief.systems.light import fix_light_at_camera
@@ -142,6 +143,8 @@ class Panel:
                  for i, b in enumerate(preset["materials"][:-1])]
         for label, key, lo, hi, integer in [*SLIDERS, *bands]:
             value = get_key(preset, key)
+            if value == "auto":  # the water level the bands give
+                value = water_level(preset)
             if value is None:
                 value = lo
             text = UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), _label(label, value, integer), manager=self.manager,

@@ -1,5 +1,6 @@
 import math
 
+from pathlib import Path
 import pytest
 import yaml
 from hypothesis import given
@@ -222,3 +223,23 @@ def test_random_yaml_text_loads_or_raises_relief_error(text):
         return
     assert set(preset) == set(defaults())
     assert all(set(preset[k]) == set(v) for k, v in defaults().items() if isinstance(v, dict))
+
+
+def test_water_only_where_the_preset_asks_for_it(tmp_path):
+    """auto (the default) floods up to the bands marked water; a band named water is marked; a
+    heightmap opened as SOURCE, and materials without water, stay dry; a number or null wins."""
+    from relief.engine.preset import water_level
+    from relief.engine.sources import resolve
+
+    assert water_level(resolve(None)) == pytest.approx(0.30)  # the default preset's water band
+    dry = ["materials=[{name: low, up_to: 0.4}, {name: high, up_to: 1.0}]"]
+    assert water_level(resolve(None, [*dry, "terrain.water_level=auto"])) is None
+    marked = ["materials=[{name: lake, up_to: 0.2, water: true}, {name: land, up_to: 1.0}]",
+              "terrain.water_level=auto"]
+    assert water_level(resolve(None, marked)) == pytest.approx(0.2)
+    assert water_level(resolve(None, [*marked, "terrain.water_level=0.1"])) == pytest.approx(0.1)
+    assert water_level(resolve(None, [*marked, "terrain.water_level=null"])) is None
+    real = resolve(str(Path(__file__).parents[2] / "assets" / "heightmaps" / "usgs_ned_real1_512.png"))
+    assert water_level(real) is None and not any(b["water"] for b in real["materials"])
+    with pytest.raises(PresetError, match="a number in \\[0, 1\\], auto or null"):
+        resolve(None, ["terrain.water_level=deep"])

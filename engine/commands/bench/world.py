@@ -152,7 +152,43 @@ def world_bench(preset: dict, sides: list[int], tile_size: int, workers: list[in
             n = side * side
             rows.append({"workers": n_workers, "tiles": n, "world": tiling.shape[0], "seconds": seconds,
                          "tiles_per_s": n / seconds, "ms_per_tile": 1000 * seconds / n, "peak_worker_mb": peak})
-    return {"tile_size": tile_size, "runs": runs, "rows": rows}
+    out = {"tile_size": tile_size, "runs": runs, "rows": rows}
+    biggest = max(rows, key=lambda r: (r["tiles"], r["workers"]))
+    # From the per-tile cost of the biggest world: a 65537² world of the same tiles, per core.
+    cells = tile_size - 1
+    n = (65536 // cells) ** 2
+    out["estimate_65537"] = {"tiles": n, "hours_this_machine": n * biggest["ms_per_tile"] / 1000 / 3600,
+                             "workers": biggest["workers"]}
+    return out
+
+
+def plot_world(report: dict, folder: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from relief.engine.files import atomic_write
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    for w in sorted({r["workers"] for r in report["rows"]}):
+        rs = [r for r in report["rows"] if r["workers"] == w]
+        ax.plot([r["tiles"] for r in rs], [r["tiles_per_s"] for r in rs], "o-",
+                label=f"{w} worker process{'es' if w > 1 else ''}")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel(f"tiles in the world (tiles of {report['tile_size']})")
+    ax.set_ylabel("tiles per second")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("relief world build: throughput as the world grows")
+    fig.tight_layout()
+    path = out / "world.png"
+    atomic_write(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)
+    return path
 
 
 def print_world(r: dict) -> None:
@@ -161,3 +197,6 @@ def print_world(r: dict) -> None:
     for row in r["rows"]:
         print(f"{row['workers']:>7} {row['tiles']:>6} {row['world']:>7} {row['seconds']:8.2f} "
               f"{row['tiles_per_s']:8.2f} {row['ms_per_tile']:8.1f} {row['peak_worker_mb']:8.0f}")
+    e = r["estimate_65537"]
+    print(f"so a 65537² world ({e['tiles']:,} such tiles) would take about {e['hours_this_machine']:.1f} h here with "
+          f"{e['workers']} workers, and about 1/N of that on N such machines")

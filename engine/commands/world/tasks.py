@@ -19,7 +19,9 @@ Phases:
 
 from __future__ import annotations
 
+import functools
 import resource
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +30,20 @@ from relief.engine.worldstore import Tiling
 from relief.systems.generation.noise import _scale_kernel, fractal_samples, hash_u32
 
 SCRATCH = "scratch/eroded"
+
+# numba's default threading layer must not be entered by two threads of one process at once: a
+# dask worker started with several threads (`dask worker ADDRESS` uses one per core unless told
+# `--nthreads 1`) runs its tiles one after another instead of aborting.
+_ONE_AT_A_TIME = threading.Lock()
+
+
+def one_at_a_time(task):
+    @functools.wraps(task)
+    def run(*args, **kwargs):
+        with _ONE_AT_A_TIME:
+            return task(*args, **kwargs)
+
+    return run
 
 
 @dataclass(frozen=True)
@@ -73,6 +89,7 @@ def normalised(raw: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return out
 
 
+@one_at_a_time
 def tile_range(spec: Spec, ty: int, tx: int) -> tuple[float, float, float]:
     """(lowest, highest raw noise over the tile, the worker's peak memory in MB)."""
     r0, c0 = spec.tiling.origin(ty, tx)
@@ -94,6 +111,7 @@ def tile_seed(spec: Spec, ty: int, tx: int) -> int:
     return hash_u32(int(base), ty * spec.tiling.tiles_x + tx, 0x711E) & 0x7FFFFFFF
 
 
+@one_at_a_time
 def erode_tile(spec: Spec, ty: int, tx: int, lo: float, hi: float) -> float:
     """Erode the tile with its halo and write it to the scratch array; returns peak memory."""
     import zarr
@@ -159,6 +177,7 @@ def blended_tile(spec: Spec, ty: int, tx: int) -> np.ndarray:
     return np.clip(total / weight, 0.0, 1.0).astype(np.float32)
 
 
+@one_at_a_time
 def finish_tile(spec: Spec, ty: int, tx: int, lo: float, hi: float) -> float:
     """Write the tile's samples to height/0 and its part of every mip level; returns peak
     memory."""
