@@ -198,18 +198,23 @@ def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_
            max_error_px: float, spacing_px: float = math.inf) -> np.ndarray:
     """The selected nodes, (n, 3) int64 rows of (level, i, j)."""
     k_factor = height_px / (2.0 * math.tan(math.radians(fov_y_deg) / 2.0))
-    return _select(lod, eye, frustum_planes(clip_from_world), k_factor, max_error_px, spacing_px, "in view")
+    return _select(lod, eye, frustum_planes(clip_from_world), k_factor, max_error_px, spacing_px)
 
 
-def _select(lod: TerrainLOD, eye, planes: np.ndarray, k_factor: float, tau: float, spacing: float, what: str) -> np.ndarray:
-    """Run the selection kernel into the LOD's node buffer; a view of the selected rows."""
+def _select(lod: TerrainLOD, eye, planes: np.ndarray, k_factor: float, tau: float, spacing: float,
+            budget: int = MAX_NODES) -> np.ndarray:
+    """Run the selection kernel into the LOD's node buffer; a view of the selected rows. When
+    more than ``budget`` nodes would be needed (a rough map seen whole with a tight bound), the
+    bound is relaxed by half again until they fit: the frame stays bounded, a little coarser."""
     rows, cols = lod.shape
-    n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt,
-                      np.asarray(eye, np.float64), planes, float(k_factor), float(tau), float(spacing),
-                      rows, cols, lod.nodes, lod.stack)
-    if n < 0:
-        raise RuntimeError(f"level of detail: more than {MAX_NODES} nodes {what}")
-    return lod.nodes[:n]
+    while True:
+        n = select_kernel(lod.err, lod.lo, lod.hi, lod.offsets, lod.dims, lod.top, lod.cell_size, lod.skirt,
+                          np.asarray(eye, np.float64), planes, float(k_factor), float(tau), float(spacing),
+                          rows, cols, lod.nodes, lod.stack)
+        if 0 <= n <= budget:
+            return lod.nodes[:n]
+        tau *= 1.5
+        spacing *= 1.5
 
 
 def node_keys(nodes: np.ndarray) -> np.ndarray:
@@ -292,6 +297,10 @@ def frame_mesh(lod: TerrainLOD, nodes: np.ndarray) -> Mesh:
 # texels apart.
 CASTER_ERROR_TEXELS = 0.5
 CASTER_SPACING_TEXELS = 2.0
+# At most this many caster nodes (relaxing the bound past it): on a rough 16385² world the
+# half-texel bound asked for 47 000 nodes (1.6 GB of caster mesh and light-space vertices);
+# within 4096 it takes about a texel.
+CASTER_BUDGET = 4096
 FAR_AWAY = 1e7  # an eye this far along the light sees every node at (almost) the same distance
 
 
@@ -303,7 +312,7 @@ def caster_nodes(lod: TerrainLOD, direction: np.ndarray, shadow_map: int) -> np.
     d = np.asarray(direction, np.float64) / np.linalg.norm(direction)
     eye = (lo + hi) / 2.0 - d * FAR_AWAY
     return _select(lod, eye, np.zeros((0, 4), np.float64), FAR_AWAY / texel, CASTER_ERROR_TEXELS,
-                   CASTER_SPACING_TEXELS, "for the shadow map").copy()
+                   CASTER_SPACING_TEXELS, CASTER_BUDGET).copy()
 
 
 def lod_enabled(world: World) -> bool:

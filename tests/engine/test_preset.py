@@ -1,6 +1,6 @@
 import math
-
 from pathlib import Path
+
 import pytest
 import yaml
 from hypothesis import given

@@ -367,3 +367,22 @@ def test_exploring_with_lod_in_the_window_orbits_flies_and_changes_terrain():
     cam = world.row("camera")
     assert cam["position"][1] >= lod.height_at(cam["position"][0], cam["position"][2])  # never under the ground
     assert np.isfinite(world.resource("depth")).any()
+
+
+def test_shadow_casters_stay_within_their_budget_on_rough_ground(monkeypatch):
+    """A rough map seen whole by the light asks for more nodes than the budget at half a texel:
+    the bound relaxes until they fit, and the casters still cover the whole map once."""
+    import relief.systems.lod as lod_module
+
+    h = rough(257, seed=3)
+    lod = build_lod(h, 1.0, 60.0, 1.0, None, np.array([1.0], np.float32))
+    direction = np.array([0.6, -0.5, -0.4])
+    free = lod_module.caster_nodes(lod, direction, 1024)
+    monkeypatch.setattr(lod_module, "CASTER_BUDGET", len(free) // 4)
+    bounded = lod_module.caster_nodes(lod, direction, 1024)
+    assert 0 < len(bounded) <= len(free) // 4
+    covered = np.zeros((256, 256), np.int32)
+    for level, i, j in bounded:
+        span = NODE << level
+        covered[i * span:(i + 1) * span, j * span:(j + 1) * span] += 1
+    assert (covered == 1).all()
