@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 "tile_xX_yY.FORMAT")
             p.add_argument("--format", default="r16", choices=("r16", "raw", "png", "tif", "npy"),
                            help="with --tile: the tiles' format (default r16)")
+            p.add_argument("--max-error", type=float, metavar="E",
+                           help="with .glb or .obj: an adaptive mesh whose surface stands at most E world units "
+                                "from the heightmap (coarse where the ground is flat), instead of the full grid")
             p.add_argument("--map", choices=("height", "splat", "normal"), default="height",
                            help="with a .png output: the heightmap (default), a material splat map "
                                 "(RGBA, one channel per band, weights summing to 255) or a normal map")
@@ -332,7 +335,7 @@ def _run(args: argparse.Namespace) -> int:
                   f"{written[-1].name})")
             return 0
         written = export(_scene(args), args.output, bits=args.bits, flip_y=args.flip_y,
-                         kind=getattr(args, "map", "height"))
+                         kind=getattr(args, "map", "height"), max_error=getattr(args, "max_error", None), say=print)
         if args.bits == 8:
             print("relief: warning: 8-bit heightmaps have 256 levels and show terraces; use --bits 16",
                   file=sys.stderr)

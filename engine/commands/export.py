@@ -14,6 +14,7 @@ y up, x = column, z = row, in world units.
 from __future__ import annotations
 
 import io
+import math
 from pathlib import Path
 from typing import Any
 
@@ -42,13 +43,17 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray) -> tuple[Path, Path]:
     """Write ``mesh`` as OBJ quads with an MTL beside it; returns both paths."""
     path = check_writable(path)
     mtl_path = path.with_suffix(".mtl")
-    faces = quads(mesh.rows, mesh.cols)
+    # a grid as quads; an adaptive mesh (rows 1: not a grid) as its triangles
+    faces = quads(mesh.rows, mesh.cols) if mesh.rows > 1 else np.asarray(mesh.triangles, np.int64)
     face_band = mesh.band[faces[:, 0]]
+    kind = "quads" if mesh.rows > 1 else "triangles"
+    face_fmt = " ".join(["%d//%d"] * faces.shape[1])
     names = [f"{i}_{n}" for i, n in enumerate(bands["name"])]  # unique even if band names repeat
 
     def write(f) -> None:
         text = io.TextIOWrapper(f, encoding="utf-8", newline="\n")
-        text.write(f"# Relief terrain: {mesh.rows} x {mesh.cols} vertices, {len(faces)} quads\n")
+        shape = f"{mesh.rows} x {mesh.cols}" if mesh.rows > 1 else f"{mesh.cols} (adaptive)"
+        text.write(f"# Relief terrain: {shape} vertices, {len(faces)} {kind}\n")
         text.write(f"mtllib {mtl_path.name}\n")
         np.savetxt(text, mesh.world_pos, fmt="v %.6g %.6g %.6g")
         np.savetxt(text, mesh.normals, fmt="vn %.6f %.6f %.6f")
@@ -58,7 +63,7 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray) -> tuple[Path, Path]:
             if len(sel) == 0:
                 continue
             text.write(f"g {name}\nusemtl {name}\n")
-            np.savetxt(text, np.repeat(sel, 2, axis=1), fmt="f %d//%d %d//%d %d//%d %d//%d")
+            np.savetxt(text, np.repeat(sel, 2, axis=1), fmt="f " + face_fmt)
         text.flush()
         text.detach()
 
@@ -168,12 +173,37 @@ def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     return written
 
 
+def adaptive_scene_mesh(preset: dict[str, Any], max_error: float):
+    """The preset's terrain as an adaptive mesh within ``max_error`` world units (see
+    :mod:`systems.lod.adaptive`): (mesh, bands, the bound met, the full grid's triangles)."""
+    from relief.engine.components import materials_array
+    from relief.engine.preset import water_level
+    from relief.systems.lod import MAX_NODES, build_lod
+    from relief.systems.lod.adaptive import adaptive_mesh
+
+    h = scene_heightmap(preset)
+    samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
+    t = preset["terrain"]
+    bands = materials_array(preset["materials"])
+    lod = build_lod(samples, divisor, t["max_height"], t["cell_size"], water_level(preset),
+                    np.asarray(bands["up_to"], np.float32))
+    mesh, bound = adaptive_mesh(lod, max_error, MAX_NODES)
+    rows, cols = h.shape
+    return mesh, bands, bound, 2 * (rows - 1) * (cols - 1)
+
+
 def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y: bool = False,
-           kind: str = "height") -> list[Path]:
+           kind: str = "height", max_error: float | None = None, say=None) -> list[Path]:
     """Export the preset's terrain to ``output`` in the format its extension names (``kind``
-    picks a splat or normal map instead of the heightmap, as PNG)."""
+    picks a splat or normal map instead of the heightmap, as PNG; ``max_error`` an adaptive
+    mesh instead of the full grid, for .glb and .obj)."""
     output = Path(output)
     suffix = output.suffix.lower()
+    if max_error is not None:
+        if suffix not in MESH_SUFFIXES or kind != "height":
+            raise ReliefError(f"--max-error: an adaptive mesh is written as .glb or .obj, not {output.name}")
+        if not (math.isfinite(max_error) and max_error >= 0):
+            raise ReliefError(f"--max-error: expected a distance in world units >= 0, got {max_error:g}")
     if kind != "height":
         check_writable(output)
         if flip_y or bits != 16:
@@ -185,7 +215,15 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
     if suffix in MESH_SUFFIXES:
         if flip_y or bits != 16:
             raise ReliefError("--flip-y and --bits apply to heightmap outputs, not to meshes")
-        mesh, bands = scene_mesh(preset)
+        if max_error is not None:
+            mesh, bands, bound, full = adaptive_scene_mesh(preset, max_error)
+            if say is not None:
+                relaxed = bound > max(max_error, 1e-9) * 1.0000001
+                note = f"{bound:.3g} (relaxed from {max_error:g}: the node limit)" if relaxed else f"{max_error:g}"
+                say(f"{len(mesh.triangles):,} triangles within {note} world units of the heightmap; "
+                    f"the full grid has {full:,} ({len(mesh.triangles) / full:.1%})")
+        else:
+            mesh, bands = scene_mesh(preset)
         if suffix == ".glb":
             return [write_glb(output, mesh, bands)]
         return list(write_obj(output, mesh, bands))

@@ -386,3 +386,76 @@ def test_shadow_casters_stay_within_their_budget_on_rough_ground(monkeypatch):
         span = NODE << level
         covered[i * span:(i + 1) * span, j * span:(j + 1) * span] += 1
     assert (covered == 1).all()
+
+
+def _surface_at_samples(mesh, rows, cols, cell):
+    """The exported surface's height at every sample (NaN where no triangle covers it), and the
+    triangles' xz areas (signed: positive seen from above, as the full mesh winds them)."""
+    out = np.full((rows, cols), np.nan)
+    p = mesh.world_pos.astype(np.float64)
+    areas = []
+    for a, b, c in mesh.triangles:
+        (xa, ya, za), (xb, yb, zb), (xc, yc, zc) = p[a], p[b], p[c]
+        det = (xb - xa) * (zc - za) - (xc - xa) * (zb - za)
+        areas.append(-det / 2.0)
+        r0, r1 = int(min(za, zb, zc) / cell), int(max(za, zb, zc) / cell)
+        c0, c1 = int(min(xa, xb, xc) / cell), int(max(xa, xb, xc) / cell)
+        rr, cc = np.mgrid[r0:r1 + 1, c0:c1 + 1]
+        x, z = cc * cell, rr * cell
+        u = ((x - xa) * (zc - za) - (xc - xa) * (z - za)) / det
+        v = ((xb - xa) * (z - za) - (x - xa) * (zb - za)) / det
+        inside = (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1 + 1e-9)
+        out[rr[inside], cc[inside]] = (ya + u * (yb - ya) + v * (yc - ya))[inside]
+    return out, np.array(areas)
+
+
+@pytest.mark.parametrize("max_error", [0.0, 0.4, 1.5])
+def test_the_adaptive_export_mesh_is_within_its_bound_and_has_no_crack(max_error):
+    from relief.systems.lod.adaptive import adaptive_mesh
+
+    n, height, cell = 97, 20.0, 1.0
+    h = rough(n, seed=5)
+    h[:40, :40] = 0.25  # flat ground: coarse nodes beside fine ones, so T-junctions
+    lod = build_lod(h, 1.0, height, cell, None, np.array([0.5, 1.0], np.float32))
+    mesh, bound = adaptive_mesh(lod, max_error, 1 << 16)
+    assert bound == pytest.approx(max(max_error, 1e-9))
+    surface, areas = _surface_at_samples(mesh, n, n, cell)
+    # covers the map once: every sample under a triangle, areas adding up to the map's, all facing up
+    assert not np.isnan(surface).any()
+    assert (areas > 0).all() and areas.sum() == pytest.approx((n - 1) ** 2)
+    err = np.abs(surface - h * height).max()
+    if max_error == 0:  # exact: only the flat corner is coarse
+        assert err < 1e-4 and len(mesh.triangles) < 2 * (n - 1) ** 2
+    else:
+        assert len(mesh.triangles) < 2 * (n - 1) ** 2
+        assert err <= 2 * max_error + 1e-4  # a node's bound, plus T-junction vertices moved onto edges
+    # no crack: a vertex inside another triangle's edge lies on that edge
+    index = {(round(z / cell), round(x / cell)): k for k, (x, _, z) in enumerate(mesh.world_pos)}
+    for tri in mesh.triangles:
+        for a, b in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+            (xa, ya, za), (xb, yb, zb) = mesh.world_pos[a], mesh.world_pos[b]
+            ra, ca, rb, cb = round(za / cell), round(xa / cell), round(zb / cell), round(xb / cell)
+            if ra != rb and ca != cb:
+                continue  # a diagonal: inside a node, never shared with another node
+            steps = max(abs(rb - ra), abs(cb - ca))
+            for s in range(1, steps):
+                k = index.get((ra + (rb - ra) * s // steps, ca + (cb - ca) * s // steps))
+                if k is not None:
+                    assert mesh.world_pos[k, 1] == pytest.approx(ya + (yb - ya) * s / steps, abs=1e-4)
+
+
+def test_export_max_error_writes_an_adaptive_glb(tmp_path, capsys):
+    import trimesh
+
+    from relief.engine.commands.cli import main
+
+    out = tmp_path / "t.glb"
+    assert main(["export", "--set", "terrain.size=129", "-o", str(out), "--max-error", "3"]) == 0
+    said = capsys.readouterr().out
+    assert "within 3 world units" in said and "the full grid has 32,768" in said
+    mesh = trimesh.load(out, force="mesh")
+    assert 0 < len(mesh.faces) < 32768 and mesh.is_winding_consistent
+    assert main(["export", "-o", str(tmp_path / "h.png"), "--max-error", "1"]) == 2
+    assert "written as .glb or .obj" in capsys.readouterr().err
+    assert main(["export", "-o", str(tmp_path / "n.glb"), "--max-error", "-1"]) == 2
+    assert "expected a distance" in capsys.readouterr().err

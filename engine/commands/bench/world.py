@@ -13,6 +13,7 @@ processes: tiles per second and the per-tile cost, which should stay flat as the
 
 from __future__ import annotations
 
+import io
 import shutil
 import statistics
 import tempfile
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from relief.engine.errors import ReliefError
 from relief.engine.worldstore import Tiling
@@ -99,18 +101,28 @@ def _seams_image(diff: np.ndarray, tiling: Tiling, folder: Path) -> Path:
     from relief.engine.files import atomic_write
 
     folder.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=100)
-    im = ax.imshow(100 * diff, cmap="magma", vmin=0, vmax=max(1e-6, float(np.percentile(100 * diff, 99.5))))
+    # Each pixel the largest difference of a block of samples (a seam would stand out more, not
+    # less), so that the image stays small.
+    block = max(1, diff.shape[0] // 400)
+    rows, cols = diff.shape[0] // block * block, diff.shape[1] // block * block
+    pooled = diff[:rows, :cols].reshape(rows // block, block, cols // block, block).max(axis=(1, 3))
+    fig, ax = plt.subplots(figsize=(6.0, 5.2), dpi=80)
+    im = ax.imshow(100 * pooled, cmap="magma", vmin=0, vmax=max(1e-6, float(np.percentile(100 * pooled, 99.5))),
+                   extent=(0, cols, rows, 0), interpolation="nearest")
     for k in range(1, tiling.tiles_x):
         ax.axvline(k * tiling.cells, color="cyan", lw=0.5, alpha=0.6)
     for k in range(1, tiling.tiles_y):
         ax.axhline(k * tiling.cells, color="cyan", lw=0.5, alpha=0.6)
-    fig.colorbar(im, ax=ax, label="|tiled - single piece|, % of the relief")
-    ax.set_title(f"eroded in {tiling.tiles_x}x{tiling.tiles_y} tiles vs in one piece (tile borders in cyan)")
+    fig.colorbar(im, ax=ax, label=f"|tiled - single piece|, % of the relief (max of {block}x{block})")
+    ax.set_title(f"eroded in {tiling.tiles_x}x{tiling.tiles_y} tiles vs in one piece (tile borders in cyan)",
+                 fontsize=9)
     fig.tight_layout()
-    path = folder / "seams.png"
-    atomic_write(path, lambda f: fig.savefig(f, format="png"))
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
     plt.close(fig)
+    image = Image.open(buffer).convert("RGB").quantize(96)
+    path = folder / "seams.png"
+    atomic_write(path, lambda f: image.save(f, format="PNG", optimize=True))
     return path
 
 
