@@ -119,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flight", action="store_true",
                    help="instead: a scripted flight low across the map, --frames steps (default 600): median and "
                         "worst frame")
+    p.add_argument("--load", metavar="N", type=int,
+                   help="instead: time the scene with N busy processes beside it (and without), frames alternating "
+                        "the default thread count and one thread, and print their ratio")
     p.add_argument("--seams", metavar="TILES", nargs="?", type=int, const=4,
                    help="instead: build an eroded world of TILESxTILES tiles (default 4) of --tile-size and erode the "
                         "same world in one piece; print their differences in the tiles' overlap bands and inside "
@@ -361,6 +364,15 @@ def _run(args: argparse.Namespace) -> int:
             _report(report, args.json, print_scale)
             if args.output:
                 print(f"wrote {plot_scale(report, args.output)}", file=sys.stderr if args.json else sys.stdout)
+            return 0
+        if args.load is not None:
+            from relief.engine.commands.bench.load import load_bench, print_load
+
+            if not 0 <= args.load <= 64:
+                raise ReliefError(f"--load: expected a number of busy processes from 0 to 64, got {args.load}")
+            report = load_bench(_scene(args), args.frames or 40, args.load, args.moving_light)
+            report["source"] = args.source or "default"
+            _report(report, args.json, print_load)
             return 0
         if args.seams is not None:
             from relief.engine.commands.bench.world import print_seams, seams_bench

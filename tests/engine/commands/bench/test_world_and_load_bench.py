@@ -36,3 +36,15 @@ def test_world_bench_reports_tiles_per_second(tmp_path, capsys):
         assert row["tiles_per_s"] == pytest.approx(row["tiles"] / row["seconds"])
         assert row["peak_worker_mb"] > 10
     assert r["estimate_65537"]["tiles"] == (65536 // 32) ** 2 and (tmp_path / "world.png").exists()
+
+
+def test_load_bench_times_both_thread_counts_with_and_without_load(capsys):
+    assert main(["bench", "topdown-300", "--load", "1", "--frames", "3", "--size", "96x72", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert [row["busy"] for row in r["rows"]] == [0, 1]
+    for row in r["rows"]:
+        assert row["ratio"] == pytest.approx(row["default_ms"] / row["one_thread_ms"])
+    import numba
+
+    assert numba.get_num_threads() == r["threads"]  # put back
+    assert main(["bench", "--load", "-1"]) == 2
