@@ -27,7 +27,7 @@ import numpy as np
 from PIL import Image
 
 from .errors import ReliefError
-from .files import atomic_write, image_size, load_heightmap_image
+from .files import Elevation, atomic_write, image_size, load_heightmap_image, read_heightmap_image
 
 # Largest side of a memory-mapped heightmap: far beyond any disk here (2**20² samples of 16 bits
 # are 2 TiB), only there so that a corrupt header is a clear error rather than an overflow.
@@ -84,7 +84,13 @@ class MappedHeights:
     def flipped(self) -> MappedHeights:
         return MappedHeights(self.raw[::-1], self.divisor)
 
-IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
+# A .npy of real elevations (outside [0, 1]) up to this size is read and normalised in memory
+# (4097², 64 MB as float32); a bigger one must be normalised first (it stays mapped).
+MAX_ELEVATION_SAMPLES = 4097 * 4097
+
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".webp")
+READ_ONLY_SUFFIXES = (".jpg", ".jpeg", ".bmp", ".webp")  # 8-bit (JPEG and WebP lossy): read, never written
 RAW_SUFFIXES = (".r16", ".raw")
 WORLD_SUFFIX = ".zarr"  # a tiled world (engine/worldstore.py): read like a .npy, never written here
 SUFFIXES = (*IMAGE_SUFFIXES, *RAW_SUFFIXES, ".npy", WORLD_SUFFIX)
@@ -161,7 +167,7 @@ def load_heightmap(path: str | Path, *, flip_y: bool = False, luminance: bool = 
     return h.flipped() if flip_y else h
 
 
-def _npy_heights(path: Path) -> MappedHeights:
+def _npy_heights(path: Path) -> MappedHeights | np.ndarray:
     try:
         a = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, EOFError) as exc:
@@ -176,7 +182,11 @@ def _npy_heights(path: Path) -> MappedHeights:
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ReliefError(f"{path}: the array holds NaN or infinite values")
     if lo < 0.0 or hi > 1.0:
-        raise ReliefError(f"{path}: heights must lie in [0, 1], got {lo:g} to {hi:g}")
+        if a.size > MAX_ELEVATION_SAMPLES:
+            raise ReliefError(f"{path}: elevations {lo:g} to {hi:g}, {a.shape[1]}x{a.shape[0]}: beyond "
+                              f"{MAX_ELEVATION_SAMPLES:,} samples a .npy is mapped, not read, and must hold heights "
+                              "in [0, 1]; save (h - h.min()) / (h.max() - h.min()) instead")
+        return _normalised(np.asarray(a, np.float64), lo, hi)
     return MappedHeights(a, 1.0)
 
 
@@ -198,6 +208,9 @@ def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, fli
     suffix = _suffix(path, "output")
     if suffix == WORLD_SUFFIX:
         raise ReliefError(f"{path}: worlds are written by `relief world build`; write the heightmap as "
+                          ".png, .tif, .r16, .raw or .npy")
+    if suffix in READ_ONLY_SUFFIXES:
+        raise ReliefError(f"{path}: {suffix} holds 8 bits (and JPEG and WebP lose detail); write the heightmap as "
                           ".png, .tif, .r16, .raw or .npy")
     if bits not in (8, 16):
         raise ReliefError(f"--bits: expected 8 or 16, got {bits}")
@@ -221,3 +234,27 @@ def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, fli
         image = Image.frombytes("I;16", (levels.shape[1], levels.shape[0]), levels.tobytes())
     fmt = "PNG" if suffix == ".png" else "TIFF"
     return atomic_write(path, lambda f: image.save(f, format=fmt))
+
+
+def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation | None:
+    """What a heightmap file's samples meant, when they are real elevations (a DEM TIFF, a
+    .npy outside [0, 1]); None for grayscale images and normalised files."""
+    path = Path(path)
+    suffix = _suffix(path, "file")
+    if suffix in IMAGE_SUFFIXES:
+        return read_heightmap_image(path, luminance)[1]
+    if suffix == ".npy":
+        try:
+            a = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            return None  # loading it says what is wrong
+        if a.ndim != 2 or a.dtype.kind not in "fiu":
+            return None
+        lo, hi = _value_range(a)
+        return Elevation(lo, hi, None, 0) if (lo < 0.0 or hi > 1.0) and math.isfinite(lo + hi) else None
+    return None
+
+
+def _normalised(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return np.zeros(a.shape, np.float32) if hi <= lo else ((a - lo) / (hi - lo)).astype(np.float32)
+

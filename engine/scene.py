@@ -29,7 +29,7 @@ from relief.engine.components import (
 )
 from relief.engine.errors import ReliefError
 from relief.engine.heightmaps import load_heightmap
-from relief.engine.preset import MAX_TERRAIN_SIZE, terrain_memory, water_level
+from relief.engine.preset import MAX_TERRAIN_SIZE, height_scale, terrain_memory, water_level
 from relief.engine.schedule import FrameStats
 from relief.engine.world import World
 
@@ -59,7 +59,7 @@ def spawn_scene(world: World, preset: dict[str, Any]) -> Scene:
 
 _NOISE_KEYS = ("size", "seed", "grid", "octaves", "persistence", "lacunarity")
 _SOURCE_KEYS = ("heightmap", "flip_y", "luminance")
-_SHAPE_KEYS = ("max_height", "cell_size", "detail", "water_level")
+_SHAPE_KEYS = ("max_height", "vertical_exaggeration", "cell_size", "detail", "water_level")
 
 
 def apply_camera(world: World, c: dict[str, Any], reframe: bool = True) -> None:
@@ -126,8 +126,9 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
                               any(differs("terrain", k) for k in ("max_height", "cell_size"))):
         world.insert_resource("erosion", preset["erosion"])  # the heightmap system re-erodes
     if any(differs("terrain", k) for k in _SHAPE_KEYS) or (t["water_level"] == "auto" and differs("materials")):
-        for key in ("max_height", "cell_size", "detail"):
+        for key in ("cell_size", "detail"):
             world.set(terrain, "terrain_shape", key, t[key])
+        world.set(terrain, "terrain_shape", "max_height", height_scale(preset))
         level = water_level(preset)
         world.set(terrain, "terrain_shape", "water_level", -1.0 if level is None else level)
     if differs("materials"):

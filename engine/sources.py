@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ReliefError
-from .heightmaps import heightmap_size, is_heightmap
+from .heightmaps import heightmap_elevation, heightmap_size, is_heightmap
 from .preset import MAX_TERRAIN_SIZE, apply_overrides, defaults, load_preset_file, parse_yaml, validate
 from .preset.schema import LAND_MATERIALS
 from .worldstore import is_world
@@ -45,6 +45,27 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
                        "max_height": base["terrain"]["max_height"] * scale, "water_level": None},
            "materials": copy.deepcopy(LAND_MATERIALS),
            "camera": {"far": base["camera"]["far"] * max(1.0, scale)}}
+    elevation = heightmap_elevation(path)
+    if elevation is not None:
+        # Real elevations: their relief is the height of h = 1, and with a geotransform the
+        # samples' spacing is the cell size: true scale (terrain.vertical_exaggeration scales
+        # the height).
+        t = doc["terrain"]
+        t["max_height"] = max(elevation.relief, 1e-3)
+        where = f"elevations {elevation.lo:g} to {elevation.hi:g}"
+        if elevation.cell is not None:
+            t["cell_size"] = elevation.cell
+            extent = elevation.cell * (max(w, h) - 1)
+            doc["camera"]["far"] = max(doc["camera"]["far"], 4.0 * extent)
+            doc["camera"]["near"] = max(0.5, extent / 20000.0)
+            where += f", {elevation.cell:g} m between samples (true scale)"
+        else:
+            # No geotransform: the spacing is unknown, so keep the default's proportions.
+            t["max_height"] = base["terrain"]["max_height"] * scale
+            where += " (no geotransform: drawn with the default proportions)"
+        if elevation.nodata:
+            where += f"; {elevation.nodata:,} nodata samples filled from the ground around them"
+        doc["description"] = f"{path.name} ({w}x{h}): {where}"
     if w * h > MAX_TERRAIN_SIZE**2:
         # Too big for the full mesh: drawn by the level of detail at full resolution, and the
         # preset says so (`relief preset show`).

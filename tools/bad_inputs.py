@@ -28,7 +28,9 @@ def make_files(d: Path) -> None:
     rgb = np.zeros((8, 8, 3), np.uint8)
     rgb[..., 0] = 200
     Image.fromarray(rgb, "RGB").save(d / "colour.png")
-    Image.fromarray(np.zeros((8, 8), np.uint8)).convert("P").save(d / "palette.png")
+    # a colour palette image (a grayscale palette is a heightmap; colours need terrain.luminance)
+    Image.fromarray(np.stack([np.arange(64, dtype=np.uint8).reshape(8, 8), np.zeros((8, 8), np.uint8),
+                              np.full((8, 8), 200, np.uint8)], -1), "RGB").convert("P").save(d / "palette.png")
     Image.fromarray(np.zeros((1, 1), np.uint8)).save(d / "one.png")
     big = bytearray((d / "ok.png").read_bytes())
     big[16:24] = (100000).to_bytes(4, "big") * 2
@@ -37,7 +39,7 @@ def make_files(d: Path) -> None:
     (d / "odd.r16").write_bytes(b"\0" * 1001)
     np.save(d / "whole.npy", np.zeros((64, 64), np.float32))
     (d / "truncated.npy").write_bytes((d / "whole.npy").read_bytes()[:-100])
-    np.save(d / "range.npy", np.full((4, 4), 3.0))
+    np.save(d / "range.npy", np.array([[0.0, np.inf], [3.0, 1.0]]))  # elevations are read; infinities are not
     docs = {
         "empty_list.yaml": "[]\n",
         "syntax.yaml": "terrain: {size: [1, 2\n",

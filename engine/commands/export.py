@@ -25,6 +25,7 @@ from relief.engine.app import scene_heightmap, scene_mesh
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, check_writable
 from relief.engine.heightmaps import SUFFIXES, save_heightmap
+from relief.engine.preset import height_scale
 from relief.systems.generation.mesh import assign_bands, surface_normals
 
 MESH_SUFFIXES = (".obj", ".glb")
@@ -164,7 +165,7 @@ def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     heights = scene_heightmap(preset)
     t = preset["terrain"]
     if kind == "normal":
-        return [_save_png(output, normal_image(heights, t["cell_size"], t["max_height"]), "RGB")]
+        return [_save_png(output, normal_image(heights, t["cell_size"], height_scale(preset)), "RGB")]
     up_to = np.array([b["up_to"] for b in preset["materials"]], np.float32)
     written = []
     for k, image in enumerate(splat_images(heights, up_to)):
@@ -185,7 +186,7 @@ def adaptive_scene_mesh(preset: dict[str, Any], max_error: float):
     samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
     t = preset["terrain"]
     bands = materials_array(preset["materials"])
-    lod = build_lod(samples, divisor, t["max_height"], t["cell_size"], water_level(preset),
+    lod = build_lod(samples, divisor, height_scale(preset), t["cell_size"], water_level(preset),
                     np.asarray(bands["up_to"], np.float32))
     mesh, bound = adaptive_mesh(lod, max_error, MAX_NODES)
     rows, cols = h.shape

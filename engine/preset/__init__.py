@@ -316,3 +316,9 @@ def water_level(preset: dict[str, Any]) -> float | None:
     tops = [b["up_to"] for b in preset["materials"] if b["water"]]
     return max(tops) if tops else None
 
+
+def height_scale(preset: dict[str, Any]) -> float:
+    """The world height of h = 1: ``terrain.max_height`` times ``terrain.vertical_exaggeration``."""
+    t = preset["terrain"]
+    return float(t["max_height"]) * float(t["vertical_exaggeration"])
+

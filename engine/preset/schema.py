@@ -133,7 +133,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                 open_lo=True),
             "shape": Field("enum", "dome", "hill algorithm: dome (r² - d²) or gauss", choices=HILL_SHAPES),
         },
-        "max_height": Field("float", 40.0, "world height of h = 1", 0.0, 1e5, open_lo=True),
+        "max_height": Field("float", 40.0, "world height of h = 1 (a DEM opened as SOURCE: its relief, in metres)",
+                            0.0, 1e5, open_lo=True),
+        "vertical_exaggeration": Field("float", 1.0, "multiplies the terrain's height (max_height): 2 draws real "
+                                       "elevations twice as high", 0.0, 1000.0, open_lo=True),
         "cell_size": Field("float", 1.0, "world distance between neighbouring samples", 0.0, 1e4, open_lo=True),
         "detail": Field("int", 1, "mesh step: use every n-th sample", 1, 64),
         "water_level": Field("float", "auto", "normalised height below which the surface is drawn as flat water "

@@ -35,7 +35,7 @@ def test_8_bit_values_are_v_over_255_and_row_0_is_the_top(tmp_path):
     assert np.array_equal(np.asarray(Image.open(tmp_path / "again.png")), a)
 
 
-def test_gray_rgb_accepted_colour_and_palette_refused(tmp_path):
+def test_gray_rgb_and_palette_accepted_colour_refused(tmp_path):
     g = np.full((4, 4, 3), 100, np.uint8)
     Image.fromarray(g, "RGB").save(tmp_path / "gray.png")
     assert load_heightmap(tmp_path / "gray.png")[0, 0] == pytest.approx(100 / 255)
@@ -43,9 +43,84 @@ def test_gray_rgb_accepted_colour_and_palette_refused(tmp_path):
     Image.fromarray(g, "RGB").save(tmp_path / "colour.png")
     with pytest.raises(ReliefError, match="colour"):
         load_heightmap(tmp_path / "colour.png")
-    Image.fromarray(np.zeros((4, 4), np.uint8), "L").convert("P").save(tmp_path / "pal.png")
-    with pytest.raises(ReliefError, match="unsupported image mode P"):
-        load_heightmap(tmp_path / "pal.png")
+    gray = (np.arange(16, dtype=np.uint8) * 16).reshape(4, 4)
+    Image.fromarray(gray, "L").convert("P").save(tmp_path / "pal.png")
+    assert np.allclose(load_heightmap(tmp_path / "pal.png"), gray / 255.0)
+    Image.fromarray(g, "RGB").convert("P").save(tmp_path / "colour-pal.png")
+    with pytest.raises(ReliefError, match="colour palette"):
+        load_heightmap(tmp_path / "colour-pal.png")
+    assert load_heightmap(tmp_path / "colour-pal.png", luminance=True).shape == (4, 4)
+
+
+@pytest.mark.parametrize("suffix, fmt", [(".jpg", "JPEG"), (".bmp", "BMP"), (".webp", "WEBP")])
+def test_jpeg_bmp_and_webp_heightmaps_are_read_but_never_written(tmp_path, suffix, fmt):
+    from relief.engine.heightmaps import save_heightmap
+
+    ramp = np.tile(np.arange(0, 256, 16, dtype=np.uint8), (16, 1))
+    Image.fromarray(ramp, "L").save(tmp_path / f"h{suffix}", format=fmt, **({"quality": 100} if fmt != "BMP" else {}))
+    h = load_heightmap(tmp_path / f"h{suffix}")
+    assert h.shape == (16, 16) and np.abs(h - ramp / 255.0).max() < 0.05
+    with pytest.raises(ReliefError, match="holds 8 bits"):
+        save_heightmap(tmp_path / f"out{suffix}", h)
+
+
+def _geotiff(path, a, pixel=(30.0, 30.0), nodata=None, geographic_at=None):
+    from PIL import TiffImagePlugin
+
+    info = TiffImagePlugin.ImageFileDirectory_v2()
+    if pixel is not None:
+        info[33550] = (*pixel, 0.0)
+        top = 0.0 if geographic_at is None else geographic_at
+        info[33922] = (0.0, 0.0, 0.0, 500000.0 if geographic_at is None else 10.0, top, 0.0)
+    if geographic_at is not None:
+        info[34735] = (1, 1, 0, 1, 1024, 0, 1, 2)  # GTModelTypeGeoKey = geographic
+    if nodata is not None:
+        info[42113] = str(nodata)
+    Image.fromarray(a).save(path, tiffinfo=info)
+
+
+def test_elevation_tiffs_are_read_in_metres_with_true_scale(tmp_path):
+    """A signed 16-bit DEM of 236-1076 m is not a flat slab: heights span [0, 1], the relief and
+    the 30 m spacing become max_height and cell_size, nodata is filled, not a spike to zero."""
+    from relief.engine.heightmaps import heightmap_elevation
+    from relief.engine.sources import resolve
+
+    dem = np.linspace(236, 1076, 48 * 64).reshape(48, 64).astype(np.int16)
+    dem[5, 7] = -32768
+    _geotiff(tmp_path / "dem.tif", dem, nodata=-32768)
+    h = load_heightmap(tmp_path / "dem.tif")
+    assert h.min() == 0.0 and h.max() == 1.0
+    # filled from its neighbours, not a spike to zero
+    assert h[5, 7] == pytest.approx((h[4, 7] + h[6, 7] + h[5, 6] + h[5, 8]) / 4, abs=1e-6)
+    e = heightmap_elevation(tmp_path / "dem.tif")
+    assert (e.lo, e.hi, e.cell, e.nodata) == (236.0, 1076.0, 30.0, 1)
+    p = resolve(str(tmp_path / "dem.tif"))
+    assert p["terrain"]["max_height"] == pytest.approx(840.0) and p["terrain"]["cell_size"] == 30.0
+    assert "true scale" in p["description"] and "1 nodata samples filled" in p["description"]
+    p = resolve(str(tmp_path / "dem.tif"), ["terrain.vertical_exaggeration=2"])
+    from relief.engine.preset import height_scale
+
+    assert height_scale(p) == pytest.approx(1680.0)
+    # floats, with negative values, no geotransform: read right, the default proportions kept
+    f = np.linspace(-12.5, 300.0, 32 * 32).reshape(32, 32).astype(np.float32)
+    Image.fromarray(f).save(tmp_path / "f.tif")
+    assert np.allclose(load_heightmap(tmp_path / "f.tif"), (f - f.min()) / (f.max() - f.min()), atol=1e-6)
+    assert "no geotransform" in resolve(str(tmp_path / "f.tif"))["description"]
+    # geographic (degrees): metres at the raster's latitude
+    _geotiff(tmp_path / "geo.tif", dem, pixel=(1 / 3600, 1 / 3600), geographic_at=45.0)
+    cell = heightmap_elevation(tmp_path / "geo.tif").cell
+    assert 25.0 < cell < 28.0  # one arc-second: 30.9 m north-south, 21.9 m east-west at 45 degrees
+
+
+def test_an_elevation_npy_is_read_in_metres(tmp_path):
+    from relief.engine.heightmaps import heightmap_elevation
+
+    a = np.linspace(236.0, 1076.0, 20 * 20).reshape(20, 20)
+    np.save(tmp_path / "m.npy", a)
+    h = np.asarray(load_heightmap(tmp_path / "m.npy"))
+    assert np.allclose(h, (a - 236.0) / 840.0, atol=1e-6)
+    e = heightmap_elevation(tmp_path / "m.npy")
+    assert (e.lo, e.hi) == (236.0, 1076.0)
 
 
 @pytest.mark.parametrize("content", [b"", b"hello, not an image", b"\x89PNG\r\n\x1a\n\x00\x00"])

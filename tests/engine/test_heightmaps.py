@@ -61,7 +61,6 @@ def test_colour_images_need_luminance(tmp_path):
     ("odd.r16", b"\x00" * 10, "match no square"),
     ("tiny.raw", b"\x00" * 2, "match no square"),
     ("pickle.npy", None, "not a readable .npy"),
-    ("range.npy", np.array([[0.0, 2.0], [0.5, 0.1]]), "must lie in [0, 1]"),
     ("nan.npy", np.array([[0.0, np.nan], [0.5, 0.1]]), "NaN"),
     ("flat.npy", np.zeros(5), "2-D array"),
     ("text.npy", np.array([["a", "b"], ["c", "d"]]), "numeric"),
@@ -80,6 +79,8 @@ def test_bad_heightmaps_are_refused(tmp_path, name, content, fragment):
 
 def test_output_errors(tmp_path):
     with pytest.raises(ReliefError, match="expected a heightmap output"):
+        save_heightmap(tmp_path / "h.txt", np.zeros((2, 2)))
+    with pytest.raises(ReliefError, match="holds 8 bits"):
         save_heightmap(tmp_path / "h.jpg", np.zeros((2, 2)))
     with pytest.raises(ReliefError, match="only PNG output has an 8-bit form"):
         save_heightmap(tmp_path / "h.r16", np.zeros((2, 2)), bits=8)
@@ -140,12 +141,19 @@ def test_truncated_mapped_files_are_one_clear_error(tmp_path, cut):
         load_heightmap(tmp_path / "t.r16")
 
 
-def test_a_mapped_npy_out_of_range_or_with_nan_is_refused(tmp_path):
+def test_a_big_npy_out_of_range_or_with_nan_is_refused(tmp_path, monkeypatch):
+    """Elevations outside [0, 1] are read and normalised up to MAX_ELEVATION_SAMPLES; beyond, a
+    .npy stays mapped and must hold normalised heights."""
+    import relief.engine.heightmaps as hm
+
+    monkeypatch.setattr(hm, "MAX_ELEVATION_SAMPLES", 40 * 40 - 1)
     a = np.zeros((40, 40), np.float32)
     a[39, 39] = 1.5  # in the last block scanned
     np.save(tmp_path / "hi.npy", a)
-    with pytest.raises(ReliefError, match=r"\[0, 1\], got 0 to 1.5"):
+    with pytest.raises(ReliefError, match=r"elevations 0 to 1.5, 40x40.*must hold heights in \[0, 1\]"):
         load_heightmap(tmp_path / "hi.npy")
+    monkeypatch.setattr(hm, "MAX_ELEVATION_SAMPLES", 40 * 40)
+    assert np.asarray(load_heightmap(tmp_path / "hi.npy")).max() == 1.0
     a[39, 39] = np.nan
     np.save(tmp_path / "nan.npy", a)
     with pytest.raises(ReliefError, match="NaN"):

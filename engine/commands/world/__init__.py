@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from relief.engine.errors import ReliefError
+from relief.engine.preset import height_scale
 from relief.engine.progress import Progress, format_seconds
 from relief.engine.worldstore import (
     CHUNK,
@@ -64,7 +65,7 @@ def world_attributes(preset: dict, tiling: Tiling) -> dict:
         "shape": [rows, cols],
         "levels": tiling.levels,
         "cell_size": float(t["cell_size"]),
-        "max_height": float(t["max_height"]) * scale,
+        "max_height": height_scale(preset) * scale,
         "scale": scale,
         "heights": "normalised to [0, 1] over the whole world; world height = h * max_height",
         "mips": "height/l holds every 2**l-th sample of height/0 (decimated)",
