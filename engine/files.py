@@ -43,7 +43,7 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     except OSError as exc:
         raise ReliefError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
-        os.chmod(tmp, _file_mode(path))
+        os.chmod(tmp, file_mode(path))
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -58,7 +58,7 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     return path
 
 
-def _file_mode(path: Path) -> int:
+def file_mode(path: Path) -> int:
     """The permissions a replaced file keeps, or what a plain ``open`` would give a new one
     (mkstemp's own 0600 would hide the file from other users)."""
     try:

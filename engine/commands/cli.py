@@ -52,14 +52,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="the image to write (.png, .jpg, .webp, .tif)")
 
-    p = sub.add_parser("demo", help="render a light-orbit animation to a GIF, an APNG or a folder of PNGs",
+    p = sub.add_parser("demo", help="render a light-orbit animation to an MP4, WebM, GIF, APNG or a folder of PNGs",
                        description="Render the light circling the terrain (and the camera too, if the preset "
                                    "sets animation.camera_orbit), headless, on a simulated clock: the same "
                                    "preset gives the same frames. The output's name picks the format: "
-                                   "OUT.gif, OUT.png / OUT.apng (animated PNG), or a folder name for "
-                                   "numbered PNGs.")
+                                   "OUT.mp4 (H.264) or OUT.webm (VP9) video, OUT.gif, OUT.png / OUT.apng "
+                                   "(animated PNG), or a folder name for numbered PNGs.")
     _add_scene_options(p)
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="OUT.gif, OUT.png, OUT.apng or a folder")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="OUT.mp4, OUT.webm, OUT.gif, OUT.png, OUT.apng or a folder")
     p.add_argument("--frames", type=int, default=None,
                    help="frames to render (default: one full light orbit, light.orbit.period_s x fps)")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second of the animation (default 20)")

@@ -17,10 +17,13 @@ from PIL import Image
 
 from relief.engine.app import build_world, core_schedule
 from relief.engine.errors import ReliefError
-from relief.engine.files import atomic_write, check_writable, save_rgb_png
+from relief.engine.files import atomic_write, check_writable, file_mode, save_rgb_png
 from relief.engine.progress import Progress
 
-FORMATS = {".gif": "GIF", ".png": "PNG", ".apng": "PNG"}
+FORMATS = {".gif": "GIF", ".png": "PNG", ".apng": "PNG", ".mp4": "MP4", ".webm": "WEBM"}
+# Video through imageio-ffmpeg, whose wheel ships an ffmpeg: H.264 in MP4 (plays everywhere) and
+# VP9 in WebM (browsers), both yuv420p; a fraction of a GIF's size.
+VIDEO_CODECS = {"MP4": "libx264", "WEBM": "libvpx-vp9"}
 
 
 def output_kind(path: str | Path) -> str:
@@ -30,7 +33,7 @@ def output_kind(path: str | Path) -> str:
         return "folder"
     if path.suffix.lower() in FORMATS:
         return FORMATS[path.suffix.lower()]
-    raise ReliefError(f"{path}: expected an output ending in .gif, .png or .apng, or a folder name")
+    raise ReliefError(f"{path}: expected an output ending in .gif, .png, .apng, .mp4 or .webm, or a folder name")
 
 
 def default_frames(preset: dict[str, Any], fps: float) -> int:
@@ -67,6 +70,8 @@ def write_demo(preset: dict[str, Any], output: str | Path, frames: int, fps: flo
         output.mkdir(exist_ok=True)
     else:
         check_writable(output)
+    if kind in VIDEO_CODECS:
+        return _write_video(preset, output, frames, fps, kind, progress)
     bar = Progress(frames, "rendering") if progress else None
     kept: list[Image.Image] = []
     for k, frame in enumerate(demo_frames(preset, frames, fps)):
@@ -88,3 +93,48 @@ def write_demo(preset: dict[str, Any], output: str | Path, frames: int, fps: flo
         atomic_write(output, lambda f: first.save(f, format=kind, save_all=True, append_images=rest,
                                                   duration=duration, loop=0))
     return output
+
+
+def _write_video(preset: dict[str, Any], output: Path, frames: int, fps: float, kind: str, progress: bool) -> Path:
+    """Encode the frames with ffmpeg into a temporary file beside ``output``, then rename it
+    into place (an interrupted encode leaves the previous file). Odd frame sizes are padded to
+    even ones (yuv420p halves the colour resolution), repeating the last row or column."""
+    import os
+    import tempfile
+
+    import imageio_ffmpeg
+
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{output.stem}.", suffix=output.suffix, dir=output.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    bar = Progress(frames, "encoding") if progress else None
+    writer = None
+    try:
+        for k, frame in enumerate(demo_frames(preset, frames, fps)):
+            h, w = frame.shape[:2]
+            if h % 2 or w % 2:
+                frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+            if writer is None:
+                writer = imageio_ffmpeg.write_frames(str(tmp), (frame.shape[1], frame.shape[0]), fps=fps,
+                                                     codec=VIDEO_CODECS[kind], macro_block_size=1, quality=7,
+                                                     output_params=["-y"])
+                writer.send(None)  # start ffmpeg
+            writer.send(np.ascontiguousarray(frame))
+            if bar is not None:
+                bar.update(k + 1)
+        writer.close()
+        writer = None
+        os.chmod(tmp, file_mode(output))
+        os.replace(tmp, output)
+    except OSError as exc:
+        raise ReliefError(f"{output}: cannot write the video: {exc.strerror or exc}") from None
+    except RuntimeError as exc:  # ffmpeg's own failure, with its message
+        raise ReliefError(f"{output}: ffmpeg could not encode the video: {exc}") from None
+    finally:
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+        tmp.unlink(missing_ok=True)
+    return output
+

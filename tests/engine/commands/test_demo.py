@@ -52,7 +52,7 @@ def test_camera_orbit_moves_the_view(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(("args", "fragment"), [
-    (["-o", "{tmp}/x.mp4"], "expected an output ending in .gif, .png or .apng"),
+    (["-o", "{tmp}/x.avi"], "expected an output ending in .gif, .png, .apng, .mp4 or .webm"),
     (["-o", "{tmp}/x.gif", "--frames", "0"], "--frames: expected a positive integer"),
     (["-o", "{tmp}/x.gif", "--fps", "0"], "--fps: expected a number in (0, 100]"),
     (["-o", "{tmp}/missing/x.gif"], "does not exist"),
@@ -69,3 +69,21 @@ def test_output_kind_by_name(tmp_path):
     assert output_kind(tmp_path / "a.apng") == "PNG"
     assert output_kind(tmp_path / "frames") == "folder"
     assert output_kind(str(tmp_path) + "/") == "folder"
+
+
+@pytest.mark.parametrize("suffix, codec", [(".mp4", "h264"), (".webm", "vp9")])
+def test_video_demos_play_with_every_frame(tmp_path, capsys, suffix, codec):
+    """An odd frame size is padded to an even one; ffmpeg reads back the codec, size and frames."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    out = tmp_path / f"orbit{suffix}"
+    assert main(["demo", "--set", "terrain.size=33", "--size", "65x49", "--frames", "12", "--fps", "12",
+                 "-o", str(out)]) == 0
+    assert out.stat().st_size > 1000 and not list(tmp_path.glob(".orbit*"))  # no temporary left
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(out), "-map", "0:v",
+                            "-f", "null", "-"], capture_output=True, text=True).stderr
+    assert codec in probe and "66x50" in probe
+    assert "frame=   12" in probe or "frame=12" in probe.replace(" ", "")
+
