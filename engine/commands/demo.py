@@ -1,5 +1,5 @@
 """Scripted demos: a light-orbit animation (and a camera orbit, if the preset asks), headless,
-written as an animated GIF, an APNG, or a folder of numbered PNGs.
+written as MP4 or WebM video, an animated GIF, an APNG, or a folder of numbered PNGs.
 
 Frames are rendered on a simulated clock (frame k at k / fps seconds), so the same preset gives
 the same frames, byte for byte.
