@@ -103,6 +103,13 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
         if preset["render"]["lod"]["max_error_px"] == 0:  # with LOD the mesh is never built whole
             check_detail(h, t["detail"])
+    e = preset["erosion"]
+    if t["heightmap"] is not None and (e["droplets"] > 0 or e["thermal"]["iterations"] > 0):
+        rows, cols = h.shape if h is not None else world.resource("loaded_heightmap").shape
+        if rows * cols > MAX_TERRAIN_SIZE**2:
+            raise ReliefError(f"{t['heightmap']}: erosion: a loaded heightmap is eroded in memory up to "
+                              f"{MAX_TERRAIN_SIZE}x{MAX_TERRAIN_SIZE} samples; this one is {cols}x{rows} (build a "
+                              "tiled world with `relief world build` to erode bigger terrain)")
 
     if reload_source or any(differs("terrain", k) for k in (*_NOISE_KEYS, "fractal", "warp", "tileable", "generator",
                                                             "diamond_square", "hills")):
@@ -122,6 +129,9 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         world.set(terrain, "terrain_noise", "hills_gauss", hills["shape"] == "gauss")
     if h is not None:
         world.put(terrain, "heightmap", h)
+        world.insert_resource("loaded_heightmap", h)  # what erosion of a loaded map starts from
+        if e["droplets"] > 0 or e["thermal"]["iterations"] > 0:
+            world.insert_resource("erosion", preset["erosion"])  # a new map: erode it
     if differs("erosion") or (previous is not None and preset["erosion"]["thermal"]["iterations"] and
                               any(differs("terrain", k) for k in ("max_height", "cell_size"))):
         world.insert_resource("erosion", preset["erosion"])  # the heightmap system re-erodes

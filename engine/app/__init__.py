@@ -56,9 +56,7 @@ def scene_heightmap(preset: dict[str, Any]) -> np.ndarray:
     """The preset's heightmap (generated or loaded), ``(H, W) float32`` in [0, 1]."""
     world = build_world(preset)
     terrain = world.resource("scene").terrain
-    if not world.has(terrain, "heightmap"):
-        schedule = Schedule().add("generation", heightmap_system)
-        schedule.run(world)
+    Schedule().add("generation", heightmap_system).run(world)  # generates, or erodes a loaded map
     return world.get(terrain, "heightmap")
 
 

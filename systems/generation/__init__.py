@@ -15,16 +15,29 @@ from .noise import normalise, perlin_heightmap
 __all__ = ["Mesh", "build_mesh", "erode", "perlin_heightmap", "heightmap_system", "mesh_system"]
 
 
+def eroding(settings: dict) -> bool:
+    return settings["droplets"] > 0 or settings["thermal"]["iterations"] > 0
+
+
 def heightmap_system(world: World) -> None:
-    """Regenerate the heightmap when the generator or erosion settings changed (not for loaded
-    heightmaps); erosion is baked into the heightmap, so exports carry it."""
+    """Regenerate the heightmap when the generator or erosion settings changed, and erode a
+    loaded heightmap (the scene's ``loaded_heightmap``) when the erosion settings ask for it;
+    erosion is baked into the heightmap, so exports carry it."""
     if not world.changed("terrain_noise", "erosion"):
         return
     terrain = world.single("terrain_shape")
     row = world.table("terrain_noise").data[world.table("terrain_noise").row(terrain)]
-    if not row["generated"]:
-        return
-    h = generate(row)
+    if row["generated"]:
+        h = generate(row)
+    else:
+        if not world.has_resource("loaded_heightmap"):
+            return
+        h = world.resource("loaded_heightmap")
+        if not (world.has_resource("erosion") and eroding(world.resource("erosion"))):
+            if world.get(terrain, "heightmap") is not h:
+                world.put(terrain, "heightmap", h)  # erosion switched off: the file's own heights
+            return
+        h = np.asarray(h, np.float32)
     if world.has_resource("erosion"):
         hook = world.resource("progress_hook") if world.has_resource("progress_hook") else None
         try:

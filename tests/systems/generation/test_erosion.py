@@ -1,6 +1,7 @@
 """Erosion: deterministic, mass accounted for, material moves downhill, slopes relax."""
 
 import numpy as np
+import pytest
 
 from relief.engine.app import build_world, core_schedule
 from relief.engine.preset import apply_overrides, defaults
@@ -148,3 +149,40 @@ def test_the_window_progress_draws_and_esc_cancels():
             _window_progress("eroding", 60, 100)
     finally:
         pygame.quit()
+
+
+def test_a_loaded_heightmap_is_eroded_too_and_restored_without_erosion(tmp_path):
+    """A real DEM can be eroded: the file's heights are the start; erosion off gives them back."""
+    from PIL import Image
+
+    from relief.engine.app import build_world, core_schedule, scene_heightmap
+    from relief.engine.errors import ReliefError
+    from relief.engine.scene import apply_preset
+    from relief.engine.sources import resolve
+    from relief.systems.generation.noise import perlin_heightmap
+
+    levels = np.rint(perlin_heightmap(65, 3, 3, 5, 0.5, 2.0) * 65535).astype(np.uint16)
+    src = tmp_path / "dem.png"
+    Image.frombytes("I;16", (65, 65), levels.tobytes()).save(src)
+    plain = scene_heightmap(resolve(str(src)))
+    assert np.allclose(plain, levels / 65535.0, atol=1e-7)
+    eroded_preset = resolve(str(src), ["erosion.droplets=3000", "erosion.parts=1"])
+    eroded = scene_heightmap(eroded_preset)
+    assert eroded.shape == plain.shape and 0 < np.abs(eroded - plain).max() < 0.5
+    assert np.array_equal(scene_heightmap(eroded_preset), eroded)  # deterministic
+    # live: erosion switched off again in the same world gives the file's heights back
+    world = build_world(eroded_preset)
+    schedule = core_schedule()
+    schedule.run(world)
+    terrain = world.resource("scene").terrain
+    assert np.array_equal(world.get(terrain, "heightmap"), eroded)
+    apply_preset(world, resolve(str(src)), eroded_preset)
+    schedule.run(world)
+    assert np.array_equal(world.get(terrain, "heightmap"), plain)
+    with pytest.raises(ReliefError, match="eroded in memory up to 4097x4097"):
+        import relief.engine.scene as scene_module
+
+        big = tmp_path / "big.r16"
+        np.zeros((4098, 4098), "<u2").tofile(big)
+        build_world(resolve(str(big), ["erosion.droplets=10"]))
+    assert scene_module.MAX_TERRAIN_SIZE == 4097
