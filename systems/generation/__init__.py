@@ -64,7 +64,7 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, max_height: float, c
         from relief.engine.progress import Progress
 
         seed = terrain_seed if settings["seed"] is None else settings["seed"]
-        bar = Progress(settings["droplets"], "eroding")
+        bar = Progress(settings["droplets"], "eroding", unit="droplets")
 
         def progress(done: int, total: int) -> None:
             bar.update(done)

@@ -168,3 +168,19 @@ def test_output_path_errors(tmp_path):
         save_rgb_png(tmp_path / "no" / "x.png", frame)
     with pytest.raises(ReliefError, match="--bits"):
         save_heightmap(tmp_path / "h.png", np.zeros((2, 2)), bits=12)
+
+
+def test_progress_bars_name_their_unit_and_time_left():
+    import io
+
+    from relief.engine.progress import Progress, format_seconds
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    out = Terminal()
+    bar = Progress(200, "eroding", stream=out, unit="droplets")
+    bar.update(50)
+    assert "50/200" in out.getvalue() and "droplets/s" in out.getvalue() and "left" in out.getvalue()
+    assert (format_seconds(42), format_seconds(185), format_seconds(7620)) == ("42 s", "3 min 05 s", "2 h 07 min")
