@@ -263,27 +263,24 @@ def _build(client, preset: dict, path: Path, tiling: Tiling, attrs: dict, resume
             manifest["range"] = [min(r[0] for _, r in ranges), max(r[1] for _, r in ranges)]
             write_manifest(path, manifest)
         lo, hi = manifest["range"]
-        if eroding:
-            eroded = set(manifest.setdefault("eroded", []))
-            todo = [tl for tl in tiling.tiles() if _tile_id(tl) not in eroded]
 
-            def eroded_one(tile, result):
+        def tiles_phase(name: str, fn, listed: str) -> None:
+            """Run ``fn`` for every tile the manifest's ``listed`` entry does not hold yet,
+            adding each to it (written at once) as it finishes."""
+            done = set(manifest.setdefault(listed, []))
+
+            def finished(tile, result):
                 peak(result)
-                eroded.add(_tile_id(tile))
-                manifest["eroded"] = sorted(eroded)
+                done.add(_tile_id(tile))
+                manifest[listed] = sorted(done)
                 write_manifest(path, manifest)
 
-            _run_phase(client, "erode", erode_tile, spec, todo, (lo, hi), eroded_one, report)
-        done = set(manifest["tiles"])
-        todo = [tl for tl in tiling.tiles() if _tile_id(tl) not in done]
+            todo = [tl for tl in tiling.tiles() if _tile_id(tl) not in done]
+            _run_phase(client, name, fn, spec, todo, (lo, hi), finished, report)
 
-        def finished_one(tile, result):
-            peak(result)
-            done.add(_tile_id(tile))
-            manifest["tiles"] = sorted(done)
-            write_manifest(path, manifest)
-
-        _run_phase(client, "write", finish_tile, spec, todo, (lo, hi), finished_one, report)
+        if eroding:
+            tiles_phase("erode", erode_tile, "eroded")
+        tiles_phase("write", finish_tile, "tiles")
     except ReliefError:
         raise
     except Exception as exc:
