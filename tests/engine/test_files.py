@@ -184,3 +184,19 @@ def test_progress_bars_name_their_unit_and_time_left():
     bar.update(50)
     assert "50/200" in out.getvalue() and "droplets/s" in out.getvalue() and "left" in out.getvalue()
     assert (format_seconds(42), format_seconds(185), format_seconds(7620)) == ("42 s", "3 min 05 s", "2 h 07 min")
+
+
+def test_progress_off_a_terminal_is_a_line_now_and_then(monkeypatch):
+    import io
+
+    from relief.engine.progress import Progress
+
+    out = io.StringIO()
+    bar = Progress(10, "world: erode", stream=out, unit="tiles")
+    bar.update(1)
+    assert out.getvalue() == ""  # quick work says nothing
+    monkeypatch.setattr(Progress, "LOG_EVERY_S", 0.0)
+    bar.update(4)
+    bar.close()
+    assert out.getvalue().startswith("world: erode: 4/10 tiles, ") and out.getvalue().count("\n") == 1
+
