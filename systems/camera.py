@@ -189,6 +189,16 @@ def _fly(world: World, inp, controls, mesh, position: np.ndarray, target: np.nda
         target += delta
         moved = True
     if controls.walk and mesh is not None:
+        bounds = terrain_bounds(world)
+        if bounds is not None:  # walking stays on the map: at its edge the camera stops
+            lo, hi = bounds
+            x = min(max(position[0], lo[0]), hi[0])
+            z = min(max(position[2], lo[2]), hi[2])
+            if x != position[0] or z != position[2]:
+                target[0] += x - position[0]
+                target[2] += z - position[2]
+                position[0], position[2] = x, z
+                moved = True
         ground = ground_height(mesh, position[0], position[2])
         if np.isfinite(ground):
             lift = ground + controls.walk_height - position[1]

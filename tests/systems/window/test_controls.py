@@ -81,6 +81,25 @@ def test_fly_speed_is_time_based():
     assert np.linalg.norm(cam(c)[0] - start_c) == pytest.approx(4 * da, rel=1e-6)
 
 
+def test_walk_stops_at_the_edge_of_the_map():
+    """Walking past the map's edge (toward -x here) stops at it instead of walking into the sky."""
+    world, schedule = ready()
+    controls = world.resource("controls")
+    controls.fly = controls.walk = True
+    world.resource("input").keys_down.update({KEY_W, KEYS_SHIFT[0]})
+    mesh = world.get(world.resource("scene").terrain, "mesh")
+    c = world.resource("scene").camera
+    world.set(c, "camera", "position", [3.0, 50.0, 32.0])
+    world.set(c, "camera", "target", [-7.0, 50.0, 32.0])
+    for _ in range(20):
+        world.resource("clock").dt_s = 0.1
+        schedule.run(world)
+    p, t = cam(world)
+    assert p[0] == pytest.approx(0.0) and p[2] == pytest.approx(32.0)
+    assert p[1] == pytest.approx(ground_height(mesh, p[0], p[2]) + controls.walk_height, abs=1e-6)
+    assert t[0] < p[0]  # still looking the way it walked
+
+
 def test_walk_keeps_a_height_above_the_ground():
     world, schedule = ready()
     controls = world.resource("controls")
