@@ -156,7 +156,9 @@ def validate(doc: Any, source: str, base_dir: Path | None = None) -> dict[str, A
     _validate_into(ROOT, {} if doc is None else doc, out, source, "")
     _cross_checks(out, source)
     hm = out["terrain"]["heightmap"]
-    if hm is not None and base_dir is not None and not Path(hm).is_absolute():
+    if hm is not None and hm.startswith(BUILTIN):
+        out["terrain"]["heightmap"] = str(builtin_path(hm))
+    elif hm is not None and base_dir is not None and not Path(hm).is_absolute():
         out["terrain"]["heightmap"] = str((base_dir / hm).resolve())
     return out
 
@@ -272,7 +274,7 @@ def apply_overrides(preset: dict[str, Any], items: list[str], source: str) -> di
             else:
                 schema, target = schema[part], target[part]
         if key == "terrain.heightmap" and value is not None:
-            out["terrain"]["heightmap"] = str(Path(value).resolve())
+            out["terrain"]["heightmap"] = str(builtin_path(value) if value.startswith(BUILTIN) else Path(value).resolve())
     _cross_checks(out, source)
     return out
 
@@ -290,9 +292,37 @@ def _override_material(out: dict[str, Any], parts: list[str], value: Any, key: s
     band[parts[2]] = check_value(MATERIAL_FIELDS[parts[2]], value, "--set", key)
 
 
+# A heightmap among Relief's own assets is written ``relief:heightmaps/NAME.png``: the same file
+# wherever Relief is installed (an absolute path into one install folder is not).
+BUILTIN = "relief:"
+
+
+def _assets_dir() -> Path:
+    from relief import assets
+
+    return Path(assets.__file__).resolve().parent
+
+
+def builtin_path(ref: str) -> Path:
+    """The file a ``relief:...`` reference names among the built-in assets."""
+    return _assets_dir() / ref[len(BUILTIN):]
+
+
+def portable_path(path: str) -> str:
+    """``relief:...`` for a built-in asset, else the path as it is."""
+    try:
+        return BUILTIN + Path(path).resolve().relative_to(_assets_dir()).as_posix()
+    except ValueError:
+        return path
+
+
 def dump_preset(preset: dict[str, Any]) -> str:
     """The effective preset as YAML (keys in schema order) that :func:`validate` loads back to
-    the same preset. Paths are absolute, so it loads the same from any folder."""
+    the same preset. Paths are absolute (built-in assets as ``relief:...``), so it loads the same
+    from any folder and any install."""
+    hm = preset["terrain"]["heightmap"]
+    if hm is not None:
+        preset = {**preset, "terrain": {**preset["terrain"], "heightmap": portable_path(hm)}}
     return yaml.dump(preset, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
 
 

@@ -243,3 +243,15 @@ def test_water_only_where_the_preset_asks_for_it(tmp_path):
     assert water_level(real) is None and not any(b["water"] for b in real["materials"])
     with pytest.raises(PresetError, match="a number in \\[0, 1\\], auto or null"):
         resolve(None, ["terrain.water_level=deep"])
+
+
+def test_built_in_heightmaps_are_written_portably(tmp_path):
+    """preset show names a built-in heightmap relief:heightmaps/..., not a path into one
+    install folder, and the file loads back to the same preset from anywhere."""
+    preset = resolve("usgs-real1")
+    text = dump_preset(preset)
+    assert "heightmap: relief:heightmaps/usgs_ned_real1_512.png" in text
+    (tmp_path / "mine.yaml").write_text(text, encoding="utf-8")
+    assert load_preset_file(tmp_path / "mine.yaml") == preset
+    assert resolve(None, ["terrain.heightmap=relief:heightmaps/usgs_ned_real1_512.png"])["terrain"]["heightmap"] == \
+        preset["terrain"]["heightmap"]
