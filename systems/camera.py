@@ -73,6 +73,33 @@ def ground_height(mesh, x: float, z: float) -> float:
     return float(bilinear(y[r0:r0 + 2, c0:c0 + 2], fu, fv))
 
 
+def surface(world: World):
+    """What answers the ground's height: the terrain's mesh grid, or with the level of detail
+    (whose frame mesh is not a grid) its heightmap; None before there is a terrain."""
+    terrain = world.single("terrain_shape")
+    if world.resource("settings").lod_max_error_px > 0:
+        return world.get(terrain, "lod") if world.has(terrain, "lod") else None
+    return world.get(terrain, "mesh") if world.has(terrain, "mesh") else None
+
+
+COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
+
+
+def readout(world: World) -> str:
+    """Where the camera is, for the HUD: x and z on the map, its altitude and height above the
+    ground, and the compass heading it looks along (north is heightmap row 0, the -z side;
+    east is +x)."""
+    row = world.row("camera", world.single("camera"))
+    p = np.asarray(row["position"], np.float64)
+    d = np.asarray(row["target"], np.float64) - p
+    heading = math.degrees(math.atan2(d[0], -d[2])) % 360.0 if abs(d[0]) + abs(d[2]) > 1e-12 else 0.0
+    mesh = surface(world)
+    ground = ground_height(mesh, p[0], p[2]) if mesh is not None else -math.inf
+    above = f" ({p[1] - ground:,.1f} above ground)" if math.isfinite(ground) else " (off the map)"
+    return (f"x {p[0]:,.1f}  z {p[2]:,.1f}  altitude {p[1]:,.1f}{above}  heading {heading:03.0f}° "
+            f"{COMPASS[int((heading + 22.5) // 45) % 8]}")
+
+
 def _basis(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The camera's right, up and forward unit vectors in world space."""
     view = look_at(position, target, up)
@@ -112,10 +139,7 @@ def camera_control_system(world: World) -> None:
     up = np.asarray(cam_row["up"], np.float64)
     near = float(cam_row["near"])
     far = float(cam_row["far"])
-    terrain = world.single("terrain_shape")
-    mesh = world.get(terrain, "mesh") if world.has(terrain, "mesh") else None
-    if world.resource("settings").lod_max_error_px > 0:  # the frame's mesh is not a grid: ask the heightmap
-        mesh = world.get(terrain, "lod") if world.has(terrain, "lod") else None
+    mesh = surface(world)
     moved = False
 
     if controls is not None and controls.fly:

@@ -15,6 +15,7 @@ import numpy as np
 import pygame
 
 from relief.engine.world import World
+from relief.systems.camera import readout
 from relief.systems.window.controls import HELP
 
 HUD_REFRESH_S = 0.5
@@ -90,7 +91,11 @@ def present_system(world: World) -> None:
         window.hud_since = now
         if window.font is None:
             window.font = pygame.font.Font(None, 22)
-        window.hud_surface = window.font.render(_hud_text(window, world), True, (255, 255, 255), (0, 0, 0))
+        lines = [window.font.render(text, True, (255, 255, 255), (0, 0, 0))
+                 for text in (_hud_text(window, world), readout(world))]
+        window.hud_surface = pygame.Surface((max(line.get_width() for line in lines), 20 * len(lines)))
+        for k, line in enumerate(lines):
+            window.hud_surface.blit(line, (0, 20 * k))
         window.hud_surface.set_alpha(190)
     screen.blit(window.hud_surface, (8, 8))
     controls = world.resource("controls")
@@ -103,7 +108,7 @@ def present_system(world: World) -> None:
         if controls.message != window.message_text:
             window.message_text = controls.message
             window.message_surface = window.font.render(controls.message, True, (255, 255, 255), (20, 60, 110))
-        screen.blit(window.message_surface, (8, 34))
+        screen.blit(window.message_surface, (8, 52))
     if controls.show_help:
         if window.help_surface is None:
             window.help_surface = _help_surface(pygame.font.Font(None, 22))

@@ -44,3 +44,22 @@ def test_orbit_and_zoom_control():
     schedule.run(world)
     d2, _, _ = orbit_angles(world.get(cam, "camera", "position"), target)
     assert d2 < d0
+
+
+def test_the_readout_says_where_the_camera_is_and_where_it_looks():
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.sources import resolve
+    from relief.systems.camera import ground_height, readout, surface
+
+    world = build_world(resolve(None, ["terrain.size=33", "camera.position=[10, 30, 20]",
+                                       "camera.target=[20, 30, 20]"]))
+    core_schedule().run(world)
+    ground = ground_height(surface(world), 10.0, 20.0)
+    text = readout(world)
+    assert text.startswith("x 10.0  z 20.0  altitude 30.0") and f"({30 - ground:,.1f} above ground)" in text
+    assert text.endswith("heading 090° E")  # looking along +x
+    c = world.resource("scene").camera
+    world.set(c, "camera", "target", [10.0, 30.0, 10.0])  # along -z: north, heightmap row 0
+    assert readout(world).endswith("heading 000° N")
+    world.set(c, "camera", "position", [-50.0, 30.0, 20.0])
+    assert "(off the map)" in readout(world)
