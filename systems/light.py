@@ -96,12 +96,19 @@ def light_controls_system(world: World) -> None:
         return
     lt = world.single("light")
     light_row = world.row("light", lt)
+    controls = world.resource("controls") if world.has_resource("controls") else None
+    now = world.resource("clock").time_s
     for key in keys:
         if key == KEY_TOGGLE_ORBIT:
-            world.set(lt, "light", "orbit.enabled", not light_row["orbit"]["enabled"])
+            on = not light_row["orbit"]["enabled"]
+            world.set(lt, "light", "orbit.enabled", on)
+            if controls is not None:
+                controls.say(f"light orbit {'on' if on else 'off'}", now)
         elif key == KEY_FIX_LIGHT:
             world.set(lt, "light", "orbit.enabled", False)
             fix_light_at_camera(world)
+            if controls is not None:
+                controls.say("light fixed at the camera", now)
 
 
 def install(world: World) -> None:

@@ -54,11 +54,16 @@ def _hud_text(window: Window, world: World) -> str:
     controls = world.resource("controls")
     mode = ("walk" if controls.walk else "fly") if controls.fly else "orbit"
     nodes = f" ({stats.counters['lod_nodes']:,} LOD nodes)" if world.resource("settings").lod_max_error_px > 0 else ""
-    text = f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles{nodes}   {mode}   H: help"
-    if controls.show_systems:
-        busy = [(name, ms) for name, ms in stats.systems_ms.items() if ms >= 0.05]
-        text += "   |   " + "  ".join(f"{name} {ms:.1f}" for name, ms in busy)
-    return text
+    return f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles{nodes}   {mode}   H: help"
+
+
+def _systems_lines(world: World, width_px: int) -> list[str]:
+    """T: the systems' milliseconds, wrapped to the window's width (they were cut off at 800 px)."""
+    if not world.resource("controls").show_systems:
+        return []
+    stats = world.resource("frame_stats")
+    items = [f"{name} {ms:.1f}" for name, ms in stats.systems_ms.items() if ms >= 0.05]
+    return textwrap.wrap("  ".join(items), max(20, (width_px - 16) // 8)) or ["(no system above 0.05 ms)"]
 
 
 def _help_surface(font: pygame.font.Font) -> pygame.Surface:
@@ -91,8 +96,8 @@ def present_system(world: World) -> None:
         window.hud_since = now
         if window.font is None:
             window.font = pygame.font.Font(None, 22)
-        lines = [window.font.render(text, True, (255, 255, 255), (0, 0, 0))
-                 for text in (_hud_text(window, world), readout(world))]
+        texts = [_hud_text(window, world), readout(world), *_systems_lines(world, screen.get_width())]
+        lines = [window.font.render(text, True, (255, 255, 255), (0, 0, 0)) for text in texts]
         window.hud_surface = pygame.Surface((max(line.get_width() for line in lines), 20 * len(lines)))
         for k, line in enumerate(lines):
             window.hud_surface.blit(line, (0, 20 * k))
@@ -108,7 +113,7 @@ def present_system(world: World) -> None:
         if controls.message != window.message_text:
             window.message_text = controls.message
             window.message_surface = window.font.render(controls.message, True, (255, 255, 255), (20, 60, 110))
-        screen.blit(window.message_surface, (8, 52))
+        screen.blit(window.message_surface, (8, 12 + window.hud_surface.get_height()))
     if controls.show_help:
         if window.help_surface is None:
             window.help_surface = _help_surface(pygame.font.Font(None, 22))

@@ -180,3 +180,22 @@ def test_names_never_overwrite(tmp_path):
 
     (tmp_path / "relief-screenshot-001.png").write_bytes(b"x")
     assert free_name("relief-screenshot", ".png", tmp_path).name == "relief-screenshot-002.png"
+
+
+def test_light_keys_say_what_they_did_and_the_timings_wrap():
+    from relief.engine.keys import KEY_L, KEY_SPACE
+    from relief.systems.window.present import _systems_lines
+
+    world, schedule = ready()
+    controls = world.resource("controls")
+    for key, said in ((KEY_SPACE, "light orbit on"), (KEY_SPACE, "light orbit off"), (KEY_L, "light fixed at")):
+        world.resource("input").press(key, 0)
+        schedule.run(world)
+        assert controls.message.startswith(said)
+        world.resource("input").clear()
+    controls.show_systems = True
+    world.mark_changed("camera")  # every per-view system runs
+    schedule.run(world)
+    lines = _systems_lines(world, 200)
+    assert len(lines) > 1 and all(len(line) <= (200 - 16) // 8 for line in lines)
+    assert "raster" in " ".join(lines)
