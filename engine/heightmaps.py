@@ -217,17 +217,12 @@ def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, fli
     if bits == 8 and suffix != ".png":
         raise ReliefError(f"--bits 8: only PNG output has an 8-bit form; {suffix} is 16-bit" +
                           (" or float" if suffix == ".npy" else ""))
+    if suffix in RAW_SUFFIXES or suffix == ".npy":
+        return _save_streamed(path, suffix, heights, flip_y)
     h = np.clip(np.asarray(heights, np.float64), 0.0, 1.0)
     if flip_y:
         h = h[::-1]
-    if suffix == ".npy":
-        array = np.ascontiguousarray(h, np.float32)
-        return atomic_write(path, lambda f: np.save(f, array, allow_pickle=False))
     levels = np.rint(h * 65535.0).astype("<u2")
-    if suffix in RAW_SUFFIXES:
-        if levels.shape[0] != levels.shape[1]:
-            raise ReliefError(f"{path}: RAW heightmaps are square; this one is {levels.shape[1]}x{levels.shape[0]}")
-        return atomic_write(path, lambda f: f.write(levels.tobytes()))
     if bits == 8:
         image = Image.fromarray(np.rint(h * 255.0).astype(np.uint8), "L")
     else:
@@ -257,4 +252,35 @@ def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation 
 
 def _normalised(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.zeros(a.shape, np.float32) if hi <= lo else ((a - lo) / (hi - lo)).astype(np.float32)
+
+
+# Rows written at once by the streamed writers (bounded memory: a band of float64 at most 64 MB).
+STREAM_SAMPLES = 1 << 23
+
+
+def _save_streamed(path: Path, suffix: str, heights, flip_y: bool) -> Path:
+    """.r16/.raw and .npy written a band of rows at a time, so that exporting a big mapped map
+    (a world, a 16385² file) never holds it whole in memory; the same bytes as converting it at
+    once."""
+    rows, cols = heights.shape
+    if suffix in RAW_SUFFIXES and rows != cols:
+        raise ReliefError(f"{path}: RAW heightmaps are square; this one is {cols}x{rows}")
+    band = max(1, STREAM_SAMPLES // cols)
+
+    def write(f) -> None:
+        if suffix == ".npy":
+            header = {"descr": np.lib.format.dtype_to_descr(np.dtype("<f4")), "fortran_order": False,
+                      "shape": (rows, cols)}
+            np.lib.format.write_array_header_1_0(f, header)
+        for start in range(0, rows, band):
+            if flip_y:  # the file's first rows are the map's last
+                lo, hi = max(0, rows - start - band), rows - start
+                block = np.asarray(heights[lo:hi], np.float64)[::-1]
+            else:
+                block = np.asarray(heights[start:start + band], np.float64)
+            block = np.clip(block, 0.0, 1.0)
+            out = block.astype("<f4") if suffix == ".npy" else np.rint(block * 65535.0).astype("<u2")
+            f.write(np.ascontiguousarray(out).tobytes())
+
+    return atomic_write(path, write)
 

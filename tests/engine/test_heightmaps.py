@@ -158,3 +158,26 @@ def test_a_big_npy_out_of_range_or_with_nan_is_refused(tmp_path, monkeypatch):
     np.save(tmp_path / "nan.npy", a)
     with pytest.raises(ReliefError, match="NaN"):
         load_heightmap(tmp_path / "nan.npy")
+
+
+@pytest.mark.parametrize("suffix", [".r16", ".npy"])
+@pytest.mark.parametrize("flip", [False, True])
+def test_streamed_writes_equal_writing_at_once(tmp_path, monkeypatch, suffix, flip):
+    """.r16 and .npy are written a band of rows at a time (7 rows here): the same bytes as
+    converting the whole map at once."""
+    import relief.engine.heightmaps as hm
+
+    rng = np.random.default_rng(9)
+    h = rng.random((37, 37)).astype(np.float32)
+    h[0, 0], h[1, 1] = -0.5, 1.5  # clipped
+    monkeypatch.setattr(hm, "STREAM_SAMPLES", 7 * 37)
+    save_heightmap(tmp_path / f"s{suffix}", h, flip_y=flip)
+    whole = np.clip(h.astype(np.float64), 0, 1)[::-1 if flip else 1]
+    if suffix == ".npy":
+        np.save(tmp_path / "ref.npy", whole.astype(np.float32))
+        assert (tmp_path / f"s{suffix}").read_bytes() == (tmp_path / "ref.npy").read_bytes()
+    else:
+        assert (tmp_path / f"s{suffix}").read_bytes() == np.rint(whole * 65535).astype("<u2").tobytes()
+    mapped = load_heightmap(tmp_path / f"s{suffix}")  # and a mapped map streams out again
+    save_heightmap(tmp_path / f"again{suffix}", mapped)
+    assert (tmp_path / f"again{suffix}").read_bytes() == (tmp_path / f"s{suffix}").read_bytes()
