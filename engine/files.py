@@ -337,3 +337,24 @@ def _image_to_heights(image: Image.Image, path: Path, luminance: bool) -> np.nda
         raise ReliefError(f"{path}: heightmap is a colour ({mode}) image; expected grayscale "
                           "(terrain.luminance: true uses its brightness)")
     raise ReliefError(f"{path}: unsupported image mode {mode}; expected 8- or 16-bit grayscale")
+
+
+def load_colormap(path: str | Path, flip_y: bool = False) -> np.ndarray:
+    """A colour image to drape over the terrain, ``(H, W, 3) uint8`` sRGB (alpha dropped,
+    grayscale and palette images expanded), up to MAX_IMAGE_SIZE on a side."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ReliefError(f"{path}: cannot read colormap: {exc.strerror or exc}") from None
+    image = _open_image(path, data)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            rgb = np.asarray(image.convert("RGB"), np.uint8)
+    except _DECODE_ERRORS as exc:
+        raise ReliefError(f"{path}: not a readable colormap image: {exc}") from None
+    if min(rgb.shape[:2]) < 2:
+        raise ReliefError(f"{path}: colormap is {rgb.shape[1]}x{rgb.shape[0]} pixels; it needs at least 2x2")
+    return np.ascontiguousarray(rgb[::-1]) if flip_y else rgb
+

@@ -28,6 +28,7 @@ from relief.engine.components import (
     materials_array,
 )
 from relief.engine.errors import ReliefError
+from relief.engine.files import load_colormap
 from relief.engine.heightmaps import load_heightmap
 from relief.engine.preset import MAX_TERRAIN_SIZE, height_scale, terrain_memory, water_level
 from relief.engine.schedule import FrameStats
@@ -127,11 +128,20 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         world.set(terrain, "terrain_noise", "hills_radius_min", hills["radius_min"])
         world.set(terrain, "terrain_noise", "hills_radius_max", hills["radius_max"])
         world.set(terrain, "terrain_noise", "hills_gauss", hills["shape"] == "gauss")
+    colormap = None
+    if t["colormap"] is not None and (differs("terrain", "colormap") or differs("terrain", "flip_y")):
+        colormap = load_colormap(t["colormap"], flip_y=t["flip_y"])
     if h is not None:
         world.put(terrain, "heightmap", h)
         world.insert_resource("loaded_heightmap", h)  # what erosion of a loaded map starts from
         if e["droplets"] > 0 or e["thermal"]["iterations"] > 0:
             world.insert_resource("erosion", preset["erosion"])  # a new map: erode it
+    if colormap is not None:
+        world.insert_resource("colormap", colormap)
+        world.mark_changed("materials")  # the shading takes its colours from it
+    elif t["colormap"] is None and world.has_resource("colormap") and world.resource("colormap") is not None:
+        world.insert_resource("colormap", None)  # the bands' colours again
+        world.mark_changed("materials")
     if differs("erosion") or (previous is not None and preset["erosion"]["thermal"]["iterations"] and
                               any(differs("terrain", k) for k in ("max_height", "cell_size"))):
         world.insert_resource("erosion", preset["erosion"])  # the heightmap system re-erodes

@@ -154,8 +154,12 @@ def shading_system(world: World) -> None:
     light = light_vector(kind, light_row["direction"], light_row["position"])
     light_color = (np.asarray(light_row["color"], np.float32) / np.float32(255.0))
     ambient = float(light_row["ambient"])
-    args = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")),
-            kind, light, light_color, eye, ambient)
+    colormap = world.resource("colormap") if world.has_resource("colormap") else None
+    if colormap is None:
+        materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
+    else:
+        materials = _draped(world, terrain, mesh, bands, colormap)
+    args = (*materials, kind, light, light_color, eye, ambient)
     if settings.shading == "flat":
         names = ("triangle_colors", "triangle_ambient")
         flat_kernel(mesh.world_pos, mesh.triangles, *args, *_buffers(world, terrain, names, mesh.n_triangles))
@@ -164,6 +168,31 @@ def shading_system(world: World) -> None:
         gouraud_kernel(mesh.world_pos, mesh.normals, *args, *_buffers(world, terrain, names, mesh.n_vertices))
     for name in names:
         world.mark_changed(name)
+
+
+def drape_colors(world_pos: np.ndarray, cell_size: float, shape: tuple[int, int], colormap: np.ndarray) -> np.ndarray:
+    """Each vertex's colour from the colormap: the pixel at its place on the map (nearest;
+    a colormap of another size than the heightmap is stretched over it), ``(N, 3)`` float32."""
+    rows, cols = shape
+    h, w = colormap.shape[:2]
+    u = np.clip(np.rint(world_pos[:, 0] / cell_size * ((w - 1) / max(cols - 1, 1))), 0, w - 1).astype(np.int64)
+    v = np.clip(np.rint(world_pos[:, 2] / cell_size * ((h - 1) / max(rows - 1, 1))), 0, h - 1).astype(np.int64)
+    return colormap[v, u].astype(np.float32)
+
+
+def _draped(world: World, terrain: int, mesh, bands, colormap):
+    """The shading's material arguments with the colormap as every vertex's base colour: one
+    "band" a vertex (its colour from the map, kd / ks / shininess from its true band), built
+    again only when the mesh, the bands or the colormap change."""
+    cache = world.resource("drape") if world.has_resource("drape") else None
+    if cache is None or cache[0] is not mesh or cache[1] is not colormap or world.changed("mesh", "materials"):
+        shape = world.get(terrain, "heightmap").shape
+        cell = float(world.get(terrain, "terrain_shape", "cell_size"))
+        colors = drape_colors(mesh.world_pos, cell, shape, colormap)
+        per_vertex = tuple(np.ascontiguousarray(np.asarray(bands[f], np.float32)[mesh.band]) for f in ("kd", "ks", "shininess"))
+        cache = (mesh, colormap, (np.arange(len(colors), dtype=np.int32), colors, *per_vertex))
+        world.insert_resource("drape", cache)
+    return cache[2]
 
 
 def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[np.ndarray]:

@@ -87,14 +87,18 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def write_glb(path: str | Path, mesh, bands: np.ndarray) -> Path:
-    """Write ``mesh`` as a binary glTF 2.0 file."""
+def write_glb(path: str | Path, mesh, bands: np.ndarray, vertex_rgb: np.ndarray | None = None) -> Path:
+    """Write ``mesh`` as a binary glTF 2.0 file; ``vertex_rgb`` ((N, 3) sRGB bytes, a draped
+    colormap's) replaces the bands' colours."""
     import pygltflib as g
 
     path = check_writable(path)
     positions = np.ascontiguousarray(mesh.world_pos, np.float32)
     normals = np.ascontiguousarray(mesh.normals, np.float32)
-    colors = _srgb_to_linear(np.asarray(bands["color"], np.float64))[mesh.band].astype(np.float32)
+    if vertex_rgb is None:
+        colors = _srgb_to_linear(np.asarray(bands["color"], np.float64))[mesh.band].astype(np.float32)
+    else:
+        colors = _srgb_to_linear(vertex_rgb).astype(np.float32)
     indices = np.ascontiguousarray(mesh.triangles, np.uint32).ravel()
     blobs = [positions.tobytes(), normals.tobytes(), colors.tobytes(), indices.tobytes()]
     offsets = np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).tolist()
@@ -174,6 +178,18 @@ def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     return written
 
 
+def _drape(preset: dict[str, Any], mesh) -> np.ndarray | None:
+    """The preset's colormap at each vertex of ``mesh`` (None without one)."""
+    t = preset["terrain"]
+    if t["colormap"] is None:
+        return None
+    from relief.engine.files import load_colormap
+    from relief.systems.shading import drape_colors
+
+    shape = scene_heightmap(preset).shape
+    return drape_colors(mesh.world_pos, t["cell_size"], shape, load_colormap(t["colormap"], t["flip_y"]))
+
+
 def adaptive_scene_mesh(preset: dict[str, Any], max_error: float):
     """The preset's terrain as an adaptive mesh within ``max_error`` world units (see
     :mod:`systems.lod.adaptive`): (mesh, bands, the bound met, the full grid's triangles)."""
@@ -226,7 +242,10 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
         else:
             mesh, bands = scene_mesh(preset)
         if suffix == ".glb":
-            return [write_glb(output, mesh, bands)]
+            return [write_glb(output, mesh, bands, _drape(preset, mesh))]
+        if preset["terrain"]["colormap"] is not None:
+            raise ReliefError(f"{output}: a draped colormap is exported with the mesh as .glb (vertex colours); "
+                              "OBJ carries the bands' colours only")
         return list(write_obj(output, mesh, bands))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
 

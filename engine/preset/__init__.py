@@ -155,11 +155,12 @@ def validate(doc: Any, source: str, base_dir: Path | None = None) -> dict[str, A
     out = defaults()
     _validate_into(ROOT, {} if doc is None else doc, out, source, "")
     _cross_checks(out, source)
-    hm = out["terrain"]["heightmap"]
-    if hm is not None and hm.startswith(BUILTIN):
-        out["terrain"]["heightmap"] = str(builtin_path(hm))
-    elif hm is not None and base_dir is not None and not Path(hm).is_absolute():
-        out["terrain"]["heightmap"] = str((base_dir / hm).resolve())
+    for key in PATH_KEYS:
+        value = out["terrain"][key]
+        if value is not None and value.startswith(BUILTIN):
+            out["terrain"][key] = str(builtin_path(value))
+        elif value is not None and base_dir is not None and not Path(value).is_absolute():
+            out["terrain"][key] = str((base_dir / value).resolve())
     return out
 
 
@@ -273,8 +274,8 @@ def apply_overrides(preset: dict[str, Any], items: list[str], source: str) -> di
                     target[part] = check_value(schema[part], value, "--set", key)
             else:
                 schema, target = schema[part], target[part]
-        if key == "terrain.heightmap" and value is not None:
-            out["terrain"]["heightmap"] = str(builtin_path(value) if value.startswith(BUILTIN) else Path(value).resolve())
+        if key in ("terrain.heightmap", "terrain.colormap") and value is not None:
+            out["terrain"][parts[1]] = str(builtin_path(value) if value.startswith(BUILTIN) else Path(value).resolve())
     _cross_checks(out, source)
     return out
 
@@ -295,6 +296,7 @@ def _override_material(out: dict[str, Any], parts: list[str], value: Any, key: s
 # A heightmap among Relief's own assets is written ``relief:heightmaps/NAME.png``: the same file
 # wherever Relief is installed (an absolute path into one install folder is not).
 BUILTIN = "relief:"
+PATH_KEYS = ("heightmap", "colormap")  # terrain keys naming files (relative to the preset file)
 
 
 def _assets_dir() -> Path:
@@ -320,9 +322,9 @@ def dump_preset(preset: dict[str, Any]) -> str:
     """The effective preset as YAML (keys in schema order) that :func:`validate` loads back to
     the same preset. Paths are absolute (built-in assets as ``relief:...``), so it loads the same
     from any folder and any install."""
-    hm = preset["terrain"]["heightmap"]
-    if hm is not None:
-        preset = {**preset, "terrain": {**preset["terrain"], "heightmap": portable_path(hm)}}
+    paths = {key: portable_path(preset["terrain"][key]) for key in PATH_KEYS if preset["terrain"][key] is not None}
+    if paths:
+        preset = {**preset, "terrain": {**preset["terrain"], **paths}}
     return yaml.dump(preset, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
 
 

@@ -144,7 +144,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
                              "no band is); null: no water", 0.0, 1.0, nullable=True, words=("auto",)),
         "heightmap": Field("path", None, "heightmap file (.png, .tif, .r16/.raw, .npy; relative to the preset file); "
                            "replaces generation", nullable=True),
-        "flip_y": Field("bool", False, "reverse the heightmap file's rows (for engines whose row 0 is at the bottom)"),
+        "colormap": Field("path", None, "colour image draped over the terrain (an orthophoto, a game's colour map) "
+                          "instead of the bands' colours, lit the same way; relative to the preset file; sampled at "
+                          "each vertex, so any size covers the whole map", nullable=True),
+        "flip_y": Field("bool", False, "reverse the heightmap file's rows (for engines whose row 0 is at the bottom); "
+                        "the colormap's too"),
         "luminance": Field("bool", False, "accept a colour heightmap image, using its brightness"),
     },
     "camera": {
