@@ -170,14 +170,41 @@ def shading_system(world: World) -> None:
         world.mark_changed(name)
 
 
+@parallel_kernel
+def _drape_kernel(world_pos, su, sv, colormap, band, band_kd, band_ks, band_shininess, colors, kd, ks, shininess):
+    """Per vertex: the colormap's pixel at (x * su, z * sv), nearest, and its band's kd, ks and
+    shininess."""
+    h = colormap.shape[0]
+    w = colormap.shape[1]
+    for i in prange(world_pos.shape[0]):
+        u = min(max(np.int64(np.rint(world_pos[i, 0] * su)), 0), w - 1)
+        v = min(max(np.int64(np.rint(world_pos[i, 2] * sv)), 0), h - 1)
+        for ch in range(3):
+            colors[i, ch] = np.float32(colormap[v, u, ch])
+        m = band[i]
+        kd[i] = band_kd[m]
+        ks[i] = band_ks[m]
+        shininess[i] = band_shininess[m]
+
+
+def _drape_scale(cell_size: float, shape: tuple[int, int], colormap: np.ndarray) -> tuple[float, float]:
+    """Colormap pixels per world unit along x and z (an image of another size is stretched)."""
+    rows, cols = shape
+    h, w = colormap.shape[:2]
+    return (w - 1) / max(cols - 1, 1) / cell_size, (h - 1) / max(rows - 1, 1) / cell_size
+
+
 def drape_colors(world_pos: np.ndarray, cell_size: float, shape: tuple[int, int], colormap: np.ndarray) -> np.ndarray:
     """Each vertex's colour from the colormap: the pixel at its place on the map (nearest;
     a colormap of another size than the heightmap is stretched over it), ``(N, 3)`` float32."""
-    rows, cols = shape
-    h, w = colormap.shape[:2]
-    u = np.clip(np.rint(world_pos[:, 0] / cell_size * ((w - 1) / max(cols - 1, 1))), 0, w - 1).astype(np.int64)
-    v = np.clip(np.rint(world_pos[:, 2] / cell_size * ((h - 1) / max(rows - 1, 1))), 0, h - 1).astype(np.int64)
-    return colormap[v, u].astype(np.float32)
+    su, sv = _drape_scale(cell_size, shape, colormap)
+    n = len(world_pos)
+    colors = np.empty((n, 3), np.float32)
+    one = np.ones(1, np.float32)
+    scratch = np.empty(n, np.float32)
+    _drape_kernel(np.ascontiguousarray(world_pos, np.float32), su, sv, np.ascontiguousarray(colormap),
+                  np.zeros(n, np.int32), one, one, one, colors, scratch, scratch, scratch)
+    return colors
 
 
 def _draped(world: World, terrain: int, mesh, bands, colormap):
@@ -185,12 +212,18 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
     "band" a vertex (its colour from the map, kd / ks / shininess from its true band), built
     again only when the mesh, the bands or the colormap change."""
     cache = world.resource("drape") if world.has_resource("drape") else None
+    n = mesh.n_vertices
     if cache is None or cache[0] is not mesh or cache[1] is not colormap or world.changed("mesh", "materials"):
-        shape = world.get(terrain, "heightmap").shape
-        cell = float(world.get(terrain, "terrain_shape", "cell_size"))
-        colors = drape_colors(mesh.world_pos, cell, shape, colormap)
-        per_vertex = tuple(np.ascontiguousarray(np.asarray(bands[f], np.float32)[mesh.band]) for f in ("kd", "ks", "shininess"))
-        cache = (mesh, colormap, (np.arange(len(colors), dtype=np.int32), colors, *per_vertex))
+        if cache is None or len(cache[2][0]) != n:  # buffers only when the vertex count changes
+            buffers = (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32),
+                       *(np.empty(n, np.float32) for _ in range(3)))
+        else:
+            buffers = cache[2]
+        su, sv = _drape_scale(float(world.get(terrain, "terrain_shape", "cell_size")),
+                              world.get(terrain, "heightmap").shape, colormap)
+        _drape_kernel(mesh.world_pos, su, sv, colormap, mesh.band,
+                      *(np.ascontiguousarray(bands[f], np.float32) for f in ("kd", "ks", "shininess")), *buffers[1:])
+        cache = (mesh, colormap, buffers)
         world.insert_resource("drape", cache)
     return cache[2]
 
