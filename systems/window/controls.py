@@ -84,7 +84,12 @@ def _save(world: World, what: str, folder: Path | None) -> Path:
         return save_heightmap(path, world.get(world.single("terrain_shape"), "heightmap"), bits=16)
     if what == "screenshot":
         return save_rgb_png(free_name("relief-screenshot", ".png", folder), world.resource("framebuffer"))
-    text = dump_preset(current_preset(world)).encode("utf-8")
+    preset = current_preset(world)
+    # What the scene was described as may no longer hold (another generator, other bands): say
+    # where the saved preset came from instead.
+    was = preset["description"].strip()
+    preset["description"] = f"saved from relief explore, starting from: {was}" if was else "saved from relief explore"
+    text = dump_preset(preset).encode("utf-8")
     return atomic_write(free_name("relief-preset", ".yaml", folder), lambda f: f.write(text))
 
 

@@ -173,6 +173,7 @@ def test_window_keys_files_and_drops(tmp_path):
     saved = load_preset_file(tmp_path / "relief-preset-001.yaml")
     np.testing.assert_allclose(saved["camera"]["position"], log[4]["camera"][0], atol=1e-5)
     np.testing.assert_allclose(saved["camera"]["target"], log[4]["camera"][1], atol=1e-5)
+    assert saved["description"].startswith("saved from relief explore")  # not the original's, now stale
 
 
 def test_names_never_overwrite(tmp_path):
