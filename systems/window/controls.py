@@ -78,6 +78,9 @@ def current_preset(world: World) -> dict:
     return preset
 
 
+SAVED = "saved from relief explore"
+
+
 def _save(world: World, what: str, folder: Path | None) -> Path:
     if what == "heightmap":
         path = free_name("relief-heightmap", ".png", folder)
@@ -87,8 +90,8 @@ def _save(world: World, what: str, folder: Path | None) -> Path:
     preset = current_preset(world)
     # What the scene was described as may no longer hold (another generator, other bands): say
     # where the saved preset came from instead.
-    was = preset["description"].strip()
-    preset["description"] = f"saved from relief explore, starting from: {was}" if was else "saved from relief explore"
+    was = preset["description"].strip().removeprefix(SAVED).removeprefix(", starting from: ")
+    preset["description"] = f"{SAVED}, starting from: {was}" if was else SAVED
     text = dump_preset(preset).encode("utf-8")
     return atomic_write(free_name("relief-preset", ".yaml", folder), lambda f: f.write(text))
 
