@@ -1,7 +1,7 @@
 """Tiled worlds on disk: the WORLD.zarr store that ``relief world build`` writes and every
 command reads as a SOURCE.
 
-Layout (zarr v3, zstd-compressed chunks)::
+Layout (zarr v3; chunks compressed with zstd after a byte shuffle)::
 
     WORLD.zarr/
       zarr.json                 group attributes: format, tiling, cell size, max height, preset
