@@ -30,7 +30,7 @@ from relief.engine.components import (
 from relief.engine.errors import ReliefError
 from relief.engine.files import load_colormap
 from relief.engine.heightmaps import load_heightmap
-from relief.engine.preset import MAX_TERRAIN_SIZE, height_scale, terrain_memory, water_level
+from relief.engine.preset import MAX_TERRAIN_SIZE, erodes, height_scale, terrain_memory, water_level
 from relief.engine.schedule import FrameStats
 from relief.engine.world import World
 
@@ -104,8 +104,7 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         h = load_heightmap(t["heightmap"], flip_y=t["flip_y"], luminance=t["luminance"])
         if preset["render"]["lod"]["max_error_px"] == 0:  # with LOD the mesh is never built whole
             check_detail(h, t["detail"])
-    e = preset["erosion"]
-    if t["heightmap"] is not None and (e["droplets"] > 0 or e["thermal"]["iterations"] > 0):
+    if t["heightmap"] is not None and erodes(preset["erosion"]):
         rows, cols = h.shape if h is not None else world.resource("loaded_heightmap").shape
         if rows * cols > MAX_TERRAIN_SIZE**2:
             raise ReliefError(f"{t['heightmap']}: erosion: a loaded heightmap is eroded in memory up to "
@@ -134,7 +133,7 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
     if h is not None:
         world.put(terrain, "heightmap", h)
         world.insert_resource("loaded_heightmap", h)  # what erosion of a loaded map starts from
-        if e["droplets"] > 0 or e["thermal"]["iterations"] > 0:
+        if erodes(preset["erosion"]):
             world.insert_resource("erosion", preset["erosion"])  # a new map: erode it
     if colormap is not None:
         world.insert_resource("colormap", colormap)

@@ -354,3 +354,8 @@ def height_scale(preset: dict[str, Any]) -> float:
     t = preset["terrain"]
     return float(t["max_height"]) * float(t["vertical_exaggeration"])
 
+
+def erodes(settings: dict[str, Any]) -> bool:
+    """Whether an ``erosion`` section changes the terrain at all (droplets or thermal passes)."""
+    return settings["droplets"] > 0 or settings["thermal"]["iterations"] > 0
+

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from relief.engine.components import FRACTALS, GENERATORS
+from relief.engine.preset import erodes
 from relief.engine.world import World
 
 from .erosion import Cancelled, hydraulic, thermal
@@ -13,10 +14,6 @@ from .mesh import Mesh, build_mesh
 from .noise import normalise, perlin_heightmap
 
 __all__ = ["Mesh", "build_mesh", "erode", "perlin_heightmap", "heightmap_system", "mesh_system"]
-
-
-def eroding(settings: dict) -> bool:
-    return settings["droplets"] > 0 or settings["thermal"]["iterations"] > 0
 
 
 def heightmap_system(world: World) -> None:
@@ -33,7 +30,7 @@ def heightmap_system(world: World) -> None:
         if not world.has_resource("loaded_heightmap"):
             return
         h = world.resource("loaded_heightmap")
-        if not (world.has_resource("erosion") and eroding(world.resource("erosion"))):
+        if not (world.has_resource("erosion") and erodes(world.resource("erosion"))):
             if world.get(terrain, "heightmap") is not h:
                 world.put(terrain, "heightmap", h)  # erosion switched off: the file's own heights
             return
@@ -57,7 +54,7 @@ def erode(h: np.ndarray, settings: dict, terrain_seed: int, max_height: float, c
     ``max_height`` and ``cell_size`` (world units) turn the thermal talus angle into a slope.
     ``hook(label, done, total)`` (the window's progress display) may raise :class:`Cancelled`."""
     thermal_settings = settings["thermal"]
-    if settings["droplets"] == 0 and thermal_settings["iterations"] == 0:
+    if not erodes(settings):
         return h
     work = h.astype(np.float64)
     if settings["droplets"] > 0:

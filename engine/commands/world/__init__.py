@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from relief.engine.errors import ReliefError
-from relief.engine.preset import height_scale
+from relief.engine.preset import erodes, height_scale
 from relief.engine.progress import Progress, format_seconds
 from relief.engine.worldstore import (
     CHUNK,
@@ -45,11 +45,6 @@ def erosion_halo(erosion: dict) -> int:
     return int(erosion["lifetime"]) + int(erosion["radius"]) + 2 + int(erosion["thermal"]["iterations"])
 
 
-def _eroding(preset: dict) -> bool:
-    e = preset["erosion"]
-    return e["droplets"] > 0 or e["thermal"]["iterations"] > 0
-
-
 def world_attributes(preset: dict, tiling: Tiling) -> dict:
     """The store's attributes: what built it and at what scale (the same inputs give the same
     attributes, so a resumed build ends with the same bytes)."""
@@ -69,7 +64,7 @@ def world_attributes(preset: dict, tiling: Tiling) -> dict:
         "scale": scale,
         "heights": "normalised to [0, 1] over the whole world; world height = h * max_height",
         "mips": "height/l holds every 2**l-th sample of height/0 (decimated)",
-        "erosion": "droplets per sample as the preset's map, tiles blended over their halos" if _eroding(preset)
+        "erosion": "droplets per sample as the preset's map, tiles blended over their halos" if erodes(preset["erosion"])
         else "none",
         "preset": preset,
     }
@@ -83,7 +78,7 @@ def check_buildable(preset: dict, tiling: Tiling, source: str) -> None:
     if t["generator"] != "perlin":
         raise ReliefError(f"{source}: terrain.generator: worlds are built with perlin (noise is a function of a "
                           f"sample's place, so tiles agree); {t['generator']} draws the whole map at once")
-    if _eroding(preset):
+    if erodes(preset["erosion"]):
         halo = erosion_halo(preset["erosion"])
         if 2 * halo > tiling.cells:
             raise ReliefError(f"--tile-size {tiling.tile_size}: eroded tiles overlap their neighbours by "
@@ -150,7 +145,7 @@ def _prepare(path: Path, attrs: dict, tiling: Tiling, resume: bool) -> dict:
     if not path.parent.exists():
         raise ReliefError(f"{path}: the folder {path.parent} does not exist")
     try:
-        _create_store(path, attrs, tiling, _eroding(attrs["preset"]))
+        _create_store(path, attrs, tiling, erodes(attrs["preset"]["erosion"]))
     except OSError as exc:
         raise ReliefError(f"{path}: cannot create the world: {exc.strerror or exc}") from None
     manifest: dict = {"tiles": []}
@@ -248,7 +243,7 @@ def _build(client, preset: dict, path: Path, tiling: Tiling, attrs: dict, resume
     if manifest.get("complete"):
         say(f"{path}: already complete ({len(manifest['tiles'])} tiles); nothing to do")
         return report
-    eroding = _eroding(preset)
+    eroding = erodes(preset["erosion"])
     t = preset["terrain"]
     spec = Spec(store=str(path.resolve()), tiling=tiling, terrain=t, erosion=preset["erosion"] if eroding else None,
                 droplets_per_sample=preset["erosion"]["droplets"] / float(t["size"] ** 2),
