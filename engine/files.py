@@ -174,6 +174,11 @@ def load_heightmap_image(path: str | Path, luminance: bool = False) -> np.ndarra
     return read_heightmap_image(path, luminance)[0]
 
 
+def normalised_range(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``a`` with ``lo`` at 0 and ``hi`` at 1, as float32 (all zeros for a flat range)."""
+    return np.zeros(a.shape, np.float32) if hi <= lo else ((a - lo) / (hi - lo)).astype(np.float32)
+
+
 _LAST_READ: dict = {}
 
 
@@ -259,8 +264,7 @@ def _elevation(image: Image.Image, path: Path) -> tuple[np.ndarray, Elevation]:
     valid = a[~invalid]
     lo, hi = float(valid.min()), float(valid.max())
     _fill_nodata(a, invalid, lo)
-    h = np.zeros(a.shape, np.float32) if hi <= lo else ((a - lo) / (hi - lo)).astype(np.float32)
-    return h, Elevation(lo, hi, _cell_metres(tags, a.shape[0]), int(invalid.sum()))
+    return normalised_range(a, lo, hi), Elevation(lo, hi, _cell_metres(tags, a.shape[0]), int(invalid.sum()))
 
 
 # Nodata holes are filled from their edges inwards, this many samples deep; what is left (a

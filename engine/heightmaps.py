@@ -27,7 +27,7 @@ import numpy as np
 from PIL import Image
 
 from .errors import ReliefError
-from .files import Elevation, atomic_write, image_size, load_heightmap_image, read_heightmap_image
+from .files import Elevation, atomic_write, image_size, load_heightmap_image, normalised_range, read_heightmap_image
 
 # Largest side of a memory-mapped heightmap: far beyond any disk here (2**20² samples of 16 bits
 # are 2 TiB), only there so that a corrupt header is a clear error rather than an overflow.
@@ -186,7 +186,7 @@ def _npy_heights(path: Path) -> MappedHeights | np.ndarray:
             raise ReliefError(f"{path}: elevations {lo:g} to {hi:g}, {a.shape[1]}x{a.shape[0]}: beyond "
                               f"{MAX_ELEVATION_SAMPLES:,} samples a .npy is mapped, not read, and must hold heights "
                               "in [0, 1]; save (h - h.min()) / (h.max() - h.min()) instead")
-        return _normalised(np.asarray(a, np.float64), lo, hi)
+        return normalised_range(np.asarray(a, np.float64), lo, hi)
     return MappedHeights(a, 1.0)
 
 
@@ -249,9 +249,6 @@ def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation 
         return Elevation(lo, hi, None, 0) if (lo < 0.0 or hi > 1.0) and math.isfinite(lo + hi) else None
     return None
 
-
-def _normalised(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    return np.zeros(a.shape, np.float32) if hi <= lo else ((a - lo) / (hi - lo)).astype(np.float32)
 
 
 # Rows written at once by the streamed writers (bounded memory: a band of float64 at most 64 MB).

@@ -36,11 +36,11 @@ import numpy as np
 
 from .errors import ReliefError
 from .files import atomic_write
+from .heightmaps import MAX_MAPPED_SIZE, WORLD_SUFFIX
 
 FORMAT = "relief-world"
 VERSION = 1
 MANIFEST = "relief-manifest.json"
-SUFFIX = ".zarr"
 # Chunk side of height/0 (and of every level while a tile's part of it is that big): 1 MB of
 # float32 a chunk.
 CHUNK = 512
@@ -121,8 +121,6 @@ def parse_tiling(tiles: str, tile_size: int) -> Tiling:
                           f"2049x2049 world (nearest: {near + 1})")
     tiling = Tiling(tx, ty, tile_size)
     rows, cols = tiling.shape
-    from .heightmaps import MAX_MAPPED_SIZE
-
     if max(rows, cols) > MAX_MAPPED_SIZE:
         raise ReliefError(f"--tiles {tiles} --tile-size {tile_size}: a {cols}x{rows} world; the limit is "
                           f"{MAX_MAPPED_SIZE} on a side")
@@ -130,7 +128,7 @@ def parse_tiling(tiles: str, tile_size: int) -> Tiling:
 
 
 def is_world(path: str | Path) -> bool:
-    return Path(path).suffix.lower() == SUFFIX
+    return Path(path).suffix.lower() == WORLD_SUFFIX
 
 
 def _zarr():

@@ -282,7 +282,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.world_command == "info":
             print("\n".join(world.info(args.store)))
             return 0
-        if Path(args.output).suffix.lower() != ".zarr":
+        from relief.engine.worldstore import is_world
+
+        if not is_world(args.output):
             raise ReliefError(f"{args.output}: expected a world store name ending in .zarr")
         return world.main_build(args, _scene(args))
     if args.command == "preset":
