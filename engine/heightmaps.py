@@ -178,7 +178,7 @@ def _npy_heights(path: Path) -> MappedHeights | np.ndarray:
         raise ReliefError(f"{path}: heightmap is {a.shape[1]}x{a.shape[0]}; the limit is {MAX_MAPPED_SIZE} on a side")
     if a.dtype.kind not in "fiu":
         raise ReliefError(f"{path}: expected a numeric array, got dtype {a.dtype}")
-    lo, hi = _value_range(a)
+    lo, hi = _npy_range(path, a)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ReliefError(f"{path}: the array holds NaN or infinite values")
     if lo < 0.0 or hi > 1.0:
@@ -188,6 +188,21 @@ def _npy_heights(path: Path) -> MappedHeights | np.ndarray:
                               "in [0, 1]; save (h - h.min()) / (h.max() - h.min()) instead")
         return normalised_range(np.asarray(a, np.float64), lo, hi)
     return MappedHeights(a, 1.0)
+
+
+_LAST_RANGE: dict = {}
+
+
+def _npy_range(path: Path, a: np.ndarray) -> tuple[float, float]:
+    """:func:`_value_range` of a .npy file, remembered for the last file (by size and time):
+    opening one as SOURCE asks for it twice, for the preset and for the scene, and a mapped
+    16385² file is a gigabyte to scan."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if _LAST_RANGE.get("key") != key:
+        _LAST_RANGE.clear()
+        _LAST_RANGE.update(key=key, value=_value_range(a))
+    return _LAST_RANGE["value"]
 
 
 def _value_range(a: np.ndarray) -> tuple[float, float]:
@@ -245,7 +260,7 @@ def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation 
             return None  # loading it says what is wrong
         if a.ndim != 2 or a.dtype.kind not in "fiu":
             return None
-        lo, hi = _value_range(a)
+        lo, hi = _npy_range(path, a)
         return Elevation(lo, hi, None, 0) if (lo < 0.0 or hi > 1.0) and math.isfinite(lo + hi) else None
     return None
 

@@ -181,3 +181,17 @@ def test_streamed_writes_equal_writing_at_once(tmp_path, monkeypatch, suffix, fl
     mapped = load_heightmap(tmp_path / f"s{suffix}")  # and a mapped map streams out again
     save_heightmap(tmp_path / f"again{suffix}", mapped)
     assert (tmp_path / f"again{suffix}").read_bytes() == (tmp_path / f"s{suffix}").read_bytes()
+
+
+def test_opening_an_npy_source_scans_its_values_once(tmp_path, monkeypatch):
+    """The preset (is it elevations?) and the scene (are they finite, in range?) share one scan."""
+    import relief.engine.heightmaps as hm
+    from relief.engine.sources import resolve
+
+    np.save(tmp_path / "m.npy", np.linspace(236.0, 1076.0, 400).reshape(20, 20))
+    scans = []
+    real = hm._value_range
+    monkeypatch.setattr(hm, "_value_range", lambda a: scans.append(a.shape) or real(a))
+    preset = resolve(str(tmp_path / "m.npy"))
+    load_heightmap(preset["terrain"]["heightmap"])
+    assert scans == [(20, 20)]
