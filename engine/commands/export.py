@@ -195,15 +195,13 @@ def adaptive_scene_mesh(preset: dict[str, Any], max_error: float):
     :mod:`systems.lod.adaptive`): (mesh, bands, the bound met, the full grid's triangles)."""
     from relief.engine.components import materials_array
     from relief.engine.preset import water_level
-    from relief.systems.lod import MAX_NODES, build_lod
+    from relief.systems.lod import MAX_NODES, lod_of_heightmap
     from relief.systems.lod.adaptive import adaptive_mesh
 
     h = scene_heightmap(preset)
-    samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
-    t = preset["terrain"]
     bands = materials_array(preset["materials"])
-    lod = build_lod(samples, divisor, height_scale(preset), t["cell_size"], water_level(preset),
-                    np.asarray(bands["up_to"], np.float32))
+    lod = lod_of_heightmap(h, height_scale(preset), preset["terrain"]["cell_size"], water_level(preset),
+                           np.asarray(bands["up_to"], np.float32))
     mesh, bound = adaptive_mesh(lod, max_error, MAX_NODES)
     rows, cols = h.shape
     return mesh, bands, bound, 2 * (rows - 1) * (cols - 1)

@@ -315,6 +315,13 @@ def caster_nodes(lod: TerrainLOD, direction: np.ndarray, shadow_map: int) -> np.
                    CASTER_SPACING_TEXELS, CASTER_BUDGET).copy()
 
 
+def lod_of_heightmap(h, max_height: float, cell_size: float, water: float | None, up_to: np.ndarray) -> TerrainLOD:
+    """:func:`build_lod` over a heightmap as the scene holds it: an array, or a
+    :class:`~engine.heightmaps.MappedHeights` whose own samples are read in place."""
+    samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
+    return build_lod(samples, divisor, max_height, cell_size, water, up_to)
+
+
 def lod_enabled(world: World) -> bool:
     return world.resource("settings").lod_max_error_px > 0
 
@@ -329,12 +336,10 @@ def lod_build_system(world: World) -> None:
     if world.has(terrain, "lod") and not world.changed("heightmap", "terrain_shape", "materials"):
         return
     shape = world.row("terrain_shape", terrain)
-    h = world.get(terrain, "heightmap")
-    samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
     water = float(shape["water_level"])
-    world.put(terrain, "lod", build_lod(samples, divisor, float(shape["max_height"]), float(shape["cell_size"]),
-                                        None if water < 0 else water,
-                                        np.asarray(world.get(terrain, "materials")["up_to"], np.float32)))
+    world.put(terrain, "lod", lod_of_heightmap(world.get(terrain, "heightmap"), float(shape["max_height"]),
+                                               float(shape["cell_size"]), None if water < 0 else water,
+                                               np.asarray(world.get(terrain, "materials")["up_to"], np.float32)))
 
 
 def lod_select_system(world: World) -> None:
