@@ -52,20 +52,30 @@ def core_schedule() -> Schedule:
     return s
 
 
+def scene_world(preset: dict[str, Any], mesh: bool = False) -> World:
+    """A world of the preset with its generation run and nothing drawn: the heightmap
+    (generated, or loaded and eroded), the colormap, and with ``mesh`` the full grid, whatever
+    ``render.lod`` says (what the exports write)."""
+    if mesh:
+        preset = {**preset, "render": {**preset["render"], "lod": {**preset["render"]["lod"], "max_error_px": 0.0}}}
+    world = build_world(preset)
+    schedule = Schedule().add("generation", heightmap_system)  # generates, or erodes a loaded map
+    if mesh:
+        schedule.add("generation", mesh_system)
+    schedule.run(world)
+    return world
+
+
 def scene_heightmap(preset: dict[str, Any]) -> np.ndarray:
     """The preset's heightmap (generated or loaded), ``(H, W) float32`` in [0, 1]."""
-    world = build_world(preset)
-    terrain = world.resource("scene").terrain
-    Schedule().add("generation", heightmap_system).run(world)  # generates, or erodes a loaded map
-    return world.get(terrain, "heightmap")
+    world = scene_world(preset)
+    return world.get(world.resource("scene").terrain, "heightmap")
 
 
 def scene_mesh(preset: dict[str, Any]):
     """The preset's terrain mesh and material bands (generation only, no rendering): the full
     grid, whatever ``render.lod`` says."""
-    preset = {**preset, "render": {**preset["render"], "lod": {**preset["render"]["lod"], "max_error_px": 0.0}}}
-    world = build_world(preset)
-    Schedule().add("generation", heightmap_system).add("generation", mesh_system).run(world)
+    world = scene_world(preset, mesh=True)
     terrain = world.resource("scene").terrain
     return world.get(terrain, "mesh"), world.get(terrain, "materials")
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from relief.engine.app import scene_heightmap, scene_mesh
+from relief.engine.app import scene_heightmap, scene_world
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, check_writable
 from relief.engine.heightmaps import SUFFIXES, save_heightmap
@@ -178,27 +178,29 @@ def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     return written
 
 
-def _drape(preset: dict[str, Any], mesh) -> np.ndarray | None:
-    """The preset's colormap at each vertex of ``mesh`` (None without one)."""
-    t = preset["terrain"]
-    if t["colormap"] is None:
+def _drape(world, mesh) -> np.ndarray | None:
+    """The scene's colormap at each vertex of ``mesh`` (None without one), from the world that
+    built the mesh: its heightmap's shape and the colormap it loaded."""
+    colormap = world.resource("colormap") if world.has_resource("colormap") else None
+    if colormap is None:
         return None
-    from relief.engine.files import load_colormap
     from relief.systems.shading import drape_colors
 
-    shape = scene_heightmap(preset).shape
-    return drape_colors(mesh.world_pos, t["cell_size"], shape, load_colormap(t["colormap"], t["flip_y"]))
+    terrain = world.resource("scene").terrain
+    cell = float(world.get(terrain, "terrain_shape", "cell_size"))
+    return drape_colors(mesh.world_pos, cell, world.get(terrain, "heightmap").shape, colormap)
 
 
-def adaptive_scene_mesh(preset: dict[str, Any], max_error: float):
-    """The preset's terrain as an adaptive mesh within ``max_error`` world units (see
-    :mod:`systems.lod.adaptive`): (mesh, bands, the bound met, the full grid's triangles)."""
+def adaptive_scene_mesh(world, preset: dict[str, Any], max_error: float):
+    """The terrain of ``world`` (the preset's :func:`scene_world`) as an adaptive mesh within
+    ``max_error`` world units (see :mod:`systems.lod.adaptive`): (mesh, bands, the bound met,
+    the full grid's triangles)."""
     from relief.engine.components import materials_array
     from relief.engine.preset import water_level
     from relief.systems.lod import MAX_NODES, lod_of_heightmap
     from relief.systems.lod.adaptive import adaptive_mesh
 
-    h = scene_heightmap(preset)
+    h = world.get(world.resource("scene").terrain, "heightmap")
     bands = materials_array(preset["materials"])
     lod = lod_of_heightmap(h, height_scale(preset), preset["terrain"]["cell_size"], water_level(preset),
                            np.asarray(bands["up_to"], np.float32))
@@ -230,20 +232,23 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
     if suffix in MESH_SUFFIXES:
         if flip_y or bits != 16:
             raise ReliefError("--flip-y and --bits apply to heightmap outputs, not to meshes")
+        if suffix == ".obj" and preset["terrain"]["colormap"] is not None:
+            raise ReliefError(f"{output}: a draped colormap is exported with the mesh as .glb (vertex colours); "
+                              "OBJ carries the bands' colours only")
         if max_error is not None:
-            mesh, bands, bound, full = adaptive_scene_mesh(preset, max_error)
+            world = scene_world(preset)
+            mesh, bands, bound, full = adaptive_scene_mesh(world, preset, max_error)
             if say is not None:
                 relaxed = bound > max(max_error, 1e-9) * 1.0000001
                 note = f"{bound:.3g} (relaxed from {max_error:g}: the node limit)" if relaxed else f"{max_error:g}"
                 say(f"{len(mesh.triangles):,} triangles within {note} world units of the heightmap; "
                     f"the full grid has {full:,} ({len(mesh.triangles) / full:.1%})")
         else:
-            mesh, bands = scene_mesh(preset)
+            world = scene_world(preset, mesh=True)
+            terrain = world.resource("scene").terrain
+            mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")
         if suffix == ".glb":
-            return [write_glb(output, mesh, bands, _drape(preset, mesh))]
-        if preset["terrain"]["colormap"] is not None:
-            raise ReliefError(f"{output}: a draped colormap is exported with the mesh as .glb (vertex colours); "
-                              "OBJ carries the bands' colours only")
+            return [write_glb(output, mesh, bands, _drape(world, mesh))]
         return list(write_obj(output, mesh, bands))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
 
