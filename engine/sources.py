@@ -51,17 +51,15 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
         # samples' spacing is the cell size: true scale (terrain.vertical_exaggeration scales
         # the height).
         t = doc["terrain"]
-        t["max_height"] = max(elevation.relief, 1e-3)
         where = f"elevations {elevation.lo:g} to {elevation.hi:g}"
         if elevation.cell is not None:
+            t["max_height"] = max(elevation.relief, 1e-3)
             t["cell_size"] = elevation.cell
             extent = elevation.cell * (max(w, h) - 1)
             doc["camera"]["far"] = max(doc["camera"]["far"], 4.0 * extent)
             doc["camera"]["near"] = max(0.5, extent / 20000.0)
             where += f", {elevation.cell:g} m between samples (true scale)"
-        else:
-            # No geotransform: the spacing is unknown, so keep the default's proportions.
-            t["max_height"] = base["terrain"]["max_height"] * scale
+        else:  # no geotransform: the spacing is unknown, so the default's proportions stay
             where += " (no geotransform: drawn with the default proportions)"
         if elevation.nodata:
             where += f"; {elevation.nodata:,} nodata samples filled from the ground around them"
