@@ -116,12 +116,9 @@ def _close_t_junctions(lod, nodes, vr, vc, y, unique) -> np.ndarray:
         r1 = np.where(along_c, r, np.minimum(r0 + s, rows - 1))
         c1 = np.where(along_c, np.minimum(c0 + s, cols - 1), c)
         t = np.where(along_c, (c - c0) / np.maximum(c1 - c0, 1), (r - r0) / np.maximum(r1 - r0, 1))
-        i0 = np.searchsorted(unique, r0 * cols + c0)
-        i1 = np.searchsorted(unique, r1 * cols + c1)
-        y0 = np.where(unique[np.minimum(i0, len(unique) - 1)] == r0 * cols + c0, y[np.minimum(i0, len(y) - 1)],
-                      _surface(lod, r0, c0))
-        y1 = np.where(unique[np.minimum(i1, len(unique) - 1)] == r1 * cols + c1, y[np.minimum(i1, len(y) - 1)],
-                      _surface(lod, r1, c1))
+        # the edge's ends are the coarse node's own vertices, so they are among the mesh's
+        y0 = y[np.searchsorted(unique, r0 * cols + c0)]
+        y1 = y[np.searchsorted(unique, r1 * cols + c1)]
         y[pick] = y0 + t * (y1 - y0)
     return y
 
