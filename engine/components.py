@@ -123,6 +123,7 @@ class RenderSettings:
     shadow_map: int = 1024
     shadow_filter: str = "none"
     lod_max_error_px: float = 0.0  # render.lod.max_error_px: 0 draws the full mesh
+    lod_cache_mb: int = 256  # render.lod.cache_mb: a streamed world's decoded samples
 
     @property
     def pcf_radius(self) -> int:

@@ -8,6 +8,8 @@ Layout (zarr v3; chunks compressed with zstd after a byte shuffle)::
       height/0                  full resolution, normalised heights in [0, 1] (float32)
       height/1 ... height/L     2x mip pyramid: level l holds every 2**l-th sample of height/0
                                 (decimated, as the level of detail's vertices are)
+      lod/0 ... lod/K           per level, (3, ny, nx): the level-of-detail nodes' errors, lowest
+                                and highest samples (normalised), for nodes up to a tile's size
       relief-manifest.json      the tiles finished so far (``--resume`` skips them)
       scratch/                  eroded tiles with their halo, while an eroding build runs
 
@@ -17,18 +19,16 @@ tiles: no chunk is written by two tiles. zarr writes each chunk to a temporary f
 it; a tile counts as done only once the manifest says so, so an interrupted build never shows
 a partial tile as finished.
 
-Exploring a world reads it through :func:`world_heights`: height/0 decoded once into a
-memory-mapped float32 file beside the store (``WORLD.zarr.relief-height-KEY.npy``, keyed by the
-store's manifest and attributes, so a rebuilt world is decoded anew), which the level of detail
-reads like any ``.npy`` heightmap: only the samples in view are paged in.
+Exploring a world streams it (:class:`WorldHeights`): the level of detail reads each node's
+samples from the mip level that holds its vertices, a block of 512² samples at a time kept in a
+bounded cache (``render.lod.cache_mb``), and takes its node pyramid from ``lod/0 .. lod/K``,
+which each tile wrote for its own nodes when it was built; nothing else is read.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -200,64 +200,212 @@ def check_complete(path: str | Path) -> tuple[dict, dict]:
     return attrs, manifest
 
 
-def _cache_key(attrs: dict, manifest: dict) -> str:
-    text = json.dumps({"attrs": attrs, "manifest": manifest}, sort_keys=True)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
+# Decoded samples are kept in blocks of this many samples a side, at every level (1 MB of
+# float32): a node's window, at most NODE * 8 + 3 samples of its level, lies in at most four.
+BLOCK = 512
+# Up to this many samples a world is read whole into memory when asked for whole (a small world
+# drawn without the level of detail, or flipped); beyond it, only through its blocks.
+MAX_WHOLE_SAMPLES = 4097 * 4097
 
 
-def cache_path(path: str | Path, attrs: dict, manifest: dict) -> Path:
-    path = Path(path)
-    return path.with_name(f"{path.name}.relief-height-{_cache_key(attrs, manifest)}.npy")
+class SampleCache:
+    """Decoded blocks, the least recently used dropped first once they hold more than ``limit``
+    bytes (``render.lod.cache_mb``); counts what it read, for the HUD and the benchmarks."""
+
+    def __init__(self, limit: int = 256 << 20) -> None:
+        from collections import OrderedDict
+
+        self.limit = limit
+        self.blocks: OrderedDict = OrderedDict()
+        self.bytes = 0
+        self.hits = 0
+        self.misses = 0
+        self.read_bytes = 0
+
+    def clear(self) -> None:
+        self.blocks.clear()
+        self.bytes = 0
+
+    def get(self, key, load) -> np.ndarray:
+        block = self.blocks.get(key)
+        if block is not None:
+            self.blocks.move_to_end(key)
+            self.hits += 1
+            return block
+        block = load()
+        self.misses += 1
+        self.read_bytes += block.nbytes
+        self.blocks[key] = block
+        self.bytes += block.nbytes
+        while self.bytes > self.limit and len(self.blocks) > 1:
+            _, old = self.blocks.popitem(last=False)
+            self.bytes -= old.nbytes
+        return block
 
 
-def world_heights(path: str | Path):
-    """height/0 of a finished world as a :class:`~engine.heightmaps.MappedHeights` over its
-    decoded cache (decoded now, band by band, if it is not there yet)."""
-    from .heightmaps import MappedHeights
+class WorldHeights:
+    """A finished world's heights, streamed: ``shape``, ``ndim`` and ``dtype`` (float32) like an
+    array, every level readable by blocks (:meth:`window`), which a :class:`SampleCache` keeps;
+    nothing is decoded but the blocks asked for. Indexing with slices (steps that are powers of
+    two read the mip level that holds those samples) or with two integer arrays returns
+    normalised float32; ``np.asarray(h)`` reads all of it (up to ``MAX_WHOLE_SAMPLES``)."""
 
-    path = Path(path)
-    attrs, manifest = check_complete(path)
-    cache = cache_path(path, attrs, manifest)
-    if not cache.exists():
-        rows, cols = tiling_of(attrs).shape
-        print(f"relief: decoding {path.name} ({cols}x{rows}) into {cache.name} beside it, once: "
-              f"{rows * cols * 4 / 2**20:,.0f} MB", file=sys.stderr, flush=True)
-        decode_height(path, cache)
-    return MappedHeights(np.load(cache, mmap_mode="r", allow_pickle=False), 1.0)
+    dtype = np.dtype(np.float32)
+    ndim = 2
 
+    def __init__(self, path: Path, group, attrs: dict) -> None:
+        self.path = path
+        self.attrs = attrs
+        self.tiling = tiling_of(attrs)
+        self.shape = self.tiling.shape
+        self.levels = int(attrs["levels"])
+        self.arrays = [group[f"height/{level}"] for level in range(self.levels + 1)]
+        # the full resolution's slopes at the samples of these levels (worlds built before
+        # Relief stored them have none: their far nodes take their normals from their level)
+        self.slope_levels = tuple(int(x) for x in (attrs.get("lod") or {}).get("slopes", ()))
+        self.slope_arrays = {level: group[f"slope/{level}"] for level in self.slope_levels}
+        self.cache = SampleCache()
 
-def decode_height(path: Path, cache: Path) -> Path:
-    """Write height/0 into ``cache`` (.npy, float32), a band of chunk rows at a time, then
-    rename it into place; older caches of the same store are removed."""
-    from numpy.lib.format import open_memmap
+    @property
+    def nbytes(self) -> int:
+        return self.shape[0] * self.shape[1] * 4
 
-    height = open_world(path)["height/0"]
-    rows, cols = height.shape
-    tmp = cache.with_name(cache.name + ".partial")
-    try:
-        out = open_memmap(tmp, mode="w+", dtype=np.float32, shape=(rows, cols))
-        band = height.chunks[0]
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def level_shape(self, level: int) -> tuple[int, int]:
+        return self.tiling.level_shape(level)
+
+    def _read(self, name: str, array, level: int, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """Samples [r0, r1) x [c0, c1) of a level's array straight from the store, checked."""
         try:
-            for r in range(0, rows, band):
-                part = height[r:r + band]
-                if not np.isfinite(part).all():  # a missing chunk reads as the NaN fill value
-                    bad = np.argwhere(~np.isfinite(part))[0]
-                    raise ReliefError(f"{path}: height/0 has no data at row {r + bad[0]}, column {bad[1]} (a missing "
-                                      "or damaged chunk); build the world again")
-                out[r:r + band] = part
-        except ReliefError:
-            raise
-        except Exception as exc:
-            raise ReliefError(f"{path}: cannot read height/0 rows {r}-{min(r + band, rows) - 1} "
+            part = np.asarray(array[..., r0:r1, c0:c1], np.float32)
+        except Exception as exc:  # zarr and its codecs raise several kinds for a damaged chunk
+            raise ReliefError(f"{self.path}: cannot read {name}/{level} rows {r0}-{r1 - 1} "
                               f"({type(exc).__name__}: {exc}); the store is damaged: build it again") from None
-        out.flush()
-        del out
-        tmp.replace(cache)
-    except OSError as exc:
-        raise ReliefError(f"{cache}: cannot write the decoded world beside the store: {exc.strerror or exc}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
-    for old in path.parent.glob(f"{path.name}.relief-height-*.npy"):
-        if old != cache:
-            old.unlink(missing_ok=True)
-    return cache
+        if not np.isfinite(part).all():  # a missing chunk reads as the NaN fill value
+            bad = np.argwhere(~np.isfinite(part))[0][-2:]
+            raise ReliefError(f"{self.path}: {name}/{level} has no data at row {(r0 + bad[0]) << level}, column "
+                              f"{(c0 + bad[1]) << level} (a missing or damaged chunk); build the world again")
+        return part
+
+    def block(self, level: int, bi: int, bj: int, slopes: bool = False) -> np.ndarray:
+        """Block (bi, bj) of a level's heights, or of its slopes ((2, ...): along x, along z)."""
+        rows, cols = self.level_shape(level)
+        name, array = ("slope", self.slope_arrays[level]) if slopes else ("height", self.arrays[level])
+        return self.cache.get((name, level, bi, bj), lambda: self._read(
+            name, array, level, bi * BLOCK, min(bi * BLOCK + BLOCK, rows), bj * BLOCK, min(bj * BLOCK + BLOCK, cols)))
+
+    def window(self, level: int, r0: int, r1: int, c0: int, c1: int, out: np.ndarray | None = None,
+               slopes: bool = False) -> np.ndarray:
+        """Samples [r0, r1) x [c0, c1) of a level (within its shape), through the cache, into
+        ``out`` (a (r1 - r0, c1 - c0) float32 array, (2, ...) for the slopes) or a new array."""
+        if out is None:
+            out = np.empty((2, r1 - r0, c1 - c0) if slopes else (r1 - r0, c1 - c0), np.float32)
+        for bi in range(r0 // BLOCK, (r1 - 1) // BLOCK + 1):
+            a, b = max(r0, bi * BLOCK), min(r1, bi * BLOCK + BLOCK)
+            for bj in range(c0 // BLOCK, (c1 - 1) // BLOCK + 1):
+                c, d = max(c0, bj * BLOCK), min(c1, bj * BLOCK + BLOCK)
+                out[..., a - r0:b - r0, c - c0:d - c0] = self.block(level, bi, bj, slopes)[
+                    ..., a - bi * BLOCK:b - bi * BLOCK, c - bj * BLOCK:d - bj * BLOCK]
+        return out
+
+    def level_array(self, level: int) -> np.ndarray:
+        """A whole mip level (through the cache)."""
+        rows, cols = self.level_shape(level)
+        return self.window(level, 0, rows, 0, cols)
+
+    def __getitem__(self, key) -> np.ndarray:
+        if not isinstance(key, tuple):
+            key = (key, slice(None))
+        if len(key) != 2:
+            raise IndexError(f"a world's heights take two indices, got {len(key)}")
+        kr, kc = key
+        if isinstance(kr, np.ndarray) or isinstance(kc, np.ndarray):
+            return self._take(np.asarray(kr, np.int64), np.asarray(kc, np.int64))
+        squeeze = [isinstance(k, (int, np.integer)) for k in key]
+        sr, sc = (slice(int(k), int(k) + 1 if int(k) != -1 else None) if isinstance(k, (int, np.integer)) else k
+                  for k in key)
+        rows, cols = self.shape
+        (r0, r1, rs), (c0, c1, cs) = sr.indices(rows), sc.indices(cols)
+        if rs < 1 or cs < 1:
+            raise IndexError("a world's heights are read with positive steps")
+        if r1 <= r0 or c1 <= c0:
+            out = np.zeros((max(0, -(-(r1 - r0) // rs)), max(0, -(-(c1 - c0) // cs))), np.float32)
+        else:
+            step = math.gcd(rs, cs, *(v for v in (r0, c0) if v))
+            level = min(self.levels, (step & -step).bit_length() - 1)  # the mip holding these samples
+            s = 1 << level
+            part = self.window(level, r0 // s, (r1 - 1) // s + 1, c0 // s, (c1 - 1) // s + 1) \
+                if (r1 - r0) * (c1 - c0) // (s * s) <= MAX_WHOLE_SAMPLES else None
+            if part is None:
+                raise ReliefError(f"{self.path}: asked for {r1 - r0}x{c1 - c0} samples at once; a world is read "
+                                  f"whole only up to {MAX_WHOLE_SAMPLES:,} samples (it streams through the level "
+                                  "of detail)")
+            out = part[::rs // s, ::cs // s]
+        if squeeze[0]:
+            out = out[0]
+        if squeeze[1]:
+            out = out[..., 0]
+        return out
+
+    def _take(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Samples at integer rows and columns (broadcast together), block by block."""
+        r, c = np.broadcast_arrays(r, c)
+        flat_r, flat_c = r.ravel(), c.ravel()
+        out = np.empty(flat_r.shape, np.float32)
+        blocks = (flat_r // BLOCK) * (1 << 21) + flat_c // BLOCK
+        order = np.argsort(blocks, kind="stable")
+        keys, starts = np.unique(blocks[order], return_index=True)
+        ends = np.append(starts[1:], len(order))
+        for key, a, b in zip(keys, starts, ends, strict=True):
+            pick = order[a:b]
+            block = self.block(0, int(key) >> 21, int(key) & ((1 << 21) - 1))
+            out[pick] = block[flat_r[pick] % BLOCK, flat_c[pick] % BLOCK]
+        return out.reshape(r.shape)
+
+    def __array__(self, dtype=None, copy=None):
+        out = self[:, :]
+        return out if dtype is None else out.astype(dtype)
+
+    def astype(self, dtype) -> np.ndarray:
+        return np.asarray(self, dtype)
+
+    def copy(self) -> np.ndarray:
+        return self[:, :]
+
+    def flipped(self) -> np.ndarray:
+        """The rows reversed, in memory (a streamed world is drawn as it was built)."""
+        rows, cols = self.shape
+        if rows * cols > MAX_WHOLE_SAMPLES:
+            raise ReliefError(f"{self.path}: terrain.flip_y: a {cols}x{rows} world streams as it was built and is "
+                              "not flipped; export its tiles flipped with `relief export WORLD.zarr -o DIR --tile N "
+                              "--flip-y`")
+        return np.ascontiguousarray(self[:, :][::-1])
+
+    def node_pyramid(self, node: int) -> list[np.ndarray] | None:
+        """The level-of-detail pyramid the build stored (``lod/0 .. lod/K``: per level, (3, ny,
+        nx) float32 of node errors, lowest and highest samples, normalised), or None when the
+        world has none for nodes of ``node`` cells (built before Relief stored it)."""
+        lod = self.attrs.get("lod")
+        if not lod or int(lod.get("node", 0)) != node:
+            return None
+        group = _zarr().open_group(str(self.path), mode="r")
+        levels = []
+        for level in range(int(lod["levels"]) + 1):
+            try:
+                part = np.asarray(group[f"lod/{level}"][:], np.float32)
+            except Exception as exc:
+                raise ReliefError(f"{self.path}: cannot read lod/{level} ({type(exc).__name__}: {exc}); the store "
+                                  "is damaged: build it again") from None
+            if not np.isfinite(part).all():
+                raise ReliefError(f"{self.path}: lod/{level} has missing chunks (a damaged store); build it again")
+            levels.append(part)
+        return levels
+
+
+def world_heights(path: str | Path) -> WorldHeights:
+    """A finished world's heights, streamed from the store (see :class:`WorldHeights`)."""
+    path = Path(path)
+    attrs, _ = check_complete(path)
+    return WorldHeights(path, open_world(path), attrs)

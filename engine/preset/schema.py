@@ -186,6 +186,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                   "stand from the full-resolution one, its vertices at most 4x that apart (0: draw "
                                   "the full mesh; 1 draws big maps at a cost set by the screen, not the map; "
                                   "terrain.detail is then unused)", 0.0, 64.0),
+            "cache_mb": Field("int", 256, "level of detail: memory for a streamed world's decoded samples (a .zarr "
+                              "SOURCE reads the blocks in view, each level's own, and keeps the latest this many "
+                              "MB of them)", 16, 65536),
         },
     },
     "erosion": {

@@ -7,7 +7,10 @@ bytes per node. Every frame whose view changed, :func:`lod_select_system` picks 
 projected error is within the bound and builds the frame's ``mesh`` from them (one chunk per
 node), which the shading, shadow and raster systems draw as they draw the full mesh. A frame's
 mesh holds a few hundred nodes whatever the map's size; the heightmap may be memory-mapped
-(only the samples of the selected nodes are read).
+(only the samples of the selected nodes are read), or a world streamed from its store
+(:class:`~engine.worldstore.WorldHeights`: each node reads its vertices from the mip level that
+holds them, through a cache of ``render.lod.cache_mb``, and the pyramid is the one the build
+stored).
 """
 
 from __future__ import annotations
@@ -26,11 +29,33 @@ from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write
 from relief.engine.transform import bilinear, frustum_planes, grid_cell
 from relief.engine.world import World
+from relief.engine.worldstore import WorldHeights
 from relief.systems.generation.mesh import Mesh
 
-from .kernels import NODE, NODE_TRIANGLES, NODE_VERTICES, frame_mesh_kernel, level_error_kernel, monotone_kernel, select_kernel
+from .kernels import (
+    NODE,
+    NODE_TRIANGLES,
+    NODE_VERTICES,
+    frame_mesh_kernel,
+    level_error_kernel,
+    monotone_kernel,
+    select_kernel,
+    window_mesh_kernel,
+)
 
 MAX_NODES = 1 << 16
+# A streamed world's nodes up to this level read their vertices and normals from the full
+# resolution (a window of at most (NODE * 4 + 3)² samples); coarser ones read the mip level
+# that holds their vertices (their own, or the coarsest the world has) and, for the normals, the
+# full resolution's slopes the build stored at that level's samples: the same surface and the
+# same normals as a memory-mapped map, reading a block of the level in view, not of height/0.
+DIRECT_LEVELS = 2
+
+
+def stored_slope_levels(levels: int) -> tuple[int, ...]:
+    """The mip levels (of a world with ``levels`` below height/0) whose slopes a build stores:
+    those that nodes coarser than DIRECT_LEVELS read."""
+    return tuple(range(min(DIRECT_LEVELS + 1, levels), levels + 1)) if levels >= 1 else ()
 # Gouraud shading interpolates the full-resolution normals between a node's vertices, so the
 # vertices are also kept at most this many times the error bound apart on screen: on a 2049²
 # map framed whole at 1280x720 the picture is then 0.92/255 from the full mesh's (1.7 with 8x,
@@ -58,6 +83,7 @@ class TerrainLOD:
     stack: np.ndarray = field(default_factory=lambda: np.zeros((4 * MAX_NODES, 3), np.int64))
     drawn: np.ndarray | None = None  # the nodes the terrain's mesh holds now
     frame: FrameMesh = field(default_factory=lambda: FrameMesh())
+    stream: WorldHeights | None = None  # a streamed world (then ``samples`` is it too)
 
     @property
     def top(self) -> int:
@@ -81,6 +107,8 @@ class TerrainLOD:
         """The median surface height (world), from a subsample of at most 257² samples."""
         rows, cols = self.shape
         step = max(1, max(rows, cols) // 256)
+        if self.stream is not None:  # a power of two: the samples of one mip level
+            step = 1 << (step.bit_length() - 1)
         y = np.asarray(self.samples[::step, ::step], np.float64) / self.divisor
         if self.water >= 0:
             y = np.maximum(y, self.water)
@@ -177,7 +205,20 @@ def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size:
               up_to: np.ndarray) -> TerrainLOD:
     """The terrain's level of detail over a heightmap's samples (the pyramid from the cache
     when the samples are a file's)."""
-    err, lo, hi, dims = cached_pyramid(samples, divisor)
+    return _lod(samples, divisor, cached_pyramid(samples, divisor), max_height, cell_size, water, up_to)
+
+
+def build_streamed_lod(h: WorldHeights, max_height: float, cell_size: float, water: float | None,
+                       up_to: np.ndarray) -> TerrainLOD:
+    """The level of detail over a streamed world (its pyramid from the store)."""
+    lod = _lod(h, 1.0, world_pyramid(h), max_height, cell_size, water, up_to)
+    lod.stream = h
+    return lod
+
+
+def _lod(samples, divisor: float, pyramid, max_height: float, cell_size: float, water: float | None,
+         up_to: np.ndarray) -> TerrainLOD:
+    err, lo, hi, dims = pyramid
     levels = len(dims)
     offsets = np.concatenate([[0], np.cumsum(dims[:, 0] * dims[:, 1])]).astype(np.int64)
     scale = np.float32(max_height)
@@ -192,6 +233,68 @@ def build_lod(samples: np.ndarray, divisor: float, max_height: float, cell_size:
     return TerrainLOD(samples=samples, divisor=float(divisor), max_height=float(max_height), cell_size=float(cell_size),
                       water=-1.0 if water is None else float(water), up_to=np.asarray(up_to, np.float32),
                       err=err, lo=lo, hi=hi, offsets=offsets, dims=dims, skirt=skirt)
+
+
+def world_pyramid(h: WorldHeights):
+    """A world's node pyramid, as :func:`node_pyramid` gives it for a heightmap: levels 0..K
+    (nodes up to a tile's size) as the build stored them, exact; the coarser ones from the mip
+    at K, a bound: a node's error is at most its level-K nodes' largest error plus the largest
+    distance from its surface to their vertices (both surfaces are flat on each level-K
+    triangle, so that distance is largest at a vertex); lowest and highest samples exact."""
+    stored = h.node_pyramid(NODE)
+    if stored is None:
+        stored = _pyramid_by_tiles(h)
+    top = len(stored) - 1
+    m_err, m_lo, m_hi, m_dims = node_pyramid(h.level_array(top), 1.0)
+    if tuple(m_dims[0]) != stored[top].shape[1:]:
+        raise ReliefError(f"{h.path}: lod/{top} holds {stored[top].shape[2]}x{stored[top].shape[1]} nodes, its "
+                          f"height/{top} {m_dims[0][1]}x{m_dims[0][0]}: a damaged store; build it again")
+    errs, los, his = [s[0] for s in stored], [s[1] for s in stored], [s[2] for s in stored]
+    worst, low, high = stored[top][0], -stored[top][1], stored[top][2]
+    at = int(m_dims[0][0] * m_dims[0][1])
+    for shape in m_dims[1:]:
+        shape = (int(shape[0]), int(shape[1]))
+        worst, low, high = (_children_max(x, shape) for x in (worst, low, high))
+        k = slice(at, at + shape[0] * shape[1])
+        errs.append(worst + m_err[k].reshape(shape))
+        los.append(-low)
+        his.append(high)
+        at += shape[0] * shape[1]
+    dims = np.array([e.shape for e in errs], np.int64)
+    return (np.concatenate([e.ravel() for e in errs]).astype(np.float32),
+            np.concatenate([x.ravel() for x in los]).astype(np.float32),
+            np.concatenate([x.ravel() for x in his]).astype(np.float32), dims)
+
+
+def _children_max(fine: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    coarse = np.full(shape, -np.inf, np.float32)
+    monotone_kernel(np.ascontiguousarray(fine, np.float32), coarse)
+    return coarse
+
+
+def _pyramid_by_tiles(h: WorldHeights) -> list[np.ndarray]:
+    """The pyramid of a world built before the store kept one: every tile read once, in turn."""
+    import sys
+
+    tiling = h.tiling
+    levels = int(math.log2(tiling.cells // NODE))
+    print(f"relief: {h.path.name} was built before worlds kept their level-of-detail pyramid: reading it "
+          f"whole to make one ({h.nbytes / 2**20:,.0f} MB; build the world again to open it at once)",
+          file=sys.stderr, flush=True)
+    out = []
+    for level in range(levels + 1):
+        per_tile = tiling.cells // (NODE << level)
+        out.append(np.empty((3, tiling.tiles_y * per_tile, tiling.tiles_x * per_tile), np.float32))
+    for ty, tx in tiling.tiles():
+        r0, c0 = tiling.origin(ty, tx)
+        tile = h.window(0, r0, r0 + tiling.tile_size, c0, c0 + tiling.tile_size)
+        err, lo, hi, dims = node_pyramid(tile, 1.0)
+        at = 0
+        for level, (ny, nx) in enumerate(dims):
+            k = slice(at, at + ny * nx)
+            out[level][:, ty * ny:(ty + 1) * ny, tx * nx:(tx + 1) * nx] = np.stack([err[k], lo[k], hi[k]]).reshape(3, ny, nx)
+            at += ny * nx
+    return out
 
 
 def select(lod: TerrainLOD, eye: np.ndarray, clip_from_world: np.ndarray, fov_y_deg: float, height_px: int,
@@ -232,6 +335,10 @@ class FrameMesh:
         self.capacity = 0
         self.keys = np.zeros(0, np.int64)  # the node in each slot, -1 for a free one
         self.mesh: Mesh | None = None
+        # a streamed world's node windows (see window_mesh_kernel), kept to be refilled
+        self.win = np.zeros(0, np.float32)
+        self.slopes = np.zeros(0, np.float32)
+        self.win_at = np.zeros((0, 7), np.int64)
 
     def _allocate(self, capacity: int) -> None:
         nv, nt = capacity * NODE_VERTICES, capacity * NODE_TRIANGLES
@@ -279,10 +386,51 @@ class FrameMesh:
             m = self.mesh
         self.keys[slots] = keys[entering]
         built = np.ascontiguousarray(nodes[entering])
-        frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to, built,
-                          slots.astype(np.int64), len(built), lod.skirt, m.world_pos, m.normals, m.heights, m.band,
-                          m.triangles, m.chunk_start, m.chunk_end, m.chunk_min, m.chunk_max)
+        if lod.stream is not None:
+            self._fill_windows(lod.stream, built)
+            rows, cols = lod.shape
+            window_mesh_kernel(self.win, self.slopes, self.win_at, rows, cols, lod.max_height, lod.cell_size, lod.water,
+                               lod.up_to, built, slots.astype(np.int64), len(built), lod.skirt, m.world_pos,
+                               m.normals, m.heights, m.band, m.triangles, m.chunk_start, m.chunk_end, m.chunk_min,
+                               m.chunk_max)
+        else:
+            frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to, built,
+                              slots.astype(np.int64), len(built), lod.skirt, m.world_pos, m.normals, m.heights,
+                              m.band, m.triangles, m.chunk_start, m.chunk_end, m.chunk_min, m.chunk_max)
         return m, len(built)
+
+    def _fill_windows(self, h: WorldHeights, nodes: np.ndarray) -> None:
+        """Each node's window: the samples under it of the level it reads (the full resolution
+        up to DIRECT_LEVELS, else its own mip level or the coarsest the world has), one more on
+        every side for the normals, and the slopes stored there; read through the cache."""
+        rows, cols = h.shape
+        level = nodes[:, 0]
+        mip = np.where(level <= DIRECT_LEVELS, 0, np.minimum(level, h.levels))
+        span = np.int64(NODE) << level
+        m_rows, m_cols = ((rows - 1) >> mip) + 1, ((cols - 1) >> mip) + 1
+        r_lo, c_lo = nodes[:, 1] * span, nodes[:, 2] * span
+        wr0 = np.maximum((r_lo >> mip) - 1, 0)
+        wr1 = np.minimum((np.minimum(r_lo + span, rows - 1) >> mip) + 1, m_rows - 1) + 1
+        wc0 = np.maximum((c_lo >> mip) - 1, 0)
+        wc1 = np.minimum((np.minimum(c_lo + span, cols - 1) >> mip) + 1, m_cols - 1) + 1
+        sizes = (wr1 - wr0) * (wc1 - wc0)
+        at = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        sloped = np.isin(mip, np.array(h.slope_levels, np.int64)) & (mip > 0)
+        s_at = np.concatenate([[0], np.cumsum(np.where(sloped, 2 * sizes, 0))]).astype(np.int64)
+        if len(self.win) < at[-1]:
+            self.win = np.zeros(int(at[-1] * 1.25) + 1, np.float32)
+        if len(self.slopes) < s_at[-1]:
+            self.slopes = np.zeros(int(s_at[-1] * 1.25) + 1, np.float32)
+        if len(self.win_at) < len(nodes):
+            self.win_at = np.zeros((len(nodes) + len(nodes) // 4 + 16, 7), np.int64)
+        self.win_at[:len(nodes)] = np.stack([mip, at[:-1], wr0, wc0, wc1 - wc0, wr1 - wr0,
+                                             np.where(sloped, s_at[:-1], -1)], 1)
+        for n in range(len(nodes)):
+            shape = (int(wr1[n] - wr0[n]), int(wc1[n] - wc0[n]))
+            args = (int(mip[n]), int(wr0[n]), int(wr1[n]), int(wc0[n]), int(wc1[n]))
+            h.window(*args, out=self.win[at[n]:at[n + 1]].reshape(shape))
+            if sloped[n]:
+                h.window(*args, out=self.slopes[s_at[n]:s_at[n + 1]].reshape(2, *shape), slopes=True)
 
 
 def frame_mesh(lod: TerrainLOD, nodes: np.ndarray) -> Mesh:
@@ -318,6 +466,8 @@ def caster_nodes(lod: TerrainLOD, direction: np.ndarray, shadow_map: int) -> np.
 def lod_of_heightmap(h, max_height: float, cell_size: float, water: float | None, up_to: np.ndarray) -> TerrainLOD:
     """:func:`build_lod` over a heightmap as the scene holds it: an array, or a
     :class:`~engine.heightmaps.MappedHeights` whose own samples are read in place."""
+    if isinstance(h, WorldHeights):
+        return build_streamed_lod(h, max_height, cell_size, water, up_to)
     samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
     return build_lod(samples, divisor, max_height, cell_size, water, up_to)
 
@@ -337,7 +487,10 @@ def lod_build_system(world: World) -> None:
         return
     shape = world.row("terrain_shape", terrain)
     water = float(shape["water_level"])
-    world.put(terrain, "lod", lod_of_heightmap(world.get(terrain, "heightmap"), float(shape["max_height"]),
+    h = world.get(terrain, "heightmap")
+    if isinstance(h, WorldHeights):
+        h.cache.limit = int(world.resource("settings").lod_cache_mb) << 20
+    world.put(terrain, "lod", lod_of_heightmap(h, float(shape["max_height"]),
                                                float(shape["cell_size"]), None if water < 0 else water,
                                                np.asarray(world.get(terrain, "materials")["up_to"], np.float32)))
 

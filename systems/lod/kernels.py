@@ -188,6 +188,94 @@ def _border(e):
     return 4 * NODE - e, 0, 3
 
 
+@inline_kernel
+def _put_vertex(world_pos, normals, heights, band, v, x, water, dydx, dydz, r, c, cells, max_height, up_to):
+    """Vertex ``v`` at sample (r, c) of normalised height ``x``, with the slopes (world units per
+    world unit) of the surface there; under the water plane it lies on it, flat."""
+    surface = max(x, water)
+    world_pos[v, 0] = np.float32(c * cells)
+    world_pos[v, 1] = np.float32(surface * max_height)
+    world_pos[v, 2] = np.float32(r * cells)
+    if surface > x:
+        dydx = 0.0
+        dydz = 0.0
+    inv = 1.0 / np.sqrt(dydx * dydx + 1.0 + dydz * dydz)
+    normals[v, 0] = np.float32(-dydx * inv)
+    normals[v, 1] = np.float32(inv)
+    normals[v, 2] = np.float32(-dydz * inv)
+    heights[v] = np.float32(x)
+    bnd = up_to.shape[0] - 1
+    for q in range(up_to.shape[0] - 1, -1, -1):
+        if np.float32(x) <= up_to[q]:
+            bnd = q
+    band[v] = bnd
+
+
+@inline_kernel
+def _finish_node(slot, r_lo, c_lo, stride, rows, cols, depth, world_pos, normals, heights, band, triangles,
+                 chunk_start, chunk_end, chunk_min, chunk_max):
+    """A node whose grid vertices are in place: its skirts, its triangles and its chunk."""
+    g = NODE + 1
+    v0 = slot * NODE_VERTICES
+    # skirts: a copy of each border vertex (see _border), ``depth`` lower
+    # (none along the map's own border, where no neighbour leaves a gap: a skirt there would
+    # show as a wall from outside the map)
+    s0 = v0 + g * g
+    top_edge = r_lo == 0
+    left_edge = c_lo == 0
+    bottom_edge = r_lo + NODE * stride >= rows - 1
+    right_edge = c_lo + NODE * stride >= cols - 1
+    for e in range(4 * NODE):
+        a, b, side = _border(e)
+        outer = (top_edge, right_edge, bottom_edge, left_edge)[side]
+        src = v0 + a * g + b
+        for axis in range(3):
+            world_pos[s0 + e, axis] = world_pos[src, axis]
+            normals[s0 + e, axis] = normals[src, axis]
+        if not outer:
+            world_pos[s0 + e, 1] = np.float32(world_pos[src, 1] - depth)
+        heights[s0 + e] = heights[src]
+        band[s0 + e] = band[src]
+    t = slot * NODE_TRIANGLES
+    chunk_start[slot] = t
+    for a in range(NODE):
+        for b in range(NODE):
+            p = v0 + a * g + b
+            triangles[t, 0] = p
+            triangles[t, 1] = p + g + 1
+            triangles[t, 2] = p + 1
+            triangles[t + 1, 0] = p
+            triangles[t + 1, 1] = p + g
+            triangles[t + 1, 2] = p + g + 1
+            t += 2
+    for e in range(4 * NODE):
+        f = e + 1 if e + 1 < 4 * NODE else 0
+        a, b, _ = _border(e)
+        fa, fb, _ = _border(f)
+        top0 = v0 + a * g + b
+        top1 = v0 + fa * g + fb
+        low0 = s0 + e
+        low1 = s0 + f
+        # the border runs clockwise seen from outside the node's top, so (top0, low0, top1)
+        # faces outwards
+        triangles[t, 0] = top0
+        triangles[t, 1] = top1
+        triangles[t, 2] = low0
+        triangles[t + 1, 0] = top1
+        triangles[t + 1, 1] = low1
+        triangles[t + 1, 2] = low0
+        t += 2
+    chunk_end[slot] = t
+    for axis in range(3):
+        m_lo = np.inf
+        m_hi = -np.inf
+        for v in range(v0, v0 + NODE_VERTICES):
+            m_lo = min(m_lo, world_pos[v, axis])
+            m_hi = max(m_hi, world_pos[v, axis])
+        chunk_min[slot, axis] = m_lo
+        chunk_max[slot, axis] = m_hi
+
+
 @parallel_kernel
 def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots, n_nodes, skirt,
                       world_pos, normals, heights, band, triangles, chunk_start, chunk_end, chunk_min, chunk_max):
@@ -203,91 +291,77 @@ def frame_mesh_kernel(h, divisor, max_height, cells, water, up_to, nodes, slots,
         c_lo = nodes[n, 2] * NODE * stride
         slot = slots[n]
         v0 = slot * NODE_VERTICES
-        depth = skirt[level]
         for a in range(g):
             r = min(r_lo + a * stride, rows - 1)
             for b in range(g):
                 c = min(c_lo + b * stride, cols - 1)
-                v = v0 + a * g + b
-                x = _sample(h, divisor, r, c)
-                surface = max(x, water)
-                world_pos[v, 0] = np.float32(c * cells)
-                world_pos[v, 1] = np.float32(surface * max_height)
-                world_pos[v, 2] = np.float32(r * cells)
                 c0 = c - 1 if c > 0 else c
                 c1 = c + 1 if c < cols - 1 else c
                 r0 = r - 1 if r > 0 else r
                 r1 = r + 1 if r < rows - 1 else r
-                if surface > x:  # under the water plane: flat
-                    dydx = 0.0
-                    dydz = 0.0
+                dydx = (_sample(h, divisor, r, c1) - _sample(h, divisor, r, c0)) * max_height / ((c1 - c0) * cells)
+                dydz = (_sample(h, divisor, r1, c) - _sample(h, divisor, r0, c)) * max_height / ((r1 - r0) * cells)
+                _put_vertex(world_pos, normals, heights, band, v0 + a * g + b, _sample(h, divisor, r, c), water,
+                            dydx, dydz, r, c, cells, max_height, up_to)
+        _finish_node(slot, r_lo, c_lo, stride, rows, cols, skirt[level], world_pos, normals, heights, band,
+                     triangles, chunk_start, chunk_end, chunk_min, chunk_max)
+
+
+@parallel_kernel
+def window_mesh_kernel(win, slopes, win_at, rows, cols, max_height, cells, water, up_to, nodes, slots, n_nodes, skirt,
+                       world_pos, normals, heights, band, triangles, chunk_start, chunk_end, chunk_min, chunk_max):
+    """:func:`frame_mesh_kernel` for a streamed world, whose samples come from a mip level per
+    node: node n reads level ``l = win_at[n, 0]`` (every 2**l-th sample of the full resolution)
+    from its window, ``win_at[n, 5]`` x ``win_at[n, 4]`` samples of that level starting at its
+    (``win_at[n, 2]``, ``win_at[n, 3]``), flattened from ``win[win_at[n, 1]]``. The vertices are
+    the full resolution's samples. The normals are the full resolution's central differences:
+    read from the window when l = 0, else from ``slopes`` (the build's, the same window's shape
+    along x then along z, from ``win_at[n, 6]``), or, where a world has none (-1), differences
+    at the window's level. With l = 0 for every node this is :func:`frame_mesh_kernel`.
+    ``rows`` x ``cols``: the full resolution's shape."""
+    g = NODE + 1
+    for n in prange(n_nodes):
+        level = nodes[n, 0]
+        mip = win_at[n, 0]
+        at = win_at[n, 1]
+        wr = win_at[n, 2]
+        wc = win_at[n, 3]
+        ww = win_at[n, 4]
+        plane = win_at[n, 5] * ww
+        sat = win_at[n, 6]
+        m_rows = ((rows - 1) >> mip) + 1
+        m_cols = ((cols - 1) >> mip) + 1
+        stride = np.int64(1) << level
+        r_lo = nodes[n, 1] * NODE * stride
+        c_lo = nodes[n, 2] * NODE * stride
+        slot = slots[n]
+        v0 = slot * NODE_VERTICES
+        step = np.float64(np.int64(1) << mip) * cells
+        for a in range(g):
+            r = min(r_lo + a * stride, rows - 1)
+            mr = r >> mip
+            mr0 = mr - 1 if mr > 0 else mr
+            mr1 = mr + 1 if mr < m_rows - 1 else mr
+            for b in range(g):
+                c = min(c_lo + b * stride, cols - 1)
+                mc = c >> mip
+                k = (mr - wr) * ww + mc - wc
+                x = np.float64(win[at + k])
+                if sat >= 0:  # the full resolution's differences, stored by the build
+                    c0 = c - 1 if c > 0 else c
+                    c1 = c + 1 if c < cols - 1 else c
+                    r0 = r - 1 if r > 0 else r
+                    r1 = r + 1 if r < rows - 1 else r
+                    dydx = np.float64(slopes[sat + k]) * max_height / ((c1 - c0) * cells)
+                    dydz = np.float64(slopes[sat + plane + k]) * max_height / ((r1 - r0) * cells)
                 else:
-                    dydx = (_sample(h, divisor, r, c1) - _sample(h, divisor, r, c0)) * max_height / ((c1 - c0) * cells)
-                    dydz = (_sample(h, divisor, r1, c) - _sample(h, divisor, r0, c)) * max_height / ((r1 - r0) * cells)
-                inv = 1.0 / np.sqrt(dydx * dydx + 1.0 + dydz * dydz)
-                normals[v, 0] = np.float32(-dydx * inv)
-                normals[v, 1] = np.float32(inv)
-                normals[v, 2] = np.float32(-dydz * inv)
-                heights[v] = np.float32(x)
-                bnd = up_to.shape[0] - 1
-                for q in range(up_to.shape[0] - 1, -1, -1):
-                    if np.float32(x) <= up_to[q]:
-                        bnd = q
-                band[v] = bnd
-        # skirts: a copy of each border vertex (see _border), ``depth`` lower
-        # (none along the map's own border, where no neighbour leaves a gap: a skirt there would
-        # show as a wall from outside the map)
-        s0 = v0 + g * g
-        top_edge = r_lo == 0
-        left_edge = c_lo == 0
-        bottom_edge = r_lo + NODE * stride >= rows - 1
-        right_edge = c_lo + NODE * stride >= cols - 1
-        for e in range(4 * NODE):
-            a, b, side = _border(e)
-            outer = (top_edge, right_edge, bottom_edge, left_edge)[side]
-            src = v0 + a * g + b
-            for axis in range(3):
-                world_pos[s0 + e, axis] = world_pos[src, axis]
-                normals[s0 + e, axis] = normals[src, axis]
-            if not outer:
-                world_pos[s0 + e, 1] = np.float32(world_pos[src, 1] - depth)
-            heights[s0 + e] = heights[src]
-            band[s0 + e] = band[src]
-        t = slot * NODE_TRIANGLES
-        chunk_start[slot] = t
-        for a in range(NODE):
-            for b in range(NODE):
-                p = v0 + a * g + b
-                triangles[t, 0] = p
-                triangles[t, 1] = p + g + 1
-                triangles[t, 2] = p + 1
-                triangles[t + 1, 0] = p
-                triangles[t + 1, 1] = p + g
-                triangles[t + 1, 2] = p + g + 1
-                t += 2
-        for e in range(4 * NODE):
-            f = e + 1 if e + 1 < 4 * NODE else 0
-            a, b, _ = _border(e)
-            fa, fb, _ = _border(f)
-            top0 = v0 + a * g + b
-            top1 = v0 + fa * g + fb
-            low0 = s0 + e
-            low1 = s0 + f
-            # the border runs clockwise seen from outside the node's top, so (top0, low0, top1)
-            # faces outwards
-            triangles[t, 0] = top0
-            triangles[t, 1] = top1
-            triangles[t, 2] = low0
-            triangles[t + 1, 0] = top1
-            triangles[t + 1, 1] = low1
-            triangles[t + 1, 2] = low0
-            t += 2
-        chunk_end[slot] = t
-        for axis in range(3):
-            m_lo = np.inf
-            m_hi = -np.inf
-            for v in range(v0, v0 + NODE_VERTICES):
-                m_lo = min(m_lo, world_pos[v, axis])
-                m_hi = max(m_hi, world_pos[v, axis])
-            chunk_min[slot, axis] = m_lo
-            chunk_max[slot, axis] = m_hi
+                    mc0 = mc - 1 if mc > 0 else mc
+                    mc1 = mc + 1 if mc < m_cols - 1 else mc
+                    row = at + (mr - wr) * ww - wc
+                    dydx = (np.float64(win[row + mc1]) - np.float64(win[row + mc0])) * max_height / ((mc1 - mc0) * step)
+                    dydz = (np.float64(win[at + (mr1 - wr) * ww + mc - wc]) - np.float64(win[at + (mr0 - wr) * ww + mc - wc])) \
+                        * max_height / ((mr1 - mr0) * step)
+                _put_vertex(world_pos, normals, heights, band, v0 + a * g + b, x, water, dydx, dydz, r, c, cells,
+                            max_height, up_to)
+        _finish_node(slot, r_lo, c_lo, stride, rows, cols, skirt[level], world_pos, normals, heights, band,
+                     triangles, chunk_start, chunk_end, chunk_min, chunk_max)

@@ -31,6 +31,8 @@ from relief.engine.worldstore import (
     tiling_of,
     write_manifest,
 )
+from relief.systems.lod import stored_slope_levels
+from relief.systems.lod.kernels import NODE
 
 from .tasks import SCRATCH, Spec, erode_tile, finish_tile, tile_range
 
@@ -64,10 +66,20 @@ def world_attributes(preset: dict, tiling: Tiling) -> dict:
         "scale": scale,
         "heights": "normalised to [0, 1] over the whole world; world height = h * max_height",
         "mips": "height/l holds every 2**l-th sample of height/0 (decimated)",
+        "lod": {"node": NODE, "levels": lod_levels(tiling), "slopes": list(stored_slope_levels(tiling.levels)),
+                "layout": "lod/l: (error, lowest, highest) of the level-of-detail nodes of level l, normalised; "
+                          "slope/l: the full resolution's central differences (along x, along z) at height/l's "
+                          "samples, one-sided at the world's border"},
         "erosion": "droplets per sample as the preset's map, tiles blended over their halos" if erodes(preset["erosion"])
         else "none",
         "preset": preset,
     }
+
+
+def lod_levels(tiling: Tiling) -> int:
+    """The level-of-detail levels whose nodes fit in a tile (each tile stores its own nodes'
+    pyramid, lod/0 .. lod/K; the coarser levels come from the mip at K when the world opens)."""
+    return min(tiling.levels, int(math.log2(tiling.cells // NODE)))
 
 
 def check_buildable(preset: dict, tiling: Tiling, source: str) -> None:
@@ -100,6 +112,7 @@ def _height_codec():
 
 def _create_store(path: Path, attrs: dict, tiling: Tiling, scratch: bool) -> None:
     import zarr
+    from zarr.codecs import ZstdCodec
 
     group = zarr.open_group(str(path), mode="w-", attributes=attrs)
     height = group.create_group("height")
@@ -108,6 +121,16 @@ def _create_store(path: Path, attrs: dict, tiling: Tiling, scratch: bool) -> Non
         # Missing chunks read as NaN (never a height), so a damaged store is found, not drawn flat.
         height.create_array(str(level), shape=tiling.level_shape(level), chunks=(chunk, chunk),
                            dtype="float32", fill_value=np.nan, compressors=_height_codec())
+    for level in attrs["lod"]["slopes"]:
+        chunk = tiling.level_chunk(level)
+        group.create_array(f"slope/{level}", shape=(2, *tiling.level_shape(level)), chunks=(2, chunk, chunk),
+                           dtype="float32", fill_value=np.nan, compressors=_height_codec())
+    lod = group.create_group("lod")
+    for level in range(attrs["lod"]["levels"] + 1):
+        per_tile = tiling.cells // (NODE << level)
+        lod.create_array(str(level), shape=(3, tiling.tiles_y * per_tile, tiling.tiles_x * per_tile),
+                         chunks=(3, per_tile, per_tile), dtype="float32", fill_value=np.nan,
+                         compressors=ZstdCodec(level=3))
     if scratch:
         _create_scratch(path, tiling, attrs)
 
@@ -160,10 +183,12 @@ def _remove_partial_chunks(path: Path) -> None:
         partial.unlink(missing_ok=True)
 
 
-def connect(scheduler: str | None, workers: int | None):
+def connect(scheduler: str | None, workers: int | None, threads: int = 1):
     """A dask client: on ``scheduler`` (an address such as tcp://10.0.0.5:8786), or on a
     cluster of worker processes on this machine, one per core, one numba thread each (so that
-    the tiles share the cores instead of crowding them)."""
+    the tiles share the cores instead of crowding them). ``threads`` > 1 gives each process
+    that many dask threads and numba threads (the benchmark's other layout: a process runs
+    its tiles one at a time, see tasks.one_at_a_time, each on all its numba threads)."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -172,9 +197,9 @@ def connect(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ReliefError(f"--scheduler {scheduler}: no dask scheduler answers there ({exc})") from None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+    cluster = LocalCluster(n_workers=n, threads_per_worker=threads, processes=True, host="127.0.0.1",
                            dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
-                           env={"NUMBA_NUM_THREADS": "1"})
+                           env={"NUMBA_NUM_THREADS": str(threads)})
     return Client(cluster), cluster
 
 
@@ -223,12 +248,12 @@ def _tile_id(tile: tuple[int, int]) -> str:
 
 
 def build(preset: dict, source: str, output: str, tiling: Tiling, *, scheduler: str | None = None,
-          resume: bool = False, workers: int | None = None, say=print) -> Report:
+          resume: bool = False, workers: int | None = None, threads: int = 1, say=print) -> Report:
     """Build (or finish) the world ``output``; returns what was measured."""
     path = Path(output)
     check_buildable(preset, tiling, source)
     attrs = world_attributes(preset, tiling)
-    client, cluster = connect(scheduler, workers)  # first: a scheduler that does not answer writes nothing
+    client, cluster = connect(scheduler, workers, threads)  # first: a scheduler that does not answer writes nothing
     try:
         return _build(client, preset, path, tiling, attrs, resume, say, scheduler)
     finally:
@@ -248,7 +273,8 @@ def _build(client, preset: dict, path: Path, tiling: Tiling, attrs: dict, resume
     spec = Spec(store=str(path.resolve()), tiling=tiling, terrain=t, erosion=preset["erosion"] if eroding else None,
                 droplets_per_sample=preset["erosion"]["droplets"] / float(t["size"] ** 2),
                 halo=erosion_halo(preset["erosion"]) if eroding else 0,
-                max_height=attrs["max_height"], cell_size=attrs["cell_size"])
+                max_height=attrs["max_height"], cell_size=attrs["cell_size"],
+                slope_levels=tuple(attrs["lod"]["slopes"]))
     rows, cols = tiling.shape
     say(f"building {path}: a {cols}x{rows} world, {tiling.tiles_x}x{tiling.tiles_y} tiles of {tiling.tile_size}"
         + (f", eroded ({spec.droplets_per_sample * rows * cols:,.0f} droplets, halo {spec.halo})" if eroding else ""))

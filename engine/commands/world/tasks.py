@@ -58,6 +58,7 @@ class Spec:
     halo: int  # samples of context on each side of an eroded tile
     max_height: float  # the world's (thermal erosion's talus in world units)
     cell_size: float
+    slope_levels: tuple = ()  # the mip levels whose full-resolution slopes are stored
 
 
 def peak_rss_mb() -> float:
@@ -147,23 +148,27 @@ def _ramp(spec: Spec, index: np.ndarray, n: int, count: int, first: int) -> np.n
     return w
 
 
-def blended_tile(spec: Spec, ty: int, tx: int) -> np.ndarray:
-    """The tile's samples from the eroded tiles that overlap it, weighted (float32)."""
+def blended_tile(spec: Spec, ty: int, tx: int, margin: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """The tile's samples from the eroded tiles that overlap it, weighted (float32), with
+    ``margin`` (rows, columns) more of its neighbours' before its first row and column (each
+    sample is the same weighted sum whichever tile computes it)."""
     import zarr
 
     scratch = zarr.open_array(f"{spec.store}/{SCRATCH}", mode="r")
     tiling, n, halo = spec.tiling, spec.tiling.tile_size, spec.halo
     r0, c0 = tiling.origin(ty, tx)
-    rows = np.arange(r0, r0 + n, dtype=np.float64)
-    cols = np.arange(c0, c0 + n, dtype=np.float64)
-    total = np.zeros((n, n), np.float64)
-    weight = np.zeros((n, n), np.float64)
+    r0, c0 = r0 - margin[0], c0 - margin[1]
+    nr, nc = n + margin[0], n + margin[1]
+    rows = np.arange(r0, r0 + nr, dtype=np.float64)
+    cols = np.arange(c0, c0 + nc, dtype=np.float64)
+    total = np.zeros((nr, nc), np.float64)
+    weight = np.zeros((nr, nc), np.float64)
     for ny in range(max(0, ty - 1), min(tiling.tiles_y, ty + 2)):
         for nx in range(max(0, tx - 1), min(tiling.tiles_x, tx + 2)):
             nr0, nc0 = tiling.origin(ny, nx)
             # The part of this tile that the neighbour's frame (its tile and halo) covers.
-            a, b = max(r0, nr0 - halo), min(r0 + n, nr0 + n + halo)
-            c, d = max(c0, nc0 - halo), min(c0 + n, nc0 + n + halo)
+            a, b = max(r0, nr0 - halo), min(r0 + nr, nr0 + n + halo)
+            c, d = max(c0, nc0 - halo), min(c0 + nc, nc0 + n + halo)
             if a >= b or c >= d:
                 continue
             part = np.asarray(scratch[ny, nx, a - (nr0 - halo):b - (nr0 - halo), c - (nc0 - halo):d - (nc0 - halo)],
@@ -177,21 +182,55 @@ def blended_tile(spec: Spec, ty: int, tx: int) -> np.ndarray:
     return np.clip(total / weight, 0.0, 1.0).astype(np.float32)
 
 
+def slopes(ext: np.ndarray, margin: tuple[int, int], rows_index: np.ndarray, cols_index: np.ndarray,
+           origin: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
+    """(2, R, C) float32: the full resolution's central differences along x and along z (one
+    sided at the world's border, as the renderer takes them) at world samples rows_index x
+    cols_index, from ``ext``, the samples from ``origin - margin`` on."""
+    rows, cols = shape
+    r = rows_index[:, None] - (origin[0] - margin[0])
+    c = cols_index[None, :] - (origin[1] - margin[1])
+    c_hi = np.minimum(cols_index + 1, cols - 1)[None, :] - (origin[1] - margin[1])
+    c_lo = np.maximum(cols_index - 1, 0)[None, :] - (origin[1] - margin[1])
+    r_hi = np.minimum(rows_index + 1, rows - 1)[:, None] - (origin[0] - margin[0])
+    r_lo = np.maximum(rows_index - 1, 0)[:, None] - (origin[0] - margin[0])
+    e = ext.astype(np.float64)
+    return np.stack([e[r, c_hi] - e[r, c_lo], e[r_hi, c] - e[r_lo, c]]).astype(np.float32)
+
+
 @one_at_a_time
 def finish_tile(spec: Spec, ty: int, tx: int, lo: float, hi: float) -> float:
-    """Write the tile's samples to height/0 and its part of every mip level; returns peak
-    memory."""
+    """Write the tile's samples to height/0 and its part of every mip level, the slopes of the
+    spec's ``slope_levels`` and the level-of-detail pyramid of its nodes; returns peak memory."""
     import zarr
 
+    from relief.systems.lod import node_pyramid
+
+    r0, c0 = spec.tiling.origin(ty, tx)
+    n = spec.tiling.tile_size
+    # one sample of the neighbours before the first row and column, for the slopes there
+    margin = (1 if r0 > 0 else 0, 1 if c0 > 0 else 0)
     if spec.erosion is not None:
-        tile = blended_tile(spec, ty, tx)
+        ext = blended_tile(spec, ty, tx, margin)
     else:
-        r0, c0 = spec.tiling.origin(ty, tx)
-        n = spec.tiling.tile_size
-        tile = normalised(raw_noise(spec, r0, c0, n, n), lo, hi)
+        ext = normalised(raw_noise(spec, r0 - margin[0], c0 - margin[1], n + margin[0], n + margin[1]), lo, hi)
+    tile = ext[margin[0]:, margin[1]:]
     group = zarr.open_group(spec.store, mode="r+")
     for level in range(spec.tiling.levels + 1):
         rs, cs = spec.tiling.owned(ty, tx, level)
         part = tile[::1 << level, ::1 << level]
         group[f"height/{level}"][rs, cs] = part[:rs.stop - rs.start, :cs.stop - cs.start]
+        if level in spec.slope_levels:
+            s = 1 << level
+            group[f"slope/{level}"][:, rs, cs] = slopes(ext, margin, np.arange(rs.start, rs.stop) * s,
+                                                        np.arange(cs.start, cs.stop) * s, (r0, c0), spec.tiling.shape)
+    # The level-of-detail pyramid of the tile's own nodes (they cover it exactly, borders
+    # included), one chunk per level: the explorer never reads the world whole to make it.
+    err, lo_, hi_, dims = node_pyramid(np.ascontiguousarray(tile), 1.0)
+    at = 0
+    for level, (ny, nx) in enumerate(dims):
+        k = slice(at, at + ny * nx)
+        group[f"lod/{level}"][:, ty * ny:(ty + 1) * ny, tx * nx:(tx + 1) * nx] = \
+            np.stack([err[k], lo_[k], hi_[k]]).reshape(3, ny, nx)
+        at += ny * nx
     return peak_rss_mb()

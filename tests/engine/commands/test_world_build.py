@@ -20,7 +20,7 @@ from relief.engine.commands import world
 from relief.engine.commands.cli import main
 from relief.engine.errors import ReliefError
 from relief.engine.sources import resolve
-from relief.engine.worldstore import MANIFEST, parse_tiling, read_manifest
+from relief.engine.worldstore import BLOCK, MANIFEST, SampleCache, parse_tiling, read_manifest, world_heights
 from relief.systems.generation import erode
 from relief.systems.generation.noise import perlin_heightmap
 
@@ -87,7 +87,7 @@ def test_a_world_is_a_source_like_any_heightmap(tmp_path, cluster, capsys):
     a = np.asarray(Image.open(tmp_path / "w.png"))
     b = np.asarray(Image.open(tmp_path / "d.png"))
     assert np.array_equal(a, b)
-    assert list(tmp_path.glob("w.zarr.relief-height-*.npy"))  # decoded once, beside the store
+    assert not list(tmp_path.glob("w.zarr.*"))  # read from the store: nothing decoded beside it
     assert main(["world", "info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "257 x 257 samples" in text and "complete: 4 of 4 tiles" in text
@@ -207,6 +207,107 @@ def test_a_missing_or_damaged_chunk_is_one_clear_error(tmp_path, cluster, capsys
     assert main(["render", str(out), "--size", "32x24", "-o", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "damaged" in err and "Traceback" not in err
+
+
+UP_TO = np.array([0.1, 0.3, 0.6, 1.0], np.float32)
+
+
+def every_node(lod):
+    return np.array([[level, i, j] for level in range(len(lod.dims)) for i in range(lod.dims[level][0])
+                     for j in range(lod.dims[level][1])], np.int64)
+
+
+def test_a_streamed_world_draws_what_its_samples_draw(tmp_path, cluster):
+    """Every node of an eroded world, streamed from the store (far nodes from the mips and the
+    stored slopes), is the node of its decoded samples: same vertices, normals and bands to the
+    bit (only the skirts' depth differs, from the coarse levels' error bound)."""
+    from relief.systems.lod import build_lod, build_streamed_lod, frame_mesh, node_pyramid, world_pyramid
+    from relief.systems.lod.kernels import NODE, NODE_VERTICES
+
+    out, _ = build(tmp_path, cluster, "4x4", 129, ERODED)
+    h = world_heights(out)
+    full = np.asarray(h)
+    assert h.levels == 3 and h.slope_levels == (3,)
+    err, lo, hi, dims = node_pyramid(full, 1.0)
+    s_err, s_lo, s_hi, s_dims = world_pyramid(h)
+    assert np.array_equal(dims, s_dims) and len(dims) == 6
+    assert np.array_equal(lo, s_lo) and np.array_equal(hi, s_hi)
+    stored = int(np.sum(dims[:4, 0] * dims[:4, 1]))  # levels 0..3 fit in a tile: stored exactly
+    assert np.array_equal(err[:stored], s_err[:stored])
+    assert np.all(s_err[stored:] >= err[stored:]) and np.any(s_err[stored:] > err[stored:])  # a bound above
+
+    a = build_lod(full, 1.0, 80.0, 1.0, 0.3, UP_TO)
+    b = build_streamed_lod(h, 80.0, 1.0, 0.3, UP_TO)
+    nodes = every_node(a)
+    ma, mb = frame_mesh(a, nodes), frame_mesh(b, nodes)
+    grid = np.arange(len(ma.world_pos)) % NODE_VERTICES < (NODE + 1) ** 2
+    assert np.array_equal(ma.world_pos[grid], mb.world_pos[grid])
+    assert np.array_equal(ma.world_pos[:, [0, 2]], mb.world_pos[:, [0, 2]])
+    for name in ("normals", "heights", "band", "triangles"):
+        assert np.array_equal(getattr(ma, name), getattr(mb, name)), name
+    assert b.height_at(100.25, 300.5) == a.height_at(100.25, 300.5)
+    assert b.median_height() == pytest.approx(a.median_height(), rel=0.02)
+
+
+def test_a_world_seen_whole_reads_its_coarse_levels_only(tmp_path, cluster):
+    """Framed whole on a small screen, a world reads mip blocks, not height/0; close to the
+    ground it reads the full resolution only around the eye."""
+    from relief.engine.transform import look_at, perspective
+    from relief.systems.lod import build_streamed_lod, frame_mesh, select
+
+    out, _ = build(tmp_path, cluster, "8x8", 129)  # 1025², blocks of 512: 9 of height/0
+    h = world_heights(out)
+    lod = build_streamed_lod(h, 160.0, 1.0, None, UP_TO)
+
+    def view(eye, target, size=(96, 72)):
+        eye = np.array(eye, np.float64)
+        clip = perspective(60.0, size[0] / size[1], 1.0, 1e5) @ look_at(eye, np.array(target, np.float64),
+                                                                       np.array([0.0, 1.0, 0.0]))
+        h.cache.clear()
+        frame_mesh(lod, select(lod, eye, clip, 60.0, size[1], 1.0, 4.0))
+        return {key[:2] for key in h.cache.blocks}, {key for key in h.cache.blocks if key[:2] == ("height", 0)}
+
+    levels, _ = view([512.0, 1400.0, 2000.0], [512.0, 0.0, 512.0])
+    assert ("height", 0) not in levels and levels <= {("height", 3), ("slope", 3)}
+    _, fine = view([60.0, 120.0, 60.0], [0.0, 60.0, 0.0], (320, 240))
+    assert fine and len(fine) < 9 and ("height", 0, 0, 0) in fine
+
+
+def test_the_sample_cache_keeps_within_its_limit_latest_first():
+    cache = SampleCache(limit=3 * 4096)
+    block = lambda: np.zeros(1024, np.float32)  # noqa: E731
+    for key in range(10):
+        cache.get(key, block)
+    assert cache.bytes <= cache.limit and list(cache.blocks) == [7, 8, 9]
+    cache.get(7, block)  # a hit moves it to the end: 8 goes first
+    cache.get(10, block)
+    assert list(cache.blocks) == [9, 7, 10] and cache.hits == 1 and cache.misses == 11
+    cache.clear()
+    assert cache.bytes == 0 and not cache.blocks
+    assert BLOCK == 512
+
+
+def test_a_world_built_before_stored_pyramids_still_opens(tmp_path, cluster, capsys):
+    """A store without lod/ and slope/ (built by an earlier Relief) makes its pyramid from its
+    tiles once, with a line saying so, and draws with its levels' own slopes."""
+    import shutil
+
+    from relief.systems.lod import world_pyramid
+
+    out, _ = build(tmp_path, cluster, "4x4", 65)
+    stored = world_pyramid(world_heights(out))
+    meta = json.loads((out / "zarr.json").read_text())
+    del meta["attributes"]["lod"]
+    (out / "zarr.json").write_text(json.dumps(meta))
+    shutil.rmtree(out / "lod")
+    shutil.rmtree(out / "slope")
+    old = world_heights(out)
+    assert old.node_pyramid(16) is None and old.slope_levels == ()
+    for a, b in zip(world_pyramid(old), stored, strict=True):
+        assert np.array_equal(a, b)
+    assert "built before worlds kept their level-of-detail pyramid" in capsys.readouterr().err
+    assert main(["render", str(out), "--size", "64x48", "--set", "render.lod.max_error_px=1",
+                 "-o", str(tmp_path / "old.png")]) == 0
 
 
 @pytest.mark.parametrize("args, message", [
