@@ -386,7 +386,7 @@ def _run(args: argparse.Namespace) -> int:
             from relief.engine.commands.bench.world import print_world, world_bench
 
             sides = _sizes(args.sizes, 1, 32, "tiles a side") if args.sizes else [4, 8, 16]
-            report = world_bench(_scene(args), sides, args.tile_size, [1, 2], args.frames or 1)
+            report = world_bench(_scene(args), sides, args.tile_size, runs=args.frames or 1)
             _report(report, args.json, print_world)
             if args.output:
                 from relief.engine.commands.bench.world import plot_world

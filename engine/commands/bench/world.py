@@ -141,13 +141,24 @@ def print_seams(r: dict) -> None:
         print(f"wrote {r['image']}")
 
 
-def world_bench(preset: dict, sides: list[int], tile_size: int, workers: list[int], runs: int) -> dict:
-    """Build worlds of ``side`` x ``side`` tiles on each worker count (median of ``runs``)."""
+# The layouts the world benchmark compares, as (worker processes, threads each): one process,
+# the default (a process per core, a thread each), and one process whose numba loops use both
+# cores (dask threads inside one process share its tiles' lock, so tiles run in turn).
+LAYOUTS = ((1, 1), (2, 1), (1, 2))
+
+
+def layout_name(processes: int, threads: int) -> str:
+    return f"{processes} process{'es' if processes > 1 else ''} x {threads} thread{'s' if threads > 1 else ''}"
+
+
+def world_bench(preset: dict, sides: list[int], tile_size: int, layouts=LAYOUTS, runs: int = 1) -> dict:
+    """Build worlds of ``side`` x ``side`` tiles on each layout of (processes, threads) (median
+    of ``runs``)."""
     from relief.engine.commands.world import build
     from relief.engine.worldstore import parse_tiling
 
     rows = []
-    for n_workers in workers:
+    for n_workers, threads in layouts:
         for side in sides:
             tiling = parse_tiling(f"{side}x{side}", tile_size)
             times, peak = [], 0.0
@@ -155,22 +166,25 @@ def world_bench(preset: dict, sides: list[int], tile_size: int, workers: list[in
                 folder = Path(tempfile.mkdtemp(prefix="relief-world-bench-"))
                 try:
                     report = build(preset, "bench", str(folder / "w.zarr"), tiling, workers=n_workers,
-                                   say=lambda _: None)
+                                   threads=threads, say=lambda _: None)
                 finally:
                     shutil.rmtree(folder, ignore_errors=True)
                 times.append(sum(s for _, s in report.phases.values()))
                 peak = max(peak, report.peak_mb)
             seconds = statistics.median(times)
             n = side * side
-            rows.append({"workers": n_workers, "tiles": n, "world": tiling.shape[0], "seconds": seconds,
-                         "tiles_per_s": n / seconds, "ms_per_tile": 1000 * seconds / n, "peak_worker_mb": peak})
+            rows.append({"workers": n_workers, "threads": threads, "layout": layout_name(n_workers, threads),
+                         "tiles": n, "world": tiling.shape[0], "seconds": seconds, "tiles_per_s": n / seconds,
+                         "ms_per_tile": 1000 * seconds / n, "peak_worker_mb": peak})
     out = {"tile_size": tile_size, "runs": runs, "rows": rows}
-    biggest = max(rows, key=lambda r: (r["tiles"], r["workers"]))
-    # From the per-tile cost of the biggest world: a 65537² world of the same tiles, per core.
+    # From the per-tile cost of the biggest world on its fastest layout: a 65537² world of the
+    # same tiles on this machine.
+    most = max(r["tiles"] for r in rows)
+    best = min((r for r in rows if r["tiles"] == most), key=lambda r: r["ms_per_tile"])
     cells = tile_size - 1
     n = (65536 // cells) ** 2
-    out["estimate_65537"] = {"tiles": n, "hours_this_machine": n * biggest["ms_per_tile"] / 1000 / 3600,
-                             "workers": biggest["workers"]}
+    out["estimate_65537"] = {"tiles": n, "hours_this_machine": n * best["ms_per_tile"] / 1000 / 3600,
+                             "workers": best["workers"], "layout": best["layout"]}
     return out
 
 
@@ -185,10 +199,9 @@ def plot_world(report: dict, folder: str) -> Path:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
-    for w in sorted({r["workers"] for r in report["rows"]}):
-        rs = [r for r in report["rows"] if r["workers"] == w]
-        ax.plot([r["tiles"] for r in rs], [r["tiles_per_s"] for r in rs], "o-",
-                label=f"{w} worker process{'es' if w > 1 else ''}")
+    for name in dict.fromkeys(r["layout"] for r in report["rows"]):
+        rs = [r for r in report["rows"] if r["layout"] == name]
+        ax.plot([r["tiles"] for r in rs], [r["tiles_per_s"] for r in rs], "o-", label=name)
     ax.set_xscale("log", base=2)
     ax.set_xlabel(f"tiles in the world (tiles of {report['tile_size']})")
     ax.set_ylabel("tiles per second")
@@ -205,10 +218,10 @@ def plot_world(report: dict, folder: str) -> Path:
 
 def print_world(r: dict) -> None:
     print(f"world builds, tiles of {r['tile_size']} (median of {r['runs']}; cluster start-up not counted)")
-    print(f"{'workers':>7} {'tiles':>6} {'world':>7} {'seconds':>8} {'tiles/s':>8} {'ms/tile':>8} {'peak MB':>8}")
+    print(f"{'layout':>22} {'tiles':>6} {'world':>7} {'seconds':>8} {'tiles/s':>8} {'ms/tile':>8} {'peak MB':>8}")
     for row in r["rows"]:
-        print(f"{row['workers']:>7} {row['tiles']:>6} {row['world']:>7} {row['seconds']:8.2f} "
+        print(f"{row['layout']:>22} {row['tiles']:>6} {row['world']:>7} {row['seconds']:8.2f} "
               f"{row['tiles_per_s']:8.2f} {row['ms_per_tile']:8.1f} {row['peak_worker_mb']:8.0f}")
     e = r["estimate_65537"]
     print(f"so a 65537² world ({e['tiles']:,} such tiles) would take about {e['hours_this_machine']:.1f} h here with "
-          f"{e['workers']} workers, and about 1/N of that on N such machines")
+          f"{e['layout']}, and about 1/N of that on N such machines")

@@ -31,7 +31,9 @@ def test_seams_bench_needs_erosion(capsys):
 def test_world_bench_reports_tiles_per_second(tmp_path, capsys):
     assert main(["bench", "--world", "--sizes", "1,2", "--tile-size", "33", "-o", str(tmp_path), "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
-    assert [(row["workers"], row["tiles"]) for row in r["rows"]] == [(1, 1), (1, 4), (2, 1), (2, 4)]
+    assert [(row["workers"], row["threads"], row["tiles"]) for row in r["rows"]] == [
+        (1, 1, 1), (1, 1, 4), (2, 1, 1), (2, 1, 4), (1, 2, 1), (1, 2, 4)]
+    assert r["estimate_65537"]["layout"] in {row["layout"] for row in r["rows"]}
     for row in r["rows"]:
         assert row["tiles_per_s"] == pytest.approx(row["tiles"] / row["seconds"])
         assert row["peak_worker_mb"] > 10
