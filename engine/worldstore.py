@@ -208,6 +208,9 @@ BLOCK = 512
 MAX_WHOLE_SAMPLES = 4097 * 4097
 
 
+_POOL = None  # the threads that read blocks ahead of a frame (made on first use)
+
+
 class SampleCache:
     """Decoded blocks, the least recently used dropped first once they hold more than ``limit``
     bytes (``render.lod.cache_mb``); counts what it read, for the HUD and the benchmarks."""
@@ -295,6 +298,29 @@ class WorldHeights:
         name, array = ("slope", self.slope_arrays[level]) if slopes else ("height", self.arrays[level])
         return self.cache.get((name, level, bi, bj), lambda: self._read(
             name, array, level, bi * BLOCK, min(bi * BLOCK + BLOCK, rows), bj * BLOCK, min(bj * BLOCK + BLOCK, cols)))
+
+    def prefetch(self, wanted) -> None:
+        """Read the blocks of ``wanted`` ((level, bi, bj, slopes) tuples) that the cache lacks,
+        several at once (zarr's codecs decode outside the GIL): a frame that comes upon new
+        ground waits for the slowest block, not for all of them in turn."""
+        missing = [w for w in dict.fromkeys(wanted) if (("slope" if w[3] else "height"), *w[:3]) not in self.cache.blocks]
+        if len(missing) < 2:
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        global _POOL
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=4, thread_name_prefix="relief-blocks")
+
+        def read(w):
+            level, bi, bj, slopes = w
+            rows, cols = self.level_shape(level)
+            name, array = ("slope", self.slope_arrays[level]) if slopes else ("height", self.arrays[level])
+            return (name, level, bi, bj), self._read(name, array, level, bi * BLOCK, min(bi * BLOCK + BLOCK, rows),
+                                                     bj * BLOCK, min(bj * BLOCK + BLOCK, cols))
+
+        for key, block in _POOL.map(read, missing):
+            self.cache.get(key, lambda block=block: block)
 
     def window(self, level: int, r0: int, r1: int, c0: int, c1: int, out: np.ndarray | None = None,
                slopes: bool = False) -> np.ndarray:

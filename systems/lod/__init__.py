@@ -29,7 +29,7 @@ from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write
 from relief.engine.transform import bilinear, frustum_planes, grid_cell
 from relief.engine.world import World
-from relief.engine.worldstore import WorldHeights
+from relief.engine.worldstore import BLOCK, WorldHeights
 from relief.systems.generation.mesh import Mesh
 
 from .kernels import (
@@ -425,6 +425,11 @@ class FrameMesh:
             self.win_at = np.zeros((len(nodes) + len(nodes) // 4 + 16, 7), np.int64)
         self.win_at[:len(nodes)] = np.stack([mip, at[:-1], wr0, wc0, wc1 - wc0, wr1 - wr0,
                                              np.where(sloped, s_at[:-1], -1)], 1)
+        block = BLOCK
+        h.prefetch((int(mip[n]), bi, bj, bool(slope))
+                   for n in range(len(nodes)) for slope in ((False, True) if sloped[n] else (False,))
+                   for bi in range(int(wr0[n]) // block, (int(wr1[n]) - 1) // block + 1)
+                   for bj in range(int(wc0[n]) // block, (int(wc1[n]) - 1) // block + 1))
         for n in range(len(nodes)):
             shape = (int(wr1[n] - wr0[n]), int(wc1[n] - wc0[n]))
             args = (int(mip[n]), int(wr0[n]), int(wr1[n]), int(wc0[n]), int(wc1[n]))
