@@ -128,8 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "same world in one piece; print their differences in the tiles' overlap bands and inside "
                         "them (with -o DIR also DIR/seams.png)")
     p.add_argument("--world", action="store_true",
-                   help="instead: time world builds of --sizes tiles a side (default 4,8,16) of --tile-size on 1 and "
-                        "2 worker processes: tiles per second")
+                   help="instead: time world builds of --sizes tiles a side (default 4,8,16) of --tile-size on "
+                        "1 process x 1 thread, 2 processes x 1 thread and 1 process x 2 threads: tiles per second")
     p.add_argument("--tile-size", type=int, default=513, metavar="N", help="with --seams or --world: samples a tile side")
     p.add_argument("-o", "--output", metavar="DIR", help="with --scale, --seams or --world: the folder for the plot")
     p.add_argument("--noise", metavar="N", nargs="?", type=int, const=4096,

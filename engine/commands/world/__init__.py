@@ -342,6 +342,7 @@ def info(path: str) -> list[str]:
         f"  extent      {(cols - 1) * attrs['cell_size']:g} x {(rows - 1) * attrs['cell_size']:g} world units, "
         f"height up to {attrs['max_height']:g}",
         f"  levels      height/0 .. height/{attrs['levels']} (chunks of {min(CHUNK, tiling.cells)})",
+        _lod_line(attrs.get("lod")),
         f"  generator   perlin, seed {t['seed']}, grid {t['grid']}, {t['octaves']} octaves, {t['fractal']}",
         f"  erosion     {attrs['erosion']}",
         f"  build       {'complete' if manifest.get('complete') else 'unfinished'}: {done} of {len(tiling.tiles())} "
@@ -349,6 +350,15 @@ def info(path: str) -> list[str]:
         f"  on disk     {on_disk / 2**20:,.1f} MB",
     ]
     return lines
+
+
+def _lod_line(lod: dict | None) -> str:
+    if not lod:
+        return ("  streaming   no stored level-of-detail pyramid (built by an earlier Relief): each open reads the "
+                "tiles once; build it again to open at once")
+    slopes = lod.get("slopes", [])
+    return (f"  streaming   node pyramid lod/0 .. lod/{lod['levels']}"
+            + (f", slopes at height/{slopes[0]} .. height/{slopes[-1]}" if slopes else ""))
 
 
 def main_build(args, preset: dict) -> int:

@@ -91,6 +91,7 @@ def test_a_world_is_a_source_like_any_heightmap(tmp_path, cluster, capsys):
     assert main(["world", "info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "257 x 257 samples" in text and "complete: 4 of 4 tiles" in text
+    assert "node pyramid lod/0 .. lod/3, slopes at height/3 .. height/3" in text
 
 
 def test_eroded_tiles_blend_without_seams(tmp_path, cluster):
@@ -308,6 +309,8 @@ def test_a_world_built_before_stored_pyramids_still_opens(tmp_path, cluster, cap
     assert "built before worlds kept their level-of-detail pyramid" in capsys.readouterr().err
     assert main(["render", str(out), "--size", "64x48", "--set", "render.lod.max_error_px=1",
                  "-o", str(tmp_path / "old.png")]) == 0
+    assert main(["world", "info", str(out)]) == 0
+    assert "no stored level-of-detail pyramid" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("args, message", [
