@@ -82,7 +82,7 @@ def cases(d: Path) -> list[list[str]]:
         ["export", "-o", str(d / "previous.fbx")],
         ["export", "--map", "normal", "-o", str(d / "previous.tif")],
         ["heightmap", "-o", str(d / "previous.obj")],
-        ["demo", "-o", str(d / "previous.mp4")],
+        ["demo", "-o", str(d / "previous.avi")],  # .mp4 and .webm are written since imageio-ffmpeg
         ["demo", "--fps", "0", "-o", str(d / "previous.gif")],
         ["bench", "--frames", "0"],
         ["render", "-o", str(d / "previous.txt")],
