@@ -184,6 +184,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _loaded_note(preset: dict) -> str:
+    """A YAML comment for a preset whose terrain is loaded from a file: the generator's keys are
+    in it (they apply again if terrain.heightmap is set to null) but draw nothing now."""
+    from relief.engine.heightmaps import heightmap_size
+
+    path = preset["terrain"]["heightmap"]
+    if path is None:
+        return ""
+    try:
+        w, h = heightmap_size(path)
+        size = f" ({w}x{h} samples)"
+    except ReliefError:
+        size = ""
+    return (f"# The terrain is loaded from {path}{size}: terrain.size, terrain.generator and its noise\n"
+            "# keys (grid, octaves, fractal, warp, ...) are not used while terrain.heightmap is set.\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or (argv[0] not in COMMANDS and not argv[0].startswith("-")):
@@ -290,7 +307,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "preset":
         from relief.engine.preset import dump_preset
 
-        print(dump_preset(_scene(args)), end="")
+        preset = _scene(args)
+        print(_loaded_note(preset) + dump_preset(preset), end="")
         return 0
     if args.command == "explore":
         from relief.engine.app import run_window

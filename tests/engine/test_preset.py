@@ -199,6 +199,24 @@ def test_preset_show_loads_back_to_the_same_preset(tmp_path, capsys, name):
     assert load_preset_file(tmp_path / "shown.yaml") == resolve(name, ["terrain.seed=5"])
 
 
+def test_preset_show_of_a_loaded_map_says_the_generator_keys_are_unused(tmp_path, capsys):
+    import numpy as np
+
+    from relief.engine.commands.cli import main
+
+    path = tmp_path / "map.npy"
+    np.save(path, np.linspace(0, 1, 33 * 65, dtype=np.float32).reshape(33, 65))
+    assert main(["preset", "show", str(path)]) == 0
+    text = capsys.readouterr().out
+    head = text.splitlines()[:2]
+    assert head[0].startswith(f"# The terrain is loaded from {path} (65x33 samples): terrain.size")
+    assert "not used while terrain.heightmap is set" in head[1]
+    (tmp_path / "shown.yaml").write_text(text)
+    assert load_preset_file(tmp_path / "shown.yaml") == resolve(str(path), [])  # a comment: it loads the same
+    assert main(["preset", "show"]) == 0
+    assert not capsys.readouterr().out.startswith("#")
+
+
 @pytest.mark.parametrize("key", [key for key, _ in iter_fields() if "." in key])
 def test_every_key_refuses_a_wrong_type(key):
     *sections, name = key.split(".")
