@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import json
+import logging
 import os
 import sys
 from collections.abc import Sequence
@@ -213,6 +214,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _run(args)
     except ReliefError as exc:
         print(f"relief: error: {exc}", file=sys.stderr)
+        # A damaged world store fails inside zarr's event loop, whose other reads are then left
+        # pending: at exit asyncio would log each of them under the one line above.
+        logging.getLogger("asyncio").disabled = True
         return 2
     except KeyboardInterrupt:
         print("relief: interrupted", file=sys.stderr)

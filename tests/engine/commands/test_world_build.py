@@ -208,6 +208,15 @@ def test_a_missing_or_damaged_chunk_is_one_clear_error(tmp_path, cluster, capsys
     assert main(["render", str(out), "--size", "32x24", "-o", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "damaged" in err and "Traceback" not in err
+    chunk.write_bytes(data)
+    lod = next(p for p in sorted((out / "lod" / "0").rglob("*")) if p.is_file() and p.name != "zarr.json")
+    lod.write_bytes(lod.read_bytes()[:10])
+    # in a process of its own: zarr's reads left pending by the damaged one must not add lines at exit
+    proc = subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", "render", str(out), "--size", "32x24",
+                           "--set", "render.lod.max_error_px=1", "-o", str(tmp_path / "x.png")],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "lod/0" in proc.stderr and "damaged" in proc.stderr and not (tmp_path / "x.png").exists()
 
 
 UP_TO = np.array([0.1, 0.3, 0.6, 1.0], np.float32)
