@@ -187,7 +187,7 @@ def _drape_kernel(world_pos, su, sv, colormap, band, band_kd, band_ks, band_shin
         shininess[i] = band_shininess[m]
 
 
-def _drape_scale(cell_size: float, shape: tuple[int, int], colormap: np.ndarray) -> tuple[float, float]:
+def drape_scale(cell_size: float, shape: tuple[int, int], colormap: np.ndarray) -> tuple[float, float]:
     """Colormap pixels per world unit along x and z (an image of another size is stretched)."""
     rows, cols = shape
     h, w = colormap.shape[:2]
@@ -197,7 +197,7 @@ def _drape_scale(cell_size: float, shape: tuple[int, int], colormap: np.ndarray)
 def drape_colors(world_pos: np.ndarray, cell_size: float, shape: tuple[int, int], colormap: np.ndarray) -> np.ndarray:
     """Each vertex's colour from the colormap: the pixel at its place on the map (nearest;
     a colormap of another size than the heightmap is stretched over it), ``(N, 3)`` float32."""
-    su, sv = _drape_scale(cell_size, shape, colormap)
+    su, sv = drape_scale(cell_size, shape, colormap)
     n = len(world_pos)
     colors = np.empty((n, 3), np.float32)
     one = np.ones(1, np.float32)
@@ -219,7 +219,7 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
                        *(np.empty(n, np.float32) for _ in range(3)))
         else:
             buffers = cache[2]
-        su, sv = _drape_scale(float(world.get(terrain, "terrain_shape", "cell_size")),
+        su, sv = drape_scale(float(world.get(terrain, "terrain_shape", "cell_size")),
                               world.get(terrain, "heightmap").shape, colormap)
         _drape_kernel(mesh.world_pos, su, sv, colormap, mesh.band,
                       *(np.ascontiguousarray(bands[f], np.float32) for f in ("kd", "ks", "shininess")), *buffers[1:])

@@ -40,15 +40,19 @@ def quads(rows: int, cols: int) -> np.ndarray:
     return np.stack([a, a + cols, a + cols + 1, a + 1], axis=1)
 
 
-def write_obj(path: str | Path, mesh, bands: np.ndarray) -> tuple[Path, Path]:
-    """Write ``mesh`` as OBJ quads with an MTL beside it; returns both paths."""
+def write_obj(path: str | Path, mesh, bands: np.ndarray, drape: tuple | None = None) -> list[Path]:
+    """Write ``mesh`` as OBJ quads with an MTL beside it; returns the paths written. ``drape``
+    ((H, W, 3) sRGB colormap, its pixels per world unit along x and z) is written beside them as
+    ``STEM_colormap.png``, the texture of every band's material (``map_Kd``), each vertex's
+    texture coordinate at the centre of the pixel the renderer takes for it."""
     path = check_writable(path)
     mtl_path = path.with_suffix(".mtl")
+    texture_path = path.with_name(f"{path.stem}_colormap.png") if drape is not None else None
     # a grid as quads; an adaptive mesh (rows 1: not a grid) as its triangles
     faces = quads(mesh.rows, mesh.cols) if mesh.rows > 1 else np.asarray(mesh.triangles, np.int64)
     face_band = mesh.band[faces[:, 0]]
     kind = "quads" if mesh.rows > 1 else "triangles"
-    face_fmt = " ".join(["%d//%d"] * faces.shape[1])
+    face_fmt = " ".join(["%d/%d/%d" if drape is not None else "%d//%d"] * faces.shape[1])
     names = [f"{i}_{n}" for i, n in enumerate(bands["name"])]  # unique even if band names repeat
 
     def write(f) -> None:
@@ -57,6 +61,8 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray) -> tuple[Path, Path]:
         text.write(f"# Relief terrain: {shape} vertices, {len(faces)} {kind}\n")
         text.write(f"mtllib {mtl_path.name}\n")
         np.savetxt(text, mesh.world_pos, fmt="v %.6g %.6g %.6g")
+        if drape is not None:
+            np.savetxt(text, texture_coordinates(mesh.world_pos, *drape), fmt="vt %.7f %.7f")
         np.savetxt(text, mesh.normals, fmt="vn %.6f %.6f %.6f")
         one_based = faces + 1
         for b, name in enumerate(names):
@@ -64,22 +70,37 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray) -> tuple[Path, Path]:
             if len(sel) == 0:
                 continue
             text.write(f"g {name}\nusemtl {name}\n")
-            np.savetxt(text, np.repeat(sel, 2, axis=1), fmt="f " + face_fmt)
+            np.savetxt(text, np.repeat(sel, 3 if drape is not None else 2, axis=1), fmt="f " + face_fmt)
         text.flush()
         text.detach()
 
     def write_mtl(f) -> None:
-        lines = ["# Relief material bands"]
+        lines = ["# Relief material bands" + (f" (base colour: the draped {texture_path.name})" if drape else "")]
         for b, name in enumerate(names):
-            r, g, bl = (np.asarray(bands["color"][b], np.float64) / 255.0).tolist()
+            r, g, bl = (np.asarray(bands["color"][b], np.float64) / 255.0).tolist() if drape is None else (1, 1, 1)
             ks = float(bands["ks"][b])
             lines += [f"newmtl {name}", f"Kd {r:.4f} {g:.4f} {bl:.4f}", f"Ks {ks:.4f} {ks:.4f} {ks:.4f}",
-                      f"Ns {float(bands['shininess'][b]):.4g}", "d 1.0", "illum 2", ""]
+                      f"Ns {float(bands['shininess'][b]):.4g}", "d 1.0", "illum 2"]
+            if drape is not None:
+                lines.append(f"map_Kd {texture_path.name}")
+            lines.append("")
         f.write("\n".join(lines).encode("utf-8"))
 
+    written = []
+    if drape is not None:
+        written.append(_save_png(texture_path, drape[0], "RGB"))
     atomic_write(mtl_path, write_mtl)
     atomic_write(path, write)
-    return path, mtl_path
+    return [path, mtl_path, *written]
+
+
+def texture_coordinates(world_pos: np.ndarray, colormap: np.ndarray, su: float, sv: float) -> np.ndarray:
+    """(N, 2) OBJ texture coordinates (v up, the image's first row at the top) of the pixel
+    centre that the drape takes for each vertex (see systems.shading._drape_kernel)."""
+    h, w = colormap.shape[:2]
+    px = np.clip(np.rint(world_pos[:, 0].astype(np.float64) * su), 0, w - 1)
+    pz = np.clip(np.rint(world_pos[:, 2].astype(np.float64) * sv), 0, h - 1)
+    return np.stack([(px + 0.5) / w, 1.0 - (pz + 0.5) / h], 1)
 
 
 def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
@@ -191,6 +212,18 @@ def _drape(world, mesh) -> np.ndarray | None:
     return drape_colors(mesh.world_pos, cell, world.get(terrain, "heightmap").shape, colormap)
 
 
+def _obj_drape(world) -> tuple | None:
+    """(colormap, its pixels per world unit along x and z) for a draped OBJ, None without one."""
+    if not world.has_resource("colormap") or world.resource("colormap") is None:
+        return None
+    from relief.systems.shading import drape_scale
+
+    colormap = world.resource("colormap")
+    terrain = world.resource("scene").terrain
+    cell = float(world.get(terrain, "terrain_shape", "cell_size"))
+    return (colormap, *drape_scale(cell, world.get(terrain, "heightmap").shape, colormap))
+
+
 def adaptive_scene_mesh(world, preset: dict[str, Any], max_error: float):
     """The terrain of ``world`` (the preset's :func:`scene_world`) as an adaptive mesh within
     ``max_error`` world units (see :mod:`systems.lod.adaptive`): (mesh, bands, the bound met,
@@ -232,9 +265,6 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
     if suffix in MESH_SUFFIXES:
         if flip_y or bits != 16:
             raise ReliefError("--flip-y and --bits apply to heightmap outputs, not to meshes")
-        if suffix == ".obj" and preset["terrain"]["colormap"] is not None:
-            raise ReliefError(f"{output}: a draped colormap is exported with the mesh as .glb (vertex colours); "
-                              "OBJ carries the bands' colours only")
         if max_error is not None:
             world = scene_world(preset)
             mesh, bands, bound, full = adaptive_scene_mesh(world, preset, max_error)
@@ -249,7 +279,7 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
             mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")
         if suffix == ".glb":
             return [write_glb(output, mesh, bands, _drape(world, mesh))]
-        return list(write_obj(output, mesh, bands))
+        return write_obj(output, mesh, bands, _obj_drape(world))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
 
 

@@ -79,6 +79,31 @@ def test_a_draped_terrain_exports_its_colours_to_glb(tmp_path, capsys):
     colors = np.frombuffer(blob[view.byteOffset:view.byteOffset + view.byteLength], np.float32).reshape(-1, 3)
     assert len(colors) == 17 * 17 and np.allclose(colors, [1.0, 0.0, 0.0])  # linear red
     assert len(trimesh.load(out, force="mesh").faces) == 2 * 16 * 16
-    assert main(["export", "--set", "terrain.size=17", "--set", f"terrain.colormap={tmp_path / 'red.png'}",
-                 "-o", str(tmp_path / "t.obj")]) == 2
-    assert "exported with the mesh as .glb" in capsys.readouterr().err
+
+
+def test_a_draped_terrain_exports_to_obj_as_a_texture(tmp_path):
+    """The OBJ's every vertex takes, through its texture coordinate, the pixel the renderer
+    drapes on it; the .mtl names the texture, which trimesh reads back."""
+    import trimesh
+
+    rng = np.random.default_rng(3)
+    colormap = rng.integers(0, 256, (5, 8, 3), dtype=np.uint8)  # another size than the map: stretched
+    Image.fromarray(colormap).save(tmp_path / "c.png")
+    out = tmp_path / "t.obj"
+    assert main(["export", "--set", "terrain.size=17", "--set", "terrain.cell_size=2",
+                 "--set", f"terrain.colormap={tmp_path / 'c.png'}", "-o", str(out)]) == 0
+    texture = tmp_path / "t_colormap.png"
+    assert np.array_equal(np.asarray(Image.open(texture)), colormap)
+    assert "map_Kd t_colormap.png" in (tmp_path / "t.mtl").read_text()
+    lines = out.read_text().splitlines()
+    v = np.array([[float(x) for x in line.split()[1:]] for line in lines if line.startswith("v ")])
+    vt = np.array([[float(x) for x in line.split()[1:]] for line in lines if line.startswith("vt ")])
+    assert v.shape == (17 * 17, 3) and vt.shape == (17 * 17, 2)
+    face = next(line for line in lines if line.startswith("f "))
+    assert all(len(corner.split("/")) == 3 and corner.split("/")[0] == corner.split("/")[1] for corner in face.split()[1:])
+    h, w = colormap.shape[:2]
+    picked = colormap[np.floor((1.0 - vt[:, 1]) * h).astype(int), np.floor(vt[:, 0] * w).astype(int)]
+    assert np.array_equal(picked.astype(np.float32), drape_colors(v.astype(np.float32), 2.0, (17, 17), colormap))
+    loaded = trimesh.load(out, force="mesh")
+    assert loaded.visual.kind == "texture" and loaded.visual.uv.shape[1] == 2
+    assert loaded.visual.material.image is not None  # trimesh found and read the texture
