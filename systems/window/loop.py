@@ -23,6 +23,29 @@ from relief.systems.window.present import Window, present_system
 
 MAX_FPS = 144
 
+
+class Pacer:
+    """Keeps the loop at most at ``fps`` frames a second: each frame has a deadline one period
+    after the last one's, and what is left of it is slept off (no busy loop when idle). A frame
+    that overran starts the count again from now instead of hurrying the next ones to catch up.
+    pygame's Clock.tick(144) sleeps whole milliseconds (6 for a 6.94 ms period) and ran the
+    window at 155-164 fps."""
+
+    def __init__(self, fps: float, now=time.perf_counter, sleep=time.sleep) -> None:
+        self.period = 1.0 / fps
+        self.now = now
+        self.sleep = sleep
+        self.deadline: float | None = None
+
+    def tick(self) -> None:
+        t = self.now()
+        if self.deadline is None or t > self.deadline + self.period:
+            self.deadline = t  # the first frame, or one that overran: the next period from now
+            return
+        self.deadline += self.period
+        if self.deadline > t:
+            self.sleep(self.deadline - t)
+
 # The window plugin's systems, on top of the app's core schedule (the panel after the core's
 # update systems). The preset watcher joins the input stage when a preset file is explored.
 SYSTEMS = (("input", input_system), ("update", panel_system), ("present", present_system))
@@ -59,7 +82,7 @@ def run(world: World, schedule, max_frames: int | None = None,
     """Run ``schedule`` once a frame on the wall clock until the user quits or ``max_frames``."""
     clock = world.resource("clock")
     frames = 0
-    pacer = pygame.time.Clock()
+    pacer = Pacer(MAX_FPS)
     last = time.perf_counter()
     while True:
         now = time.perf_counter()
@@ -73,7 +96,7 @@ def run(world: World, schedule, max_frames: int | None = None,
             on_frame(world, frames)
         if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
             break
-        pacer.tick(MAX_FPS)  # sleep off what is left of the frame: no busy loop when idle
+        pacer.tick()  # sleep off what is left of the frame: no busy loop when idle
 
 
 def close() -> None:

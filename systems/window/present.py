@@ -37,7 +37,9 @@ class Window:
     message_surface: pygame.Surface | None = None
     hud_frames: int = 0
     hud_since: float = 0.0
+    hud_work_ms: float = 0.0  # the frames' own time since hud_since
     fps: float = 0.0
+    work_ms: float = 0.0  # the mean frame time over the same frames as fps
 
 
 def wrap_framebuffer(framebuffer: np.ndarray) -> pygame.Surface:
@@ -54,7 +56,7 @@ def _hud_text(window: Window, world: World) -> str:
     controls = world.resource("controls")
     mode = ("walk" if controls.walk else "fly") if controls.fly else "orbit"
     nodes = f" ({stats.counters['lod_nodes']:,} LOD nodes)" if world.resource("settings").lod_max_error_px > 0 else ""
-    return f"{window.fps:5.1f} fps   {stats.frame_ms:5.1f} ms   {tris:,} triangles{nodes}   {mode}   H: help"
+    return f"{window.fps:5.1f} fps   {window.work_ms:5.1f} ms   {tris:,} triangles{nodes}   {mode}   H: help"
 
 
 def _systems_lines(world: World, width_px: int) -> list[str]:
@@ -79,6 +81,20 @@ def _help_surface(font: pygame.font.Font) -> pygame.Surface:
     return surface
 
 
+def hud_tick(window: Window, now: float, frame_ms: float) -> None:
+    """Count a frame (``frame_ms`` of its own work); every HUD_REFRESH_S, set the fps and the
+    mean frame time over the same frames, so the two figures agree (the ms were the last frame's,
+    which during a drag disagreed with the half second's fps), and restart the count."""
+    window.hud_frames += 1
+    window.hud_work_ms += frame_ms
+    if window.hud_since == 0.0:
+        window.hud_since, window.hud_frames, window.hud_work_ms = now, 0, 0.0
+    elif now - window.hud_since >= HUD_REFRESH_S:
+        window.fps = window.hud_frames / (now - window.hud_since)
+        window.work_ms = window.hud_work_ms / window.hud_frames
+        window.hud_since, window.hud_frames, window.hud_work_ms = now, 0, 0.0
+
+
 def present_system(world: World) -> None:
     window: Window = world.resource("window")
     framebuffer = world.resource("framebuffer")
@@ -88,12 +104,8 @@ def present_system(world: World) -> None:
     screen = pygame.display.get_surface()
     screen.blit(window.frame_surface, (0, 0))
     now = time.perf_counter()
-    window.hud_frames += 1
-    if window.hud_surface is None or now - window.hud_since >= HUD_REFRESH_S:
-        if window.hud_since:
-            window.fps = window.hud_frames / (now - window.hud_since)
-        window.hud_frames = 0
-        window.hud_since = now
+    hud_tick(window, now, world.resource("frame_stats").frame_ms)
+    if window.hud_surface is None or window.hud_frames == 0:
         if window.font is None:
             window.font = pygame.font.Font(None, 22)
         texts = [_hud_text(window, world), readout(world), *_systems_lines(world, screen.get_width())]
