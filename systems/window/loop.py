@@ -8,6 +8,7 @@ and the schedule and hands them to :func:`run`.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable
 
@@ -51,17 +52,39 @@ class Pacer:
 SYSTEMS = (("input", input_system), ("update", panel_system), ("present", present_system))
 
 
+NO_DISPLAY = "`relief render` draws frames without one"
+
+
+def choose_video_driver(environ=os.environ, platform: str = sys.platform) -> str | None:
+    """Before SDL starts on Linux (or another X11/Wayland system): a clear error when there is
+    no display at all, and SDL pointed at X11 when only DISPLAY is set, so that it neither
+    probes Wayland (whose library prints an XDG_RUNTIME_DIR line of its own) nor hides an
+    unreachable DISPLAY behind a question about whether it is set. Returns the driver chosen
+    (None: SDL chooses). A driver the user named in SDL_VIDEODRIVER is left alone."""
+    if "SDL_VIDEODRIVER" in environ or platform.startswith(("win", "darwin", "emscripten")):
+        return None
+    if not environ.get("DISPLAY") and not environ.get("WAYLAND_DISPLAY"):
+        raise ReliefError(f"no display to open a window on (neither DISPLAY nor WAYLAND_DISPLAY is set); {NO_DISPLAY}")
+    if environ.get("DISPLAY") and not environ.get("WAYLAND_DISPLAY"):
+        environ["SDL_VIDEODRIVER"] = "x11"
+        return "x11"
+    return None
+
+
 def open_display(width: int, height: int, title: str) -> pygame.Surface:
     """A resizable window, or a ReliefError that says why there is none."""
+    driver = choose_video_driver()
     try:
         pygame.display.init()
         pygame.font.init()
     except pygame.error as exc:
+        if driver == "x11":
+            raise ReliefError(f"cannot open a window on DISPLAY={os.environ.get('DISPLAY')} ({exc}): is an X "
+                              f"server running there? {NO_DISPLAY}") from None
         raise ReliefError(f"cannot open a window: {exc}") from None
     if pygame.display.get_driver() in ("offscreen", "dummy") and "SDL_VIDEODRIVER" not in os.environ:
         # SDL fell back to an invisible display: better to say so than to run unseen.
-        raise ReliefError("no display to open a window on (is DISPLAY or WAYLAND_DISPLAY set?); "
-                          "`relief render` draws frames without one")
+        raise ReliefError(f"no display to open a window on (SDL found none to use); {NO_DISPLAY}")
     pygame.display.set_caption(title)
     try:
         return pygame.display.set_mode((width, height), pygame.RESIZABLE)

@@ -66,3 +66,36 @@ def test_the_hud_fps_and_ms_cover_the_same_frames():
     assert window.fps == pytest.approx(len(frame_ms) / HUD_REFRESH_S, rel=0.01)
     assert window.work_ms == pytest.approx(sum(frame_ms) / len(frame_ms))  # not the last frame's 50
     assert window.hud_frames == 0
+
+
+def test_sdl_is_pointed_at_the_display_there_is_or_refused_before_it_starts():
+    from relief.engine.errors import ReliefError
+    from relief.systems.window.loop import choose_video_driver
+
+    with pytest.raises(ReliefError, match="neither DISPLAY nor WAYLAND_DISPLAY is set"):
+        choose_video_driver({}, "linux")
+    env = {"DISPLAY": ":0"}
+    assert choose_video_driver(env, "linux") == "x11" and env["SDL_VIDEODRIVER"] == "x11"
+    assert choose_video_driver({"WAYLAND_DISPLAY": "wayland-0", "DISPLAY": ":0"}, "linux") is None
+    assert choose_video_driver({"SDL_VIDEODRIVER": "dummy"}, "linux") is None  # the user's choice
+    assert choose_video_driver({}, "darwin") is None and choose_video_driver({}, "win32") is None
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="DISPLAY and WAYLAND_DISPLAY are Linux's")
+@pytest.mark.parametrize("display, said", [(None, "neither DISPLAY nor WAYLAND_DISPLAY is set"),
+                                           (":987", "cannot open a window on DISPLAY=:987")])
+def test_explore_without_a_reachable_display_is_one_line(display, said):
+    """No SDL line of its own (XDG_RUNTIME_DIR) before ours, and no question whether DISPLAY
+    is set when it is."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER", "XDG_RUNTIME_DIR")}
+    if display is not None:
+        env["DISPLAY"] = display
+    proc = subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", "explore"], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert said in proc.stderr
