@@ -64,7 +64,8 @@ def choose_video_driver(environ=os.environ, platform: str = sys.platform) -> str
     if "SDL_VIDEODRIVER" in environ or platform.startswith(("win", "darwin", "emscripten")):
         return None
     if not environ.get("DISPLAY") and not environ.get("WAYLAND_DISPLAY"):
-        raise ReliefError(f"no display to open a window on (neither DISPLAY nor WAYLAND_DISPLAY is set); {NO_DISPLAY}")
+        raise ReliefError("no display to open a window on (neither DISPLAY nor WAYLAND_DISPLAY is set; "
+                          f"SDL_VIDEODRIVER names another, such as kmsdrm); {NO_DISPLAY}")
     if environ.get("DISPLAY") and not environ.get("WAYLAND_DISPLAY"):
         environ["SDL_VIDEODRIVER"] = "x11"
         return "x11"
