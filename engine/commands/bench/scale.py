@@ -134,6 +134,9 @@ def flight_bench(preset: dict, frames: int) -> dict:
     scene.frame()
     scene.frame_ms.clear()
     scene.per_system.clear()
+    lod = world.get(terrain, "lod") if world.has(terrain, "lod") else None
+    stream = lod.stream if lod is not None else None  # a streamed world: what the flight read
+    before = (stream.cache.misses, stream.cache.read_bytes) if stream is not None else None
     nodes = []
     for k in range(frames):
         position, target = flight_path(lo, hi, k / max(frames - 1, 1))
@@ -149,7 +152,11 @@ def flight_bench(preset: dict, frames: int) -> dict:
             "worst_frame": int(np.argmax(ms)),
             "worst_frame_systems": {k: v[int(np.argmax(ms))] for k, v in scene.per_system.items() if len(v) == len(ms)},
             "systems": {k: statistics.median(v) for k, v in scene.per_system.items()},
-            "first_frame_ms": scene.first_frame_ms}
+            "first_frame_ms": scene.first_frame_ms,
+            "streamed": None if stream is None else {
+                "blocks_read": stream.cache.misses - before[0],
+                "mb_read": (stream.cache.read_bytes - before[1]) / 2**20,
+                "cache_mb": stream.cache.bytes / 2**20, "cache_limit_mb": stream.cache.limit / 2**20}}
 
 
 def print_flight(r: dict) -> None:
@@ -157,6 +164,10 @@ def print_flight(r: dict) -> None:
     print(f"  frame   {r['frame_ms']:8.2f} ms median, {r['frame_ms_p99']:.2f} ms 99th percentile, "
           f"{r['frame_ms_max']:.2f} ms worst ({r['worst_vs_median']:.2f}x the median)")
     print(f"  nodes   {r['lod_nodes_median']} in view (median)")
+    if r.get("streamed"):
+        st = r["streamed"]
+        print(f"  stream  {st['blocks_read']} blocks read during the flight ({st['mb_read']:.0f} MB decoded); the "
+              f"cache holds {st['cache_mb']:.0f} of {st['cache_limit_mb']:.0f} MB")
     slow = ", ".join(f"{k} {v:.1f}" for k, v in r["worst_frame_systems"].items() if v >= 1.0)
     print(f"  worst frame ({r['worst_frame']}): {slow}")
     width = max(len(name) for name in r["systems"])

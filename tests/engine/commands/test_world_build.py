@@ -283,6 +283,24 @@ def test_a_world_seen_whole_reads_its_coarse_levels_only(tmp_path, cluster):
     assert fine and len(fine) < 9 and ("height", 0, 0, 0) in fine
 
 
+def test_a_flight_over_a_world_reports_what_it_streamed(tmp_path, cluster, capsys):
+    out, _ = build(tmp_path, cluster, "4x4", 129)
+    assert main(["bench", str(out), "--flight", "--frames", "8", "--size", "96x64", "--json",
+                 "--set", "render.lod.max_error_px=1", "--set", "render.lod.cache_mb=16",
+                 "--set", "render.shadow_map=128"]) == 0
+    st = json.loads(capsys.readouterr().out)["streamed"]
+    # the untimed first frame on the path read what this small world's flight needs: later
+    # frames read a block only where it was not cached
+    assert st["blocks_read"] >= 0 and (st["mb_read"] > 0) == (st["blocks_read"] > 0)
+    assert st["cache_limit_mb"] == 16 and 0 < st["cache_mb"] <= 16 + 2  # within the limit, plus the newest
+    assert main(["bench", str(out), "--flight", "--frames", "4", "--size", "96x64", "--set", "render.lod.max_error_px=1",
+                 "--set", "render.shadow_map=128"]) == 0
+    assert "blocks read during the flight" in capsys.readouterr().out
+    assert main(["bench", "--flight", "--frames", "4", "--size", "96x64", "--json", "--set", "terrain.size=65",
+                 "--set", "render.lod.max_error_px=1"]) == 0
+    assert json.loads(capsys.readouterr().out)["streamed"] is None  # a generated map streams nothing
+
+
 def test_the_sample_cache_keeps_within_its_limit_latest_first():
     cache = SampleCache(limit=3 * 4096)
     block = lambda: np.zeros(1024, np.float32)  # noqa: E731
