@@ -8,6 +8,8 @@ Layout (zarr v3; chunks compressed with zstd after a byte shuffle)::
       height/0                  full resolution, normalised heights in [0, 1] (float32)
       height/1 ... height/L     2x mip pyramid: level l holds every 2**l-th sample of height/0
                                 (decimated, as the level of detail's vertices are)
+      slope/l                   at the levels far nodes read, (2, rows, cols): the full
+                                resolution's central differences (along x, along z) there
       lod/0 ... lod/K           per level, (3, ny, nx): the level-of-detail nodes' errors, lowest
                                 and highest samples (normalised), for nodes up to a tile's size
       relief-manifest.json      the tiles finished so far (``--resume`` skips them)
@@ -189,9 +191,10 @@ def world_size(path: str | Path) -> tuple[int, int]:
     return cols, rows
 
 
-def check_complete(path: str | Path) -> tuple[dict, dict]:
-    """(attributes, manifest) of a finished world, or one clear error for an unfinished one."""
-    attrs = world_attrs(path)
+def check_complete(path: str | Path, attrs: dict | None = None) -> tuple[dict, dict]:
+    """(attributes, manifest) of a finished world, or one clear error for an unfinished one
+    (``attrs``: the store's attributes when the caller has opened it already)."""
+    attrs = world_attrs(path) if attrs is None else attrs
     manifest = read_manifest(path)
     if not manifest.get("complete"):
         done, total = len(manifest.get("tiles", [])), len(tiling_of(attrs).tiles())
@@ -213,7 +216,7 @@ _POOL = None  # the threads that read blocks ahead of a frame (made on first use
 
 class SampleCache:
     """Decoded blocks, the least recently used dropped first once they hold more than ``limit``
-    bytes (``render.lod.cache_mb``); counts what it read, for the HUD and the benchmarks."""
+    bytes (``render.lod.cache_mb``); counts what it read, for the benchmarks."""
 
     def __init__(self, limit: int = 256 << 20) -> None:
         from collections import OrderedDict
@@ -236,6 +239,11 @@ class SampleCache:
             self.hits += 1
             return block
         block = load()
+        self.put(key, block)
+        return block
+
+    def put(self, key, block: np.ndarray) -> None:
+        """Keep a block just read, dropping the least recently used past the limit."""
         self.misses += 1
         self.read_bytes += block.nbytes
         self.blocks[key] = block
@@ -243,7 +251,6 @@ class SampleCache:
         while self.bytes > self.limit and len(self.blocks) > 1:
             _, old = self.blocks.popitem(last=False)
             self.bytes -= old.nbytes
-        return block
 
 
 class WorldHeights:
@@ -258,6 +265,7 @@ class WorldHeights:
 
     def __init__(self, path: Path, group, attrs: dict) -> None:
         self.path = path
+        self.group = group
         self.attrs = attrs
         self.tiling = tiling_of(attrs)
         self.shape = self.tiling.shape
@@ -292,18 +300,36 @@ class WorldHeights:
                               f"{(c0 + bad[1]) << level} (a missing or damaged chunk); build the world again")
         return part
 
-    def block(self, level: int, bi: int, bj: int, slopes: bool = False) -> np.ndarray:
-        """Block (bi, bj) of a level's heights, or of its slopes ((2, ...): along x, along z)."""
+    @staticmethod
+    def _key(level: int, bi: int, bj: int, slopes: bool) -> tuple:
+        return ("slope" if slopes else "height", level, bi, bj)
+
+    def _load(self, level: int, bi: int, bj: int, slopes: bool) -> np.ndarray:
+        """Block (bi, bj) of a level's heights or slopes, straight from the store."""
         rows, cols = self.level_shape(level)
         name, array = ("slope", self.slope_arrays[level]) if slopes else ("height", self.arrays[level])
-        return self.cache.get((name, level, bi, bj), lambda: self._read(
-            name, array, level, bi * BLOCK, min(bi * BLOCK + BLOCK, rows), bj * BLOCK, min(bj * BLOCK + BLOCK, cols)))
+        return self._read(name, array, level, bi * BLOCK, min(bi * BLOCK + BLOCK, rows),
+                          bj * BLOCK, min(bj * BLOCK + BLOCK, cols))
 
-    def prefetch(self, wanted) -> None:
-        """Read the blocks of ``wanted`` ((level, bi, bj, slopes) tuples) that the cache lacks,
-        several at once (zarr's codecs decode outside the GIL): a frame that comes upon new
-        ground waits for the slowest block, not for all of them in turn."""
-        missing = [w for w in dict.fromkeys(wanted) if (("slope" if w[3] else "height"), *w[:3]) not in self.cache.blocks]
+    def block(self, level: int, bi: int, bj: int, slopes: bool = False) -> np.ndarray:
+        """Block (bi, bj) of a level's heights, or of its slopes ((2, ...): along x, along z)."""
+        return self.cache.get(self._key(level, bi, bj, slopes), lambda: self._load(level, bi, bj, slopes))
+
+    @staticmethod
+    def _blocks(r0: int, r1: int, c0: int, c1: int):
+        """The (bi, bj) blocks that samples [r0, r1) x [c0, c1) of a level lie in."""
+        for bi in range(r0 // BLOCK, (r1 - 1) // BLOCK + 1):
+            for bj in range(c0 // BLOCK, (c1 - 1) // BLOCK + 1):
+                yield bi, bj
+
+    def prefetch(self, windows) -> None:
+        """Read the blocks of ``windows`` ((level, r0, r1, c0, c1, slopes) tuples, as
+        :meth:`window` takes them) that the cache lacks, several at once (zarr's codecs decode
+        outside the GIL): a frame that comes upon new ground waits for the slowest block, not
+        for all of them in turn."""
+        wanted = dict.fromkeys((level, bi, bj, slopes) for level, r0, r1, c0, c1, slopes in windows
+                               for bi, bj in self._blocks(r0, r1, c0, c1))
+        missing = [w for w in wanted if self._key(*w) not in self.cache.blocks]
         if len(missing) < 2:
             return
         from concurrent.futures import ThreadPoolExecutor
@@ -311,16 +337,8 @@ class WorldHeights:
         global _POOL
         if _POOL is None:
             _POOL = ThreadPoolExecutor(max_workers=4, thread_name_prefix="relief-blocks")
-
-        def read(w):
-            level, bi, bj, slopes = w
-            rows, cols = self.level_shape(level)
-            name, array = ("slope", self.slope_arrays[level]) if slopes else ("height", self.arrays[level])
-            return (name, level, bi, bj), self._read(name, array, level, bi * BLOCK, min(bi * BLOCK + BLOCK, rows),
-                                                     bj * BLOCK, min(bj * BLOCK + BLOCK, cols))
-
-        for key, block in _POOL.map(read, missing):
-            self.cache.get(key, lambda block=block: block)
+        for w, block in zip(missing, _POOL.map(lambda w: self._load(*w), missing), strict=True):
+            self.cache.put(self._key(*w), block)
 
     def window(self, level: int, r0: int, r1: int, c0: int, c1: int, out: np.ndarray | None = None,
                slopes: bool = False) -> np.ndarray:
@@ -328,12 +346,11 @@ class WorldHeights:
         ``out`` (a (r1 - r0, c1 - c0) float32 array, (2, ...) for the slopes) or a new array."""
         if out is None:
             out = np.empty((2, r1 - r0, c1 - c0) if slopes else (r1 - r0, c1 - c0), np.float32)
-        for bi in range(r0 // BLOCK, (r1 - 1) // BLOCK + 1):
+        for bi, bj in self._blocks(r0, r1, c0, c1):
             a, b = max(r0, bi * BLOCK), min(r1, bi * BLOCK + BLOCK)
-            for bj in range(c0 // BLOCK, (c1 - 1) // BLOCK + 1):
-                c, d = max(c0, bj * BLOCK), min(c1, bj * BLOCK + BLOCK)
-                out[..., a - r0:b - r0, c - c0:d - c0] = self.block(level, bi, bj, slopes)[
-                    ..., a - bi * BLOCK:b - bi * BLOCK, c - bj * BLOCK:d - bj * BLOCK]
+            c, d = max(c0, bj * BLOCK), min(c1, bj * BLOCK + BLOCK)
+            out[..., a - r0:b - r0, c - c0:d - c0] = self.block(level, bi, bj, slopes)[
+                ..., a - bi * BLOCK:b - bi * BLOCK, c - bj * BLOCK:d - bj * BLOCK]
         return out
 
     def level_array(self, level: int) -> np.ndarray:
@@ -416,11 +433,10 @@ class WorldHeights:
         lod = self.attrs.get("lod")
         if not lod or int(lod.get("node", 0)) != node:
             return None
-        group = _zarr().open_group(str(self.path), mode="r")
         levels = []
         for level in range(int(lod["levels"]) + 1):
             try:
-                part = np.asarray(group[f"lod/{level}"][:], np.float32)
+                part = np.asarray(self.group[f"lod/{level}"][:], np.float32)
             except Exception as exc:
                 raise ReliefError(f"{self.path}: cannot read lod/{level} ({type(exc).__name__}: {exc}); the store "
                                   "is damaged: build it again") from None
@@ -433,5 +449,6 @@ class WorldHeights:
 def world_heights(path: str | Path) -> WorldHeights:
     """A finished world's heights, streamed from the store (see :class:`WorldHeights`)."""
     path = Path(path)
-    attrs, _ = check_complete(path)
-    return WorldHeights(path, open_world(path), attrs)
+    group = open_world(path)
+    attrs, _ = check_complete(path, dict(group.attrs))
+    return WorldHeights(path, group, attrs)

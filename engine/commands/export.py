@@ -199,29 +199,30 @@ def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     return written
 
 
-def _drape(world, mesh) -> np.ndarray | None:
-    """The scene's colormap at each vertex of ``mesh`` (None without one), from the world that
-    built the mesh: its heightmap's shape and the colormap it loaded."""
+def _scene_drape(world) -> tuple | None:
+    """(colormap, cell size, heightmap shape) of the world that built the mesh, None without a
+    drape."""
     colormap = world.resource("colormap") if world.has_resource("colormap") else None
     if colormap is None:
         return None
+    terrain = world.resource("scene").terrain
+    return colormap, float(world.get(terrain, "terrain_shape", "cell_size")), world.get(terrain, "heightmap").shape
+
+
+def _drape(world, mesh) -> np.ndarray | None:
+    """The scene's colormap at each vertex of ``mesh`` (for GLB vertex colours), None without one."""
     from relief.systems.shading import drape_colors
 
-    terrain = world.resource("scene").terrain
-    cell = float(world.get(terrain, "terrain_shape", "cell_size"))
-    return drape_colors(mesh.world_pos, cell, world.get(terrain, "heightmap").shape, colormap)
+    drape = _scene_drape(world)
+    return None if drape is None else drape_colors(mesh.world_pos, drape[1], drape[2], drape[0])
 
 
 def _obj_drape(world) -> tuple | None:
     """(colormap, its pixels per world unit along x and z) for a draped OBJ, None without one."""
-    if not world.has_resource("colormap") or world.resource("colormap") is None:
-        return None
     from relief.systems.shading import drape_scale
 
-    colormap = world.resource("colormap")
-    terrain = world.resource("scene").terrain
-    cell = float(world.get(terrain, "terrain_shape", "cell_size"))
-    return (colormap, *drape_scale(cell, world.get(terrain, "heightmap").shape, colormap))
+    drape = _scene_drape(world)
+    return None if drape is None else (drape[0], *drape_scale(drape[1], drape[2], drape[0]))
 
 
 def adaptive_scene_mesh(world, preset: dict[str, Any], max_error: float):

@@ -29,7 +29,7 @@ from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write
 from relief.engine.transform import bilinear, frustum_planes, grid_cell
 from relief.engine.world import World
-from relief.engine.worldstore import BLOCK, WorldHeights
+from relief.engine.worldstore import WorldHeights
 from relief.systems.generation.mesh import Mesh
 
 from .kernels import (
@@ -272,28 +272,36 @@ def _children_max(fine: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return coarse
 
 
+def tile_pyramid(tile: np.ndarray) -> list[np.ndarray]:
+    """The node pyramid of one tile of a world (its nodes cover it exactly, borders included):
+    per level, (3, ny, nx) float32 of the nodes' errors, lowest and highest samples, normalised,
+    as the store keeps it in lod/0 .. lod/K."""
+    err, lo, hi, dims = node_pyramid(np.ascontiguousarray(tile, np.float32), 1.0)
+    out, at = [], 0
+    for ny, nx in dims:
+        k = slice(at, at + ny * nx)
+        out.append(np.stack([err[k], lo[k], hi[k]]).reshape(3, ny, nx))
+        at += ny * nx
+    return out
+
+
 def _pyramid_by_tiles(h: WorldHeights) -> list[np.ndarray]:
     """The pyramid of a world built before the store kept one: every tile read once, in turn."""
     import sys
 
     tiling = h.tiling
-    levels = int(math.log2(tiling.cells // NODE))
     print(f"relief: {h.path.name} was built before worlds kept their level-of-detail pyramid: reading it "
           f"whole to make one ({h.nbytes / 2**20:,.0f} MB; build the world again to open it at once)",
           file=sys.stderr, flush=True)
-    out = []
-    for level in range(levels + 1):
-        per_tile = tiling.cells // (NODE << level)
-        out.append(np.empty((3, tiling.tiles_y * per_tile, tiling.tiles_x * per_tile), np.float32))
+    out: list[np.ndarray] = []
     for ty, tx in tiling.tiles():
         r0, c0 = tiling.origin(ty, tx)
-        tile = h.window(0, r0, r0 + tiling.tile_size, c0, c0 + tiling.tile_size)
-        err, lo, hi, dims = node_pyramid(tile, 1.0)
-        at = 0
-        for level, (ny, nx) in enumerate(dims):
-            k = slice(at, at + ny * nx)
-            out[level][:, ty * ny:(ty + 1) * ny, tx * nx:(tx + 1) * nx] = np.stack([err[k], lo[k], hi[k]]).reshape(3, ny, nx)
-            at += ny * nx
+        parts = tile_pyramid(h.window(0, r0, r0 + tiling.tile_size, c0, c0 + tiling.tile_size))
+        if not out:
+            out = [np.empty((3, tiling.tiles_y * p.shape[1], tiling.tiles_x * p.shape[2]), np.float32) for p in parts]
+        for level, part in enumerate(parts):
+            ny, nx = part.shape[1:]
+            out[level][:, ty * ny:(ty + 1) * ny, tx * nx:(tx + 1) * nx] = part
     return out
 
 
@@ -425,17 +433,13 @@ class FrameMesh:
             self.win_at = np.zeros((len(nodes) + len(nodes) // 4 + 16, 7), np.int64)
         self.win_at[:len(nodes)] = np.stack([mip, at[:-1], wr0, wc0, wc1 - wc0, wr1 - wr0,
                                              np.where(sloped, s_at[:-1], -1)], 1)
-        block = BLOCK
-        h.prefetch((int(mip[n]), bi, bj, bool(slope))
-                   for n in range(len(nodes)) for slope in ((False, True) if sloped[n] else (False,))
-                   for bi in range(int(wr0[n]) // block, (int(wr1[n]) - 1) // block + 1)
-                   for bj in range(int(wc0[n]) // block, (int(wc1[n]) - 1) // block + 1))
-        for n in range(len(nodes)):
-            shape = (int(wr1[n] - wr0[n]), int(wc1[n] - wc0[n]))
-            args = (int(mip[n]), int(wr0[n]), int(wr1[n]), int(wc0[n]), int(wc1[n]))
-            h.window(*args, out=self.win[at[n]:at[n + 1]].reshape(shape))
+        windows = [(int(mip[n]), int(wr0[n]), int(wr1[n]), int(wc0[n]), int(wc1[n])) for n in range(len(nodes))]
+        h.prefetch([(*w, False) for w in windows] + [(*w, True) for w, s in zip(windows, sloped, strict=True) if s])
+        for n, w in enumerate(windows):
+            shape = (w[2] - w[1], w[4] - w[3])
+            h.window(*w, out=self.win[at[n]:at[n + 1]].reshape(shape))
             if sloped[n]:
-                h.window(*args, out=self.slopes[s_at[n]:s_at[n + 1]].reshape(2, *shape), slopes=True)
+                h.window(*w, out=self.slopes[s_at[n]:s_at[n + 1]].reshape(2, *shape), slopes=True)
 
 
 def frame_mesh(lod: TerrainLOD, nodes: np.ndarray) -> Mesh:

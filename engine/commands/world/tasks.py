@@ -194,8 +194,10 @@ def slopes(ext: np.ndarray, margin: tuple[int, int], rows_index: np.ndarray, col
     c_lo = np.maximum(cols_index - 1, 0)[None, :] - (origin[1] - margin[1])
     r_hi = np.minimum(rows_index + 1, rows - 1)[:, None] - (origin[0] - margin[0])
     r_lo = np.maximum(rows_index - 1, 0)[:, None] - (origin[0] - margin[0])
-    e = ext.astype(np.float64)
-    return np.stack([e[r, c_hi] - e[r, c_lo], e[r_hi, c] - e[r_lo, c]]).astype(np.float32)
+    def at(rows_at, cols_at):  # float64 of only the samples taken, not of the whole tile per level
+        return ext[rows_at, cols_at].astype(np.float64)
+
+    return np.stack([at(r, c_hi) - at(r, c_lo), at(r_hi, c) - at(r_lo, c)]).astype(np.float32)
 
 
 @one_at_a_time
@@ -204,7 +206,7 @@ def finish_tile(spec: Spec, ty: int, tx: int, lo: float, hi: float) -> float:
     spec's ``slope_levels`` and the level-of-detail pyramid of its nodes; returns peak memory."""
     import zarr
 
-    from relief.systems.lod import node_pyramid
+    from relief.systems.lod import tile_pyramid
 
     r0, c0 = spec.tiling.origin(ty, tx)
     n = spec.tiling.tile_size
@@ -226,11 +228,7 @@ def finish_tile(spec: Spec, ty: int, tx: int, lo: float, hi: float) -> float:
                                                         np.arange(cs.start, cs.stop) * s, (r0, c0), spec.tiling.shape)
     # The level-of-detail pyramid of the tile's own nodes (they cover it exactly, borders
     # included), one chunk per level: the explorer never reads the world whole to make it.
-    err, lo_, hi_, dims = node_pyramid(np.ascontiguousarray(tile), 1.0)
-    at = 0
-    for level, (ny, nx) in enumerate(dims):
-        k = slice(at, at + ny * nx)
-        group[f"lod/{level}"][:, ty * ny:(ty + 1) * ny, tx * nx:(tx + 1) * nx] = \
-            np.stack([err[k], lo_[k], hi_[k]]).reshape(3, ny, nx)
-        at += ny * nx
+    for level, part in enumerate(tile_pyramid(tile)):
+        ny, nx = part.shape[1:]
+        group[f"lod/{level}"][:, ty * ny:(ty + 1) * ny, tx * nx:(tx + 1) * nx] = part
     return peak_rss_mb()
