@@ -28,6 +28,7 @@ LIGHT_KINDS = ("directional", "point")
 LIGHT_DIRECTIONAL, LIGHT_POINT = range(2)
 SHADINGS = ("flat", "gouraud")
 SHADOW_FILTERS = ("none", "pcf3", "pcf5")  # PCF radius 0, 1, 2 texels
+SHADOW_METHODS = ("heightfield", "map")  # a directional light's; a point light always has a map
 
 TERRAIN_NOISE = np.dtype([
     ("generated", np.bool_),  # False: the heightmap was loaded from a file
@@ -122,6 +123,7 @@ class RenderSettings:
     shadows: bool = False
     shadow_map: int = 1024
     shadow_filter: str = "none"
+    shadow_method: str = "heightfield"
     lod_max_error_px: float = 0.0  # render.lod.max_error_px: 0 draws the full mesh
     lod_cache_mb: int = 256  # render.lod.cache_mb: a streamed world's decoded samples
 

@@ -9,6 +9,9 @@ SCENES = {
     "default_gouraud": ("default", []),
     "default_flat": ("default", ["render.shading=flat"]),
     "shadows_hard_low_sun": ("default", ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]"]),
+    "shadows_soft_low_sun": ("default", ["render.shadow_filter=pcf5", "light.direction=[1.0, -0.4, -0.2]"]),
+    "shadow_map_hard_low_sun": ("default", ["render.shadow_method=map", "render.shadow_filter=none",
+                                            "light.direction=[1.0, -0.4, -0.2]"]),
     "shadows_soft_point_light": ("default", ["render.shadow_filter=pcf5", "light.type=point",
                                              "light.position=[20, 70, 128]"]),
     "point_light_low_camera": ("default", [

@@ -85,14 +85,16 @@ def test_imports_point_downwards(module):
 def test_no_import_cycles():
     """No cycle among module-level imports (what runs when a module is first imported)."""
     graph = {m: {n for _, n in imports(m, p, top_level_only=True) if n in MODULES and n != m} for m, p in MODULES.items()}
-    # a package's __init__ runs before its submodules: importing a.b imports a
-    for m in MODULES:
-        parent = m.rpartition(".")[0]
-        if parent in MODULES and parent != "relief":
-            graph[m].add(parent)
     state: dict[str, int] = {}
 
     def visit(m: str, stack: list[str]) -> None:
+        # A package's __init__ runs before its submodule starts: importing a.b imports a first,
+        # while a.b is not yet in progress (a's own import of a.b then runs a.b whole).
+        parent = m.rpartition(".")[0]
+        if parent in MODULES and parent != "relief" and parent not in state:
+            visit(parent, stack)
+            if m in state:
+                return
         state[m] = 1
         for n in sorted(graph[m]):
             if state.get(n) == 1 and not m.startswith(n + "."):

@@ -9,7 +9,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any
 
-from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADINGS, SHADOW_FILTERS
+from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADINGS, SHADOW_FILTERS, SHADOW_METHODS
 
 # What one mesh vertex costs across the systems' buffers, in bytes: position, normal (24), height
 # and band (8), two triangles' indices (24), lit and ambient colours (24), vertex stage (clip,
@@ -178,9 +178,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "height": Field("int", 600, "frame height in pixels", 1, MAX_IMAGE_SIZE),
         "shading": Field("enum", "gouraud", "shading model", choices=SHADINGS),
         "background": Field("color", [135, 180, 225], "sky colour behind the terrain"),
-        "shadows": Field("bool", True, "cast shadows with a shadow map"),
-        "shadow_map": Field("int", 1024, "shadow map size in texels per side", 64, 8192),
-        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft)", choices=SHADOW_FILTERS),
+        "shadows": Field("bool", True, "cast shadows"),
+        "shadow_method": Field("enum", "heightfield", "a directional light's shadows: heightfield (a sweep over "
+                               "the terrain's samples along the light, exact to the mesh, no acne) or map (a "
+                               "shadow map of render.shadow_map texels; a point light always uses one)",
+                               choices=SHADOW_METHODS),
+        "shadow_map": Field("int", 1024, "shadow map size in texels per side (shadow_method map, or a point light)", 64, 8192),
+        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft: about 1 or 2 "
+                               "texels, or heightfield cells, wide)", choices=SHADOW_FILTERS),
         "lod": {
             "max_error_px": Field("float", 0.0, "level of detail: how far, in pixels on screen, the drawn surface may "
                                   "stand from the full-resolution one, its vertices at most 4x that apart (0: draw "

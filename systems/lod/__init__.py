@@ -31,6 +31,7 @@ from relief.engine.transform import bilinear, frustum_planes, grid_cell
 from relief.engine.world import World
 from relief.engine.worldstore import WorldHeights
 from relief.systems.generation.mesh import Mesh
+from relief.systems.shadow import uses_field
 
 from .kernels import (
     NODE,
@@ -537,6 +538,8 @@ def _select_casters(world: World, terrain: int, lod: TerrainLOD) -> None:
     if not settings.shadows:
         return
     light_row = world.row("light")
+    if uses_field(settings, int(light_row["kind"])):
+        return  # heightfield shadows sweep the map's samples: no casters
     if int(light_row["kind"]) == LIGHT_POINT:
         if world.changed("mesh", "light") or not world.has(terrain, "shadow_caster"):
             world.put(terrain, "shadow_caster", world.get(terrain, "mesh"))

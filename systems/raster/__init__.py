@@ -83,16 +83,19 @@ class RasterBuffers:
              far: float, background, color, depth) -> None:
         """Premultiply the varyings, split the rows into bands of equal work, and fill the
         visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
-        ``shadow`` is the light's ShadowMap, or None for no shadows."""
+        ``shadow`` is the light's ShadowMap or ShadowField, or None for no shadows."""
         shadows = shadow is not None
+        heightfield = shadows and getattr(shadow, "field", False)
         shadow_map, light_tex, block = (shadow.depth, shadow.receiver_tex, shadow.block) if shadows else self.no_shadow
+        soft = heightfield and shadow.disk_degrees > 0
         affine = shadow.affine if shadows else True
         varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not flat, shadows, self.vary)
         band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
                           self.bounds)
         raster_kernel((triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds),
                       (self.clip, self.screen, self.inv_w, self.outcode, self.vary), (lit, ambient, light_tex),
-                      (tri_lit, tri_amb, flat), (shadows, affine, shadow_map, block, radius), (far, color, depth),
+                      (tri_lit, tri_amb, flat), (shadows, affine, shadow_map, block, radius, heightfield, soft),
+                      (far, color, depth),
                       (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary))
 
 

@@ -195,11 +195,57 @@ def shadow_factor(u, v, d, shadow_map, block, radius):
 
 
 @inline_kernel
+def field_factor(u, v, cells, soft):
+    """Lit fraction of a point at (u, v) on a heightfield shadow's grid (column, row).
+
+    ``cells[r, c]`` holds the sample's clearance below the light (world units, >= 0 lit),
+    whether the upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1) triangles of
+    its cell face the light (1) or not (0), as the mesh splits the cell, and, with ``soft``, the
+    clearance below the top edge of the light's disk (channel 0 is then below its bottom edge).
+    The clearances, interpolated over the point's triangle, give 1 (lit) or 0 (hidden), or with
+    ``soft`` the share of the disk above the horizon, as the clearance goes from the top edge's
+    to the bottom's. Hard edges hide a point on a face turned away outright (the face shadows
+    itself, as a ray caster sees it); soft edges leave that to the shading's N·L, whose vertex
+    normals fade it smoothly — a hard cut there would draw the mesh's triangles as dark teeth
+    along every shadow's edge.
+    """
+    rows = cells.shape[0]
+    cols = cells.shape[1]
+    c = min(max(np.int64(np.floor(u)), 0), cols - 2)
+    r = min(max(np.int64(np.floor(v)), 0), rows - 2)
+    fu = min(max(u - np.float32(c), np.float32(0.0)), np.float32(1.0))
+    fv = min(max(v - np.float32(r), np.float32(0.0)), np.float32(1.0))
+    if fu >= fv:
+        if cells[r, c, 1] == np.float32(0.0) and not soft:
+            return np.float32(0.0)
+        w00, w01, w11 = np.float32(1.0) - fu, fu - fv, fv  # (r, c), (r, c+1), (r+1, c+1)
+        lo = w00 * cells[r, c, 0] + w01 * cells[r, c + 1, 0] + w11 * cells[r + 1, c + 1, 0]
+        if lo >= np.float32(0.0):
+            return np.float32(1.0)
+        if not soft:
+            return np.float32(0.0)
+        hi = w00 * cells[r, c, 3] + w01 * cells[r, c + 1, 3] + w11 * cells[r + 1, c + 1, 3]
+    else:
+        if cells[r, c, 2] == np.float32(0.0) and not soft:
+            return np.float32(0.0)
+        w00, w10, w11 = np.float32(1.0) - fv, fv - fu, fu  # (r, c), (r+1, c), (r+1, c+1)
+        lo = w00 * cells[r, c, 0] + w10 * cells[r + 1, c, 0] + w11 * cells[r + 1, c + 1, 0]
+        if lo >= np.float32(0.0):
+            return np.float32(1.0)
+        if not soft:
+            return np.float32(0.0)
+        hi = w00 * cells[r, c, 3] + w10 * cells[r + 1, c, 3] + w11 * cells[r + 1, c + 1, 3]
+    if hi <= np.float32(0.0):
+        return np.float32(0.0)
+    return hi / (hi - lo)
+
+
+@inline_kernel
 def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, far, color, depth, row_lo, row_hi):
+                   shadow_map, block, radius, field, soft, far, color, depth, row_lo, row_hi):
     """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
     into rows ``row_lo`` to ``row_hi - 1`` of color/depth. ``t`` indexes ``tri_lit``/``tri_amb``
-    when ``flat``.
+    when ``flat``. With ``field`` the shadow test is a heightfield's (:func:`field_factor`).
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
@@ -274,8 +320,12 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
                         q = z
                         if not affine:
                             q = z / ((w0 * q0 + w1 * q1 + w2 * q2) * z)
-                        lit = shadow_factor((w0 * u0 + w1 * u1 + w2 * u2) * q, (w0 * v0 + w1 * v1 + w2 * v2) * q,
-                                            (w0 * d0 + w1 * d1 + w2 * d2) * q, shadow_map, block, radius)
+                        if field:
+                            lit = field_factor((w0 * u0 + w1 * u1 + w2 * u2) * q, (w0 * v0 + w1 * v1 + w2 * v2) * q,
+                                               block, soft)
+                        else:
+                            lit = shadow_factor((w0 * u0 + w1 * u1 + w2 * u2) * q, (w0 * v0 + w1 * v1 + w2 * v2) * q,
+                                                (w0 * d0 + w1 * d1 + w2 * d2) * q, shadow_map, block, radius)
                     # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
                     # too: no clamp needed before rounding.
                     if flat:
@@ -332,7 +382,7 @@ def _plane_distance(v, plane):
 
 @kernel
 def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, far, width, height, color, depth, row_lo, row_hi,
+                   shadow_map, block, radius, field, soft, far, width, height, color, depth, row_lo, row_hi,
                    poly, p_screen, p_inv_w, p_vary):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
     clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
@@ -382,7 +432,7 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
             p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
         _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
-                       shadow_map, block, radius, far, color, depth, row_lo, row_hi)
+                       shadow_map, block, radius, field, soft, far, color, depth, row_lo, row_hi)
 
 
 @parallel_kernel
@@ -412,9 +462,11 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         (U, V, D, W) (N, 4) float32, for clipping
     faces = (tri_lit, tri_amb, flat)
         (T, 3) float32 triangle colours, used when ``flat``
-    shadow = (shadows, affine, shadow_map, block, radius)
+    shadow = (shadows, affine, shadow_map, block, radius, field, soft)
         bool; bool, W = 1 for every vertex (directional light); (S, S) float32; (S, S, 2)
-        float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard)
+        float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard);
+        bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 4) and
+        ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft
     target = (far, color, depth)
         fragments further than ``far`` are dropped; color (H, W, 3) uint8 and depth (H, W)
         float32 (view distance, +inf where empty), out
@@ -430,7 +482,7 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
-    shadows, affine, shadow_map, block, radius = shadow
+    shadows, affine, shadow_map, block, radius, field, soft = shadow
     far, color, depth = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary = scratch
@@ -473,8 +525,8 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
                     if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
                         continue  # misses this band
                     _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                                   shadow_map, block, radius, far, color, depth, lo, hi)
+                                   shadow_map, block, radius, field, soft, far, color, depth, lo, hi)
                 else:
                     _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
-                                   flat, shadows, affine, shadow_map, block, radius, far,
+                                   flat, shadows, affine, shadow_map, block, radius, field, soft, far,
                                    width, height, color, depth, lo, hi, poly[p], p_screen[p], p_inv_w[p], p_vary[p])

@@ -18,9 +18,11 @@ from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
 from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel
 
+from .heightfield import ShadowField
 from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel
 
-__all__ = ["SYSTEMS", "ShadowMap", "directional_light_matrix", "install", "orthographic", "point_light_matrix", "shadow_system"]
+__all__ = ["SYSTEMS", "ShadowField", "ShadowMap", "directional_light_matrix", "install", "orthographic",
+           "point_light_matrix", "shadow_system", "uses_field"]
 
 SLOPE_FACTOR = 2.0  # texels of depth slope added per texel of filter reach (see _slope_factor)
 CONSTANT_BIAS = 2e-4  # in [0, 1] depth units
@@ -135,10 +137,17 @@ def _slope_factor(radius: int) -> float:
     return SLOPE_FACTOR * (1 + radius)
 
 
+def uses_field(settings, light_kind: int) -> bool:
+    """Whether the light's shadows are a heightfield's (a directional light, shadow_method
+    heightfield) rather than a shadow map's."""
+    return settings.shadow_method == "heightfield" and light_kind != LIGHT_POINT
+
+
 def shadow_system(world: World) -> None:
     """Render the shadow map when the light, the casters or the shadow settings changed; with
     separate casters (the level of detail's ``shadow_caster`` mesh), only place the frame
-    mesh's vertices on the map when just the camera's mesh changed."""
+    mesh's vertices on the map when just the camera's mesh changed. A directional light with
+    ``shadow_method: heightfield`` sweeps the terrain's samples instead (:func:`_field_pass`)."""
     settings = world.resource("settings")
     terrain = world.single("terrain_shape")
     lt = world.single("light")
@@ -146,6 +155,9 @@ def shadow_system(world: World) -> None:
     if not settings.shadows or not world.has(terrain, "mesh"):
         return
     receivers = world.get(terrain, "mesh")
+    if uses_field(settings, int(light_row["kind"])):
+        _field_pass(world, terrain, lt, light_row, settings, receivers)
+        return
     separate = world.has(terrain, "shadow_caster") and settings.lod_max_error_px > 0
     mesh = world.get(terrain, "shadow_caster") if separate else receivers
     redraw = world.changed("light", "settings", "shadow_caster" if separate else "mesh") or not world.has(lt, "shadow")
@@ -161,7 +173,8 @@ def shadow_system(world: World) -> None:
         light_from_world = point_light_matrix(light_row["position"], lo, hi)
     else:
         light_from_world = directional_light_matrix(light_row["direction"], lo, hi)
-    if world.has(lt, "shadow") and world.get(lt, "shadow").size == settings.shadow_map:
+    if world.has(lt, "shadow") and isinstance(world.get(lt, "shadow"), ShadowMap) \
+            and world.get(lt, "shadow").size == settings.shadow_map:
         shadow = world.get(lt, "shadow")
     else:
         shadow = ShadowMap(settings.shadow_map, np.full((settings.shadow_map,) * 2, np.inf, np.float32))
@@ -188,6 +201,28 @@ def shadow_system(world: World) -> None:
     shadow.passes += 1
     world.mark_changed("shadow")
     world.resource("frame_stats").counters["shadow_passes"] = shadow.passes
+
+
+def _field_pass(world: World, terrain: int, lt: int, light_row, settings, receivers) -> None:
+    """Heightfield shadows: the swept surface when the terrain changed, the sweep when the light
+    (or the surface, or the filter) changed, the drawn vertices' grid positions when the mesh did."""
+    field = world.get(lt, "shadow") if world.has(lt, "shadow") else None
+    h = world.get(terrain, "heightmap")
+    fresh = not isinstance(field, ShadowField) or field.source is not h or world.changed("heightmap", "terrain_shape")
+    if fresh:
+        shape = world.row("terrain_shape", terrain)
+        water = float(shape["water_level"])
+        field = ShadowField.of_heightmap(h, float(shape["cell_size"]), float(shape["max_height"]),
+                                         None if water < 0 else water)
+        world.put(lt, "shadow", field)
+    if fresh or world.changed("light", "settings"):
+        direction = np.asarray(light_row["direction"], np.float64)
+        field.light(-direction / np.linalg.norm(direction), settings.pcf_radius)
+        world.resource("frame_stats").counters["shadow_passes"] = field.passes
+    elif not world.changed("mesh"):
+        return
+    field.place(receivers.world_pos)
+    world.mark_changed("shadow")
 
 
 def _place_receivers(shadow: ShadowMap, receivers) -> None:

@@ -16,7 +16,7 @@ GROUND = [200, 200, 200]
 ROOF = [200, 0, 0]
 
 
-def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE):
+def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE, method="heightfield"):
     h = np.zeros((size, size), np.float32)
     h[BOX[0]:BOX[1] + 1, BOX[0]:BOX[1] + 1] = 1.0
     save_heightmap(tmp_path / "box.png", h, bits=16)
@@ -28,7 +28,8 @@ def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE):
         ],
         "camera": {"position": [50, 400, 50], "target": [50, 0, 50], "up": [0, 0, -1], "fov_y": 14.25},
         "light": {"ambient": 0.2, **light},
-        "render": {"width": PX, "height": PX, "shadows": True, "shadow_filter": shadow_filter, "shadow_map": 1024},
+        "render": {"width": PX, "height": PX, "shadows": True, "shadow_filter": shadow_filter, "shadow_map": 1024,
+                   "shadow_method": method},
     }
     return validate(doc, "box test")
 
@@ -87,9 +88,10 @@ def render(preset):
     return world
 
 
+@pytest.mark.parametrize("method", ["heightfield", "map"])
 @pytest.mark.parametrize("direction", [[1.0, -1.0, 0.0], [-0.5, -0.8, 0.6]])
-def test_directional_shadow_of_a_box_matches_geometry(tmp_path, direction):
-    world = render(box_scene(tmp_path, {"type": "directional", "direction": direction}))
+def test_directional_shadow_of_a_box_matches_geometry(tmp_path, direction, method):
+    world = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, method=method))
     d = np.asarray(direction) / np.linalg.norm(direction)
     check_shadow(world, lambda p: -d * 100.0)
 
@@ -100,11 +102,12 @@ def test_point_light_shadow_of_a_box_matches_geometry(tmp_path):
     check_shadow(world, lambda p: light - p)
 
 
-def test_soft_shadows_have_penumbra_and_the_same_extent(tmp_path):
+@pytest.mark.parametrize("method", ["heightfield", "map"])
+def test_soft_shadows_have_penumbra_and_the_same_extent(tmp_path, method):
     direction = [1.0, -1.0, 0.0]
     d = np.asarray(direction) / np.linalg.norm(direction)
-    hard = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, "none"))
-    soft = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, "pcf5"))
+    hard = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, "none", method=method))
+    soft = render(box_scene(tmp_path, {"type": "directional", "direction": direction}, "pcf5", method=method))
     check_shadow(soft, lambda p: -d * 100.0, tolerance=3)
     levels_hard = set(np.unique(hard.resource("framebuffer")[..., 1]))
     levels_soft = set(np.unique(soft.resource("framebuffer")[..., 1]))
@@ -116,7 +119,8 @@ def test_soft_shadows_have_penumbra_and_the_same_extent(tmp_path):
     {"type": "point", "position": [160.0, 50.0, 50.0]},
 ])
 @pytest.mark.parametrize("shadow_filter", ["none", "pcf3", "pcf5"])
-def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter):
+@pytest.mark.parametrize("method", ["heightfield", "map"])
+def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter, method):
     # A ramp rising towards +x, lit from +x: every point sees the light, none may be shadowed.
     c = np.arange(SIZE, dtype=np.float32)
     h = np.tile(0.1 + 0.8 * c / (SIZE - 1), (SIZE, 1))
@@ -125,7 +129,7 @@ def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter):
         f"terrain.heightmap={tmp_path / 'ramp.png'}", "terrain.max_height=30", "terrain.water_level=null",
         "materials=[{name: g, up_to: 1.0, color: [200, 200, 200], kd: 0.8, ks: 0.0}]",
         "render.width=120", "render.height=90", f"render.shadow_filter={shadow_filter}",
-        f"light={light}".replace("'", ""), "light.ambient=0.2",
+        f"light={light}".replace("'", ""), "light.ambient=0.2", f"render.shadow_method={method}",
     ], "ramp")
     world = render(preset)
     frame = world.resource("framebuffer").astype(int)
@@ -133,10 +137,14 @@ def test_no_acne_on_a_lit_slope(tmp_path, light, shadow_filter):
     assert terrain.mean() > 0.2
     shaded = terrain & (frame[..., 0] < 45)  # ambient only is 40; lit is far above
     assert shaded.sum() == 0
+    if method == "heightfield" and light["type"] == "directional":  # and none is even dimmed (a map's PCF may)
+        off = render(apply_overrides(preset, ["render.shadows=false"], "ramp")).resource("framebuffer").astype(int)
+        assert np.abs(frame - off).max() <= 1
 
 
-def test_static_light_skips_the_shadow_pass_and_a_moving_one_reruns_it(tmp_path):
-    world = build_world(box_scene(tmp_path, {"type": "directional", "direction": [1.0, -1.0, 0.0]}))
+@pytest.mark.parametrize("method", ["heightfield", "map"])
+def test_static_light_skips_the_shadow_pass_and_a_moving_one_reruns_it(tmp_path, method):
+    world = build_world(box_scene(tmp_path, {"type": "directional", "direction": [1.0, -1.0, 0.0]}, method=method))
     schedule = core_schedule()
     schedule.run(world)
     lt = world.resource("scene").light
@@ -189,7 +197,8 @@ def test_the_shadow_map_is_the_same_however_its_rows_are_split():
     from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
     from relief.systems.shadow.kernels import shadow_raster_kernel
 
-    world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=65", "render.shadows=true"], "t"))
+    world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=65", "render.shadows=true",
+                                                                       "render.shadow_method=map"], "t"))
     core_schedule().run(world)
     scene = world.resource("scene")
     mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")

@@ -23,9 +23,10 @@ from relief.engine.commands.bench import BenchScene
 from relief.engine.components import LIGHT_POINT
 from relief.engine.errors import ReliefError
 from relief.engine.jit import num_threads
+from relief.engine.preset import apply_overrides
 from relief.systems.camera import terrain_bounds
 from relief.systems.shading import light_vector
-from relief.systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix
+from relief.systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix, uses_field
 
 BLOCK = 10  # frames of one renderer before the other's turn
 
@@ -220,6 +221,9 @@ class GLPeer:
         if settings.shading != "gouraud":
             raise ReliefError(f"relief bench --peer gl: the OpenGL peer draws Gouraud shading only; "
                               f"got render.shading: {settings.shading}")
+        if settings.shadows and uses_field(settings, int(world.get(scene.light, "light", "kind"))):
+            raise ReliefError("relief bench --peer gl: the OpenGL peer draws shadow maps only; got "
+                              "render.shadow_method: heightfield (use --set render.shadow_method=map)")
         if len(bands) > 16:
             raise ReliefError(f"relief bench --peer gl: at most 16 material bands, got {len(bands)}")
         self.ctx = ctx = gl_context()
@@ -323,7 +327,9 @@ class GLPeer:
 
 
 def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
-    """Relief's and llvmpipe's median frame times on ``preset``, in alternating blocks."""
+    """Relief's and llvmpipe's median frame times on ``preset``, in alternating blocks; both
+    draw a shadow map (``render.shadow_method: map``), which is what the peer draws."""
+    preset = apply_overrides(preset, ["render.shadow_method=map"], "relief bench --peer gl")
     relief = BenchScene(preset, moving_light)
     peer = GLPeer(relief.world, moving_light)
     try:
@@ -353,7 +359,7 @@ def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
 
 def print_peer(r: dict) -> None:
     light = "moving light" if r["moving_light"] else "still light"
-    shadows = f"shadows ({r['shadow_map']}², {r['shadow_filter']}), {light}" if r["shadows"] else "no shadows"
+    shadows = f"shadow maps ({r['shadow_map']}², {r['shadow_filter']}), {light}" if r["shadows"] else "no shadows"
     print(f"{r['source']}: {r['width']}x{r['height']}, {r['triangles']:,} triangles, {shadows}, {r['threads']} threads, "
           f"{r['frames']} frames each in alternating blocks of {BLOCK}")
     print(f"  relief         {r['relief_ms']:8.2f} ms median frame (present to a pygame surface included)")

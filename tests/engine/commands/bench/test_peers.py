@@ -36,7 +36,8 @@ def gl():
 
 
 def _scene(*overrides):
-    return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", *overrides], "test")
+    return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", "render.shadow_method=map", *overrides],
+                           "test")
 
 
 @pytest.mark.slow

@@ -1,0 +1,186 @@
+"""Heightfield shadows: the horizon sweep against a plain ray caster, exact cases, the per-pixel
+test in renders (shaded share and acne against the reference) and when the sweep runs."""
+
+import math
+
+import numpy as np
+import pytest
+
+from relief.engine.app import build_world, core_schedule
+from relief.engine.preset import apply_overrides
+from relief.engine.sources import resolve
+from relief.systems.shadow.heightfield import BIG, ShadowField, clearance, field_step
+
+from ..shadow_truth import compare, ray_cast_hidden
+
+
+def _to_light(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.cos(e) * math.cos(a), math.sin(e), math.cos(e) * math.sin(a)])
+
+
+def _samples(y: np.ndarray, cell: float) -> np.ndarray:
+    rows, cols = y.shape
+    r, c = np.mgrid[0:rows, 0:cols]
+    return np.stack([c * cell, y, r * cell], axis=-1).reshape(-1, 3).astype(np.float64)
+
+
+# Every octant of azimuth (both dominant axes, both signs, and both ways across the mesh's
+# diagonals, where the ray crosses a crease inside the cell or not), and the diagonal itself.
+AZIMUTHS = (10.0, 35.0, 45.0, 80.0, 100.0, 150.0, 200.0, 250.0, 290.0, 330.0)
+
+
+@pytest.fixture(scope="module")
+def real_ground():
+    """96² samples of the shared USGS map, 60 units high: real ridges and valleys."""
+    from relief.engine.app import scene_heightmap
+
+    return (scene_heightmap(resolve("usgs-real1"))[100:196, 200:296] * 60.0).astype(np.float32)
+
+
+@pytest.mark.parametrize("azimuth", AZIMUTHS)
+@pytest.mark.parametrize("elevation", [10.0, 25.0])
+def test_the_sweep_agrees_with_ray_casting_at_every_sample(real_ground, azimuth, elevation):
+    y = real_ground
+    to_light = _to_light(azimuth, elevation)
+    c = clearance(y, 1.0, to_light)
+    truth = ray_cast_hidden(y.astype(np.float64), 1.0, _samples(y, 1.0), to_light, faces=False).reshape(y.shape)
+    ours = c < 0
+    # The sweep interpolates the shadow's top between samples, so a sample on a shadow's edge
+    # may go either way (~1 %); without the creases inside cells it would be 2.7-3.3 % here.
+    assert (ours != truth).mean() < 0.02, f"{(ours != truth).mean():.3%} of samples disagree"
+    assert abs(ours.mean() - truth.mean()) < 0.01
+
+
+def test_a_wall_casts_a_shadow_of_the_exact_length_and_depth():
+    y = np.zeros((64, 9), np.float32)
+    y[10, :] = 6.0  # a wall across the map at row 10
+    elevation = 30.0
+    c = clearance(y, 1.0, _to_light(270.0, elevation))  # the light towards -z: the shadow falls to +z
+    length = 6.0 / math.tan(math.radians(elevation))  # 10.39 cells
+    col = c[:, 4]
+    hidden = np.flatnonzero(col < 0)
+    assert hidden.min() == 11 and hidden.max() == 10 + math.floor(length)
+    assert col[0] == BIG and (col[:11] > 0).all()  # the map's edge: nothing upstream; the wall is lit
+    # In its shadow a point is as far below the ray from the wall's top as that ray has come down.
+    d = np.arange(1, 11)
+    np.testing.assert_allclose(col[10 + d], d * math.tan(math.radians(elevation)) - 6.0, atol=1e-5)
+
+
+def test_lit_slopes_never_shadow_themselves():
+    rows, cols = 40, 50
+    r, c = np.mgrid[0:rows, 0:cols]
+    for azimuth in AZIMUTHS:
+        to_light = _to_light(azimuth, 8.0)
+        # A plane falling towards the light (facing it), and one rising towards it more gently than the rays.
+        for slope in (-0.5, 0.1):  # tan(8°) = 0.14
+            y = (slope * (c * to_light[0] + r * to_light[2]) / math.hypot(to_light[0], to_light[2])).astype(np.float32)
+            assert (clearance(y, 1.0, to_light) > 0).all(), (azimuth, slope)
+
+
+def test_a_light_straight_above_hides_nothing():
+    y = np.random.default_rng(1).random((20, 20)).astype(np.float32) * 10
+    assert (clearance(y, 1.0, np.array([0.0, 1.0, 0.0])) == BIG).all()
+
+
+def test_big_maps_sweep_every_kth_sample():
+    assert field_step((4097, 4097)) == 1
+    assert field_step((4098, 300)) == 2
+    assert field_step((16385, 16385)) == 4
+    h = np.random.default_rng(2).random((9, 9)).astype(np.float32)
+    f = ShadowField.of_heightmap(h, 2.0, 10.0, 0.5)
+    assert f.step == 1 and f.spacing == 2.0
+    np.testing.assert_allclose(f.surface, np.maximum(h, 0.5) * 10.0, rtol=1e-6)
+
+
+def _scene(*overrides, size=(160, 120)):
+    base = ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]",
+            f"render.width={size[0]}", f"render.height={size[1]}"]
+    return apply_overrides(resolve("default"), [*base, *overrides], "test")
+
+
+@pytest.mark.parametrize("source", ["default", "usgs-real1"])
+def test_renders_shade_what_a_ray_caster_shades_without_acne(source):
+    preset = apply_overrides(resolve(source), ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]",
+                                               "render.width=400", "render.height=300"], "test")
+    r = compare(preset)
+    assert abs(r["shaded_pct"] - r["truth_pct"]) < 1.0, r
+    assert r["disagree_pct"] < 4.0, r
+    # Acne: isolated shadowed pixels amid lit ones where the reference sees the light. The one
+    # or two left are on shadows' edges, a cell or less from a hidden sample.
+    assert r["acne"] <= 0.0005 * r["pixels"], r
+    # The shadow map, on the same scene, is what the heightfield replaced: it fares worse.
+    m = compare(apply_overrides(preset, ["render.shadow_method=map"], "test"))
+    assert m["disagree_pct"] > r["disagree_pct"] and m["acne"] > r["acne"]
+
+
+def test_the_level_of_detail_is_shaded_at_the_true_surface():
+    # Its coarse triangles stand off the full-resolution surface; their pixels are tested (and
+    # judged) at the true surface where they are, so the coarse mesh shadows no more.
+    lod = compare(_scene("terrain.size=513", "render.lod.max_error_px=1", size=(400, 300)))
+    assert abs(lod["shaded_pct"] - lod["truth_pct"]) < 1.0, lod
+    assert lod["acne"] <= 0.0005 * lod["pixels"], lod
+
+
+def _world(*overrides):
+    world = build_world(_scene(*overrides))
+    schedule = core_schedule()
+    schedule.run(world)
+    return world, schedule
+
+
+def test_the_sweep_runs_when_the_light_moves_and_not_when_the_camera_does():
+    world, schedule = _world()
+    lt = world.resource("scene").light
+    field = world.get(lt, "shadow")
+    assert isinstance(field, ShadowField) and field.passes == 1
+    cam = world.resource("scene").camera
+    pos = world.get(cam, "camera", "position").copy()
+    world.set(cam, "camera", "position", pos + np.array([5.0, 0.0, 0.0]))
+    schedule.run(world)
+    assert world.get(lt, "shadow").passes == 1
+    world.set(lt, "light", "direction", [0.8, -0.5, 0.3])
+    schedule.run(world)
+    assert world.get(lt, "shadow").passes == 2
+
+
+def test_a_point_light_keeps_its_shadow_map():
+    from relief.systems.shadow import ShadowMap
+
+    world, _ = _world("light.type=point", "light.position=[40, 90, 40]")
+    assert isinstance(world.get(world.resource("scene").light, "shadow"), ShadowMap)
+
+
+def test_soft_edges_leave_level_lit_ground_wholly_lit():
+    flat = "terrain.max_height=0.001"  # level ground: nothing casts a shadow
+    for filt in ("pcf3", "pcf5"):
+        on, _ = _world(flat, f"render.shadow_filter={filt}")
+        off, _ = _world(flat, f"render.shadow_filter={filt}", "render.shadows=false")
+        diff = np.abs(on.resource("framebuffer").astype(np.int16) - off.resource("framebuffer").astype(np.int16))
+        assert diff.max() <= 1
+
+
+def test_soft_edges_widen_with_the_distance_to_what_casts_them():
+    def penumbra(wall: float) -> np.ndarray:
+        y = np.zeros((200, 5), np.float32)
+        y[5, :] = wall  # a wall across the map; the light at 20° towards -z
+        field = ShadowField(1, 1.0, y, np.empty_like(y), block=np.empty((*y.shape, 4), np.float32))
+        field.light(_to_light(270.0, 20.0), 2)
+        bottom, top = field.block[:, 2, 0], field.block[:, 2, 3]  # under the disk's lower and upper edge
+        assert (bottom <= top).all()
+        return np.flatnonzero((bottom < 0) & (top >= 0))  # part of the disk seen
+
+    t, w = math.radians(20.0), math.radians(3.0)
+    for wall in (10.0, 20.0):  # the penumbra runs from wall / tan(20° + 3°) to wall / tan(20° - 3°)
+        rows = penumbra(wall)
+        assert abs(rows.min() - 5 - wall / math.tan(t + w)) <= 1 and abs(rows.max() - 5 - wall / math.tan(t - w)) <= 1
+        assert (np.diff(rows) == 1).all()
+
+
+def test_soft_edges_blend_between_lit_and_shadowed():
+    hard, _ = _world()
+    soft, _ = _world("render.shadow_filter=pcf5")
+    lit, _ = _world("render.shadows=false")
+    a, b, c = (w.resource("framebuffer").astype(np.int16) for w in (hard, soft, lit))
+    between = (np.abs(b - a).max(-1) > 2) & (np.abs(b - c).max(-1) > 2)
+    assert between.mean() > 0.005  # penumbra pixels: neither the hard shadow nor the lit colour
