@@ -15,3 +15,6 @@ render:
   shadows: true
   shadow_map: 1024      # as in the source document
   shadow_filter: none   # hard shadows, as in the source document
+  shadow_method: map    # the shadow map, as in the source document (and as the OpenGL peer draws)
+  sky: false            # straight down: no sky in view, and the source document's flat background
+  fog: 0                # every point at about the same distance: haze would only tint

@@ -177,7 +177,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "width": Field("int", 800, "frame width in pixels", 1, MAX_IMAGE_SIZE),
         "height": Field("int", 600, "frame height in pixels", 1, MAX_IMAGE_SIZE),
         "shading": Field("enum", "gouraud", "shading model", choices=SHADINGS),
-        "background": Field("color", [135, 180, 225], "sky colour behind the terrain"),
+        "background": Field("color", [135, 180, 225], "sky colour behind the terrain (with render.sky, at the zenith)"),
+        "sky": Field("bool", True, "a sky: the background colour overhead, paler towards the horizon, a glow around "
+                     "a directional light (false: the flat background colour)"),
+        "fog": Field("float", 4.0, "haze with distance: the distance, in terrain widths, at which it hides 63 % of "
+                     "the terrain's colour behind the sky's (0: none)", 0.0, 1000.0),
         "shadows": Field("bool", True, "cast shadows"),
         "shadow_method": Field("enum", "heightfield", "a directional light's shadows: heightfield (a sweep over "
                                "the terrain's samples along the light, exact to the mesh, no acne) or map (a "

@@ -11,7 +11,8 @@ from relief.engine.scene import apply_preset
 from relief.engine.sources import resolve
 from relief.systems.shading import drape_colors
 
-SMALL = ["terrain.size=65", "render.width=96", "render.height=72", "render.shadows=false"]
+SMALL = ["terrain.size=65", "render.width=96", "render.height=72", "render.shadows=false", "render.sky=false",
+         "render.fog=0"]
 
 
 def test_each_vertex_takes_the_pixel_at_its_place():

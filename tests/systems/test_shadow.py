@@ -29,7 +29,7 @@ def box_scene(tmp_path, light: dict, shadow_filter="none", size=SIZE, method="he
         "camera": {"position": [50, 400, 50], "target": [50, 0, 50], "up": [0, 0, -1], "fov_y": 14.25},
         "light": {"ambient": 0.2, **light},
         "render": {"width": PX, "height": PX, "shadows": True, "shadow_filter": shadow_filter, "shadow_map": 1024,
-                   "shadow_method": method},
+                   "shadow_method": method, "sky": False, "fog": 0.0},
     }
     return validate(doc, "box test")
 

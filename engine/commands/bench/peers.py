@@ -224,6 +224,9 @@ class GLPeer:
         if settings.shadows and uses_field(settings, int(world.get(scene.light, "light", "kind"))):
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws shadow maps only; got "
                               "render.shadow_method: heightfield (use --set render.shadow_method=map)")
+        if settings.sky or settings.fog > 0:
+            raise ReliefError("relief bench --peer gl: the OpenGL peer draws a flat background without haze; got "
+                              "render.sky or render.fog (use --set render.sky=false --set render.fog=0)")
         if len(bands) > 16:
             raise ReliefError(f"relief bench --peer gl: at most 16 material bands, got {len(bands)}")
         self.ctx = ctx = gl_context()
@@ -328,8 +331,10 @@ class GLPeer:
 
 def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     """Relief's and llvmpipe's median frame times on ``preset``, in alternating blocks; both
-    draw a shadow map (``render.shadow_method: map``), which is what the peer draws."""
-    preset = apply_overrides(preset, ["render.shadow_method=map"], "relief bench --peer gl")
+    draw a shadow map (``render.shadow_method: map``) and a flat background without haze,
+    which is what the peer draws."""
+    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0"],
+                             "relief bench --peer gl")
     relief = BenchScene(preset, moving_light)
     peer = GLPeer(relief.world, moving_light)
     try:

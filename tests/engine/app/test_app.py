@@ -10,7 +10,9 @@ from relief.engine.transform import orbit_angles
 
 
 def small(*overrides):
-    return apply_overrides(defaults(), ["terrain.size=65", "render.width=96", "render.height=72", *overrides], "test")
+    # a flat background without haze: the tests tell terrain from sky by its colour
+    return apply_overrides(defaults(), ["terrain.size=65", "render.width=96", "render.height=72", "render.sky=false",
+                                        "render.fog=0", *overrides], "test")
 
 
 def test_generation_runs_only_when_its_settings_change():

@@ -7,7 +7,8 @@ from PIL import Image, ImageSequence
 from relief.engine.commands.cli import main
 from relief.engine.commands.demo import output_kind
 
-SMALL = ["--set", "terrain.size=33", "--set", "render.shadow_map=128", "--size", "48x36"]
+SMALL = ["--set", "terrain.size=33", "--set", "render.shadow_map=128", "--size", "48x36",
+         "--set", "render.sky=false", "--set", "render.fog=0"]  # terrain told from the flat background
 
 
 def test_gif_has_the_frames_and_is_deterministic(tmp_path, capsys):

@@ -36,7 +36,8 @@ def gl():
 
 
 def _scene(*overrides):
-    return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", "render.shadow_method=map", *overrides],
+    return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", "render.shadow_method=map",
+                                                                "render.sky=false", "render.fog=0", *overrides],
                            "test")
 
 
