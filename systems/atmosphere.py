@@ -1,23 +1,28 @@
-"""Sky and haze: a post pass over the frame the rasterizer drew.
+"""Sky and haze.
 
-Every pixel's view ray, in world space, picks a sky colour: ``render.background`` at the
-zenith, a paler horizon below it (the two blended by the ray's elevation; under the horizon,
-as below a map that floats, part of the way back), and, for a
-directional light, a glow around the sun. Pixels the terrain covers fade towards the sky's
-colour at the horizon in their direction (aerial perspective) by
+Every pixel the terrain leaves empty gets a sky colour from its view ray, in world space:
+``render.background`` at the zenith, a paler horizon below it (the two blended by the ray's
+elevation; under the horizon, as below a map that floats, part of the way back), and, for a
+directional light, a glow around the sun (a post pass over the drawn frame, :func:`sky_kernel`).
+
+Terrain fades towards the sky's colour at the horizon in its direction (aerial perspective) by
 
     haze = 1 - exp(-(distance / (fog * width))²)
 
 where ``width`` is the terrain's larger side and ``render.fog`` the visibility in terrain
 widths (63 % hazed at that distance; 0: no haze). Near ground stays crisp, far ground fades into
-the sky, which also hides the far edge of a big map. ``render.sky: false`` keeps the flat
-background colour (and hazes towards it).
+the sky, which also hides the far edge of a big map. The haze is applied to the shading's
+colours per vertex (per triangle for flat shading), lit and ambient-only alike, and
+interpolated with them: per pixel it cost more than the rasterizer's fill. ``render.sky:
+false`` keeps the flat background colour (and hazes towards it).
 
-The pass runs when the rasterizer drew a new frame, and never marks the framebuffer changed
-(so a still frame stays still).
+The sky pass runs when the rasterizer drew a new frame, and never marks the framebuffer
+changed (so a still frame stays still).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numba import prange
@@ -31,70 +36,133 @@ HORIZON_WHITE = np.array([236.0, 240.0, 244.0], np.float32)  # what the horizon 
 HORIZON_MIX = 0.55  # how far, from the background colour
 ZENITH_ELEVATION = 0.45  # sin of the elevation above which the sky is the background colour
 BELOW = 0.6  # how far the sky under the horizon returns towards the zenith's colour
+HAZE_STEPS = 512  # entries of HAZE per unit of distance / visibility
+# 1 - exp(-a²) for a = distance / visibility in [0, 4] (beyond, 1 to 1e-7): a table read with
+# linear interpolation (within 2e-6) costs a fifth of an exp per pixel.
+HAZE = (1.0 - np.exp(-(np.arange(4 * HAZE_STEPS + 2) / HAZE_STEPS) ** 2)).astype(np.float32)
 
 
 @inline_kernel
-def _sky(dx, dy, dz, zenith, horizon, sx, sy, sz, sun, glow, ch):
-    """Channel ``ch`` of the sky towards unit direction (dx, dy, dz)."""
-    t = np.sqrt(min(abs(dy) / np.float32(ZENITH_ELEVATION), np.float32(1.0)))
+def _sky_terms(dx, dy, dz, sx, sy, sz, glow):
+    """For unit direction (dx, dy, dz): how far from the horizon's colour towards the zenith's
+    (t), and how much of the sun's colour to add (g)."""
+    t = np.sqrt(min(abs(dy) * np.float32(1.0 / ZENITH_ELEVATION), np.float32(1.0)))
     if dy < np.float32(0.0):
         t *= np.float32(BELOW)  # under the horizon (below a floating map): back towards the zenith's, less
-    v = horizon[ch] + t * (zenith[ch] - horizon[ch])
+    g = np.float32(0.0)
     if glow:
-        c = max(dx * sx + dy * sy + dz * sz, np.float32(0.0))
-        c4 = c * c * c * c
-        c16 = c4 * c4 * c4 * c4
-        c256 = c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16 * c16
-        c1024 = c256 * c256 * c256 * c256
-        v += sun[ch] * (np.float32(0.2) * c16 + np.float32(0.8) * c1024)  # a halo ~17° and a disk ~2° wide
-    return min(v, np.float32(255.0))
+        c = dx * sx + dy * sy + dz * sz
+        if c > np.float32(0.5):  # (below, the halo is under 1e-5)
+            c4 = c * c * c * c
+            c16 = c4 * c4 * c4 * c4
+            c64 = c16 * c16 * c16 * c16
+            c256 = c64 * c64 * c64 * c64
+            c1024 = c256 * c256 * c256 * c256
+            g = np.float32(0.2) * c16 + np.float32(0.8) * c1024  # a halo ~17° and a disk ~2° wide
+    return t, g
 
 
 @parallel_kernel
-def atmosphere_kernel(color, depth, world_from_view, ndc_scale, zenith, horizon, to_sun, sun, glow, sky, inv_vis):
-    """Paint the sky where ``depth`` is +inf (with ``sky``) and haze the terrain.
+def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, glow):
+    """Paint the sky where ``depth`` is +inf.
 
     Parameters
     ----------
     color : (H, W, 3) uint8, in and out; depth : (H, W) float32, view distance (+inf: empty)
     world_from_view : (3, 3) float64 rotation; ndc_scale : (2,) float64, 1 / P[0, 0], 1 / P[1, 1]
-    zenith, horizon : (3,) float32 colours; to_sun : (3,) float64 unit vector; sun : (3,)
-        float32 glow colour; glow : bool, draw it (a directional light)
-    sky : bool, paint the sky (False: leave the background, haze towards ``horizon``)
-    inv_vis : float, 1 / (fog * width) (0: no haze)
+    gradient : (G + 1, 3) float32, the sky's colour by the sine of the elevation, from -1 to 1
+        (:func:`sky_gradient`); to_sun : (3,) float64 unit vector; sun : (3,) float32 glow
+        colour; glow : bool, draw it (a directional light)
     """
     height, width = depth.shape
     sx, sy, sz = np.float32(to_sun[0]), np.float32(to_sun[1]), np.float32(to_sun[2])
-    iv = np.float32(inv_vis)
+    m = world_from_view.astype(np.float32)
+    s0, s1, s2 = sun[0], sun[1], sun[2]
+    half = np.float32(0.5)
+    top = np.float32(255.0)
+    one = np.float32(1.0)
+    scale = np.float32(0.5 * (gradient.shape[0] - 1))
+    step = np.float32(2.0 * ndc_scale[0] / width)
     for j in prange(height):
-        vy = (1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1]
+        vy = np.float32((1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1])
+        vy2 = vy * vy + one
+        # the view ray (vx, vy, -1) in world space is a + vx * b; its elevation's sine and its
+        # cosine to the sun are linear in vx, over the ray's length
+        ay = m[1, 1] * vy - m[1, 2]
+        cs = sx * (m[0, 1] * vy - m[0, 2]) + sy * ay + sz * (m[2, 1] * vy - m[2, 2])
+        cb = sx * m[0, 0] + sy * m[1, 0] + sz * m[2, 0]
+        x0 = np.float32(-ndc_scale[0]) + half * step
         for i in range(width):
-            vx = ((i + 0.5) * 2.0 / width - 1.0) * ndc_scale[0]
-            z = depth[j, i]
-            empty = not (z < np.inf)
-            if empty and not sky:
+            if depth[j, i] < np.inf:
                 continue
-            if not empty and iv == np.float32(0.0):
-                continue
-            dx = world_from_view[0, 0] * vx + world_from_view[0, 1] * vy - world_from_view[0, 2]
-            dy = world_from_view[1, 0] * vx + world_from_view[1, 1] * vy - world_from_view[1, 2]
-            dz = world_from_view[2, 0] * vx + world_from_view[2, 1] * vy - world_from_view[2, 2]
-            n = np.sqrt(vx * vx + vy * vy + 1.0)
-            fx, fy, fz = np.float32(dx / n), np.float32(dy / n), np.float32(dz / n)
-            if empty:
-                for ch in range(3):
-                    color[j, i, ch] = np.uint8(_sky(fx, fy, fz, zenith, horizon, sx, sy, sz, sun, glow, ch)
-                                               + np.float32(0.5))
-                continue
-            a = np.float32(z * n) * iv
-            haze = np.float32(1.0) - np.exp(-a * a)
-            if haze < np.float32(1.0 / 512.0):
-                continue
-            fy = np.float32(0.0)  # the sky at the horizon in this direction
-            for ch in range(3):
-                target = _sky(fx, fy, fz, zenith, horizon, sx, sy, sz, sun, glow and sky, ch) if sky else horizon[ch]
-                c = np.float32(color[j, i, ch])
-                color[j, i, ch] = np.uint8(c + haze * (target - c) + np.float32(0.5))
+            vx = x0 + np.float32(i) * step
+            inv = one / np.sqrt(vx * vx + vy2)
+            k = np.int64(((ay + m[1, 0] * vx) * inv + one) * scale + half)
+            r = gradient[k, 0]
+            g = gradient[k, 1]
+            b = gradient[k, 2]
+            if glow:
+                c = (cs + cb * vx) * inv
+                if c > np.float32(0.5):  # (below, the halo is under 1e-5)
+                    c4 = c * c * c * c
+                    c16 = c4 * c4 * c4 * c4
+                    c64 = c16 * c16 * c16 * c16
+                    c256 = c64 * c64 * c64 * c64
+                    w = np.float32(0.2) * c16 + np.float32(0.8) * (c256 * c256 * c256 * c256)  # halo ~17°, disk ~2°
+                    r = min(r + w * s0, top)
+                    g = min(g + w * s1, top)
+                    b = min(b + w * s2, top)
+            color[j, i, 0] = np.uint8(r + half)
+            color[j, i, 1] = np.uint8(g + half)
+            color[j, i, 2] = np.uint8(b + half)
+
+
+@parallel_kernel
+def haze_kernel(points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
+    """Fade colours (N, 3) float32 ``lit`` and ``ambient`` of points (N, 3) float32 towards the
+    sky at the horizon in their direction from ``eye`` (with the sun's glow when ``glow``), by
+    1 - exp(-(distance * inv_vis)²) (read from ``haze_table``, HAZE)."""
+    ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
+    sx, sy, sz = np.float32(to_sun[0]), np.float32(to_sun[1]), np.float32(to_sun[2])
+    iv = np.float32(inv_vis * HAZE_STEPS)
+    last = np.float32(haze_table.shape[0] - 2)
+    top = np.float32(255.0)
+    for p in prange(points.shape[0]):
+        dx = points[p, 0] - ex
+        dy = points[p, 1] - ey
+        dz = points[p, 2] - ez
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        a = min(d * iv, last)
+        k = np.int64(a)
+        haze = haze_table[k] + (a - np.float32(k)) * (haze_table[k + 1] - haze_table[k])
+        g = np.float32(0.0)
+        if glow:
+            flat = np.sqrt(dx * dx + dz * dz)  # the horizon in this direction
+            if flat > np.float32(0.0):
+                t, g = _sky_terms(dx / flat, np.float32(0.0), dz / flat, sx, sy, sz, glow)
+        for ch in range(3):
+            target = min(horizon[ch] + g * sun[ch], top)
+            lit[p, ch] += haze * (target - lit[p, ch])
+            ambient[p, ch] += haze * (target - ambient[p, ch])
+
+
+@parallel_kernel
+def centroids_kernel(world_pos, triangles, out):
+    """Each triangle's centroid (T, 3) float32."""
+    third = np.float32(1.0 / 3.0)
+    for t in prange(triangles.shape[0]):
+        for k in range(3):
+            out[t, k] = (world_pos[triangles[t, 0], k] + world_pos[triangles[t, 1], k]
+                         + world_pos[triangles[t, 2], k]) * third
+
+
+def sky_gradient(zenith: np.ndarray, horizon: np.ndarray, steps: int = 512) -> np.ndarray:
+    """The sky's colour by the sine of the view ray's elevation, -1 to 1 in ``steps`` (steps + 1,
+    3) float32: the horizon's at 0, the zenith's from ZENITH_ELEVATION up, part of the way back
+    below (as :func:`_sky_terms`)."""
+    e = np.linspace(-1.0, 1.0, steps + 1)
+    t = np.sqrt(np.minimum(np.abs(e) / ZENITH_ELEVATION, 1.0)) * np.where(e < 0, BELOW, 1.0)
+    return (horizon[None, :] + t[:, None] * (zenith - horizon)[None, :]).astype(np.float32)
 
 
 def sky_colors(background) -> tuple[np.ndarray, np.ndarray]:
@@ -103,29 +171,60 @@ def sky_colors(background) -> tuple[np.ndarray, np.ndarray]:
     return zenith, (zenith + np.float32(HORIZON_MIX) * (HORIZON_WHITE - zenith)).astype(np.float32)
 
 
-def atmosphere_system(world: World) -> None:
-    """Sky and haze over the frame the rasterizer just drew."""
+@dataclass
+class Air:
+    """What the haze and the sky need this frame (:func:`air`)."""
+
+    zenith: np.ndarray
+    horizon: np.ndarray
+    to_sun: np.ndarray
+    sun: np.ndarray
+    glow: bool
+    inv_vis: float  # 1 / (render.fog * the terrain's width); 0: no haze
+
+
+def air(world: World) -> Air:
     settings = world.resource("settings")
-    if not world.changed("framebuffer") or not world.has_resource("framebuffer"):
-        return
-    if not settings.sky and settings.fog == 0.0:
-        return
-    cam = world.row("camera")
     light_row = world.row("light")
     lo, hi = terrain_bounds(world)
     extent = max(float(hi[0] - lo[0]), float(hi[2] - lo[2]), 1e-9)
-    inv_vis = 1.0 / (settings.fog * extent) if settings.fog > 0 else 0.0
-    point = int(light_row["kind"]) == LIGHT_POINT
     d = np.asarray(light_row["direction"], np.float64)
     to_sun = -d / max(float(np.linalg.norm(d)), 1e-30)
-    zenith, horizon = sky_colors(settings.background) if settings.sky else (
-        np.asarray(settings.background, np.float32), np.asarray(settings.background, np.float32))
+    if settings.sky:
+        zenith, horizon = sky_colors(settings.background)
+    else:
+        zenith = horizon = np.asarray(settings.background, np.float32)
+    glow = bool(settings.sky) and int(light_row["kind"]) != LIGHT_POINT and to_sun[1] > -0.2
+    return Air(zenith, horizon, to_sun, np.asarray(light_row["color"], np.float32), glow,
+               1.0 / (settings.fog * extent) if settings.fog > 0 else 0.0)
+
+
+def haze(world: World, points: np.ndarray, lit: np.ndarray, ambient: np.ndarray) -> None:
+    """Fade the shading's colours of ``points`` (vertices, or triangle centroids for flat
+    shading) into the haze, in place; nothing when ``render.fog`` is 0."""
+    a = air(world)
+    if a.inv_vis == 0.0:
+        return
+    eye = np.asarray(world.row("camera")["position"], np.float64)
+    haze_kernel(points, eye, a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE, lit, ambient)
+
+
+def atmosphere_system(world: World) -> None:
+    """The sky over the frame the rasterizer just drew."""
+    settings = world.resource("settings")
+    if not settings.sky or not world.changed("framebuffer") or not world.has_resource("framebuffer"):
+        return
+    a = air(world)
+    cam = world.row("camera")
     proj = cam["clip_from_view"]
     world_from_view = np.ascontiguousarray(np.asarray(cam["view_from_world"], np.float64)[:3, :3].T)
-    atmosphere_kernel(world.resource("framebuffer"), world.resource("depth"), world_from_view,
-                      np.array([1.0 / proj[0, 0], 1.0 / proj[1, 1]]), zenith, horizon, to_sun,
-                      np.asarray(light_row["color"], np.float32), not point and to_sun[1] > -0.2, bool(settings.sky),
-                      inv_vis)
+    key = (tuple(a.zenith), tuple(a.horizon))
+    cached = world.resource("sky_gradient") if world.has_resource("sky_gradient") else None
+    if cached is None or cached[0] != key:  # built again only when the colours change
+        cached = (key, sky_gradient(a.zenith, a.horizon))
+        world.insert_resource("sky_gradient", cached)
+    sky_kernel(world.resource("framebuffer"), world.resource("depth"), world_from_view,
+               np.array([1.0 / proj[0, 0], 1.0 / proj[1, 1]]), cached[1], a.to_sun, a.sun, a.glow)
 
 
 def install(world: World) -> None:

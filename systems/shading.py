@@ -21,6 +21,7 @@ from numba import prange
 from relief.engine.components import LIGHT_POINT
 from relief.engine.jit import inline_kernel, parallel_kernel
 from relief.engine.world import World
+from relief.systems.atmosphere import centroids_kernel, haze
 
 
 @inline_kernel
@@ -162,10 +163,17 @@ def shading_system(world: World) -> None:
     args = (*materials, kind, light, light_color, eye, ambient)
     if settings.shading == "flat":
         names = ("triangle_colors", "triangle_ambient")
-        flat_kernel(mesh.world_pos, mesh.triangles, *args, *_buffers(world, terrain, names, mesh.n_triangles))
+        out = _buffers(world, terrain, names, mesh.n_triangles)
+        flat_kernel(mesh.world_pos, mesh.triangles, *args, *out)
+        if settings.fog > 0:
+            points = _buffers(world, terrain, ("triangle_centroids",), mesh.n_triangles)[0]
+            centroids_kernel(mesh.world_pos, mesh.triangles, points)
+            haze(world, points, *out)
     else:
         names = ("vertex_colors", "vertex_ambient")
-        gouraud_kernel(mesh.world_pos, mesh.normals, *args, *_buffers(world, terrain, names, mesh.n_vertices))
+        out = _buffers(world, terrain, names, mesh.n_vertices)
+        gouraud_kernel(mesh.world_pos, mesh.normals, *args, *out)
+        haze(world, mesh.world_pos, *out)
     for name in names:
         world.mark_changed(name)
 
@@ -243,7 +251,7 @@ def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[
 
 def install(world: World) -> None:
     """The shading plugin: the terrain's lit and ambient-only colours, per vertex and per triangle."""
-    for name in ("vertex_colors", "vertex_ambient", "triangle_colors", "triangle_ambient"):
+    for name in ("vertex_colors", "vertex_ambient", "triangle_colors", "triangle_ambient", "triangle_centroids"):
         world.register_array(name)
 
 

@@ -1,7 +1,7 @@
 """Hard shadows against a ray-cast reference: shaded share, disagreement and acne per method.
 
     python tools/shadow_truth.py [SOURCE ...] [--sizes 800x600,3840x2160] [--sample 200000]
-                                 [--set KEY=VALUE ...]
+                                 [--methods heightfield,map] [--set KEY=VALUE ...]
 
 Renders each SOURCE (default: usgs-real1 and default) at each size with hard shadows, once with
 ``render.shadow_method: heightfield`` and once with ``map``, and compares each picture's shadow
@@ -30,6 +30,7 @@ def main() -> None:
     parser.add_argument("sources", nargs="*", default=["usgs-real1", "default"])
     parser.add_argument("--sizes", default="800x600,3840x2160")
     parser.add_argument("--sample", type=int, default=200_000)
+    parser.add_argument("--methods", default="heightfield,map")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     args = parser.parse_args()
     print(f"{'source':12} {'size':>10} {'method':12} {'shaded %':>9} {'truth %':>8} {'off (pp)':>9} "
@@ -37,7 +38,7 @@ def main() -> None:
     for source in args.sources:
         for size in args.sizes.split(","):
             width, height = (int(v) for v in size.split("x"))
-            for method in ("heightfield", "map"):
+            for method in args.methods.split(","):
                 preset = apply_overrides(resolve(source), [
                     LOW_SUN, "render.shadow_filter=none", f"render.width={width}", f"render.height={height}",
                     f"render.shadow_method={method}", *args.overrides], "shadow_truth")
