@@ -27,7 +27,8 @@ from relief.engine.world import World
 
 
 def compile_raster_stage() -> None:
-    """Call every kernel of the vertex and raster systems once, with the frame's argument types."""
+    """Call every kernel of the vertex and raster systems (and the sky's, which follows them)
+    once, with the frame's argument types."""
     from relief.engine.transform import frustum_planes, look_at, perspective
     from relief.systems.raster import draw_triangles
     from relief.systems.raster.kernels import cull_chunks_kernel
@@ -41,6 +42,12 @@ def compile_raster_stage() -> None:
     start, end = np.zeros(1, np.int32), np.full(1, 2, np.int32)
     cull_chunks_kernel(lo, hi, start, end, frustum_planes(clip_from_world), np.empty(1, np.int32), np.zeros(2, np.int64))
     chunk_rows_kernel(lo, hi, clip_from_world, 8, np.empty((1, 2), np.int64))
+    # the sky, painted after the raster in the same stage
+    from relief.systems.atmosphere import sky_gradient, sky_kernel
+
+    zenith = np.full(3, 100.0, np.float32)
+    sky_kernel(np.zeros((2, 2, 3), np.uint8), np.full((2, 2), np.inf, np.float32), np.eye(3), np.ones(2),
+               sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True)
 
 
 class Helper:

@@ -15,10 +15,11 @@ from relief.engine.preset import apply_overrides
 from relief.engine.sources import resolve
 from relief.systems.raster import kernels as rk, primitives as rp
 from relief.systems.shading import gouraud_kernel
+from relief.systems.atmosphere import sky_kernel
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
 stats = {k.py_func.__name__: (sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))
          for k in (rk.vertex_kernel, rk.cull_chunks_kernel, rp.chunk_rows_kernel, rk.varyings_kernel,
-                   rp.band_split_kernel, rk.raster_kernel, gouraud_kernel)}
+                   rp.band_split_kernel, rk.raster_kernel, sky_kernel, gouraud_kernel)}
 print(json.dumps(stats))
 """
 
