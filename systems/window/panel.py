@@ -18,7 +18,7 @@ import pygame
 import pygame_gui
 from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel, UIScrollingContainer
 
-from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS
+from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADOW_METHODS
 from relief.engine.errors import ReliefError
 from relief.engine.preset import water_level
 from relief.engine.scene import apply_preset
@@ -43,6 +43,7 @@ SLIDERS: list[tuple[str, str, float, float, bool]] = [
     ("light azimuth", "light:azimuth", 0.0, 360.0, False),
     ("light elevation", "light:elevation", 2.0, 88.0, False),
     ("ambient", "light.ambient", 0.0, 0.8, False),
+    ("haze distance", "render.fog", 0.0, 12.0, False),
     ("warp strength", "terrain.warp.strength", 0.0, 0.5, False),
     ("warp frequency", "terrain.warp.frequency", 0.5, 12.0, False),
     ("roughness (d-s)", "terrain.diamond_square.roughness", 0.0, 1.0, False),
@@ -68,6 +69,7 @@ CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
     ("light", "light.type", LIGHT_KINDS),
     ("shading", "render.shading", ("gouraud", "flat")),
     ("shadows", "render.shadow_filter", ("pcf3", "pcf5", "none", "off")),
+    ("shadow method", "render.shadow_method", SHADOW_METHODS),
 ]
 BUTTONS = ("new seed", "light orbit", "fix light at camera")
 

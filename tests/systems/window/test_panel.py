@@ -95,3 +95,20 @@ def test_generator_and_erosion_controls_edit_the_preset():
     set_key(preset, "terrain.generator", "hills")
     assert preset["terrain"]["warp"]["strength"] == 0.2 and preset["erosion"]["thermal"]["iterations"] == 4
     assert get_key(preset, "terrain.generator") == "hills"
+
+
+def test_every_slider_and_menu_edits_a_key_the_presets_accept():
+    from relief.engine.preset import validate
+    from relief.systems.window.panel import CHOICES, SLIDERS
+
+    for _label, key, low, high, integer in SLIDERS:
+        for value in (low, high):
+            preset = defaults()
+            set_key(preset, key, int(value) if integer else float(value))
+            validate(preset, "panel")  # raises on an unknown key or a value out of range
+            assert get_key(preset, key) == pytest.approx(value, abs=1e-6)
+    for _label, key, options in CHOICES:
+        for option in options:
+            preset = defaults()
+            set_key(preset, key, option)
+            validate(preset, "panel")
