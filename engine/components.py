@@ -102,6 +102,8 @@ MATERIAL_BAND = np.dtype([
     ("kd", np.float32),
     ("ks", np.float32),
     ("shininess", np.float32),
+    ("water", np.bool_),
+    ("clear_depth", np.float32),  # a water band's: how deep (normalised height) the bed shows through
 ])
 
 
@@ -201,5 +203,6 @@ class Clock:
 def materials_array(bands: list[dict]) -> np.ndarray:
     out = np.zeros(len(bands), MATERIAL_BAND)
     for i, b in enumerate(bands):
-        out[i] = (b["name"], b["up_to"], b["color"], b["kd"], b["ks"], b["shininess"])
+        out[i] = (b["name"], b["up_to"], b["color"], b["kd"], b["ks"], b["shininess"], b.get("water", False),
+                  b.get("clear_depth", 0.0))
     return out

@@ -46,9 +46,12 @@ HAZE = (1.0 - np.exp(-(np.arange(4 * HAZE_STEPS + 2) / HAZE_STEPS) ** 2)).astype
 def _sky_terms(dx, dy, dz, sx, sy, sz, glow):
     """For unit direction (dx, dy, dz): how far from the horizon's colour towards the zenith's
     (t), and how much of the sun's colour to add (g)."""
-    t = np.sqrt(min(abs(dy) * np.float32(1.0 / ZENITH_ELEVATION), np.float32(1.0)))
+    x = min(abs(dy) * np.float32(1.0 / ZENITH_ELEVATION), np.float32(1.0))
+    if dy < np.float32(0.0):  # under the horizon (below a floating map): back towards the zenith's, less
+        x = min(abs(dy) * np.float32(0.5 / ZENITH_ELEVATION), np.float32(1.0))
+    t = np.float32(1.0) - (np.float32(1.0) - x) * (np.float32(1.0) - x)
     if dy < np.float32(0.0):
-        t *= np.float32(BELOW)  # under the horizon (below a floating map): back towards the zenith's, less
+        t *= np.float32(BELOW)
     g = np.float32(0.0)
     if glow:
         c = dx * sx + dy * sy + dz * sz
@@ -161,7 +164,9 @@ def sky_gradient(zenith: np.ndarray, horizon: np.ndarray, steps: int = 512) -> n
     3) float32: the horizon's at 0, the zenith's from ZENITH_ELEVATION up, part of the way back
     below (as :func:`_sky_terms`)."""
     e = np.linspace(-1.0, 1.0, steps + 1)
-    t = np.sqrt(np.minimum(np.abs(e) / ZENITH_ELEVATION, 1.0)) * np.where(e < 0, BELOW, 1.0)
+    above = 1.0 - (1.0 - np.minimum(np.maximum(e, 0.0) / ZENITH_ELEVATION, 1.0)) ** 2  # eases out of the horizon
+    below = BELOW * (1.0 - (1.0 - np.minimum(np.maximum(-e, 0.0) / (2.0 * ZENITH_ELEVATION), 1.0)) ** 2)
+    t = above + below
     return (horizon[None, :] + t[:, None] * (zenith - horizon)[None, :]).astype(np.float32)
 
 

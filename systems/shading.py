@@ -156,10 +156,13 @@ def shading_system(world: World) -> None:
     light_color = (np.asarray(light_row["color"], np.float32) / np.float32(255.0))
     ambient = float(light_row["ambient"])
     colormap = world.resource("colormap") if world.has_resource("colormap") else None
-    if colormap is None:
-        materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
-    else:
+    water = float(world.get(terrain, "terrain_shape", "water_level"))
+    if colormap is not None:
         materials = _draped(world, terrain, mesh, bands, colormap)
+    elif water >= 0 and (bands["water"] & (bands["clear_depth"] > 0)).any() and (~bands["water"]).any():
+        materials = _watered(world, mesh, bands, water)
+    else:
+        materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
     args = (*materials, kind, light, light_color, eye, ambient)
     if settings.shading == "flat":
         names = ("triangle_colors", "triangle_ambient")
@@ -233,6 +236,44 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
                       *(np.ascontiguousarray(bands[f], np.float32) for f in ("kd", "ks", "shininess")), *buffers[1:])
         cache = (mesh, colormap, buffers)
         world.insert_resource("drape", cache)
+    return cache[2]
+
+
+@parallel_kernel
+def _water_kernel(heights, band, band_color, is_water, clear_depth, bed, level, colors):
+    """Per vertex: its band's colour, or under the water plane, for a water band, the bed's
+    (``bed`` (3,) float32) fading into the band's as the depth ``level - height`` reaches its
+    ``clear_depth`` (normalised heights)."""
+    for i in prange(heights.shape[0]):
+        m = band[i]
+        f = np.float32(1.0)
+        if is_water[m] and clear_depth[m] > np.float32(0.0) and heights[i] < level:
+            f = min((np.float32(level) - heights[i]) / clear_depth[m], np.float32(1.0))
+        for ch in range(3):
+            colors[i, ch] = bed[ch] + f * (band_color[m, ch] - bed[ch])
+
+
+def _watered(world: World, mesh, bands, level: float):
+    """The shading's material arguments with shallow water showing its bed: one "band" a vertex
+    (its colour tinted by depth, kd / ks / shininess its band's, for the surface's glint), built
+    again only when the mesh, the bands or the water level change."""
+    cache = world.resource("watered") if world.has_resource("watered") else None
+    n = mesh.n_vertices
+    if cache is None or cache[0] is not mesh or cache[1] != level or world.changed("mesh", "materials"):
+        if cache is None or len(cache[2][0]) != n:
+            buffers = (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32),
+                       *(np.empty(n, np.float32) for _ in range(3)))
+        else:
+            buffers = cache[2]
+        land = np.flatnonzero(~bands["water"])
+        bed = np.ascontiguousarray(bands["color"][land[0]], np.float32)
+        _water_kernel(mesh.heights, mesh.band, np.ascontiguousarray(bands["color"], np.float32),
+                      np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
+                      bed, np.float32(level), buffers[1])
+        for f, out in zip(("kd", "ks", "shininess"), buffers[2:], strict=True):
+            np.take(np.ascontiguousarray(bands[f], np.float32), mesh.band, out=out)
+        cache = (mesh, level, buffers)
+        world.insert_resource("watered", cache)
     return cache[2]
 
 

@@ -87,3 +87,46 @@ def test_flat_uses_face_normal_centroid_and_first_vertex_material(scene):
 def test_light_vector_points_towards_a_directional_light():
     np.testing.assert_allclose(light_vector(LIGHT_DIRECTIONAL, np.array([0, -2.0, 0]), None), [0, 1, 0])
     np.testing.assert_allclose(light_vector(LIGHT_POINT, None, np.array([1, 2, 3.0])), [1, 2, 3])
+
+
+def test_shallow_water_shows_its_bed(tmp_path):
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.heightmaps import save_heightmap
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+
+    ramp = np.tile(np.linspace(0.0, 1.0, 101, dtype=np.float32), (9, 1))  # from the lake's floor up to the peaks
+    save_heightmap(tmp_path / "ramp.png", ramp, bits=16)
+    world = build_world(apply_overrides(resolve("default"), [
+        f"terrain.heightmap={tmp_path / 'ramp.png'}", "render.width=32", "render.height=24", "render.fog=0",
+        "light.ambient=0.5"], "test"))
+    core_schedule().run(world)
+    terrain = world.resource("scene").terrain
+    mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")
+    base = world.get(terrain, "vertex_ambient") / np.float32(0.5)  # the ambient-only colour is base * ambient
+    water, sand = bands["color"][0], bands["color"][1]  # the default bands: water (marked), then sand
+    level, clear = 0.30, float(bands["clear_depth"][0])
+    depth = level - mesh.heights
+    deep, shallow, land = depth >= clear, (depth > 0) & (depth < clear), mesh.band > 0
+    assert deep.any() and shallow.any() and land.any()
+    np.testing.assert_allclose(base[deep], np.broadcast_to(water, base[deep].shape), atol=0.02)
+    f = (depth[shallow] / clear)[:, None]
+    np.testing.assert_allclose(base[shallow], sand + f * (water - sand), atol=0.02)
+    np.testing.assert_allclose(base[land], bands["color"][mesh.band[land]], atol=0.02)
+
+
+def test_the_water_tint_follows_the_level_of_detail_mesh_frame_after_frame():
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+
+    world = build_world(apply_overrides(resolve("default"), ["terrain.size=513", "render.lod.max_error_px=1",
+                                                             "render.width=64", "render.height=48"], "test"))
+    schedule = core_schedule()
+    schedule.run(world)
+    cam = world.resource("scene").camera
+    terrain = world.resource("scene").terrain
+    for _ in range(3):  # the camera moves: new nodes, a new mesh, its tint built again
+        world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([0.0, -40.0, -60.0]))
+        schedule.run(world)
+        assert len(world.get(terrain, "vertex_colors")) == world.get(terrain, "mesh").n_vertices
