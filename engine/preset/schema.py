@@ -196,12 +196,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
                      "the terrain's colour behind the sky's (0: none)", 0.0, 1000.0),
         "shadows": Field("bool", True, "cast shadows"),
         "shadow_method": Field("enum", "heightfield", "a directional light's shadows: heightfield (a sweep over "
-                               "the terrain's samples along the light, exact to the mesh, no acne) or map (a "
-                               "shadow map of render.shadow_map texels; a point light always uses one)",
+                               "the terrain's samples along the light, tested at each pixel's place on the mesh, "
+                               "no depth offset) or map (a shadow map of render.shadow_map texels; a point light "
+                               "always uses one)",
                                choices=SHADOW_METHODS),
         "shadow_map": Field("int", 1024, "shadow map size in texels per side (shadow_method map, or a point light)", 64, 8192),
-        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft: about 1 or 2 "
-                               "texels, or heightfield cells, wide)", choices=SHADOW_FILTERS),
+        "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft: a shadow map's "
+                               "3x3 or 5x5 texels; with heightfield shadows, a light 1.5° or 3° in radius)",
+                               choices=SHADOW_FILTERS),
         "lod": {
             "max_error_px": Field("float", 0.0, "level of detail: how far, in pixels on screen, the drawn surface may "
                                   "stand from the full-resolution one, its vertices at most 4x that apart (0: draw "
