@@ -227,6 +227,10 @@ class GLPeer:
         if settings.sky or settings.fog > 0:
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws a flat background without haze; got "
                               "render.sky or render.fog (use --set render.sky=false --set render.fog=0)")
+        level = float(world.get(scene.terrain, "terrain_shape", "water_level"))
+        if level >= 0 and (bands["water"] & (bands["clear_depth"] > 0)).any():
+            raise ReliefError("relief bench --peer gl: the OpenGL peer draws opaque water; got a water band with "
+                              "clear_depth > 0 (use --set materials.N.clear_depth=0)")
         if len(bands) > 16:
             raise ReliefError(f"relief bench --peer gl: at most 16 material bands, got {len(bands)}")
         self.ctx = ctx = gl_context()
@@ -331,9 +335,10 @@ class GLPeer:
 
 def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     """Relief's and llvmpipe's median frame times on ``preset``, in alternating blocks; both
-    draw a shadow map (``render.shadow_method: map``) and a flat background without haze,
-    which is what the peer draws."""
-    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0"],
+    draw a shadow map (``render.shadow_method: map``), a flat background without haze and
+    opaque water (``clear_depth: 0``), which is what the peer draws."""
+    opaque = [f"materials.{i}.clear_depth=0" for i, band in enumerate(preset["materials"]) if band.get("water")]
+    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0", *opaque],
                              "relief bench --peer gl")
     relief = BenchScene(preset, moving_light)
     peer = GLPeer(relief.world, moving_light)

@@ -37,7 +37,8 @@ def gl():
 
 def _scene(*overrides):
     return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", "render.shadow_method=map",
-                                                                "render.sky=false", "render.fog=0", *overrides],
+                                                                "render.sky=false", "render.fog=0",
+                                                                "materials.0.clear_depth=0", *overrides],
                            "test")
 
 
