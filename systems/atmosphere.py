@@ -43,26 +43,16 @@ HAZE = (1.0 - np.exp(-(np.arange(4 * HAZE_STEPS + 2) / HAZE_STEPS) ** 2)).astype
 
 
 @inline_kernel
-def _sky_terms(dx, dy, dz, sx, sy, sz, glow):
-    """For unit direction (dx, dy, dz): how far from the horizon's colour towards the zenith's
-    (t), and how much of the sun's colour to add (g)."""
-    x = min(abs(dy) * np.float32(1.0 / ZENITH_ELEVATION), np.float32(1.0))
-    if dy < np.float32(0.0):  # under the horizon (below a floating map): back towards the zenith's, less
-        x = min(abs(dy) * np.float32(0.5 / ZENITH_ELEVATION), np.float32(1.0))
-    t = np.float32(1.0) - (np.float32(1.0) - x) * (np.float32(1.0) - x)
-    if dy < np.float32(0.0):
-        t *= np.float32(BELOW)
-    g = np.float32(0.0)
-    if glow:
-        c = dx * sx + dy * sy + dz * sz
-        if c > np.float32(0.5):  # (below, the halo is under 1e-5)
-            c4 = c * c * c * c
-            c16 = c4 * c4 * c4 * c4
-            c64 = c16 * c16 * c16 * c16
-            c256 = c64 * c64 * c64 * c64
-            c1024 = c256 * c256 * c256 * c256
-            g = np.float32(0.2) * c16 + np.float32(0.8) * c1024  # a halo ~17° and a disk ~2° wide
-    return t, g
+def _glow(c):
+    """How much of the sun's colour to add along a ray at cosine ``c`` to the sun: a halo ~17°
+    and a disk ~2° wide (nothing beyond 60°, where the halo is under 1e-5)."""
+    if c <= np.float32(0.5):
+        return np.float32(0.0)
+    c4 = c * c * c * c
+    c16 = c4 * c4 * c4 * c4
+    c64 = c16 * c16 * c16 * c16
+    c256 = c64 * c64 * c64 * c64
+    return np.float32(0.2) * c16 + np.float32(0.8) * (c256 * c256 * c256 * c256)
 
 
 @parallel_kernel
@@ -105,13 +95,8 @@ def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, 
             g = gradient[k, 1]
             b = gradient[k, 2]
             if glow:
-                c = (cs + cb * vx) * inv
-                if c > np.float32(0.5):  # (below, the halo is under 1e-5)
-                    c4 = c * c * c * c
-                    c16 = c4 * c4 * c4 * c4
-                    c64 = c16 * c16 * c16 * c16
-                    c256 = c64 * c64 * c64 * c64
-                    w = np.float32(0.2) * c16 + np.float32(0.8) * (c256 * c256 * c256 * c256)  # halo ~17°, disk ~2°
+                w = _glow((cs + cb * vx) * inv)
+                if w > np.float32(0.0):
                     r = min(r + w * s0, top)
                     g = min(g + w * s1, top)
                     b = min(b + w * s2, top)
@@ -126,7 +111,7 @@ def haze_kernel(points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, li
     sky at the horizon in their direction from ``eye`` (with the sun's glow when ``glow``), by
     1 - exp(-(distance * inv_vis)²) (read from ``haze_table``, HAZE)."""
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
-    sx, sy, sz = np.float32(to_sun[0]), np.float32(to_sun[1]), np.float32(to_sun[2])
+    sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
     iv = np.float32(inv_vis * HAZE_STEPS)
     last = np.float32(haze_table.shape[0] - 2)
     top = np.float32(255.0)
@@ -142,7 +127,7 @@ def haze_kernel(points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, li
         if glow:
             flat = np.sqrt(dx * dx + dz * dz)  # the horizon in this direction
             if flat > np.float32(0.0):
-                t, g = _sky_terms(dx / flat, np.float32(0.0), dz / flat, sx, sy, sz, glow)
+                g = _glow((dx * sx + dz * sz) / flat)
         for ch in range(3):
             target = min(horizon[ch] + g * sun[ch], top)
             lit[p, ch] += haze * (target - lit[p, ch])
@@ -161,8 +146,8 @@ def centroids_kernel(world_pos, triangles, out):
 
 def sky_gradient(zenith: np.ndarray, horizon: np.ndarray, steps: int = 512) -> np.ndarray:
     """The sky's colour by the sine of the view ray's elevation, -1 to 1 in ``steps`` (steps + 1,
-    3) float32: the horizon's at 0, the zenith's from ZENITH_ELEVATION up, part of the way back
-    below (as :func:`_sky_terms`)."""
+    3) float32: the horizon's at 0, easing out to the zenith's at ZENITH_ELEVATION and above,
+    and under the horizon part of the way back (BELOW), twice as gradually."""
     e = np.linspace(-1.0, 1.0, steps + 1)
     above = 1.0 - (1.0 - np.minimum(np.maximum(e, 0.0) / ZENITH_ELEVATION, 1.0)) ** 2  # eases out of the horizon
     below = BELOW * (1.0 - (1.0 - np.minimum(np.maximum(-e, 0.0) / (2.0 * ZENITH_ELEVATION), 1.0)) ** 2)

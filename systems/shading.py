@@ -159,7 +159,7 @@ def shading_system(world: World) -> None:
     water = float(world.get(terrain, "terrain_shape", "water_level"))
     if colormap is not None:
         materials = _draped(world, terrain, mesh, bands, colormap)
-    elif water >= 0 and (bands["water"] & (bands["clear_depth"] > 0)).any() and (~bands["water"]).any():
+    elif tints_water(bands, water):
         materials = _watered(world, mesh, bands, water)
     else:
         materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
@@ -225,11 +225,7 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
     cache = world.resource("drape") if world.has_resource("drape") else None
     n = mesh.n_vertices
     if cache is None or cache[0] is not mesh or cache[1] is not colormap or world.changed("mesh", "materials"):
-        if cache is None or len(cache[2][0]) != n:  # buffers only when the vertex count changes
-            buffers = (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32),
-                       *(np.empty(n, np.float32) for _ in range(3)))
-        else:
-            buffers = cache[2]
+        buffers = _vertex_materials(cache[2] if cache is not None else None, n)
         su, sv = drape_scale(float(world.get(terrain, "terrain_shape", "cell_size")),
                               world.get(terrain, "heightmap").shape, colormap)
         _drape_kernel(mesh.world_pos, su, sv, colormap, mesh.band,
@@ -237,6 +233,20 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
         cache = (mesh, colormap, buffers)
         world.insert_resource("drape", cache)
     return cache[2]
+
+
+def _vertex_materials(buffers: tuple | None, n: int) -> tuple:
+    """The shading's material arguments as one "band" per vertex for ``n`` vertices (band
+    indices 0 … n-1, colours (n, 3), kd, ks, shininess): ``buffers`` when they hold n, else new."""
+    if buffers is not None and len(buffers[0]) == n:
+        return buffers
+    return (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32), *(np.empty(n, np.float32) for _ in range(3)))
+
+
+def tints_water(bands: np.ndarray, level: float) -> bool:
+    """Whether shallow water shows its bed (:func:`_watered`): a water plane (``level`` >= 0,
+    normalised), a water band with a clear depth, and a band that is not water for the bed."""
+    return level >= 0 and bool((bands["water"] & (bands["clear_depth"] > 0)).any()) and bool((~bands["water"]).any())
 
 
 @parallel_kernel
@@ -260,11 +270,7 @@ def _watered(world: World, mesh, bands, level: float):
     cache = world.resource("watered") if world.has_resource("watered") else None
     n = mesh.n_vertices
     if cache is None or cache[0] is not mesh or cache[1] != level or world.changed("mesh", "materials"):
-        if cache is None or len(cache[2][0]) != n:
-            buffers = (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32),
-                       *(np.empty(n, np.float32) for _ in range(3)))
-        else:
-            buffers = cache[2]
+        buffers = _vertex_materials(cache[2] if cache is not None else None, n)
         land = np.flatnonzero(~bands["water"])
         bed = np.ascontiguousarray(bands["color"][land[0]], np.float32)
         _water_kernel(mesh.heights, mesh.band, np.ascontiguousarray(bands["color"], np.float32),

@@ -85,7 +85,7 @@ class RasterBuffers:
         visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
         ``shadow`` is the light's ShadowMap or ShadowField, or None for no shadows."""
         shadows = shadow is not None
-        heightfield = shadows and getattr(shadow, "field", False)
+        heightfield = shadows and shadow.field
         shadow_map, light_tex, block = (shadow.depth, shadow.receiver_tex, shadow.block) if shadows else self.no_shadow
         soft = heightfield and shadow.disk_degrees > 0
         affine = shadow.affine if shadows else True

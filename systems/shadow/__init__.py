@@ -45,6 +45,7 @@ class ShadowMap:
     block: np.ndarray | None = None  # (S, S, 2): the map's min and max over each PCF block
     _block_filter: BlockMinMax | None = None
     passes: int = 0  # how many times the pass has run (tests, statistics)
+    field: bool = False  # a shadow map, not a heightfield's cells (:class:`ShadowField`)
     _screen: np.ndarray | None = None
     _depth_v: np.ndarray | None = None
     _usable: np.ndarray | None = None

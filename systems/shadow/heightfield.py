@@ -95,21 +95,20 @@ def surface_kernel(h, divisor, water, max_height, out):
 
 
 @parallel_kernel
-def cells_kernel(y, clear, spacing, lx, ly, lz, channel, cells):
-    """Pack each sample's clearance (into ``cells[..., channel]``) and its cell's two triangles'
-    facing (1 towards the light ``(lx, ly, lz)``, 0 away: N·L <= 0) into ``cells`` (R, C, 4)
-    float32, for the main pass."""
+def facing_kernel(y, spacing, lx, ly, lz, cells):
+    """Whether each cell's upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1)
+    triangle faces the light ``(lx, ly, lz)`` (1) or not (0: N·L <= 0), into ``cells[..., 1]``
+    and ``cells[..., 2]`` ((R, C, 4) float32), for the main pass's hard edges."""
     rows, cols = y.shape
     inv = 1.0 / spacing
     for r in prange(rows):
         for c in range(cols):
-            cells[r, c, channel] = clear[r, c]
             up = np.float32(1.0)
             lo = np.float32(1.0)
             if r + 1 < rows and c + 1 < cols:
                 y00 = np.float64(y[r, c])
                 y11 = np.float64(y[r + 1, c + 1])
-                # upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1): N ∝ (-gx, 1, -gz)
+                # N ∝ (-gx, 1, -gz)
                 gx = (y[r, c + 1] - y00) * inv
                 gz = (y11 - y[r, c + 1]) * inv
                 up = np.float32(1.0) if ly - gx * lx - gz * lz > 0.0 else np.float32(0.0)
@@ -171,7 +170,8 @@ def clearance(y: np.ndarray, spacing: float, to_light: np.ndarray, out: np.ndarr
     ----------
     y : (R, C) float32, surface heights (world units) of samples ``spacing`` apart
     to_light : (3,) unit vector towards the light
-    out : (R, C) float32, reused when given; scratch : (2, n) float64, reused when it fits
+    out : (R, C) float32, reused when given; scratch : (2, n) float64 with n at least the
+        longer side, reused when given
     """
     y = np.ascontiguousarray(y, np.float32)
     if out is None:
@@ -180,9 +180,8 @@ def clearance(y: np.ndarray, spacing: float, to_light: np.ndarray, out: np.ndarr
     if plan is None:
         out.fill(BIG)  # the light straight above: no point of a heightfield hides another
         return out
-    n_j = plan[7]
-    if scratch is None or scratch.shape[1] != n_j:
-        scratch = np.empty((2, n_j), np.float64)
+    if scratch is None:
+        scratch = np.empty((2, max(y.shape)), np.float64)
     sweep_kernel(y, *plan, scratch[0], scratch[1], out)
     return out
 
@@ -204,7 +203,7 @@ class ShadowField:
 
     ``depth`` is scratch for a sweep's clearance; ``block`` what the raster tests, (R, C, 4)
     float32: the clearance (under the light's disk's bottom edge), each cell's two triangles'
-    facing, and the clearance under the disk's top edge (soft edges only)
+    facing (hard edges only), and the clearance under the disk's top edge (soft edges only)
     (:func:`~relief.systems.raster.kernels.field_factor`); ``receiver_tex`` each drawn vertex's
     (column, row, 0, 1) on the grid.
     """
@@ -234,22 +233,24 @@ class ShadowField:
         surface = np.empty(samples.shape, np.float32)
         surface_kernel(samples, divisor, -1.0 if water is None else float(water), float(max_height), surface)
         return cls(step, cell_size * step, surface, np.empty(samples.shape, np.float32),
-                   block=np.empty((*samples.shape, 4), np.float32), source=h)
+                   block=np.empty((*samples.shape, 4), np.float32), source=h,
+                   _scratch=np.empty((2, max(samples.shape)), np.float64))
 
     def light(self, to_light: np.ndarray, soft: int) -> None:
         """Sweep for a light towards ``to_light``; ``soft`` (the PCF radius 0, 1, 2) picks the
         light's angular radius from SOFT_DEGREES: the clearances under the disk's bottom and top
-        edge then fill ``block[..., 0]`` and ``block[..., 3]``."""
+        edge then fill ``block[..., 0]`` and ``block[..., 3]``; hard edges fill ``block[..., 0]``
+        and the faces' facing."""
         radius = SOFT_DEGREES[soft]
-        directions = (to_light,) if radius == 0.0 else (tilted(to_light, -radius), tilted(to_light, radius))
-        for channel, direction in zip((0, 3), directions, strict=False):
-            plan = sweep_plan(self.surface.shape, self.spacing, direction)
-            n_j = plan[7] if plan is not None else 1
-            if self._scratch is None or self._scratch.shape[1] != n_j:
-                self._scratch = np.empty((2, n_j), np.float64)
-            clearance(self.surface, self.spacing, direction, self.depth, self._scratch)
+        if radius == 0.0:
+            clearance(self.surface, self.spacing, to_light, self.depth, self._scratch)
+            self.block[..., 0] = self.depth
             lx, ly, lz = (float(v) for v in to_light)
-            cells_kernel(self.surface, self.depth, float(self.spacing), lx, ly, lz, channel, self.block)
+            facing_kernel(self.surface, float(self.spacing), lx, ly, lz, self.block)
+        else:
+            for channel, degrees in ((0, -radius), (3, radius)):
+                clearance(self.surface, self.spacing, tilted(to_light, degrees), self.depth, self._scratch)
+                self.block[..., channel] = self.depth
         self.disk_degrees = radius
         self.passes += 1
 

@@ -25,7 +25,7 @@ from relief.engine.errors import ReliefError
 from relief.engine.jit import num_threads
 from relief.engine.preset import apply_overrides
 from relief.systems.camera import terrain_bounds
-from relief.systems.shading import light_vector
+from relief.systems.shading import light_vector, tints_water
 from relief.systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix, uses_field
 
 BLOCK = 10  # frames of one renderer before the other's turn
@@ -227,8 +227,7 @@ class GLPeer:
         if settings.sky or settings.fog > 0:
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws a flat background without haze; got "
                               "render.sky or render.fog (use --set render.sky=false --set render.fog=0)")
-        level = float(world.get(scene.terrain, "terrain_shape", "water_level"))
-        if level >= 0 and (bands["water"] & (bands["clear_depth"] > 0)).any():
+        if tints_water(bands, float(world.get(scene.terrain, "terrain_shape", "water_level"))):
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws opaque water; got a water band with "
                               "clear_depth > 0 (use --set materials.N.clear_depth=0)")
         if len(bands) > 16:
