@@ -26,7 +26,7 @@ FBM, RIDGED, BILLOW = range(3)
 HILL_SHAPES = ("dome", "gauss")
 LIGHT_KINDS = ("directional", "point")
 LIGHT_DIRECTIONAL, LIGHT_POINT = range(2)
-SHADINGS = ("flat", "gouraud")
+SHADINGS = ("flat", "gouraud", "phong")
 SHADOW_FILTERS = ("none", "pcf3", "pcf5")  # PCF radius 0, 1, 2 texels
 SHADOW_METHODS = ("heightfield", "map")  # a directional light's; a point light always has a map
 

@@ -105,6 +105,24 @@ def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, 
             color[j, i, 2] = np.uint8(b + half)
 
 
+@inline_kernel
+def haze_at(dx, dy, dz, iv, haze_table, glow, sx, sz):
+    """The haze of a point at (dx, dy, dz) from the eye (float32): how far its colour fades,
+    1 - exp(-(distance * inv_vis)²) from ``haze_table`` (HAZE) with ``iv`` = inv_vis *
+    HAZE_STEPS, and the sun's glow at the horizon in its direction (when ``glow``; the sun's
+    direction without its height is (sx, sz))."""
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    a = min(d * iv, np.float32(haze_table.shape[0] - 2))
+    k = np.int64(a)
+    haze = haze_table[k] + (a - np.float32(k)) * (haze_table[k + 1] - haze_table[k])
+    g = np.float32(0.0)
+    if glow:
+        flat = np.sqrt(dx * dx + dz * dz)  # the horizon in this direction
+        if flat > np.float32(0.0):
+            g = _glow((dx * sx + dz * sz) / flat)
+    return haze, g
+
+
 @parallel_kernel
 def haze_kernel(points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
     """Fade colours (N, 3) float32 ``lit`` and ``ambient`` of points (N, 3) float32 towards the
@@ -113,21 +131,9 @@ def haze_kernel(points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, li
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
     iv = np.float32(inv_vis * HAZE_STEPS)
-    last = np.float32(haze_table.shape[0] - 2)
     top = np.float32(255.0)
     for p in prange(points.shape[0]):
-        dx = points[p, 0] - ex
-        dy = points[p, 1] - ey
-        dz = points[p, 2] - ez
-        d = np.sqrt(dx * dx + dy * dy + dz * dz)
-        a = min(d * iv, last)
-        k = np.int64(a)
-        haze = haze_table[k] + (a - np.float32(k)) * (haze_table[k + 1] - haze_table[k])
-        g = np.float32(0.0)
-        if glow:
-            flat = np.sqrt(dx * dx + dz * dz)  # the horizon in this direction
-            if flat > np.float32(0.0):
-                g = _glow((dx * sx + dz * sz) / flat)
+        haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
         for ch in range(3):
             target = min(horizon[ch] + g * sun[ch], top)
             lit[p, ch] += haze * (target - lit[p, ch])

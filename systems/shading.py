@@ -1,4 +1,5 @@
-"""Shading: the DESIGN.md lighting formula per vertex (Gouraud) or per triangle (flat).
+"""Shading: the DESIGN.md lighting formula per vertex (Gouraud), per triangle (flat) or per
+pixel (Phong, after the rasterizer: :func:`phong_kernel`).
 
 For unit normal N, unit vector to the light L, unit vector to the eye V, H = normalize(L + V)::
 
@@ -15,13 +16,15 @@ shadow test.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
 from relief.engine.jit import inline_kernel, parallel_kernel
 from relief.engine.world import World
-from relief.systems.atmosphere import centroids_kernel, haze
+from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
 
 
 @inline_kernel
@@ -38,9 +41,10 @@ def _unit_towards(ax, ay, az, px, py, pz):
 
 
 @inline_kernel
-def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess,
-           light_kind, lx, ly, lz, light_color, ex, ey, ez, ambient, out, out_ambient, i):
-    """The formula for one point, in float32 (all scalar arguments are float32)."""
+def _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex, ey, ez):
+    """The formula's light terms at point p with unit normal n (float32): ``kd * max(0, N·L)``
+    and ``255 * ks * max(0, N·H) ** shininess`` (0 where N·L <= 0). (lx, ly, lz) is L for a
+    directional light, the light's position for a point light; (ex, ey, ez) the eye."""
     zero = np.float32(0.0)
     if light_kind == LIGHT_POINT:
         lx, ly, lz = _unit_towards(lx, ly, lz, px, py, pz)
@@ -49,7 +53,7 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
     diffuse = zero
     s = zero
     if ndl > zero:
-        diffuse = band_kd[m] * ndl
+        diffuse = kd * ndl
         hx = lx + vx
         hy = ly + vy
         hz = lz + vz
@@ -57,7 +61,17 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
         if hn > zero:
             ndh = (nx * hx + ny * hy + nz * hz) / hn
             if ndh > zero:
-                s = np.float32(255.0) * band_ks[m] * np.exp2(band_shininess[m] * np.log2(ndh))
+                s = np.float32(255.0) * ks * np.exp2(shininess * np.log2(ndh))
+    return diffuse, s
+
+
+@inline_kernel
+def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess,
+           light_kind, lx, ly, lz, light_color, ex, ey, ez, ambient, out, out_ambient, i):
+    """The formula for one point, in float32 (all scalar arguments are float32)."""
+    zero = np.float32(0.0)
+    diffuse, s = _terms(px, py, pz, nx, ny, nz, band_kd[m], band_ks[m], band_shininess[m], light_kind,
+                        lx, ly, lz, ex, ey, ez)
     top = np.float32(255.0)
     for ch in range(3):
         base = band_color[m, ch]
@@ -127,6 +141,121 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
                light_kind, lx, ly, lz, light_color, ex, ey, ez, amb, out, out_ambient, t)
 
 
+@parallel_kernel
+def phong_kernel(gbuffer, surface, materials, lighting, air, color):
+    """Shade every drawn pixel by the formula (Phong: per pixel).
+
+    At each pixel the rasterizer drew (``depth`` finite), the barycentric weights of its
+    triangle give, perspective-correctly, the point's world position, its normal (interpolated
+    from the unit vertex normals, then renormalised) and its material (base colour, kd, ks and
+    shininess interpolated from the vertices' bands). The lit colour and the ambient-only one
+    are clamped to [0, 255], mixed by the pixel's lit fraction (the shadow test), faded into the
+    haze, and rounded into ``color``.
+
+    Parameters (grouped in tuples)
+    ----------
+    gbuffer = (depth, tri_id, bary, shade)
+        the rasterizer's (H, W) float32 view distance (+inf: empty), (H, W) int32 triangle,
+        (H, W, 2) float32 weights of its vertices 0 and 1, (H, W) float32 lit fraction
+    surface = (triangles, world_pos, normals)
+        (T, 3) int32, (N, 3) float32, (N, 3) float32 unit normals
+    materials = (band, band_color, band_kd, band_ks, band_shininess)
+        as :func:`gouraud_kernel`'s
+    lighting = (light_kind, light, light_color, eye, ambient)
+        as :func:`gouraud_kernel`'s
+    air = (inv_vis, horizon, to_sun, sun, glow, haze_table)
+        the haze (:func:`relief.systems.atmosphere.haze_at`); ``inv_vis`` 0: none
+    color : (H, W, 3) uint8, out (pixels not drawn are left as they are)
+    """
+    depth, tri_id, bary, shade = gbuffer
+    triangles, world_pos, normals = surface
+    band, band_color, band_kd, band_ks, band_shininess = materials
+    light_kind, light, light_color, eye, ambient = lighting
+    inv_vis, horizon, to_sun, sun, glow, haze_table = air
+    lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
+    ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
+    sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
+    amb = np.float32(ambient)
+    iv = np.float32(inv_vis * HAZE_STEPS)
+    hazy = inv_vis > 0.0
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    top = np.float32(255.0)
+    rounding = np.float32(0.5)
+    infinity = np.float32(np.inf)
+    height, width = depth.shape
+    for j in prange(height):
+        for i in range(width):
+            if not (depth[j, i] < infinity):
+                continue
+            t = tri_id[j, i]
+            b0 = bary[j, i, 0]
+            b1 = bary[j, i, 1]
+            b2 = max(one - b0 - b1, zero)
+            a = triangles[t, 0]
+            b = triangles[t, 1]
+            c = triangles[t, 2]
+            px = b0 * world_pos[a, 0] + b1 * world_pos[b, 0] + b2 * world_pos[c, 0]
+            py = b0 * world_pos[a, 1] + b1 * world_pos[b, 1] + b2 * world_pos[c, 1]
+            pz = b0 * world_pos[a, 2] + b1 * world_pos[b, 2] + b2 * world_pos[c, 2]
+            nx = b0 * normals[a, 0] + b1 * normals[b, 0] + b2 * normals[c, 0]
+            ny = b0 * normals[a, 1] + b1 * normals[b, 1] + b2 * normals[c, 1]
+            nz = b0 * normals[a, 2] + b1 * normals[b, 2] + b2 * normals[c, 2]
+            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if nn > zero:
+                inv = one / nn
+                nx *= inv
+                ny *= inv
+                nz *= inv
+            ma = band[a]
+            mb = band[b]
+            mc = band[c]
+            kd = b0 * band_kd[ma] + b1 * band_kd[mb] + b2 * band_kd[mc]
+            ks = b0 * band_ks[ma] + b1 * band_ks[mb] + b2 * band_ks[mc]
+            shininess = b0 * band_shininess[ma] + b1 * band_shininess[mb] + b2 * band_shininess[mc]
+            diffuse, s = _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex, ey, ez)
+            lit = shade[j, i]
+            haze = zero
+            g = zero
+            if hazy:
+                haze, g = haze_at(px - ex, py - ey, pz - ez, iv, haze_table, glow, sx, sz)
+            for ch in range(3):
+                base = b0 * band_color[ma, ch] + b1 * band_color[mb, ch] + b2 * band_color[mc, ch]
+                dark = min(max(base * amb, zero), top)
+                value = dark
+                if lit > zero:
+                    bright = min(max(base * (amb + diffuse * light_color[ch]) + s * light_color[ch], zero), top)
+                    value = dark + lit * (bright - dark)
+                if hazy:
+                    value += haze * (min(horizon[ch] + g * sun[ch], top) - value)
+                color[j, i, ch] = np.uint8(value + rounding)
+
+
+@dataclass
+class PixelShading:
+    """What per-pixel shading needs besides the mesh: the per-vertex materials and the light."""
+
+    materials: tuple  # (band, band_color, band_kd, band_ks, band_shininess)
+    lighting: tuple  # (light_kind, light, light_color, eye, ambient)
+
+
+def phong_system(world: World) -> None:
+    """Shade the pixels the rasterizer just drew, per pixel (``render.shading: phong``)."""
+    settings = world.resource("settings")
+    pixels = world.resource("pixel_shading")
+    if settings.shading != "phong" or pixels is None or not world.changed("framebuffer"):
+        return
+    terrain = world.single("terrain_shape")
+    if not world.has(terrain, "mesh"):
+        return
+    mesh = world.get(terrain, "mesh")
+    buffers = world.resource("raster_buffers")
+    a = air(world)
+    phong_kernel((world.resource("depth"), *buffers.gbuffer), (mesh.triangles, mesh.world_pos, mesh.normals),
+                 pixels.materials, pixels.lighting, (a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE),
+                 world.resource("framebuffer"))
+
+
 def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.ndarray:
     """What the kernels take as ``light``: L for a directional light, the position for a point."""
     if kind == LIGHT_POINT:
@@ -164,6 +293,9 @@ def shading_system(world: World) -> None:
     else:
         materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
     args = (*materials, kind, light, light_color, eye, ambient)
+    if settings.shading == "phong":  # evaluated per pixel once the rasterizer has drawn them
+        world.insert_resource("pixel_shading", PixelShading(tuple(materials), (kind, light, light_color, eye, ambient)))
+        return
     if settings.shading == "flat":
         names = ("triangle_colors", "triangle_ambient")
         out = _buffers(world, terrain, names, mesh.n_triangles)
@@ -300,6 +432,9 @@ def install(world: World) -> None:
     """The shading plugin: the terrain's lit and ambient-only colours, per vertex and per triangle."""
     for name in ("vertex_colors", "vertex_ambient", "triangle_colors", "triangle_ambient", "triangle_centroids"):
         world.register_array(name)
+    world.insert_resource("pixel_shading", None)
 
 
-SYSTEMS = (("shading", shading_system),)
+# The per-pixel shading runs in the raster stage, after the rasterizer (the app lists this
+# plugin after the raster's) and before the sky.
+SYSTEMS = (("shading", shading_system), ("raster", phong_system))

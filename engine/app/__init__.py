@@ -24,8 +24,9 @@ from relief.systems.window import controls
 
 # Within a stage, systems run in the order their plugins are listed here: generation and the
 # level of detail's pyramid before the camera and the light (framing and automatic placement
-# need the terrain's bounds); the LOD's node selection opens the shadow stage, after the camera.
-PLUGINS = (controls, generation, lod, light, camera, shadow, shading, raster, atmosphere)
+# need the terrain's bounds); the LOD's node selection opens the shadow stage, after the camera;
+# per-pixel shading follows the rasterizer and precedes the sky in the raster stage.
+PLUGINS = (controls, generation, lod, light, camera, shadow, raster, shading, atmosphere)
 
 
 def build_world(preset: dict[str, Any]) -> World:

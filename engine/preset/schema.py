@@ -188,7 +188,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "render": {
         "width": Field("int", 800, "frame width in pixels", 1, MAX_IMAGE_SIZE),
         "height": Field("int", 600, "frame height in pixels", 1, MAX_IMAGE_SIZE),
-        "shading": Field("enum", "gouraud", "shading model", choices=SHADINGS),
+        "shading": Field("enum", "gouraud", "shading model: flat per triangle, gouraud per vertex, phong per pixel",
+                         choices=SHADINGS),
         "background": Field("color", [135, 180, 225], "sky colour behind the terrain (with render.sky, at the zenith)"),
         "sky": Field("bool", True, "a sky: the background colour overhead, paler towards the horizon, a glow around "
                      "a directional light (false: the flat background colour)"),

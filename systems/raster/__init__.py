@@ -48,11 +48,18 @@ class RasterBuffers:
     p_screen: np.ndarray | None = None
     p_inv_w: np.ndarray | None = None
     p_vary: np.ndarray | None = None
+    # Per-pixel shading's inputs (``render.shading: phong``): each pixel's triangle, the
+    # barycentric weights of its vertices 0 and 1, and its lit fraction (:meth:`fit_gbuffer`).
+    tri_id: np.ndarray | None = None
+    bary: np.ndarray | None = None
+    shade: np.ndarray | None = None
     # Stand-ins for arrays a mode does not use (numba wants an array of the right type).
     no_colors: np.ndarray = field(default_factory=lambda: np.zeros((1, 3), np.float32))
     no_shadow: tuple = field(default_factory=lambda: (np.full((1, 1), np.inf, np.float32),
                                                       np.zeros((1, 4), np.float32),
                                                       np.zeros((1, 1, 2), np.float32)))
+    no_gbuffer: tuple = field(default_factory=lambda: (np.zeros((1, 1), np.int32), np.zeros((1, 1, 2), np.float32),
+                                                       np.zeros((1, 1), np.float32)))
 
     def fit_mesh(self, n_vertices: int, n_chunks: int) -> None:
         if n_vertices != self.n_vertices:
@@ -79,23 +86,36 @@ class RasterBuffers:
             self.p_inv_w = np.empty((parts, MAX_POLY), np.float32)
             self.p_vary = np.zeros((parts, MAX_POLY, N_VARY), np.float32)
 
+    def fit_gbuffer(self, height: int, width: int) -> None:
+        if self.tri_id is None or self.tri_id.shape != (height, width):
+            self.tri_id = np.zeros((height, width), np.int32)
+            self.bary = np.zeros((height, width, 2), np.float32)
+            self.shade = np.zeros((height, width), np.float32)
+
+    @property
+    def gbuffer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.tri_id, self.bary, self.shade
+
     def draw(self, triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
-             far: float, background, color, depth) -> None:
+             far: float, background, color, depth, deferred: bool = False) -> None:
         """Premultiply the varyings, split the rows into bands of equal work, and fill the
         visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
-        ``shadow`` is the light's ShadowMap or ShadowField, or None for no shadows."""
+        ``shadow`` is the light's ShadowMap or ShadowField, or None for no shadows. With
+        ``deferred`` the pixels get no colour but their triangle, weights and lit fraction in
+        :attr:`gbuffer` (sized by :meth:`fit_gbuffer` first), for per-pixel shading."""
         shadows = shadow is not None
         heightfield = shadows and shadow.field
         shadow_map, light_tex, block = (shadow.depth, shadow.receiver_tex, shadow.block) if shadows else self.no_shadow
         soft = heightfield and shadow.disk_degrees > 0
         affine = shadow.affine if shadows else True
-        varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not flat, shadows, self.vary)
+        varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not (flat or deferred), shadows, self.vary)
+        tri_id, bary, shade = self.gbuffer if deferred else self.no_gbuffer
         band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
                           self.bounds)
         raster_kernel((triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds),
                       (self.clip, self.screen, self.inv_w, self.outcode, self.vary), (lit, ambient, light_tex),
                       (tri_lit, tri_amb, flat), (shadows, affine, shadow_map, block, radius, heightfield, soft),
-                      (far, color, depth),
+                      (far, color, depth, deferred, tri_id, bary, shade),
                       (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary))
 
 
@@ -135,7 +155,8 @@ def vertex_system(world: World) -> None:
 def raster_system(world: World) -> None:
     """Fill the visible triangles into the framebuffer and depth buffer."""
     ensure_targets(world)
-    if not world.changed("framebuffer", "mesh", "camera", "settings", "vertex_colors", "triangle_colors", "shadow"):
+    if not world.changed("framebuffer", "mesh", "camera", "settings", "vertex_colors", "triangle_colors", "shadow",
+                         "pixel_shading"):
         return  # nothing that the picture depends on changed: keep the last frame
     settings = world.resource("settings")
     framebuffer = world.resource("framebuffer")
@@ -154,13 +175,18 @@ def raster_system(world: World) -> None:
     mesh = world.get(terrain, "mesh")
     buffers.fit_frame(settings.height, max(1, num_threads()))
     flat = settings.shading == "flat"
-    names = ("triangle_colors", "triangle_ambient") if flat else ("vertex_colors", "vertex_ambient")
-    colors = [world.get(terrain, n) for n in names]
-    lit, ambient = (buffers.no_colors, buffers.no_colors) if flat else colors
-    tri_lit, tri_amb = colors if flat else (buffers.no_colors, buffers.no_colors)
+    deferred = settings.shading == "phong"  # shaded per pixel afterwards (systems.shading.phong_system)
+    none = buffers.no_colors
+    lit, ambient, tri_lit, tri_amb = none, none, none, none
+    if flat:
+        tri_lit, tri_amb = world.get(terrain, "triangle_colors"), world.get(terrain, "triangle_ambient")
+    elif deferred:
+        buffers.fit_gbuffer(settings.height, settings.width)
+    else:
+        lit, ambient = world.get(terrain, "vertex_colors"), world.get(terrain, "vertex_ambient")
     shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
     buffers.draw(mesh.triangles, mesh.chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow,
-                 settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth)
+                 settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred)
     world.mark_changed("framebuffer")
 
 

@@ -242,10 +242,17 @@ def field_factor(u, v, cells, soft):
 
 @inline_kernel
 def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, field, soft, far, color, depth, row_lo, row_hi):
+                   shadow_map, block, radius, field, soft, far, color, depth, deferred, clipped, tri_id, bary, shade,
+                   row_lo, row_hi):
     """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
     into rows ``row_lo`` to ``row_hi - 1`` of color/depth. ``t`` indexes ``tri_lit``/``tri_amb``
     when ``flat``. With ``field`` the shadow test is a heightfield's (:func:`field_factor`).
+
+    With ``deferred`` (per-pixel shading) no colour is written: the pixel's triangle ``t``, its
+    perspective-correct barycentric weights of the triangle's first two vertices and its lit
+    fraction go to ``tri_id`` (H, W) int32, ``bary`` (H, W, 2) float32 and ``shade`` (H, W) float32
+    for the shading to resolve. A ``clipped`` piece of a triangle carries those weights in its
+    lit-colour varyings (:func:`_clip_and_fill`); a whole one has them from its corners' 1/w.
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
@@ -293,6 +300,10 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     if flat:
         lr0, lg0, lb0 = tri_lit[t, 0], tri_lit[t, 1], tri_lit[t, 2]
         ar0, ag0, ab0 = tri_amb[t, 0], tri_amb[t, 1], tri_amb[t, 2]
+    elif deferred and not clipped:
+        # The weights of the triangle's vertices 0 and 1 (a, and c since the swap) as varyings.
+        lr0 = iw0
+        lg2 = iw2
     else:
         lr0, lr1, lr2 = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT]
         lg0, lg1, lg2 = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1]
@@ -326,29 +337,35 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
                         else:
                             lit = shadow_factor((w0 * u0 + w1 * u1 + w2 * u2) * q, (w0 * v0 + w1 * v1 + w2 * v2) * q,
                                                 (w0 * d0 + w1 * d1 + w2 * d2) * q, shadow_map, block, radius)
-                    # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
-                    # too: no clamp needed before rounding.
-                    if flat:
-                        r, g, bl = lr0, lg0, lb0
-                        if lit < one:
-                            r = ar0 + lit * (r - ar0)
-                            g = ag0 + lit * (g - ag0)
-                            bl = ab0 + lit * (bl - ab0)
-                    elif lit == one:
-                        r = (w0 * lr0 + w1 * lr1 + w2 * lr2) * z
-                        g = (w0 * lg0 + w1 * lg1 + w2 * lg2) * z
-                        bl = (w0 * lb0 + w1 * lb1 + w2 * lb2) * z
+                    if deferred:
+                        tri_id[j, i] = t
+                        bary[j, i, 0] = (w0 * lr0 + w1 * lr1 + w2 * lr2) * z
+                        bary[j, i, 1] = (w0 * lg0 + w1 * lg1 + w2 * lg2) * z
+                        shade[j, i] = lit
                     else:
-                        r = (w0 * ar0 + w1 * ar1 + w2 * ar2) * z
-                        g = (w0 * ag0 + w1 * ag1 + w2 * ag2) * z
-                        bl = (w0 * ab0 + w1 * ab1 + w2 * ab2) * z
-                        if lit > zero:
-                            r += lit * ((w0 * lr0 + w1 * lr1 + w2 * lr2) * z - r)
-                            g += lit * ((w0 * lg0 + w1 * lg1 + w2 * lg2) * z - g)
-                            bl += lit * ((w0 * lb0 + w1 * lb1 + w2 * lb2) * z - bl)
-                    color[j, i, 0] = np.uint8(r + rounding)
-                    color[j, i, 1] = np.uint8(g + rounding)
-                    color[j, i, 2] = np.uint8(bl + rounding)
+                        # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
+                        # too: no clamp needed before rounding.
+                        if flat:
+                            r, g, bl = lr0, lg0, lb0
+                            if lit < one:
+                                r = ar0 + lit * (r - ar0)
+                                g = ag0 + lit * (g - ag0)
+                                bl = ab0 + lit * (bl - ab0)
+                        elif lit == one:
+                            r = (w0 * lr0 + w1 * lr1 + w2 * lr2) * z
+                            g = (w0 * lg0 + w1 * lg1 + w2 * lg2) * z
+                            bl = (w0 * lb0 + w1 * lb1 + w2 * lb2) * z
+                        else:
+                            r = (w0 * ar0 + w1 * ar1 + w2 * ar2) * z
+                            g = (w0 * ag0 + w1 * ag1 + w2 * ag2) * z
+                            bl = (w0 * ab0 + w1 * ab1 + w2 * ab2) * z
+                            if lit > zero:
+                                r += lit * ((w0 * lr0 + w1 * lr1 + w2 * lr2) * z - r)
+                                g += lit * ((w0 * lg0 + w1 * lg1 + w2 * lg2) * z - g)
+                                bl += lit * ((w0 * lb0 + w1 * lb1 + w2 * lb2) * z - bl)
+                        color[j, i, 0] = np.uint8(r + rounding)
+                        color[j, i, 1] = np.uint8(g + rounding)
+                        color[j, i, 2] = np.uint8(bl + rounding)
             e0 += e0_dx
             e1 += e1_dx
             e2 += e2_dx
@@ -382,17 +399,22 @@ def _plane_distance(v, plane):
 
 @kernel
 def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, field, soft, far, width, height, color, depth, row_lo, row_hi,
-                   poly, p_screen, p_inv_w, p_vary):
+                   shadow_map, block, radius, field, soft, far, width, height, color, depth, deferred, tri_id, bary, shade,
+                   row_lo, row_hi, poly, p_screen, p_inv_w, p_vary):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
     clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
-    rows ``p_*``, and fan it into triangles."""
+    rows ``p_*``, and fan it into triangles. With ``deferred`` the lit-colour varyings carry the
+    triangle's barycentric weights instead (corner k: 1 in channel k), so that every piece
+    reports them for the whole triangle."""
     src = poly[0]
     dst = poly[1]
     for row, v in enumerate((i0, i1, i2)):
         for k in range(4):
             src[row, k] = clip[v, k]
-        if not flat:
+        if deferred:
+            for k in range(3):
+                src[row, 4 + V_LIT + k] = 1.0 if k == row else 0.0
+        elif not flat:
             for k in range(3):
                 src[row, 4 + V_LIT + k] = lit[v, k]
                 if shadows:
@@ -432,7 +454,8 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
             p_vary[a, k] = src[a, 4 + k] * iw
     for a in range(1, n - 1):
         _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
-                       shadow_map, block, radius, field, soft, far, color, depth, row_lo, row_hi)
+                      shadow_map, block, radius, field, soft, far, color, depth, deferred, True, tri_id, bary, shade,
+                      row_lo, row_hi)
 
 
 @parallel_kernel
@@ -467,9 +490,11 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard);
         bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 4) and
         ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft
-    target = (far, color, depth)
+    target = (far, color, depth, deferred, tri, bary, shade)
         fragments further than ``far`` are dropped; color (H, W, 3) uint8 and depth (H, W)
-        float32 (view distance, +inf where empty), out
+        float32 (view distance, +inf where empty), out; with ``deferred`` (per-pixel shading)
+        no colour but each pixel's triangle, barycentric weights and lit fraction
+        (:func:`_fill_triangle`), (H, W) int32, (H, W, 2) float32, (H, W) float32, out
     frame = (background, row_pixels)
         (3,) int64; (H,) int64, out: covered pixels per row of the frame these buffers held before
     scratch = (poly, p_screen, p_inv_w, p_vary)
@@ -483,7 +508,7 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
     shadows, affine, shadow_map, block, radius, field, soft = shadow
-    far, color, depth = target
+    far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary = scratch
     height = depth.shape[0]
@@ -525,8 +550,10 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
                     if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
                         continue  # misses this band
                     _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                                   shadow_map, block, radius, field, soft, far, color, depth, lo, hi)
+                                   shadow_map, block, radius, field, soft, far, color, depth, deferred, False,
+                                   tri_id, bary, shade, lo, hi)
                 else:
                     _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
                                    flat, shadows, affine, shadow_map, block, radius, field, soft, far,
-                                   width, height, color, depth, lo, hi, poly[p], p_screen[p], p_inv_w[p], p_vary[p])
+                                   width, height, color, depth, deferred, tri_id, bary, shade, lo, hi,
+                                   poly[p], p_screen[p], p_inv_w[p], p_vary[p])

@@ -67,7 +67,7 @@ CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
     ("fractal", "terrain.fractal", FRACTALS),
     ("hill shape", "terrain.hills.shape", HILL_SHAPES),
     ("light", "light.type", LIGHT_KINDS),
-    ("shading", "render.shading", ("gouraud", "flat")),
+    ("shading", "render.shading", ("gouraud", "phong", "flat")),
     ("shadows", "render.shadow_filter", ("pcf3", "pcf5", "none", "off")),
     ("shadow method", "render.shadow_method", SHADOW_METHODS),
 ]

@@ -41,7 +41,7 @@ def test_every_builtin_preset_loads():
         ({"camera": {"up": [0, 0, 0]}}, "camera.up", "a non-zero vector"),
         ({"light": {"type": "spot"}}, "light.type", "one of directional, point"),
         ({"render": {"background": [0, 0, 256]}}, "render.background", "from 0 to 255"),
-        ({"render": {"shading": "phong"}}, "render.shading", "one of flat, gouraud"),
+        ({"render": {"shading": "toon"}}, "render.shading", "one of flat, gouraud, phong"),
         ({"light": {"orbit": {"period_s": 0}}}, "light.orbit.period_s", "a number in (0, 1000000]"),
         ({"light": {"orbit": {"enabeld": True}}}, "light.orbit.enabeld", "did you mean 'enabled'"),
         ({"light": {"orbit": 3}}, "light.orbit", "a mapping"),
