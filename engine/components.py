@@ -28,6 +28,7 @@ LIGHT_KINDS = ("directional", "point")
 LIGHT_DIRECTIONAL, LIGHT_POINT = range(2)
 SHADINGS = ("flat", "gouraud", "phong")
 SHADOW_FILTERS = ("none", "pcf3", "pcf5")  # PCF radius 0, 1, 2 texels
+AA_MODES = ("none", "fxaa")  # render.aa
 SHADOW_METHODS = ("heightfield", "map")  # a directional light's; a point light always has a map
 
 TERRAIN_NOISE = np.dtype([
@@ -128,6 +129,7 @@ class RenderSettings:
     shadow_method: str = "heightfield"
     sky: bool = False  # render.sky: a gradient by view elevation (False: the flat background)
     fog: float = 0.0  # render.fog: haze visibility in terrain widths (0: none)
+    aa: str = "none"  # render.aa: anti-aliasing of the finished frame
     lod_max_error_px: float = 0.0  # render.lod.max_error_px: 0 draws the full mesh
     lod_cache_mb: int = 256  # render.lod.cache_mb: a streamed world's decoded samples
 

@@ -14,6 +14,7 @@ SCENES = {
                                             "light.direction=[1.0, -0.4, -0.2]"]),
     "shadows_soft_point_light": ("default", ["render.shadow_filter=pcf5", "light.type=point",
                                              "light.position=[20, 70, 128]"]),
+    "default_fxaa": ("default", ["render.aa=fxaa"]),
     "point_light_phong": ("default", [
         "render.shading=phong", "light.type=point", "light.position=[60, 70, 200]",
         "camera.position=[128, 30, 200]", "camera.target=[128, 12, 60]", "camera.near=0.5",

@@ -18,15 +18,16 @@ import numpy as np
 from relief.engine.scene import apply_preset, spawn_scene
 from relief.engine.schedule import Schedule
 from relief.engine.world import World
-from relief.systems import atmosphere, camera, generation, light, lod, raster, shading, shadow
+from relief.systems import antialias, atmosphere, camera, generation, light, lod, raster, shading, shadow
 from relief.systems.generation import heightmap_system, mesh_system
 from relief.systems.window import controls
 
 # Within a stage, systems run in the order their plugins are listed here: generation and the
 # level of detail's pyramid before the camera and the light (framing and automatic placement
 # need the terrain's bounds); the LOD's node selection opens the shadow stage, after the camera;
-# per-pixel shading follows the rasterizer and precedes the sky in the raster stage.
-PLUGINS = (controls, generation, lod, light, camera, shadow, raster, shading, atmosphere)
+# per-pixel shading follows the rasterizer and precedes the sky in the raster stage, and the
+# anti-aliasing comes last, over the finished frame.
+PLUGINS = (controls, generation, lod, light, camera, shadow, raster, shading, atmosphere, antialias)
 
 
 def build_world(preset: dict[str, Any]) -> World:

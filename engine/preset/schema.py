@@ -9,7 +9,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any
 
-from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADINGS, SHADOW_FILTERS, SHADOW_METHODS
+from relief.engine.components import AA_MODES, FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADINGS, SHADOW_FILTERS, SHADOW_METHODS
 
 # What one mesh vertex costs across the systems' buffers, in bytes: position, normal (24), height
 # and band (8), two triangles' indices (24), lit and ambient colours (24), vertex stage (clip,
@@ -193,6 +193,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "background": Field("color", [135, 180, 225], "sky colour behind the terrain (with render.sky, at the zenith)"),
         "sky": Field("bool", True, "a sky: the background colour overhead, paler towards the horizon, a glow around "
                      "a directional light (false: the flat background colour)"),
+        "aa": Field("enum", "none", "anti-aliasing of the finished frame: fxaa smooths the jagged edges of the "
+                    "silhouette, shorelines, bands and shadows (one pass over the pixels); none", choices=AA_MODES),
         "fog": Field("float", 4.0, "haze with distance: the distance, in terrain widths, at which it hides 63 % of "
                      "the terrain's colour behind the sky's (0: none)", 0.0, 1000.0),
         "shadows": Field("bool", True, "cast shadows"),

@@ -18,7 +18,7 @@ import pygame
 import pygame_gui
 from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel, UIScrollingContainer
 
-from relief.engine.components import FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADOW_METHODS
+from relief.engine.components import AA_MODES, FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADOW_METHODS
 from relief.engine.errors import ReliefError
 from relief.engine.preset import water_level
 from relief.engine.scene import apply_preset
@@ -70,6 +70,7 @@ CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
     ("shading", "render.shading", ("gouraud", "phong", "flat")),
     ("shadows", "render.shadow_filter", ("pcf3", "pcf5", "none", "off")),
     ("shadow method", "render.shadow_method", SHADOW_METHODS),
+    ("anti-aliasing", "render.aa", AA_MODES),
 ]
 BUTTONS = ("new seed", "light orbit", "fix light at camera")
 
