@@ -105,6 +105,8 @@ MATERIAL_BAND = np.dtype([
     ("shininess", np.float32),
     ("water", np.bool_),
     ("clear_depth", np.float32),  # a water band's: how deep (normalised height) the bed shows through
+    ("blend", np.float32),  # width of the fade at its up_to edge into the next band (normalised height)
+    ("max_slope_deg", np.float32),  # steeper ground takes another band (systems.shading.slope_successors)
 ])
 
 
@@ -206,5 +208,5 @@ def materials_array(bands: list[dict]) -> np.ndarray:
     out = np.zeros(len(bands), MATERIAL_BAND)
     for i, b in enumerate(bands):
         out[i] = (b["name"], b["up_to"], b["color"], b["kd"], b["ks"], b["shininess"], b.get("water", False),
-                  b.get("clear_depth", 0.0))
+                  b.get("clear_depth", 0.0), b.get("blend", 0.0), b.get("max_slope_deg", 90.0))
     return out

@@ -288,8 +288,8 @@ def shading_system(world: World) -> None:
     water = float(world.get(terrain, "terrain_shape", "water_level"))
     if colormap is not None:
         materials = _draped(world, terrain, mesh, bands, colormap)
-    elif tints_water(bands, water):
-        materials = _watered(world, mesh, bands, water)
+    elif per_vertex_materials(bands, water):
+        materials = _layered(world, mesh, bands, water)
     else:
         materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
     args = (*materials, kind, light, light_color, eye, ambient)
@@ -376,42 +376,155 @@ def _vertex_materials(buffers: tuple | None, n: int) -> tuple:
 
 
 def tints_water(bands: np.ndarray, level: float) -> bool:
-    """Whether shallow water shows its bed (:func:`_watered`): a water plane (``level`` >= 0,
+    """Whether shallow water shows its bed (:func:`_layered`): a water plane (``level`` >= 0,
     normalised), a water band with a clear depth, and a band that is not water for the bed."""
     return level >= 0 and bool((bands["water"] & (bands["clear_depth"] > 0)).any()) and bool((~bands["water"]).any())
 
 
+# A land band's slope limit fades over +-SLOPE_RAMP_DEG: a hard switch would draw the mesh's
+# triangles along every cliff.
+SLOPE_RAMP_DEG = 3.0
+
+
+def layers_bands(bands: np.ndarray) -> bool:
+    """Whether the bands blend at their edges or give way on steep ground (:func:`band_weights_kernel`):
+    a ``blend`` above 0, or a land band's ``max_slope_deg`` under 90."""
+    return bool((bands["blend"] > 0).any()) or bool(((bands["max_slope_deg"] < 90.0) & ~bands["water"]).any())
+
+
+def per_vertex_materials(bands: np.ndarray, level: float) -> bool:
+    """Whether a vertex's material is more than its band's (:func:`_layered`)."""
+    return tints_water(bands, level) or layers_bands(bands)
+
+
+def slope_successors(bands: np.ndarray) -> np.ndarray:
+    """For each band, the band its share of ground too steep for it goes to: the nearest land
+    band after it with a higher ``max_slope_deg``, else the nearest before it, else -1 (none;
+    water bands have none and take none). (B,) int32."""
+    limit = np.asarray(bands["max_slope_deg"], np.float64)
+    land = ~np.asarray(bands["water"])
+    out = np.full(len(bands), -1, np.int32)
+    for i in range(len(bands)):
+        if not land[i]:
+            continue
+        after = [j for j in range(i + 1, len(bands)) if land[j] and limit[j] > limit[i]]
+        before = [j for j in range(i - 1, -1, -1) if land[j] and limit[j] > limit[i]]
+        out[i] = (after or before or [-1])[0]
+    return out
+
+
+@inline_kernel
+def _keeps(limit, slope):
+    """The share of a band with slope limit ``limit`` (degrees) that ground ``slope`` steep keeps."""
+    ramp = np.float32(SLOPE_RAMP_DEG)
+    return min(max((limit + ramp - slope) / (np.float32(2.0) * ramp), np.float32(0.0)), np.float32(1.0))
+
+
 @parallel_kernel
-def _water_kernel(heights, band, band_color, is_water, clear_depth, bed, level, colors):
-    """Per vertex: its band's colour, or under the water plane, for a water band, the bed's
-    (``bed`` (3,) float32) fading into the band's as the depth ``level - height`` reaches its
-    ``clear_depth`` (normalised heights)."""
-    for i in prange(heights.shape[0]):
-        m = band[i]
-        f = np.float32(1.0)
-        if is_water[m] and clear_depth[m] > np.float32(0.0) and heights[i] < level:
-            f = min((np.float32(level) - heights[i]) / clear_depth[m], np.float32(1.0))
-        for ch in range(3):
-            colors[i, ch] = bed[ch] + f * (band_color[m, ch] - bed[ch])
+def band_weights_kernel(heights, up_ny, up_to, blend, max_slope, successor, weights):
+    """Each point's share of every band (N, B) float32, summing to 1, from its normalised
+    height (N,) float32 and the up component of its unit normal (N,) float32.
+
+    By height: the first band whose ``up_to`` the height does not exceed (the hard rule), where
+    each band's top edge fades over ``blend`` (centred on the edge) into the bands after it.
+    By slope: a land band keeps its share where the ground is at most ``max_slope`` degrees
+    steep and passes it (fading over +-SLOPE_RAMP_DEG) to its ``successor``, which keeps what
+    its own limit allows and passes on the rest (:func:`slope_successors`); the end of a chain
+    keeps everything.
+    """
+    n_bands = up_to.shape[0]
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    half = np.float32(0.5)
+    to_degrees = np.float32(180.0 / np.pi)
+    for p in prange(heights.shape[0]):
+        h = heights[p]
+        above = one  # the share of the point above every edge so far
+        for m in range(n_bands - 1):
+            if blend[m] > zero:
+                t = min(max((h - up_to[m]) / blend[m] + half, zero), one)
+            else:
+                t = one if h > up_to[m] else zero
+            t = min(t, above)
+            weights[p, m] = above - t
+            above = t
+        weights[p, n_bands - 1] = above
+        slope = np.arccos(min(max(up_ny[p], -one), one)) * to_degrees
+        for m in range(n_bands):
+            share = weights[p, m]
+            if share <= zero or successor[m] < 0:
+                continue
+            keep = _keeps(max_slope[m], slope)
+            if keep >= one:
+                continue
+            weights[p, m] = share * keep
+            share *= one - keep
+            q = successor[m]
+            for _ in range(n_bands):  # along the chain of successors (each one's limit is higher)
+                keep = one if successor[q] < 0 else _keeps(max_slope[q], slope)
+                weights[p, q] += share * keep
+                share *= one - keep
+                if share <= zero:
+                    break
+                q = successor[q]
 
 
-def _watered(world: World, mesh, bands, level: float):
-    """The shading's material arguments with shallow water showing its bed: one "band" a vertex
-    (its colour tinted by depth, kd / ks / shininess its band's, for the surface's glint), built
-    again only when the mesh, the bands or the water level change."""
-    cache = world.resource("watered") if world.has_resource("watered") else None
-    n = mesh.n_vertices
+@parallel_kernel
+def _mix_kernel(weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed, level,
+                colors, kd, ks, shininess):
+    """Per vertex: the bands' colours, kd, ks and shininess mixed by its ``weights``; a water
+    band's colour, under the water plane (``level``, normalised; < 0: none), is the bed's (``bed``
+    (3,) float32) fading into the band's as the depth reaches its ``clear_depth``."""
+    zero = np.float32(0.0)
+    for i in prange(weights.shape[0]):
+        r = g = b = d = s = e = zero
+        for m in range(weights.shape[1]):
+            w = weights[i, m]
+            if w <= zero:
+                continue
+            f = np.float32(1.0)
+            if is_water[m] and clear_depth[m] > zero and heights[i] < level:
+                f = min((np.float32(level) - heights[i]) / clear_depth[m], np.float32(1.0))
+            r += w * (bed[0] + f * (band_color[m, 0] - bed[0]))
+            g += w * (bed[1] + f * (band_color[m, 1] - bed[1]))
+            b += w * (bed[2] + f * (band_color[m, 2] - bed[2]))
+            d += w * band_kd[m]
+            s += w * band_ks[m]
+            e += w * band_shininess[m]
+        colors[i, 0] = r
+        colors[i, 1] = g
+        colors[i, 2] = b
+        kd[i] = d
+        ks[i] = s
+        shininess[i] = e
+
+
+def band_arrays(bands: np.ndarray) -> tuple[np.ndarray, ...]:
+    """What :func:`band_weights_kernel` takes of the bands: up_to, blend, max_slope_deg (float32)
+    and the slope successors."""
+    return (*(np.ascontiguousarray(bands[f], np.float32) for f in ("up_to", "blend", "max_slope_deg")),
+            slope_successors(bands))
+
+
+def _layered(world: World, mesh, bands, level: float):
+    """The shading's material arguments when a vertex's material is more than its band's: one
+    "band" a vertex, its bands mixed by height and slope (:func:`band_weights_kernel`) and, under
+    shallow water, tinted by the bed; kd / ks / shininess mixed the same way (for the water's
+    glint). Built again only when the mesh, the bands or the water level change."""
+    cache = world.resource("layered") if world.has_resource("layered") else None
+    n, b = mesh.n_vertices, len(bands)
     if cache is None or cache[0] is not mesh or cache[1] != level or world.changed("mesh", "materials"):
         buffers = _vertex_materials(cache[2] if cache is not None else None, n)
+        weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
+        band_weights_kernel(mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
         land = np.flatnonzero(~bands["water"])
-        bed = np.ascontiguousarray(bands["color"][land[0]], np.float32)
-        _water_kernel(mesh.heights, mesh.band, np.ascontiguousarray(bands["color"], np.float32),
-                      np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
-                      bed, np.float32(level), buffers[1])
-        for f, out in zip(("kd", "ks", "shininess"), buffers[2:], strict=True):
-            np.take(np.ascontiguousarray(bands[f], np.float32), mesh.band, out=out)
-        cache = (mesh, level, buffers)
-        world.insert_resource("watered", cache)
+        bed = np.ascontiguousarray(bands["color"][land[0] if len(land) else 0], np.float32)
+        _mix_kernel(weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
+                                             for f in ("color", "kd", "ks", "shininess")),
+                    np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
+                    bed, np.float32(level if tints_water(bands, level) else -1.0), *buffers[1:])
+        cache = (mesh, level, buffers, weights)
+        world.insert_resource("layered", cache)
     return cache[2]
 
 

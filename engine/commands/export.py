@@ -26,7 +26,7 @@ from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, check_writable
 from relief.engine.heightmaps import SUFFIXES, save_heightmap
 from relief.engine.preset import height_scale
-from relief.systems.generation.mesh import assign_bands, surface_normals
+from relief.systems.generation.mesh import surface_normals
 
 MESH_SUFFIXES = (".obj", ".glb")
 EXPORT_SUFFIXES = (*SUFFIXES, *MESH_SUFFIXES)
@@ -154,17 +154,31 @@ def write_glb(path: str | Path, mesh, bands: np.ndarray, vertex_rgb: np.ndarray 
 MAPS = ("height", "splat", "normal")
 
 
-def splat_images(heights: np.ndarray, up_to: np.ndarray) -> list[np.ndarray]:
-    """Material weights per heightmap pixel, four bands per ``(H, W, 4) uint8`` RGBA image:
-    255 in the channel of the pixel's band (the renderer's rule), 0 elsewhere, so the weights of
-    every pixel sum to 255."""
-    band = assign_bands(np.asarray(heights, np.float32), up_to)
-    n_images = (len(up_to) + 3) // 4
+def splat_images(heights: np.ndarray, bands: np.ndarray, cell_size: float, max_height: float,
+                 water: float | None = None) -> list[np.ndarray]:
+    """Material weights per heightmap pixel, four bands per ``(H, W, 4) uint8`` RGBA image: the
+    renderer's weights of the bands at that sample (by height, blended across band edges, and by
+    slope: :func:`relief.systems.shading.band_weights_kernel`, with the normals of the surface the
+    mesh draws, water flattened to its plane), in 255ths that sum to 255 at every pixel (largest
+    remainders rounded up). Hard bands give 255 in one channel."""
+    from relief.systems.shading import band_arrays, band_weights_kernel
+
+    h = np.ascontiguousarray(heights, np.float32)
+    surface = h if water is None else np.maximum(h, np.float32(water))
+    up = np.ascontiguousarray(surface_normals(surface, cell_size, max_height)[..., 1].ravel())
+    weights = np.empty((h.size, len(bands)), np.float32)
+    band_weights_kernel(h.ravel(), up, *band_arrays(bands), weights)
+    scaled = weights.astype(np.float64) * 255.0
+    units = np.floor(scaled + 1e-6)
+    short = 255 - units.sum(axis=1)  # 255ths still to hand out, to the largest remainders
+    rank = np.argsort(np.argsort(-(scaled - units), axis=1, kind="stable"), axis=1)
+    units += rank < short[:, None]
+    units = units.astype(np.uint8).reshape(*h.shape, len(bands))
     out = []
-    for k in range(n_images):
-        image = np.zeros((*heights.shape, 4), np.uint8)
-        for ch in range(4):
-            image[..., ch][band == 4 * k + ch] = 255
+    for k in range((len(bands) + 3) // 4):
+        image = np.zeros((*h.shape, 4), np.uint8)
+        part = units[..., 4 * k:4 * k + 4]
+        image[..., :part.shape[-1]] = part
         out.append(image)
     return out
 
@@ -191,9 +205,13 @@ def write_map(preset: dict[str, Any], output: Path, kind: str) -> list[Path]:
     t = preset["terrain"]
     if kind == "normal":
         return [_save_png(output, normal_image(heights, t["cell_size"], height_scale(preset)), "RGB")]
-    up_to = np.array([b["up_to"] for b in preset["materials"]], np.float32)
+    from relief.engine.components import materials_array
+    from relief.engine.preset import water_level
+
     written = []
-    for k, image in enumerate(splat_images(heights, up_to)):
+    images = splat_images(heights, materials_array(preset["materials"]), t["cell_size"], height_scale(preset),
+                          water_level(preset))
+    for k, image in enumerate(images):
         path = output if k == 0 else output.with_name(f"{output.stem}.{k}{output.suffix}")
         written.append(_save_png(path, image, "RGBA"))
     return written

@@ -25,7 +25,7 @@ from relief.engine.errors import ReliefError
 from relief.engine.jit import num_threads
 from relief.engine.preset import apply_overrides
 from relief.systems.camera import terrain_bounds
-from relief.systems.shading import light_vector, tints_water
+from relief.systems.shading import layers_bands, light_vector, tints_water
 from relief.systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix, uses_field
 
 BLOCK = 10  # frames of one renderer before the other's turn
@@ -230,6 +230,10 @@ class GLPeer:
         if tints_water(bands, float(world.get(scene.terrain, "terrain_shape", "water_level"))):
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws opaque water; got a water band with "
                               "clear_depth > 0 (use --set materials.N.clear_depth=0)")
+        if layers_bands(bands):
+            raise ReliefError("relief bench --peer gl: the OpenGL peer draws one band per vertex; got materials with "
+                              "blend > 0 or max_slope_deg < 90 (use --set materials.N.blend=0 and "
+                              "materials.N.max_slope_deg=90)")
         if len(bands) > 16:
             raise ReliefError(f"relief bench --peer gl: at most 16 material bands, got {len(bands)}")
         self.ctx = ctx = gl_context()
@@ -334,10 +338,12 @@ class GLPeer:
 
 def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     """Relief's and llvmpipe's median frame times on ``preset``, in alternating blocks; both
-    draw a shadow map (``render.shadow_method: map``), a flat background without haze and
-    opaque water (``clear_depth: 0``), which is what the peer draws."""
+    draw a shadow map (``render.shadow_method: map``), a flat background without haze, opaque
+    water (``clear_depth: 0``) and hard bands (``blend: 0``, ``max_slope_deg: 90``), which is what
+    the peer draws."""
     opaque = [f"materials.{i}.clear_depth=0" for i, band in enumerate(preset["materials"]) if band.get("water")]
-    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0", *opaque],
+    hard = [f"materials.{i}.{key}" for i in range(len(preset["materials"])) for key in ("blend=0", "max_slope_deg=90")]
+    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0", *opaque, *hard],
                              "relief bench --peer gl")
     relief = BenchScene(preset, moving_light)
     peer = GLPeer(relief.world, moving_light)
