@@ -99,7 +99,8 @@ def test_shallow_water_shows_its_bed(tmp_path):
     save_heightmap(tmp_path / "ramp.png", ramp, bits=16)
     world = build_world(apply_overrides(resolve("default"), [
         f"terrain.heightmap={tmp_path / 'ramp.png'}", "render.width=32", "render.height=24", "render.fog=0",
-        "light.ambient=0.5"], "test"))
+        "light.ambient=0.5", *(f"materials.{i}.{k}" for i in range(5) for k in ("blend=0", "max_slope_deg=90"))],
+        "test"))
     core_schedule().run(world)
     terrain = world.resource("scene").terrain
     mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")

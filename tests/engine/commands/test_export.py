@@ -86,9 +86,11 @@ def test_splat_map_weights_sum_to_255_and_follow_the_bands(tmp_path, capsys):
 
     from relief.systems.generation.mesh import assign_bands
 
+    # hard bands (the default ones blend and follow the slope: tests/systems/test_band_weights.py)
+    hard = [f"materials.{i}.{k}" for i in range(5) for k in ("blend=0", "max_slope_deg=90")]
     out = tmp_path / "splat.png"
-    assert main(["export", *SMALL, "--map", "splat", "-o", str(out)]) == 0
-    preset = resolve(None, ["terrain.size=17"])
+    assert main(["export", *SMALL, *(a for k in hard for a in ("--set", k)), "--map", "splat", "-o", str(out)]) == 0
+    preset = resolve(None, ["terrain.size=17", *hard])
     n_bands = len(preset["materials"])
     files = [out] + [tmp_path / f"splat.{k}.png" for k in range(1, (n_bands + 3) // 4)]
     weights = np.concatenate([np.asarray(Image.open(f).convert("RGBA")).astype(int) for f in files], axis=-1)

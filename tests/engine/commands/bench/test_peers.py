@@ -35,10 +35,14 @@ def gl():
     ctx.release()
 
 
+# what the peer draws: one band per vertex (the default bands blend and follow the slope)
+HARD = [f"materials.{i}.{k}" for i in range(5) for k in ("blend=0", "max_slope_deg=90")]
+
+
 def _scene(*overrides):
     return apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true", "render.shadow_method=map",
                                                                 "render.sky=false", "render.fog=0",
-                                                                "materials.0.clear_depth=0", *overrides],
+                                                                "materials.0.clear_depth=0", *HARD, *overrides],
                            "test")
 
 
@@ -139,3 +143,15 @@ def test_the_gl_peer_refuses_what_it_cannot_draw_alike(capsys):
     assert main([*args, "--set", "render.shading=flat"]) == 2
     err = capsys.readouterr().err
     assert "Gouraud shading only" in err and "render.shading: flat" in err and err.count("\n") == 1
+
+
+def test_the_gl_peer_refuses_blended_or_slope_bands_before_it_opens_a_context():
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.commands.bench.peers import GLPeer
+    from relief.engine.errors import ReliefError
+
+    for extra in ("materials.2.blend=0.1", "materials.2.max_slope_deg=40"):
+        world = build_world(_scene("terrain.size=17", extra))  # the override comes after HARD's
+        core_schedule().run(world)
+        with pytest.raises(ReliefError, match="one band per vertex"):
+            GLPeer(world)
