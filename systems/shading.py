@@ -506,6 +506,30 @@ def band_arrays(bands: np.ndarray) -> tuple[np.ndarray, ...]:
             slope_successors(bands))
 
 
+def base_colors(mesh, bands: np.ndarray, level: float) -> np.ndarray | None:
+    """Each vertex's base colour as the shading mixes it (bands by height and slope, the
+    shallow-water tint), (N, 3) float32 sRGB values, or None when every vertex simply has its
+    band's colour (allocates: for exports)."""
+    if not per_vertex_materials(bands, level):
+        return None
+    n = mesh.n_vertices
+    materials = _vertex_materials(None, n)
+    weights = np.empty((n, len(bands)), np.float32)
+    _layer(mesh, bands, level, weights, materials)
+    return materials[1]
+
+
+def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple) -> None:
+    """Fill ``weights`` and the per-vertex ``materials`` (:func:`_vertex_materials`) of ``mesh``."""
+    band_weights_kernel(mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
+    land = np.flatnonzero(~bands["water"])
+    bed = np.ascontiguousarray(bands["color"][land[0] if len(land) else 0], np.float32)
+    _mix_kernel(weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
+                                         for f in ("color", "kd", "ks", "shininess")),
+                np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
+                bed, np.float32(level if tints_water(bands, level) else -1.0), *materials[1:])
+
+
 def _layered(world: World, mesh, bands, level: float):
     """The shading's material arguments when a vertex's material is more than its band's: one
     "band" a vertex, its bands mixed by height and slope (:func:`band_weights_kernel`) and, under
@@ -516,13 +540,7 @@ def _layered(world: World, mesh, bands, level: float):
     if cache is None or cache[0] is not mesh or cache[1] != level or world.changed("mesh", "materials"):
         buffers = _vertex_materials(cache[2] if cache is not None else None, n)
         weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
-        band_weights_kernel(mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
-        land = np.flatnonzero(~bands["water"])
-        bed = np.ascontiguousarray(bands["color"][land[0] if len(land) else 0], np.float32)
-        _mix_kernel(weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
-                                             for f in ("color", "kd", "ks", "shininess")),
-                    np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
-                    bed, np.float32(level if tints_water(bands, level) else -1.0), *buffers[1:])
+        _layer(mesh, bands, level, weights, buffers)
         cache = (mesh, level, buffers, weights)
         world.insert_resource("layered", cache)
     return cache[2]

@@ -109,8 +109,8 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
 
 
 def write_glb(path: str | Path, mesh, bands: np.ndarray, vertex_rgb: np.ndarray | None = None) -> Path:
-    """Write ``mesh`` as a binary glTF 2.0 file; ``vertex_rgb`` ((N, 3) sRGB bytes, a draped
-    colormap's) replaces the bands' colours."""
+    """Write ``mesh`` as a binary glTF 2.0 file; ``vertex_rgb`` ((N, 3) sRGB values: a draped
+    colormap's, or the bands as the renderer mixes them) replaces the bands' colours."""
     import pygltflib as g
 
     path = check_writable(path)
@@ -235,6 +235,19 @@ def _drape(world, mesh) -> np.ndarray | None:
     return None if drape is None else drape_colors(mesh.world_pos, drape[1], drape[2], drape[0])
 
 
+def _vertex_colors(world, mesh, bands) -> np.ndarray | None:
+    """What the renderer colours each vertex of ``mesh`` with, when that is more than its band's
+    colour: the drape, else the bands mixed by height and slope with the shallow-water tint
+    (sRGB values, (N, 3)); None for plain bands."""
+    from relief.systems.shading import base_colors
+
+    drape = _drape(world, mesh)
+    if drape is not None:
+        return drape
+    level = float(world.get(world.resource("scene").terrain, "terrain_shape", "water_level"))
+    return base_colors(mesh, bands, level)
+
+
 def _obj_drape(world) -> tuple | None:
     """(colormap, its pixels per world unit along x and z) for a draped OBJ, None without one."""
     from relief.systems.shading import drape_scale
@@ -297,7 +310,7 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
             terrain = world.resource("scene").terrain
             mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")
         if suffix == ".glb":
-            return [write_glb(output, mesh, bands, _drape(world, mesh))]
+            return [write_glb(output, mesh, bands, _vertex_colors(world, mesh, bands))]
         return write_obj(output, mesh, bands, _obj_drape(world))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
 

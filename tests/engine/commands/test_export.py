@@ -64,21 +64,35 @@ def test_heightmap_formats_as_source(tmp_path, capsys):
     assert (tmp_path / "f.png").exists()
 
 
-def test_glb_loads_in_trimesh_with_normals_and_vertex_colours(tmp_path, capsys):
+HARD = ["materials.0.clear_depth=0", *(f"materials.{i}.{k}" for i in range(5) for k in ("blend=0", "max_slope_deg=90"))]
+
+
+@pytest.mark.parametrize("hard", [True, False], ids=["hard-bands", "mixed-bands"])
+def test_glb_loads_in_trimesh_with_normals_and_vertex_colours(tmp_path, capsys, hard):
+    from relief.engine.app import build_world, core_schedule
+
+    overrides = ["terrain.size=17", *(HARD if hard else [])]
     out = tmp_path / "terrain.glb"
-    assert main(["export", *SMALL, "-o", str(out)]) == 0
+    assert main(["export", *(a for k in overrides for a in ("--set", k)), "-o", str(out)]) == 0
     assert out.read_bytes()[:4] == b"glTF"
     scene = trimesh.load(out, process=False)
     (m,) = scene.geometry.values()
-    mesh, bands = scene_mesh(resolve(None, ["terrain.size=17"]))
+    mesh, bands = scene_mesh(resolve(None, overrides))
     assert m.vertices.shape == (17 * 17, 3) and len(m.faces) == 2 * 16 * 16
     # glTF is y-up like Relief: the same coordinates come back.
     np.testing.assert_allclose(m.vertices, mesh.world_pos, atol=1e-5)
     np.testing.assert_allclose(m.vertex_normals, mesh.normals, atol=1e-4)
     colors = np.asarray(m.visual.vertex_attributes["color"], np.float64)
-    base = np.asarray(bands["color"], np.float64)[mesh.band] / 255.0
+    if hard:
+        base = np.asarray(bands["color"], np.float64)[mesh.band]
+    else:  # what the renderer shades: its ambient-only colour is the base colour times the ambient
+        world = build_world(resolve(None, [*overrides, "render.fog=0", "light.ambient=0.5"]))
+        core_schedule().run(world)
+        base = world.get(world.resource("scene").terrain, "vertex_ambient").astype(np.float64) / 0.5
+        assert np.abs(base - np.asarray(bands["color"], np.float64)[mesh.band]).max() > 20  # mixed, not banded
+    base = base / 255.0
     linear = np.where(base <= 0.04045, base / 12.92, ((base + 0.055) / 1.055) ** 2.4)
-    np.testing.assert_allclose(colors, linear, atol=1e-5)
+    np.testing.assert_allclose(colors, linear, atol=1e-4)
 
 
 def test_splat_map_weights_sum_to_255_and_follow_the_bands(tmp_path, capsys):
