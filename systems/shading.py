@@ -421,9 +421,10 @@ def _keeps(limit, slope):
 
 
 @parallel_kernel
-def band_weights_kernel(heights, up_ny, up_to, blend, max_slope, successor, weights):
+def band_weights_kernel(ranges, heights, up_ny, up_to, blend, max_slope, successor, weights):
     """Each point's share of every band (N, B) float32, summing to 1, from its normalised
-    height (N,) float32 and the up component of its unit normal (N,) float32.
+    height (N,) float32 and the up component of its unit normal (N,) float32, for the points
+    in ``ranges`` (M, 2) int64 [start, end) (:func:`spans`).
 
     By height: the first band whose ``up_to`` the height does not exceed (the hard rule), where
     each band's top edge fades over ``blend`` (centred on the edge) into the bands after it.
@@ -437,66 +438,94 @@ def band_weights_kernel(heights, up_ny, up_to, blend, max_slope, successor, weig
     one = np.float32(1.0)
     half = np.float32(0.5)
     to_degrees = np.float32(180.0 / np.pi)
-    for p in prange(heights.shape[0]):
-        h = heights[p]
-        above = one  # the share of the point above every edge so far
-        for m in range(n_bands - 1):
-            if blend[m] > zero:
-                t = min(max((h - up_to[m]) / blend[m] + half, zero), one)
-            else:
-                t = one if h > up_to[m] else zero
-            t = min(t, above)
-            weights[p, m] = above - t
-            above = t
-        weights[p, n_bands - 1] = above
-        slope = np.arccos(min(max(up_ny[p], -one), one)) * to_degrees
-        for m in range(n_bands):
-            share = weights[p, m]
-            if share <= zero or successor[m] < 0:
-                continue
-            keep = _keeps(max_slope[m], slope)
-            if keep >= one:
-                continue
-            weights[p, m] = share * keep
+    for span in prange(ranges.shape[0]):
+        for p in range(ranges[span, 0], ranges[span, 1]):
+            _point_weights(p, heights, up_ny, up_to, blend, max_slope, successor, weights, n_bands, zero, one,
+                           half, to_degrees)
+
+
+@inline_kernel
+def _point_weights(p, heights, up_ny, up_to, blend, max_slope, successor, weights, n_bands, zero, one, half,
+                   to_degrees):
+    """Point p's row of :func:`band_weights_kernel`."""
+    h = heights[p]
+    above = one  # the share of the point above every edge so far
+    for m in range(n_bands - 1):
+        if blend[m] > zero:
+            t = min(max((h - up_to[m]) / blend[m] + half, zero), one)
+        else:
+            t = one if h > up_to[m] else zero
+        t = min(t, above)
+        weights[p, m] = above - t
+        above = t
+    weights[p, n_bands - 1] = above
+    slope = np.arccos(min(max(up_ny[p], -one), one)) * to_degrees
+    for m in range(n_bands):
+        share = weights[p, m]
+        if share <= zero or successor[m] < 0:
+            continue
+        keep = _keeps(max_slope[m], slope)
+        if keep >= one:
+            continue
+        weights[p, m] = share * keep
+        share *= one - keep
+        q = successor[m]
+        for _ in range(n_bands):  # along the chain of successors (each one's limit is higher)
+            keep = one if successor[q] < 0 else _keeps(max_slope[q], slope)
+            weights[p, q] += share * keep
             share *= one - keep
-            q = successor[m]
-            for _ in range(n_bands):  # along the chain of successors (each one's limit is higher)
-                keep = one if successor[q] < 0 else _keeps(max_slope[q], slope)
-                weights[p, q] += share * keep
-                share *= one - keep
-                if share <= zero:
-                    break
-                q = successor[q]
+            if share <= zero:
+                break
+            q = successor[q]
 
 
 @parallel_kernel
-def _mix_kernel(weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed, level,
+def _mix_kernel(ranges, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed,
+                level, colors, kd, ks, shininess):
+    """Per vertex in ``ranges`` (M, 2) int64: the bands' colours, kd, ks and shininess mixed by
+    its ``weights``; a water band's colour, under the water plane (``level``, normalised; < 0:
+    none), is the bed's (``bed`` (3,) float32) fading into the band's as the depth reaches its
+    ``clear_depth``."""
+    for span in prange(ranges.shape[0]):
+        for i in range(ranges[span, 0], ranges[span, 1]):
+            _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth,
+                        bed, level, colors, kd, ks, shininess)
+
+
+@inline_kernel
+def _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed, level,
                 colors, kd, ks, shininess):
-    """Per vertex: the bands' colours, kd, ks and shininess mixed by its ``weights``; a water
-    band's colour, under the water plane (``level``, normalised; < 0: none), is the bed's (``bed``
-    (3,) float32) fading into the band's as the depth reaches its ``clear_depth``."""
+    """Vertex i of :func:`_mix_kernel`."""
     zero = np.float32(0.0)
-    for i in prange(weights.shape[0]):
-        r = g = b = d = s = e = zero
-        for m in range(weights.shape[1]):
-            w = weights[i, m]
-            if w <= zero:
-                continue
-            f = np.float32(1.0)
-            if is_water[m] and clear_depth[m] > zero and heights[i] < level:
-                f = min((np.float32(level) - heights[i]) / clear_depth[m], np.float32(1.0))
-            r += w * (bed[0] + f * (band_color[m, 0] - bed[0]))
-            g += w * (bed[1] + f * (band_color[m, 1] - bed[1]))
-            b += w * (bed[2] + f * (band_color[m, 2] - bed[2]))
-            d += w * band_kd[m]
-            s += w * band_ks[m]
-            e += w * band_shininess[m]
-        colors[i, 0] = r
-        colors[i, 1] = g
-        colors[i, 2] = b
-        kd[i] = d
-        ks[i] = s
-        shininess[i] = e
+    r = g = b = d = s = e = zero
+    for m in range(weights.shape[1]):
+        w = weights[i, m]
+        if w <= zero:
+            continue
+        f = np.float32(1.0)
+        if is_water[m] and clear_depth[m] > zero and heights[i] < level:
+            f = min((np.float32(level) - heights[i]) / clear_depth[m], np.float32(1.0))
+        r += w * (bed[0] + f * (band_color[m, 0] - bed[0]))
+        g += w * (bed[1] + f * (band_color[m, 1] - bed[1]))
+        b += w * (bed[2] + f * (band_color[m, 2] - bed[2]))
+        d += w * band_kd[m]
+        s += w * band_ks[m]
+        e += w * band_shininess[m]
+    colors[i, 0] = r
+    colors[i, 1] = g
+    colors[i, 2] = b
+    kd[i] = d
+    ks[i] = s
+    shininess[i] = e
+
+
+SPAN = 4096  # points per piece of work when a whole array is redone
+
+
+def spans(n: int) -> np.ndarray:
+    """[0, n) as (M, 2) int64 ranges of SPAN points, the pieces the band kernels share out."""
+    start = np.arange(0, n, SPAN, dtype=np.int64)
+    return np.stack([start, np.minimum(start + SPAN, n)], axis=1)
 
 
 def band_arrays(bands: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -515,16 +544,17 @@ def base_colors(mesh, bands: np.ndarray, level: float) -> np.ndarray | None:
     n = mesh.n_vertices
     materials = _vertex_materials(None, n)
     weights = np.empty((n, len(bands)), np.float32)
-    _layer(mesh, bands, level, weights, materials)
+    _layer(mesh, bands, level, weights, materials, spans(n))
     return materials[1]
 
 
-def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple) -> None:
-    """Fill ``weights`` and the per-vertex ``materials`` (:func:`_vertex_materials`) of ``mesh``."""
-    band_weights_kernel(mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
+def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple, ranges: np.ndarray) -> None:
+    """Fill ``weights`` and the per-vertex ``materials`` (:func:`_vertex_materials`) of the
+    vertices of ``mesh`` in ``ranges`` (M, 2)."""
+    band_weights_kernel(ranges, mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
     land = np.flatnonzero(~bands["water"])
     bed = np.ascontiguousarray(bands["color"][land[0] if len(land) else 0], np.float32)
-    _mix_kernel(weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
+    _mix_kernel(ranges, weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
                                          for f in ("color", "kd", "ks", "shininess")),
                 np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
                 bed, np.float32(level if tints_water(bands, level) else -1.0), *materials[1:])
@@ -534,16 +564,24 @@ def _layered(world: World, mesh, bands, level: float):
     """The shading's material arguments when a vertex's material is more than its band's: one
     "band" a vertex, its bands mixed by height and slope (:func:`band_weights_kernel`) and, under
     shallow water, tinted by the bed; kd / ks / shininess mixed the same way (for the water's
-    glint). Built again only when the mesh, the bands or the water level change."""
+    glint). Built again when the bands or the water level change, or for a new mesh; when the
+    level of detail rewrote some of its nodes in place, only their vertices."""
     cache = world.resource("layered") if world.has_resource("layered") else None
     n, b = mesh.n_vertices, len(bands)
-    if cache is None or cache[0] is not mesh or cache[1] != level or world.changed("mesh", "materials"):
-        buffers = _vertex_materials(cache[2] if cache is not None else None, n)
-        weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
-        _layer(mesh, bands, level, weights, buffers)
-        cache = (mesh, level, buffers, weights)
-        world.insert_resource("layered", cache)
-    return cache[2]
+    same = (cache is not None and cache[0] is mesh and cache[1] == level and not world.changed("materials")
+            and cache[3].shape == (n, b) and len(cache[2][0]) == n)
+    if same and mesh.revision == cache[4]:
+        return cache[2]  # nothing rewritten since
+    if same and mesh.revision == cache[4] + 1 and mesh.rewritten is not None:
+        ranges = mesh.rewritten  # the nodes built this frame
+    else:
+        ranges = spans(n)
+    buffers = _vertex_materials(cache[2] if cache is not None else None, n)
+    weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
+    if len(ranges):
+        _layer(mesh, bands, level, weights, buffers, np.ascontiguousarray(ranges, np.int64))
+    world.insert_resource("layered", (mesh, level, buffers, weights, mesh.revision))
+    return buffers
 
 
 def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[np.ndarray]:

@@ -161,13 +161,13 @@ def splat_images(heights: np.ndarray, bands: np.ndarray, cell_size: float, max_h
     slope: :func:`relief.systems.shading.band_weights_kernel`, with the normals of the surface the
     mesh draws, water flattened to its plane), in 255ths that sum to 255 at every pixel (largest
     remainders rounded up). Hard bands give 255 in one channel."""
-    from relief.systems.shading import band_arrays, band_weights_kernel
+    from relief.systems.shading import band_arrays, band_weights_kernel, spans
 
     h = np.ascontiguousarray(heights, np.float32)
     surface = h if water is None else np.maximum(h, np.float32(water))
     up = np.ascontiguousarray(surface_normals(surface, cell_size, max_height)[..., 1].ravel())
     weights = np.empty((h.size, len(bands)), np.float32)
-    band_weights_kernel(h.ravel(), up, *band_arrays(bands), weights)
+    band_weights_kernel(spans(h.size), h.ravel(), up, *band_arrays(bands), weights)
     scaled = weights.astype(np.float64) * 255.0
     units = np.floor(scaled + 1e-6)
     short = 255 - units.sum(axis=1)  # 255ths still to hand out, to the largest remainders

@@ -36,6 +36,10 @@ class Mesh:
     triangles : (T, 3) int32, vertex indices, front faces counter-clockwise seen from above
     chunk_start, chunk_end : (K,) int32, the triangle range of each chunk
     chunk_min, chunk_max : (K, 3) float32, each chunk's bounding box
+    revision : int, how many times the buffers were rewritten in place (the level of detail's
+        frame mesh, node by node)
+    rewritten : (M, 2) int64 or None, the vertex ranges [start, end) the last rewrite changed
+        (None: the whole mesh is new); what a system keeping per-vertex data redoes
     """
 
     rows: int
@@ -49,6 +53,8 @@ class Mesh:
     chunk_end: np.ndarray
     chunk_min: np.ndarray
     chunk_max: np.ndarray
+    revision: int = 0
+    rewritten: np.ndarray | None = None
 
     @property
     def n_vertices(self) -> int:

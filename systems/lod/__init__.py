@@ -406,6 +406,9 @@ class FrameMesh:
             frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to, built,
                               slots.astype(np.int64), len(built), lod.skirt, m.world_pos, m.normals, m.heights,
                               m.band, m.triangles, m.chunk_start, m.chunk_end, m.chunk_min, m.chunk_max)
+        start = slots.astype(np.int64) * NODE_VERTICES
+        m.rewritten = np.stack([start, start + NODE_VERTICES], axis=1)
+        m.revision += 1
         return m, len(built)
 
     def _fill_windows(self, h: WorldHeights, nodes: np.ndarray) -> None:

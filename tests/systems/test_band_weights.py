@@ -12,7 +12,7 @@ from relief.engine.heightmaps import save_heightmap
 from relief.engine.preset import apply_overrides
 from relief.engine.sources import resolve
 from relief.systems.generation.mesh import assign_bands
-from relief.systems.shading import SLOPE_RAMP_DEG, band_arrays, band_weights_kernel, slope_successors
+from relief.systems.shading import SLOPE_RAMP_DEG, band_arrays, band_weights_kernel, slope_successors, spans
 
 
 def _bands(*rows):
@@ -26,7 +26,7 @@ def _weights(bands, heights, slopes_deg):
     heights = np.asarray(heights, np.float32)
     up = np.cos(np.radians(np.asarray(slopes_deg, np.float64))).astype(np.float32)
     out = np.empty((len(heights), len(bands)), np.float32)
-    band_weights_kernel(heights, np.ascontiguousarray(up), *band_arrays(bands), out)
+    band_weights_kernel(spans(len(heights)), heights, np.ascontiguousarray(up), *band_arrays(bands), out)
     return out
 
 
@@ -110,6 +110,32 @@ def test_the_splat_map_carries_the_renderer_s_blended_weights(tmp_path):
     up = surface_normals(np.maximum(h, np.float32(0.3)), 1.0, p["terrain"]["max_height"])[..., 1]
     bands = materials_array(p["materials"])
     want = np.empty((h.size, 5), np.float32)
-    band_weights_kernel(h.ravel(), np.ascontiguousarray(up.ravel()), *band_arrays(bands), want)
+    band_weights_kernel(spans(h.size), h.ravel(), np.ascontiguousarray(up.ravel()), *band_arrays(bands), want)
     assert np.abs(units.reshape(-1, 5) - want * 255).max() <= 1.0
     assert ((units > 0) & (units < 255)).any()  # some pixels are mixed
+
+
+def test_the_level_of_detail_redoes_only_the_nodes_it_built_and_gets_the_same_materials():
+    from relief.systems.shading import base_colors
+
+    world = build_world(apply_overrides(resolve("default"), ["terrain.size=513", "render.lod.max_error_px=1",
+                                                             "render.width=96", "render.height=72"], "test"))
+    schedule = core_schedule()
+    schedule.run(world)
+    scene = world.resource("scene")
+    terrain, cam = scene.terrain, scene.camera
+    lod = world.get(terrain, "lod")
+    bands = world.get(terrain, "materials")
+    level = float(world.get(terrain, "terrain_shape", "water_level"))
+    partial = 0
+    for step in range(8):  # fly: nodes come into view and leave, the mesh is rewritten in place
+        world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([6.0, -8.0, -14.0]))
+        schedule.run(world)
+        mesh = world.get(terrain, "mesh")
+        cache = world.resource("layered")
+        assert cache[0] is mesh and cache[4] == mesh.revision
+        if mesh.rewritten is not None and len(mesh.rewritten) < len(lod.frame.keys):
+            partial += 1
+        live = np.repeat(lod.frame.keys >= 0, mesh.n_vertices // len(lod.frame.keys))
+        np.testing.assert_array_equal(cache[2][1][live], base_colors(mesh, bands, level)[live])
+    assert partial >= 3  # most frames rebuilt a few nodes, not the whole mesh
