@@ -565,22 +565,31 @@ def _layered(world: World, mesh, bands, level: float):
     "band" a vertex, its bands mixed by height and slope (:func:`band_weights_kernel`) and, under
     shallow water, tinted by the bed; kd / ks / shininess mixed the same way (for the water's
     glint). Built again when the bands or the water level change, or for a new mesh; when the
-    level of detail rewrote some of its nodes in place, only their vertices."""
+    level of detail rewrote some of its nodes in place (or grew its buffers, keeping the
+    others where they were), only their vertices."""
     cache = world.resource("layered") if world.has_resource("layered") else None
     n, b = mesh.n_vertices, len(bands)
-    same = (cache is not None and cache[0] is mesh and cache[1] == level and not world.changed("materials")
-            and cache[3].shape == (n, b) and len(cache[2][0]) == n)
+    kept = cache is not None and cache[1] == level and not world.changed("materials") and cache[3].shape[1] == b
+    same = kept and cache[0] is mesh and len(cache[3]) == n
+    # a frame mesh that grew keeps its vertices where they were: the data kept for them holds
+    grown = kept and not same and mesh.lineage >= 0 and mesh.lineage == cache[5] and len(cache[3]) <= n
     if same and mesh.revision == cache[4]:
         return cache[2]  # nothing rewritten since
-    if same and mesh.revision == cache[4] + 1 and mesh.rewritten is not None:
+    if (same or grown) and mesh.revision == cache[4] + 1 and mesh.rewritten is not None:
         ranges = mesh.rewritten  # the nodes built this frame
     else:
-        ranges = spans(n)
-    buffers = _vertex_materials(cache[2] if cache is not None else None, n)
-    weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
+        ranges, grown = spans(n), False
+    if grown:
+        buffers, weights = _vertex_materials(None, n), np.empty((n, b), np.float32)
+        m = len(cache[3])
+        for new, old in zip((*buffers[1:], weights), (*cache[2][1:], cache[3]), strict=True):
+            new[:m] = old
+    else:
+        buffers = _vertex_materials(cache[2] if cache is not None else None, n)
+        weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
     if len(ranges):
         _layer(mesh, bands, level, weights, buffers, np.ascontiguousarray(ranges, np.int64))
-    world.insert_resource("layered", (mesh, level, buffers, weights, mesh.revision))
+    world.insert_resource("layered", (mesh, level, buffers, weights, mesh.revision, mesh.lineage))
     return buffers
 
 

@@ -40,6 +40,9 @@ class Mesh:
         frame mesh, node by node)
     rewritten : (M, 2) int64 or None, the vertex ranges [start, end) the last rewrite changed
         (None: the whole mesh is new); what a system keeping per-vertex data redoes
+    lineage : int, shared by a frame mesh and the bigger buffers it grew into, which keep its
+        vertices at the same indices and count its revisions on: per-vertex data kept for the
+        smaller one stays valid for them (-1: not a frame mesh)
     """
 
     rows: int
@@ -55,6 +58,7 @@ class Mesh:
     chunk_max: np.ndarray
     revision: int = 0
     rewritten: np.ndarray | None = None
+    lineage: int = -1  # the same for a frame mesh and the bigger copies it grows into (-1: none)
 
     @property
     def n_vertices(self) -> int:

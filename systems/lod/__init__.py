@@ -16,6 +16,7 @@ stored).
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -334,6 +335,9 @@ def node_keys(nodes: np.ndarray) -> np.ndarray:
     return (nodes[:, 0] << 42) | (nodes[:, 1] << 21) | nodes[:, 2]
 
 
+_LINEAGES = itertools.count()
+
+
 class FrameMesh:
     """The frame's mesh, kept from frame to frame: a slot of vertices, triangles and a chunk per
     node. When the selection changes, only the nodes that came into view are built (into the
@@ -359,6 +363,7 @@ class FrameMesh:
                          chunk_min=np.zeros((capacity, 3), np.float32), chunk_max=np.zeros((capacity, 3), np.float32))
         self.capacity = capacity
         self.keys = np.full(capacity, -1, np.int64)
+        self.mesh.lineage = next(_LINEAGES)
 
     def _grow(self, capacity: int) -> None:
         """More slots, the built ones copied over (their triangles' vertex numbers stay valid:
@@ -366,6 +371,7 @@ class FrameMesh:
         old, keys = self.mesh, self.keys
         self._allocate(capacity)
         new, n = self.mesh, len(keys)
+        new.lineage, new.revision = old.lineage, old.revision
         nv, nt = n * NODE_VERTICES, n * NODE_TRIANGLES
         for name in ("world_pos", "normals", "heights", "band"):
             getattr(new, name)[:nv] = getattr(old, name)

@@ -127,15 +127,17 @@ def test_the_level_of_detail_redoes_only_the_nodes_it_built_and_gets_the_same_ma
     lod = world.get(terrain, "lod")
     bands = world.get(terrain, "materials")
     level = float(world.get(terrain, "terrain_shape", "water_level"))
-    partial = 0
-    for step in range(8):  # fly: nodes come into view and leave, the mesh is rewritten in place
-        world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([6.0, -8.0, -14.0]))
+    start, end = np.array(world.get(cam, "camera", "position")), np.array([256.0, 60.0, 300.0])
+    partial = grown = 0
+    for k in range(10):  # fly down from the framed view: nodes come and go, the buffers grow
+        capacity = lod.frame.capacity
+        world.set(cam, "camera", "position", start + (end - start) * min(k + 1, 8) / 8 + np.array([0, 0, 6.0 * k]))
         schedule.run(world)
         mesh = world.get(terrain, "mesh")
         cache = world.resource("layered")
         assert cache[0] is mesh and cache[4] == mesh.revision
-        if mesh.rewritten is not None and len(mesh.rewritten) < len(lod.frame.keys):
-            partial += 1
+        partial += mesh.rewritten is not None and len(mesh.rewritten) < len(lod.frame.keys)
+        grown += lod.frame.capacity > capacity
         live = np.repeat(lod.frame.keys >= 0, mesh.n_vertices // len(lod.frame.keys))
         np.testing.assert_array_equal(cache[2][1][live], base_colors(mesh, bands, level)[live])
-    assert partial >= 3  # most frames rebuilt a few nodes, not the whole mesh
+    assert partial >= 5 and grown >= 1  # frames that rebuilt a few nodes, and one that grew the buffers
