@@ -75,6 +75,21 @@ CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
 BUTTONS = ("new seed", "light orbit", "fix light at camera")
 
 
+def band_sliders(bands: list[dict[str, Any]]) -> list[tuple[str, str, float, float, bool]]:
+    """The sliders of the preset's material bands: each band's upper edge and the fade across
+    it (the last band takes everything above, so it has neither), and each land band's steepest
+    ground."""
+    out = []
+    for i, b in enumerate(bands):
+        name = b["name"][:8]
+        if i < len(bands) - 1:
+            out.append((f"{name} up to", f"materials.{i}.up_to", 0.0, 1.0, False))
+            out.append((f"{name} blend", f"materials.{i}.blend", 0.0, 0.2, False))
+        if not b.get("water"):
+            out.append((f"{name} slope", f"materials.{i}.max_slope_deg", 0.0, 90.0, False))
+    return out
+
+
 def get_key(preset: dict[str, Any], key: str) -> Any:
     if key.startswith("light:"):
         d = -np.asarray(preset["light"]["direction"], float)
@@ -141,10 +156,7 @@ class Panel:
                                    container=self.container, allow_scroll_x=False)
         y = 6
         inner = PANEL_WIDTH - 34
-        # The material band edges follow the preset's bands (the last band takes everything above).
-        bands = [(f"{b['name'][:12]} up to", f"materials.{i}.up_to", 0.0, 1.0, False)
-                 for i, b in enumerate(preset["materials"][:-1])]
-        for label, key, lo, hi, integer in [*SLIDERS, *bands]:
+        for label, key, lo, hi, integer in [*SLIDERS, *band_sliders(preset["materials"])]:
             value = get_key(preset, key)
             if value == "auto":  # the water level the bands give
                 value = water_level(preset)

@@ -99,9 +99,9 @@ def test_generator_and_erosion_controls_edit_the_preset():
 
 def test_every_slider_and_menu_edits_a_key_the_presets_accept():
     from relief.engine.preset import validate
-    from relief.systems.window.panel import CHOICES, SLIDERS
+    from relief.systems.window.panel import CHOICES, SLIDERS, band_sliders
 
-    for _label, key, low, high, integer in SLIDERS:
+    for _label, key, low, high, integer in [*SLIDERS, *band_sliders(defaults()["materials"])]:
         for value in (low, high):
             preset = defaults()
             set_key(preset, key, int(value) if integer else float(value))
