@@ -16,6 +16,7 @@ shadow test.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,8 +142,45 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
                light_kind, lx, ly, lz, light_color, ex, ey, ez, amb, out, out_ambient, t)
 
 
+@inline_kernel
+def _height_at(samples, scale, water, u, v):
+    """The surface's world height at grid position (u = column, v = row), bilinear, clamped to
+    the map; ``scale`` turns a sample into world units, below ``water`` (world; -inf: none) the
+    water plane."""
+    rows = samples.shape[0]
+    cols = samples.shape[1]
+    u = min(max(u, np.float32(0.0)), np.float32(cols - 1))
+    v = min(max(v, np.float32(0.0)), np.float32(rows - 1))
+    c = min(np.int64(u), cols - 2)
+    r = min(np.int64(v), rows - 2)
+    fu = u - np.float32(c)
+    fv = v - np.float32(r)
+    a = max(np.float32(samples[r, c]) * scale, water)
+    b = max(np.float32(samples[r, c + 1]) * scale, water)
+    d = max(np.float32(samples[r + 1, c]) * scale, water)
+    e = max(np.float32(samples[r + 1, c + 1]) * scale, water)
+    top = a + fu * (b - a)
+    return top + fv * (d + fu * (e - d) - top)
+
+
+@inline_kernel
+def _field_normal(samples, scale, water, cell, x, z, step):
+    """The full-resolution surface's unit normal at world (x, z): central differences ``step``
+    samples apart (at least 1), each the mean slope over twice that span, so that a pixel far
+    away, covering many samples, sees their average slope rather than one of them."""
+    u = x / cell
+    v = z / cell
+    dx = (_height_at(samples, scale, water, u + step, v) - _height_at(samples, scale, water, u - step, v))
+    dz = (_height_at(samples, scale, water, u, v + step) - _height_at(samples, scale, water, u, v - step))
+    span = np.float32(2.0) * step * cell
+    nx = -dx / span
+    nz = -dz / span
+    inv = np.float32(1.0) / np.sqrt(nx * nx + np.float32(1.0) + nz * nz)
+    return nx * inv, inv, nz * inv
+
+
 @parallel_kernel
-def phong_kernel(gbuffer, surface, materials, lighting, air, color):
+def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
     """Shade every drawn pixel by the formula (Phong: per pixel).
 
     At each pixel the rasterizer drew (``depth`` finite), the barycentric weights of its
@@ -166,12 +204,22 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color):
     air = (inv_vis, horizon, to_sun, sun, glow, haze_table)
         the haze (:func:`relief.systems.atmosphere.haze_at`); ``inv_vis`` 0: none
     color : (H, W, 3) uint8, out (pixels not drawn are left as they are)
+    field = (use, samples, scale, water, cell, footprint)
+        with ``use``, the normal comes from the full-resolution heightmap ``samples`` (R, C)
+        instead (:func:`_field_normal`, the level of detail's coarse nodes): ``scale`` world
+        units per sample value, ``water`` the water plane (world; -inf: none), ``cell`` the
+        sample spacing, ``footprint`` the world size of a pixel per unit of view distance
     """
     depth, tri_id, bary, shade = gbuffer
     triangles, world_pos, normals = surface
     band, band_color, band_kd, band_ks, band_shininess = materials
     light_kind, light, light_color, eye, ambient = lighting
     inv_vis, horizon, to_sun, sun, glow, haze_table = air
+    use_field, samples, field_scale, field_water, cell, footprint = field
+    f_scale = np.float32(field_scale)
+    f_water = np.float32(field_water)
+    f_cell = np.float32(cell)
+    f_foot = np.float32(footprint / cell)
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
@@ -198,15 +246,18 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color):
             px = b0 * world_pos[a, 0] + b1 * world_pos[b, 0] + b2 * world_pos[c, 0]
             py = b0 * world_pos[a, 1] + b1 * world_pos[b, 1] + b2 * world_pos[c, 1]
             pz = b0 * world_pos[a, 2] + b1 * world_pos[b, 2] + b2 * world_pos[c, 2]
-            nx = b0 * normals[a, 0] + b1 * normals[b, 0] + b2 * normals[c, 0]
-            ny = b0 * normals[a, 1] + b1 * normals[b, 1] + b2 * normals[c, 1]
-            nz = b0 * normals[a, 2] + b1 * normals[b, 2] + b2 * normals[c, 2]
-            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-            if nn > zero:
-                inv = one / nn
-                nx *= inv
-                ny *= inv
-                nz *= inv
+            if use_field:
+                nx, ny, nz = _field_normal(samples, f_scale, f_water, f_cell, px, pz, max(depth[j, i] * f_foot, one))
+            else:
+                nx = b0 * normals[a, 0] + b1 * normals[b, 0] + b2 * normals[c, 0]
+                ny = b0 * normals[a, 1] + b1 * normals[b, 1] + b2 * normals[c, 1]
+                nz = b0 * normals[a, 2] + b1 * normals[b, 2] + b2 * normals[c, 2]
+                nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+                if nn > zero:
+                    inv = one / nn
+                    nx *= inv
+                    ny *= inv
+                    nz *= inv
             ma = band[a]
             mb = band[b]
             mc = band[c]
@@ -253,7 +304,29 @@ def phong_system(world: World) -> None:
     a = air(world)
     phong_kernel((world.resource("depth"), *buffers.gbuffer), (mesh.triangles, mesh.world_pos, mesh.normals),
                  pixels.materials, pixels.lighting, (a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE),
-                 world.resource("framebuffer"))
+                 world.resource("framebuffer"), _normal_field(world, terrain))
+
+
+NO_FIELD = (False, np.zeros((2, 2), np.float32), 1.0, -np.inf, 1.0, 1.0)
+
+
+def _normal_field(world: World, terrain: int) -> tuple:
+    """The per-pixel normals' source (:func:`phong_kernel`'s ``field``): the full-resolution
+    heightmap when the level of detail draws the terrain from a map held in memory or
+    memory-mapped (a streamed world's tiles are not at hand per pixel), else none (the mesh's
+    vertex normals: the full mesh's are the heightmap's already)."""
+    if not world.has(terrain, "lod") or world.resource("settings").lod_max_error_px <= 0:
+        return NO_FIELD
+    lod = world.get(terrain, "lod")
+    if lod.stream is not None:
+        return NO_FIELD
+    samples = np.asarray(lod.samples)
+    if samples.dtype not in (np.float32, np.uint16) or samples.ndim != 2 or min(samples.shape) < 2:
+        return NO_FIELD
+    cam = world.row("camera")
+    footprint = 2.0 * math.tan(math.radians(float(cam["fov_y"])) / 2.0) / world.resource("settings").height
+    water = lod.water * lod.max_height if lod.water >= 0 else -np.inf
+    return (True, samples, lod.max_height / lod.divisor, water, lod.cell_size, footprint)
 
 
 def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.ndarray:

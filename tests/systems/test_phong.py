@@ -5,7 +5,7 @@ DESIGN.md formula there in numpy from the interpolated normal and material."""
 import numpy as np
 import pytest
 
-from relief.engine.app import build_world, core_schedule, render_frame
+from relief.engine.app import build_world, core_schedule, render_frame, scene_heightmap
 from relief.engine.sources import resolve
 
 SMALL = ["terrain.size=17", "terrain.cell_size=8", "render.width=96", "render.height=72", "render.sky=false",
@@ -152,9 +152,46 @@ def test_on_the_default_scene_phong_is_gouraud_to_within_small_triangles(extra):
 
 
 def test_phong_draws_the_level_of_detail_mesh():
-    base = ["terrain.size=513", "render.width=160", "render.height=120", "render.lod.max_error_px=1"]
-    phong = render_frame(resolve(None, [*base, "render.shading=phong"])).astype(int)
-    gouraud = render_frame(resolve(None, base)).astype(int)
-    diff = np.abs(phong - gouraud)
-    assert diff.mean() < 1.0
-    assert (diff.max(axis=-1) > 24).mean() < 0.01
+    base = ["terrain.size=513", "render.width=160", "render.height=120", "render.shading=phong"]
+    world = _render([*base, "render.lod.max_error_px=1"])
+    mesh = world.get(world.single("terrain_shape"), "mesh")
+    assert len(mesh.triangles) < 2 * 512 * 512 // 4  # the frame's nodes, not the full grid
+    full = render_frame(resolve(None, base)).astype(int)
+    phong_off = np.abs(world.resource("framebuffer").astype(int) - full).mean()
+    # as close to its full mesh as Gouraud's level of detail is to Gouraud's (a 160x120 frame
+    # of a 513² map: coarse nodes), or closer
+    gouraud = [b for b in base if b != "render.shading=phong"]
+    gouraud_off = np.abs(render_frame(resolve(None, [*gouraud, "render.lod.max_error_px=1"])).astype(int)
+                         - render_frame(resolve(None, gouraud)).astype(int)).mean()
+    assert phong_off <= gouraud_off
+
+
+def _lod_frames(base, monkeypatch):
+    """The full mesh's Phong picture, and the level of detail's with per-pixel normals from the
+    heightmap and with the coarse vertices' normals."""
+    import relief.systems.shading as shading
+
+    full = render_frame(resolve(None, [*base, "render.lod.max_error_px=0"])).astype(int)
+    field = render_frame(resolve(None, [*base, "render.lod.max_error_px=1"])).astype(int)
+    with monkeypatch.context() as m:
+        m.setattr(shading, "_normal_field", lambda world, terrain: shading.NO_FIELD)
+        vertex = render_frame(resolve(None, [*base, "render.lod.max_error_px=1"])).astype(int)
+    return full, field, vertex
+
+
+def test_under_the_level_of_detail_phong_takes_its_normals_from_the_full_heightmap(monkeypatch):
+    # measured: 0.75 levels from the full mesh's picture against 1.04 with the vertex normals
+    base = ["terrain.size=513", "terrain.max_height=80", "render.width=640", "render.height=480",
+            "render.shading=phong"]
+    full, field, vertex = _lod_frames(base, monkeypatch)
+    near_full, near_vertex = np.abs(field - full).mean(), np.abs(vertex - full).mean()
+    assert near_full < 0.85 * near_vertex, (near_full, near_vertex)
+
+
+def test_per_pixel_normals_read_a_memory_mapped_16_bit_map(tmp_path, monkeypatch):
+    h = scene_heightmap(resolve(None, ["terrain.size=257"]))
+    (np.clip(h, 0, 1) * 65535).round().astype("<u2").tofile(tmp_path / "map.r16")
+    base = [f"terrain.heightmap={tmp_path / 'map.r16'}", "terrain.max_height=40", "render.width=160",
+            "render.height=120", "render.shading=phong"]
+    full, field, vertex = _lod_frames(base, monkeypatch)
+    assert np.abs(field - full).mean() < np.abs(vertex - full).mean()
