@@ -43,6 +43,7 @@ HELP = [
     ("Space", "light orbit on / off"),
     ("L", "fix the light at the camera"),
     ("P", "parameter panel"),
+    ("Ctrl+Z", "undo the last panel edit"),
     ("T", "per-system milliseconds"),
     ("Ctrl+S / F12 / Ctrl+P", "save heightmap / screenshot / preset"),
     ("drop a file", "open a heightmap or a preset"),

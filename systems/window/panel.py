@@ -20,6 +20,7 @@ from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UI
 
 from relief.engine.components import AA_MODES, FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADOW_METHODS
 from relief.engine.errors import ReliefError
+from relief.engine.keys import KEY_Z, KMOD_CTRL, KMOD_META
 from relief.engine.preset import water_level
 from relief.engine.scene import apply_preset
 from relief.engine.world import World
@@ -72,7 +73,37 @@ CHOICES: list[tuple[str, str, tuple[str, ...]]] = [
     ("shadow method", "render.shadow_method", SHADOW_METHODS),
     ("anti-aliasing", "render.aa", AA_MODES),
 ]
-BUTTONS = ("new seed", "light orbit", "fix light at camera")
+BUTTONS = ("new seed", "light orbit", "fix light at camera", "undo (Ctrl+Z)", "reset to the opened preset")
+# The panel's sections, in order, and where each control goes (by its key, or a button's label).
+SECTIONS = ("Terrain", "Erosion", "Materials", "Light", "Render", "Edits")
+BUTTON_SECTIONS = {"new seed": "Terrain", "light orbit": "Light", "fix light at camera": "Light",
+                   "undo (Ctrl+Z)": "Edits", "reset to the opened preset": "Edits"}
+UNDO_DEPTH = 200  # edits kept for Ctrl+Z
+COALESCE_S = 1.0  # edits of the same controls closer together than this are one step (a drag)
+
+
+def section_of(key: str) -> str:
+    """The panel section of a preset key (``light:azimuth`` and ``light.*`` are Light …)."""
+    head = key.split(".")[0].split(":")[0]
+    return {"terrain": "Terrain", "erosion": "Erosion", "materials": "Materials", "light": "Light"}.get(head, "Render")
+
+
+@dataclass
+class History:
+    """The presets before each edit the panel applied, for Ctrl+Z: a drag of one slider (edits
+    of the same keys less than COALESCE_S apart) is one step."""
+
+    steps: list[tuple[dict[str, Any], frozenset, float]] = field(default_factory=list)
+
+    def push(self, before: dict[str, Any], keys: frozenset, now: float) -> None:
+        if keys and self.steps and self.steps[-1][1] == keys and now - self.steps[-1][2] < COALESCE_S:
+            self.steps[-1] = (self.steps[-1][0], keys, now)  # the drag goes on: keep where it started
+            return
+        self.steps.append((before, keys, now))
+        del self.steps[:-UNDO_DEPTH]
+
+    def pop(self) -> dict[str, Any] | None:
+        return self.steps.pop()[0] if self.steps else None
 
 
 def band_sliders(bands: list[dict[str, Any]]) -> list[tuple[str, str, float, float, bool]]:
@@ -140,6 +171,8 @@ class Panel:
     pending: dict[str, Any] = field(default_factory=dict)
     actions: list[str] = field(default_factory=list)
     shown: Any = None  # the preset the widgets show; another one (a reload, a drop) rebuilds them
+    history: History = field(default_factory=History)
+    opened: Any = None  # the preset the window opened with, for "reset"
 
     def build(self, preset: dict[str, Any], window_size: tuple[int, int]) -> None:
         """(Re)create the widgets at the window's right edge, showing ``preset``'s values."""
@@ -156,36 +189,49 @@ class Panel:
                                    container=self.container, allow_scroll_x=False)
         y = 6
         inner = PANEL_WIDTH - 34
-        for label, key, lo, hi, integer in [*SLIDERS, *band_sliders(preset["materials"])]:
-            value = get_key(preset, key)
-            if value == "auto":  # the water level the bands give
-                value = water_level(preset)
-            if value is None:
-                value = lo
-            text = UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), _label(label, value, integer), manager=self.manager,
-                           container=box)
-            slider = UIHorizontalSlider(pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 4),
-                                        float(min(max(value, lo), hi)), (lo, hi),
-                                        manager=self.manager, container=box)
-            self.sliders[slider] = (key, integer, text, label)
-            y += ROW
-        for label, key, options in CHOICES:
-            UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 2), label, manager=self.manager, container=box)
-            current = get_key(preset, key)
-            if key == "render.shadow_filter" and not preset["render"]["shadows"]:
-                current = "off"
-            menu = UIDropDownMenu(list(options), current if current in options else options[0],
-                                  pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 2),
-                                  manager=self.manager, container=box)
-            self.menus[menu] = key
-            y += ROW + 2
-        for label in BUTTONS:
-            button = UIButton(pygame.Rect(6, y, inner - 4, ROW - 2), label, manager=self.manager, container=box)
-            self.buttons[button] = label
-            y += ROW + 2
+        sliders = [*SLIDERS, *band_sliders(preset["materials"])]
+        for section in SECTIONS:
+            UILabel(pygame.Rect(4, y + 4, inner, ROW - 4), f"— {section} —", manager=self.manager, container=box)
+            y += ROW + 4
+            for label, key, lo, hi, integer in sliders:
+                if section_of(key) == section:
+                    y = self._slider(box, y, inner, preset, label, key, lo, hi, integer)
+            for label, key, options in CHOICES:
+                if section_of(key) == section:
+                    y = self._menu(box, y, inner, preset, label, key, options)
+            for label in BUTTONS:
+                if BUTTON_SECTIONS[label] == section:
+                    button = UIButton(pygame.Rect(6, y, inner - 4, ROW - 2), label, manager=self.manager,
+                                      container=box)
+                    self.buttons[button] = label
+                    y += ROW + 2
         box.set_scrollable_area_dimensions((PANEL_WIDTH - 30, y + 6))
         if not self.visible:
             self.container.hide()
+
+    def _slider(self, box, y: int, inner: int, preset, label: str, key: str, lo, hi, integer: bool) -> int:
+        value = get_key(preset, key)
+        if value == "auto":  # the water level the bands give
+            value = water_level(preset)
+        if value is None:
+            value = lo
+        text = UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), _label(label, value, integer), manager=self.manager,
+                       container=box)
+        slider = UIHorizontalSlider(pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 4),
+                                    float(min(max(value, lo), hi)), (lo, hi), manager=self.manager, container=box)
+        self.sliders[slider] = (key, integer, text, label)
+        return y + ROW
+
+    def _menu(self, box, y: int, inner: int, preset, label: str, key: str, options) -> int:
+        UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 2), label, manager=self.manager, container=box)
+        current = get_key(preset, key)
+        if key == "render.shadow_filter" and not preset["render"]["shadows"]:
+            current = "off"
+        menu = UIDropDownMenu(list(options), current if current in options else options[0],
+                              pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 2),
+                              manager=self.manager, container=box)
+        self.menus[menu] = key
+        return y + ROW + 2
 
     def handle(self, event: pygame.event.Event) -> None:
         """Record what a pygame_gui event asks for (applied by :func:`panel_system`)."""
@@ -226,9 +272,41 @@ def toggle_panel(world: World) -> None:
     layout(world, pygame.display.get_surface().get_size())
 
 
+def _restore(world: World, panel: Panel, preset: dict[str, Any], message: str) -> bool:
+    """Apply ``preset`` as a whole (an undo, a reset) and show it in the panel."""
+    controls = world.resource("controls")
+    now = world.resource("clock").time_s
+    try:
+        apply_preset(world, preset, previous=world.resource("preset"))
+    except ReliefError as exc:
+        controls.say(f"not applied: {exc}", now, 8.0)
+        return False
+    if panel.visible:
+        panel.build(preset, pygame.display.get_surface().get_size())
+    panel.shown = preset
+    controls.say(message, now)
+    return True
+
+
 def panel_system(world: World) -> None:
-    """Apply the panel's edits and button presses."""
+    """Apply the panel's edits and button presses, and Ctrl+Z (undo the last edit)."""
     panel: Panel = world.resource("panel")
+    if panel.opened is None:
+        panel.opened = world.resource("preset")
+    inp = world.resource("input")
+    if inp.pressed(KEY_Z, KMOD_CTRL | KMOD_META) or "undo (Ctrl+Z)" in panel.actions:
+        panel.actions = [a for a in panel.actions if a != "undo (Ctrl+Z)"]
+        panel.pending.clear()
+        before = panel.history.pop()
+        if before is None:
+            world.resource("controls").say("nothing to undo", world.resource("clock").time_s)
+        else:
+            _restore(world, panel, before, f"undone ({len(panel.history.steps)} more)")
+    if "reset to the opened preset" in panel.actions:
+        panel.actions = [a for a in panel.actions if a != "reset to the opened preset"]
+        current = world.resource("preset")
+        if _restore(world, panel, copy.deepcopy(panel.opened), "reset to the opened preset (Ctrl+Z undoes it)"):
+            panel.history.push(current, frozenset(), -math.inf)
     if not panel.pending and not panel.actions:
         current = world.resource("preset")
         if panel.visible and current is not panel.shown:  # changed elsewhere: show its values
@@ -242,6 +320,7 @@ def panel_system(world: World) -> None:
     preset = copy.deepcopy(previous)
     for key, value in panel.pending.items():
         set_key(preset, key, value)
+    edited = frozenset(panel.pending) if not panel.actions else frozenset()
     panel.pending.clear()
     for action in panel.actions:
         if action == "new seed":
@@ -252,6 +331,8 @@ def panel_system(world: World) -> None:
     try:
         apply_preset(world, preset, previous=previous)
         panel.shown = preset  # the widgets already show it: no rebuild in the middle of a drag
+        if preset != previous:
+            panel.history.push(previous, edited, now if edited else -math.inf)
     except ReliefError as exc:
         controls.say(f"not applied: {exc}", now, 8.0)
     if "light orbit" in panel.actions:  # like Space: the light starts or stops where it is

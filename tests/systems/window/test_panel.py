@@ -112,3 +112,58 @@ def test_every_slider_and_menu_edits_a_key_the_presets_accept():
             preset = defaults()
             set_key(preset, key, option)
             validate(preset, "panel")
+
+
+def test_ctrl_z_undoes_panel_edits_a_drag_at_a_time_and_reset_returns_to_the_opened_preset(monkeypatch):
+    import relief.systems.window.panel as panel_module
+
+    monkeypatch.setattr(panel_module, "COALESCE_S", 1e9)  # a slow frame must not split the test's drag
+    seeds, messages = {}, {}
+
+    def post(kind, **attrs):
+        pygame.event.post(pygame.event.Event(kind, **attrs))
+
+    def ctrl_z():
+        post(pygame.KEYDOWN, key=pygame.K_z, mod=pygame.KMOD_LCTRL, unicode="\x1a", scancode=29)
+
+    def button(world, label):
+        return next(b for b, text in world.resource("panel").buttons.items() if text == label)
+
+    def on_frame(world, n):
+        preset = world.resource("preset")
+        seeds[n] = (preset["terrain"]["seed"], preset["light"]["ambient"])
+        messages[n] = world.resource("controls").message
+        if n == 1:
+            post(pygame.KEYDOWN, key=pygame.K_p, mod=0, unicode="p", scancode=19)
+        elif n in (2, 3, 4):  # one drag of the seed slider over three frames: one undo step
+            post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "terrain.seed"), value=100.0 * n)
+        elif n == 5:
+            post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "light.ambient"), value=0.6)
+        elif n in (6, 7):
+            ctrl_z()
+        elif n == 8:
+            ctrl_z()  # nothing left
+        elif n == 9:
+            post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "terrain.seed"), value=777.0)
+        elif n == 10:
+            post(pygame_gui.UI_BUTTON_PRESSED, ui_element=button(world, "reset to the opened preset"))
+        elif n == 11:
+            ctrl_z()  # undoes the reset
+
+    opened = small()
+    run_window(opened, max_frames=13, on_frame=on_frame)
+    start = (opened["terrain"]["seed"], opened["light"]["ambient"])
+    assert seeds[5] == (400, start[1]) and seeds[6] == (400, 0.6)
+    assert seeds[7] == (400, start[1])  # the ambient edit undone
+    assert seeds[8] == start  # the whole seed drag undone in one step
+    assert seeds[9] == start and "nothing to undo" in messages[9]
+    assert seeds[10] == (777, start[1]) and seeds[11] == start and seeds[12] == (777, start[1])
+
+
+def test_every_control_sits_under_a_section_heading():
+    from relief.systems.window.panel import BUTTON_SECTIONS, BUTTONS, CHOICES, SECTIONS, SLIDERS, section_of
+
+    assert {section_of(key) for _l, key, *_r in [*SLIDERS, *CHOICES]} <= set(SECTIONS)
+    assert set(BUTTONS) == set(BUTTON_SECTIONS) and set(BUTTON_SECTIONS.values()) <= set(SECTIONS)
+    assert section_of("light:azimuth") == "Light" and section_of("materials.2.blend") == "Materials"
+    assert section_of("render.aa") == "Render" and section_of("erosion.droplets") == "Erosion"
