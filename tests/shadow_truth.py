@@ -1,4 +1,4 @@
-"""A slow, plain-numpy ray-casting reference for hard shadows of a directional light, and the
+"""A slow, plain-numpy ray-casting reference for hard shadows of a directional or point light, and the
 measurements that compare a render's shadows with it (shared by the tests and
 ``tools/shadow_truth.py``).
 
@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from relief.engine.app import build_world, core_schedule
+from relief.engine.components import LIGHT_POINT
 from relief.engine.preset import apply_overrides
 
 STEP_CELLS = 0.2  # the ray's step, in cells, along the ground
@@ -48,7 +49,9 @@ def surface_at(y: np.ndarray, cell: float, x: np.ndarray, z: np.ndarray) -> np.n
 
 
 def faces_away(y: np.ndarray, cell: float, x: np.ndarray, z: np.ndarray, to_light: np.ndarray) -> np.ndarray:
-    """True where the triangle under world (x, z) is turned away from the light (N·L <= 0)."""
+    """True where the triangle under world (x, z) is turned away from the light (N·L <= 0);
+    ``to_light`` (3,), or (N, 3) one per point."""
+    to_light = np.asarray(to_light, np.float64).T
     rows, cols = y.shape
     u = x / cell
     v = z / cell
@@ -59,6 +62,37 @@ def faces_away(y: np.ndarray, cell: float, x: np.ndarray, z: np.ndarray, to_ligh
     gx = np.where(upper, y01 - y00, y11 - y10) / cell
     gz = np.where(upper, y11 - y01, y10 - y00) / cell
     return to_light[1] - gx * to_light[0] - gz * to_light[2] <= 0
+
+
+def ray_cast_hidden_point(y: np.ndarray, cell: float, points: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """As :func:`ray_cast_hidden` for a point light at world ``light``: each point's ray runs
+    towards the light and ends there."""
+    d = np.asarray(light, np.float64)[None, :] - points
+    dist = np.linalg.norm(d, axis=1)
+    lt = d / np.maximum(dist, 1e-12)[:, None]
+    hidden = faces_away(y, cell, points[:, 0], points[:, 2], lt)
+    horizontal = np.hypot(lt[:, 0], lt[:, 2])
+    reach = np.hypot(d[:, 0], d[:, 2])  # the light's ground distance: the ray ends there
+    flat = horizontal < 1e-12
+    ax = np.where(flat, 0.0, lt[:, 0] / np.maximum(horizontal, 1e-12))
+    az = np.where(flat, 0.0, lt[:, 2] / np.maximum(horizontal, 1e-12))
+    rise = np.where(flat, 0.0, lt[:, 1] / np.maximum(horizontal, 1e-12))
+    top = float(y.max())
+    eps = 1e-6 * max(top - float(y.min()), 1.0)
+    near = np.arange(1, 20) * (0.05 * STEP_CELLS * cell)
+    steps = iter(near)
+    alive = np.flatnonzero(~hidden & ~flat)
+    t = float(next(steps))
+    while len(alive):
+        p = points[alive]
+        ray = p[:, 1] + t * rise[alive]
+        ground = surface_at(y, cell, p[:, 0] + t * ax[alive], p[:, 2] + t * az[alive])
+        blocked = (ground > ray + eps) & (t < reach[alive])
+        hidden[alive[blocked]] = True
+        done = blocked | (ground == -np.inf) | (ray > top) | (t >= reach[alive])
+        alive = alive[~done]
+        t = float(next(steps, t + STEP_CELLS * cell))
+    return hidden
 
 
 def ray_cast_hidden(y: np.ndarray, cell: float, points: np.ndarray, to_light: np.ndarray,
@@ -161,13 +195,22 @@ def compare(preset: dict, sample: int | None = None, seed: int = 0) -> dict:
     pts = world_points(depth, cam["clip_from_view"], cam["view_from_world"])
     y, cell = surface_heights(on)
     light = on.row("light")
-    to_light = -np.asarray(light["direction"], np.float64)
+    if int(light["kind"]) == LIGHT_POINT:
+        position = np.asarray(light["position"], np.float64)
+
+        def hidden_at(p):
+            return ray_cast_hidden_point(y, cell, p, position)
+    else:
+        to_light = -np.asarray(light["direction"], np.float64)
+
+        def hidden_at(p):
+            return ray_cast_hidden(y, cell, p, to_light)
     idx = np.flatnonzero(sensitive)
     if sample is not None and len(idx) > sample:
         idx = np.random.default_rng(seed).choice(idx, sample, replace=False)
     eye = np.asarray(cam["position"], np.float64)
     pts = pts.reshape(-1, 3)
-    truth = ray_cast_hidden(y, cell, on_surface(pts[idx], eye, y, cell), to_light)
+    truth = hidden_at(on_surface(pts[idx], eye, y, cell))
     ours = shadowed.reshape(-1)[idx]
     # Acne: a shadowed pixel whose 8 neighbours can all show a shadow and are all lit, where
     # the reference sees the light.
@@ -180,7 +223,7 @@ def compare(preset: dict, sample: int | None = None, seed: int = 0) -> dict:
                 nb = (slice(1 + dj, 1 + dj + shadowed.shape[0]), slice(1 + di, 1 + di + shadowed.shape[1]))
                 lit_around &= pad_v[nb] & ~pad_s[nb]
     specks = np.flatnonzero(shadowed & lit_around)
-    acne = int((~ray_cast_hidden(y, cell, on_surface(pts[specks], eye, y, cell), to_light)).sum())
+    acne = int((~hidden_at(on_surface(pts[specks], eye, y, cell))).sum())
     return {
         "pixels": int(len(idx)),
         "shaded_pct": 100.0 * float(ours.mean()) if len(idx) else 0.0,

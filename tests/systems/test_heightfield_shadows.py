@@ -184,3 +184,30 @@ def test_soft_edges_blend_between_lit_and_shadowed():
     a, b, c = (w.resource("framebuffer").astype(np.int16) for w in (hard, soft, lit))
     between = (np.abs(b - a).max(-1) > 2) & (np.abs(b - c).max(-1) > 2)
     assert between.mean() > 0.005  # penumbra pixels: neither the hard shadow nor the lit colour
+
+
+@pytest.mark.parametrize("source, position", [("default", "[20, 70, 128]"), ("usgs-real1", "[30, 90, 250]")])
+def test_a_point_light_s_shadow_map_has_no_acne(source, position):
+    # Point lights keep a shadow map; the ray caster follows each pixel's own ray to the light.
+    # (Its shaded share is well under the reference's, 11 % against 28 % on the default: the
+    # map leaks, which this test does not hide; see the note of issue 15.)
+    preset = apply_overrides(resolve(source), ["render.shadow_filter=none", "light.type=point",
+                                               f"light.position={position}", "render.width=400",
+                                               "render.height=300"], "test")
+    r = compare(preset)
+    assert r["pixels"] > 10000 and r["truth_pct"] > 5.0, r
+    assert r["acne"] <= 0.0005 * r["pixels"], r
+
+
+def test_the_point_light_reference_is_the_directional_one_for_a_far_light():
+    from ..shadow_truth import ray_cast_hidden_point, surface_at, surface_heights
+
+    world = build_world(_scene())
+    core_schedule().run(world)
+    y, cell = surface_heights(world)
+    rng = np.random.default_rng(0)
+    x, z = rng.uniform(0, 256, 3000), rng.uniform(0, 256, 3000)
+    points = np.stack([x, surface_at(y, cell, x, z), z], axis=1)
+    to_light = np.array([-1.0, 0.4, 0.2]) / np.linalg.norm([-1.0, 0.4, 0.2])
+    far = ray_cast_hidden_point(y, cell, points, np.array([128.0, 0.0, 128.0]) + 1e6 * to_light)
+    assert 0.1 < far.mean() < 0.9 and np.array_equal(far, ray_cast_hidden(y, cell, points, to_light))
