@@ -132,6 +132,7 @@ class RenderSettings:
     sky: bool = False  # render.sky: a gradient by view elevation (False: the flat background)
     fog: float = 0.0  # render.fog: haze visibility in terrain widths (0: none)
     aa: str = "none"  # render.aa: anti-aliasing of the finished frame
+    ao: float = 0.0  # render.ao: ambient occlusion strength (0: none)
     lod_max_error_px: float = 0.0  # render.lod.max_error_px: 0 draws the full mesh
     lod_cache_mb: int = 256  # render.lod.cache_mb: a streamed world's decoded samples
 

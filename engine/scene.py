@@ -185,7 +185,7 @@ def apply_preset(world: World, preset: dict[str, Any], previous: dict[str, Any] 
         settings.shading, settings.background = r["shading"], tuple(r["background"])
         settings.shadows, settings.shadow_map, settings.shadow_filter = r["shadows"], r["shadow_map"], r["shadow_filter"]
         settings.shadow_method = r["shadow_method"]
-        settings.sky, settings.fog, settings.aa = r["sky"], r["fog"], r["aa"]
+        settings.sky, settings.fog, settings.aa, settings.ao = r["sky"], r["fog"], r["aa"], r["ao"]
         settings.lod_max_error_px = r["lod"]["max_error_px"]
         settings.lod_cache_mb = r["lod"]["cache_mb"]
         world.mark_changed("settings")

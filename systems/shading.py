@@ -67,10 +67,12 @@ def _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex
 
 
 @inline_kernel
-def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess,
+def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shininess, band_ambient,
            light_kind, lx, ly, lz, light_color, ex, ey, ez, ambient, out, out_ambient, i):
-    """The formula for one point, in float32 (all scalar arguments are float32)."""
+    """The formula for one point, in float32 (all scalar arguments are float32); the ambient
+    term is scaled by the band's ``band_ambient`` (the ambient occlusion: 1 for none)."""
     zero = np.float32(0.0)
+    ambient = ambient * band_ambient[m]
     diffuse, s = _terms(px, py, pz, nx, ny, nz, band_kd[m], band_ks[m], band_shininess[m], light_kind,
                         lx, ly, lz, ex, ey, ez)
     top = np.float32(255.0)
@@ -82,7 +84,7 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
 
 
 @parallel_kernel
-def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_shininess,
+def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
                    light_kind, light, light_color, eye, ambient, out, out_ambient):
     """Lit colour of every vertex.
 
@@ -91,6 +93,7 @@ def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_
     world_pos, normals : (N, 3) float32
     band : (N,) int32, material band per vertex
     band_color : (B, 3) float32; band_kd, band_ks, band_shininess : (B,) float32
+    band_ambient : (B,) float32, the ambient term's scale (ambient occlusion; 1: none)
     light_kind : int, LIGHT_DIRECTIONAL or LIGHT_POINT
     light : (3,) float64, unit vector to the light (directional) or light position (point)
     light_color : (3,) float32, light colour over 255
@@ -103,12 +106,12 @@ def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_
     amb = np.float32(ambient)
     for i in prange(world_pos.shape[0]):
         _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
-               band[i], band_color, band_kd, band_ks, band_shininess, light_kind, lx, ly, lz, light_color,
-               ex, ey, ez, amb, out, out_ambient, i)
+               band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
+               light_color, ex, ey, ez, amb, out, out_ambient, i)
 
 
 @parallel_kernel
-def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_shininess,
+def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
                 light_kind, light, light_color, eye, ambient, out, out_ambient):
     """Lit colour of every triangle: face normal, centroid, material of the first vertex.
 
@@ -138,7 +141,7 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
         px = (ax + world_pos[b, 0] + world_pos[c, 0]) * third
         py = (ay + world_pos[b, 1] + world_pos[c, 1]) * third
         pz = (az + world_pos[b, 2] + world_pos[c, 2]) * third
-        _shade(px, py, pz, nx, ny, nz, band[a], band_color, band_kd, band_ks, band_shininess,
+        _shade(px, py, pz, nx, ny, nz, band[a], band_color, band_kd, band_ks, band_shininess, band_ambient,
                light_kind, lx, ly, lz, light_color, ex, ey, ez, amb, out, out_ambient, t)
 
 
@@ -197,7 +200,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
         (H, W, 2) float32 weights of its vertices 0 and 1, (H, W) float32 lit fraction
     surface = (triangles, world_pos, normals)
         (T, 3) int32, (N, 3) float32, (N, 3) float32 unit normals
-    materials = (band, band_color, band_kd, band_ks, band_shininess)
+    materials = (band, band_color, band_kd, band_ks, band_shininess, band_ambient)
         as :func:`gouraud_kernel`'s
     lighting = (light_kind, light, light_color, eye, ambient)
         as :func:`gouraud_kernel`'s
@@ -212,7 +215,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
     """
     depth, tri_id, bary, shade = gbuffer
     triangles, world_pos, normals = surface
-    band, band_color, band_kd, band_ks, band_shininess = materials
+    band, band_color, band_kd, band_ks, band_shininess, band_ambient = materials
     light_kind, light, light_color, eye, ambient = lighting
     inv_vis, horizon, to_sun, sun, glow, haze_table = air
     use_field, samples, field_scale, field_water, cell, footprint = field
@@ -264,6 +267,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
             kd = b0 * band_kd[ma] + b1 * band_kd[mb] + b2 * band_kd[mc]
             ks = b0 * band_ks[ma] + b1 * band_ks[mb] + b2 * band_ks[mc]
             shininess = b0 * band_shininess[ma] + b1 * band_shininess[mb] + b2 * band_shininess[mc]
+            occlusion = b0 * band_ambient[ma] + b1 * band_ambient[mb] + b2 * band_ambient[mc]
             diffuse, s = _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex, ey, ez)
             lit = shade[j, i]
             haze = zero
@@ -272,10 +276,11 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
                 haze, g = haze_at(px - ex, py - ey, pz - ez, iv, haze_table, glow, sx, sz)
             for ch in range(3):
                 base = b0 * band_color[ma, ch] + b1 * band_color[mb, ch] + b2 * band_color[mc, ch]
-                dark = min(max(base * amb, zero), top)
+                dark = min(max(base * amb * occlusion, zero), top)
                 value = dark
                 if lit > zero:
-                    bright = min(max(base * (amb + diffuse * light_color[ch]) + s * light_color[ch], zero), top)
+                    bright = min(max(base * (amb * occlusion + diffuse * light_color[ch]) + s * light_color[ch], zero),
+                                 top)
                     value = dark + lit * (bright - dark)
                 if hazy:
                     value += haze * (min(horizon[ch] + g * sun[ch], top) - value)
@@ -361,10 +366,12 @@ def shading_system(world: World) -> None:
     water = float(world.get(terrain, "terrain_shape", "water_level"))
     if colormap is not None:
         materials = _draped(world, terrain, mesh, bands, colormap)
-    elif per_vertex_materials(bands, water):
-        materials = _layered(world, mesh, bands, water)
+    elif per_vertex_materials(bands, water) or settings.ao > 0:
+        sky = _sky(world, terrain, settings.ao) if settings.ao > 0 else None
+        materials = _layered(world, mesh, bands, water, sky)
     else:
-        materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")))
+        materials = (mesh.band, *(np.ascontiguousarray(bands[f]) for f in ("color", "kd", "ks", "shininess")),
+                     _unit_scales(world, len(bands)))
     args = (*materials, kind, light, light_color, eye, ambient)
     if settings.shading == "phong":  # evaluated per pixel once the rasterizer has drawn them
         world.insert_resource("pixel_shading", PixelShading(tuple(materials), (kind, light, light_color, eye, ambient)))
@@ -434,7 +441,7 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
         su, sv = drape_scale(float(world.get(terrain, "terrain_shape", "cell_size")),
                               world.get(terrain, "heightmap").shape, colormap)
         _drape_kernel(mesh.world_pos, su, sv, colormap, mesh.band,
-                      *(np.ascontiguousarray(bands[f], np.float32) for f in ("kd", "ks", "shininess")), *buffers[1:])
+                      *(np.ascontiguousarray(bands[f], np.float32) for f in ("kd", "ks", "shininess")), *buffers[1:5])
         cache = (mesh, colormap, buffers)
         world.insert_resource("drape", cache)
     return cache[2]
@@ -442,10 +449,12 @@ def _draped(world: World, terrain: int, mesh, bands, colormap):
 
 def _vertex_materials(buffers: tuple | None, n: int) -> tuple:
     """The shading's material arguments as one "band" per vertex for ``n`` vertices (band
-    indices 0 … n-1, colours (n, 3), kd, ks, shininess): ``buffers`` when they hold n, else new."""
+    indices 0 … n-1, colours (n, 3), kd, ks, shininess, ambient scale): ``buffers`` when they
+    hold n, else new (the ambient scale 1)."""
     if buffers is not None and len(buffers[0]) == n:
         return buffers
-    return (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32), *(np.empty(n, np.float32) for _ in range(3)))
+    return (np.arange(n, dtype=np.int32), np.empty((n, 3), np.float32), *(np.empty(n, np.float32) for _ in range(3)),
+            np.ones(n, np.float32))
 
 
 def tints_water(bands: np.ndarray, level: float) -> bool:
@@ -621,19 +630,49 @@ def base_colors(mesh, bands: np.ndarray, level: float) -> np.ndarray | None:
     return materials[1]
 
 
-def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple, ranges: np.ndarray) -> None:
+@parallel_kernel
+def _occlusion_kernel(ranges, world_pos, sky, inv_spacing, strength, out):
+    """Per vertex in ``ranges``: the ambient term's scale, ``1 - strength * (1 - v)`` with v the
+    sky ``sky`` (R, C) float32 (samples ``1 / inv_spacing`` apart) sees at the vertex's (x, z),
+    bilinear."""
+    rows = sky.shape[0]
+    cols = sky.shape[1]
+    one = np.float32(1.0)
+    k = np.float32(strength)
+    for span in prange(ranges.shape[0]):
+        for i in range(ranges[span, 0], ranges[span, 1]):
+            u = min(max(world_pos[i, 0] * np.float32(inv_spacing), np.float32(0.0)), np.float32(cols - 1))
+            v = min(max(world_pos[i, 2] * np.float32(inv_spacing), np.float32(0.0)), np.float32(rows - 1))
+            c = min(np.int64(u), cols - 2)
+            r = min(np.int64(v), rows - 2)
+            fu = u - np.float32(c)
+            fv = v - np.float32(r)
+            top = sky[r, c] + fu * (sky[r, c + 1] - sky[r, c])
+            bottom = sky[r + 1, c] + fu * (sky[r + 1, c + 1] - sky[r + 1, c])
+            out[i] = one - k * (one - (top + fv * (bottom - top)))
+
+
+def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple, ranges: np.ndarray,
+           sky: tuple | None = None) -> None:
     """Fill ``weights`` and the per-vertex ``materials`` (:func:`_vertex_materials`) of the
-    vertices of ``mesh`` in ``ranges`` (M, 2)."""
+    vertices of ``mesh`` in ``ranges`` (M, 2); with ``sky`` (:func:`_sky`: grid, spacing,
+    strength) their ambient occlusion too (else an ambient scale of 1)."""
     band_weights_kernel(ranges, mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
     land = np.flatnonzero(~bands["water"])
     bed = np.ascontiguousarray(bands["color"][land[0] if len(land) else 0], np.float32)
     _mix_kernel(ranges, weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
                                          for f in ("color", "kd", "ks", "shininess")),
                 np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
-                bed, np.float32(level if tints_water(bands, level) else -1.0), *materials[1:])
+                bed, np.float32(level if tints_water(bands, level) else -1.0), *materials[1:5])
+    if sky is None:
+        for start, end in ranges:
+            materials[5][start:end] = 1.0
+    else:
+        grid, spacing, strength = sky
+        _occlusion_kernel(ranges, mesh.world_pos, grid, 1.0 / spacing, strength, materials[5])
 
 
-def _layered(world: World, mesh, bands, level: float):
+def _layered(world: World, mesh, bands, level: float, sky: tuple | None = None):
     """The shading's material arguments when a vertex's material is more than its band's: one
     "band" a vertex, its bands mixed by height and slope (:func:`band_weights_kernel`) and, under
     shallow water, tinted by the bed; kd / ks / shininess mixed the same way (for the water's
@@ -642,7 +681,9 @@ def _layered(world: World, mesh, bands, level: float):
     others where they were), only their vertices."""
     cache = world.resource("layered") if world.has_resource("layered") else None
     n, b = mesh.n_vertices, len(bands)
-    kept = cache is not None and cache[1] == level and not world.changed("materials") and cache[3].shape[1] == b
+    sky_key = None if sky is None else (id(sky[0]), sky[1], sky[2])
+    kept = (cache is not None and cache[1] == level and not world.changed("materials") and cache[3].shape[1] == b
+            and cache[6] == sky_key)
     same = kept and cache[0] is mesh and len(cache[3]) == n
     # a frame mesh that grew keeps its vertices where they were: the data kept for them holds
     grown = kept and not same and mesh.lineage >= 0 and mesh.lineage == cache[5] and len(cache[3]) <= n
@@ -661,9 +702,43 @@ def _layered(world: World, mesh, bands, level: float):
         buffers = _vertex_materials(cache[2] if cache is not None else None, n)
         weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
     if len(ranges):
-        _layer(mesh, bands, level, weights, buffers, np.ascontiguousarray(ranges, np.int64))
-    world.insert_resource("layered", (mesh, level, buffers, weights, mesh.revision, mesh.lineage))
+        _layer(mesh, bands, level, weights, buffers, np.ascontiguousarray(ranges, np.int64), sky)
+    world.insert_resource("layered", (mesh, level, buffers, weights, mesh.revision, mesh.lineage, sky_key))
     return buffers
+
+
+def _sky(world: World, terrain: int, strength: float) -> tuple:
+    """The ambient occlusion's inputs (grid, its sample spacing, strength): the share of the
+    sky each sample of the drawn surface sees (:func:`relief.systems.shadow.heightfield.sky_visibility`,
+    on every k-th sample of a big map), swept again only when the terrain changes."""
+    from relief.systems.shadow.heightfield import ao_step, sky_visibility
+
+    shape = world.row("terrain_shape", terrain)
+    if world.has(terrain, "lod"):
+        lod = world.get(terrain, "lod")
+        samples, divisor = lod.samples, lod.divisor
+    else:
+        samples, divisor = world.get(terrain, "heightmap"), 1.0
+    water, top, cell = float(shape["water_level"]), float(shape["max_height"]), float(shape["cell_size"])
+    key = (id(samples), samples.shape, water, top, cell)
+    cached = world.resource("sky_visibility") if world.has_resource("sky_visibility") else None
+    if cached is None or cached[0] != key:
+        k = ao_step(samples.shape)
+        y = np.asarray(samples[::k, ::k], np.float32) / np.float32(divisor)
+        if water >= 0:
+            y = np.maximum(y, np.float32(water))
+        cached = (key, sky_visibility(y * np.float32(top), cell * k), cell * k)
+        world.insert_resource("sky_visibility", cached)
+    return cached[1], cached[2], float(strength)
+
+
+def _unit_scales(world: World, n: int) -> np.ndarray:
+    """An ambient scale of 1 for each of ``n`` bands (no occlusion), kept between frames."""
+    ones = world.resource("unit_scales") if world.has_resource("unit_scales") else None
+    if ones is None or len(ones) != n:
+        ones = np.ones(n, np.float32)
+        world.insert_resource("unit_scales", ones)
+    return ones
 
 
 def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[np.ndarray]:

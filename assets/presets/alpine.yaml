@@ -7,4 +7,4 @@ materials:
   - {name: rock, up_to: 0.72, color: [100, 96, 92], kd: 0.85, ks: 0.1, shininess: 16, blend: 0.04}
   - {name: snow, up_to: 1.0, color: [246, 248, 252], kd: 0.9, ks: 0.35, shininess: 32, max_slope_deg: 62}
 light: {direction: [0.75, -0.45, -0.5], ambient: 0.28}
-render: {background: [150, 190, 230]}
+render: {background: [150, 190, 230], ao: 0.8}

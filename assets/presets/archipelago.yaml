@@ -7,4 +7,4 @@ materials:
   - {name: jungle, up_to: 0.8, color: [56, 128, 52], kd: 0.85, ks: 0.04, shininess: 8, blend: 0.06, max_slope_deg: 50}
   - {name: peak, up_to: 1.0, color: [110, 112, 96], kd: 0.85, ks: 0.08, shininess: 16}
 light: {direction: [0.6, -0.7, -0.3], ambient: 0.3}
-render: {background: [160, 205, 235]}
+render: {background: [160, 205, 235], ao: 0.6}

@@ -6,4 +6,4 @@ materials:
   - {name: dune crest, up_to: 0.85, color: [228, 188, 120], kd: 0.9, ks: 0.05, shininess: 8, blend: 0.06}
   - {name: outcrop, up_to: 1.0, color: [156, 96, 62], kd: 0.85, ks: 0.08, shininess: 16}
 light: {direction: [0.9, -0.35, -0.25], color: [255, 236, 206], ambient: 0.32}
-render: {background: [214, 196, 170]}
+render: {background: [214, 196, 170], ao: 0.7}

@@ -6,4 +6,4 @@ materials:
   - {name: pasture, up_to: 0.8, color: [120, 168, 84], kd: 0.85, ks: 0.04, shininess: 8, blend: 0.08}
   - {name: heath, up_to: 1.0, color: [138, 150, 90], kd: 0.85, ks: 0.05, shininess: 8}
 light: {direction: [0.7, -0.55, -0.45], color: [255, 246, 228], ambient: 0.3}
-render: {shadow_filter: pcf5}
+render: {shadow_filter: pcf5, ao: 0.6}

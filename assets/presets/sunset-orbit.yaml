@@ -23,3 +23,4 @@ render:
   shadows: true
   shadow_map: 1024
   shadow_filter: pcf3
+  ao: 0.8             # valleys and creases keep less of the sky's light

@@ -12,3 +12,5 @@ light:
   direction: [-0.5, -0.55, 0.45]
 camera:
   far: 10000
+render:
+  ao: 0.8   # ambient occlusion: valleys and creases keep less of the sky's light

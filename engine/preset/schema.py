@@ -202,6 +202,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                      "a directional light (false: the flat background colour)"),
         "aa": Field("enum", "none", "anti-aliasing of the finished frame: fxaa smooths the jagged edges of the "
                     "silhouette, shorelines, bands and shadows (one pass over the pixels); none", choices=AA_MODES),
+        "ao": Field("float", 0.0, "ambient occlusion: how much the ambient light fades where the terrain around "
+                    "hides the sky (valleys, under cliffs), swept from the heightmap when the terrain changes; 0: none",
+                    0.0, 1.0),
         "fog": Field("float", 4.0, "haze with distance: the distance, in terrain widths, at which it hides 63 % of "
                      "the terrain's colour behind the sky's (0: none)", 0.0, 1000.0),
         "shadows": Field("bool", True, "cast shadows"),

@@ -268,3 +268,43 @@ def place_kernel(world_pos, inv_spacing, out):
     for i in prange(world_pos.shape[0]):
         out[i, 0] = world_pos[i, 0] * inv_spacing
         out[i, 1] = world_pos[i, 2] * inv_spacing
+
+
+# The sky a point sees, for ambient occlusion: elevation bands of the hemisphere (degrees) with
+# their cosine-weighted shares (sin² hi - sin² lo), each probed at its middle along AO_AZIMUTHS
+# directions; the band above the last is taken as open (a heightfield seldom hides it).
+AO_BANDS = ((0.0, 17.5), (17.5, 35.0), (35.0, 55.0))
+AO_AZIMUTHS = 8
+AO_LIMIT = 1025  # samples a side swept; bigger maps take every k-th
+
+
+def ao_step(shape: tuple[int, int]) -> int:
+    """The sample step of the occlusion grid: 1 up to AO_LIMIT a side, else the power of two
+    that brings the larger side within it."""
+    k = 1
+    while (max(shape) - 1) // k + 1 > AO_LIMIT:
+        k *= 2
+    return k
+
+
+def sky_visibility(y: np.ndarray, spacing: float) -> np.ndarray:
+    """The cosine-weighted share of the sky each sample of surface ``y`` (R, C) world heights,
+    ``spacing`` apart, sees past the terrain around it (1: open ground, less in valleys and
+    under cliffs), (R, C) float32: the heightfield sweep's clearance towards AO_AZIMUTHS
+    directions at the middle of each of AO_BANDS: a direction is seen where the clearance is
+    >= 0 (as a lit point is), and fades out over one sample spacing below that."""
+    y = np.ascontiguousarray(y, np.float32)
+    seen = np.zeros(y.shape, np.float64)
+    clear = np.empty(y.shape, np.float32)
+    scratch = np.empty((2, max(y.shape)), np.float64)
+    open_share = 1.0
+    for lo, hi in AO_BANDS:
+        share = math.sin(math.radians(hi)) ** 2 - math.sin(math.radians(lo)) ** 2
+        open_share -= share
+        e = math.radians(0.5 * (lo + hi))
+        for k in range(AO_AZIMUTHS):
+            a = 2.0 * math.pi * (k + 0.5) / AO_AZIMUTHS
+            to_sky = np.array([math.cos(e) * math.cos(a), math.sin(e), math.cos(e) * math.sin(a)])
+            clearance(y, spacing, to_sky, clear, scratch)
+            seen += (share / AO_AZIMUTHS) * np.clip(clear / np.float32(spacing) + 1.0, 0.0, 1.0)
+    return (seen + open_share).astype(np.float32)

@@ -45,6 +45,7 @@ SLIDERS: list[tuple[str, str, float, float, bool]] = [
     ("light elevation", "light:elevation", 2.0, 88.0, False),
     ("ambient", "light.ambient", 0.0, 0.8, False),
     ("haze distance", "render.fog", 0.0, 12.0, False),
+    ("occlusion", "render.ao", 0.0, 1.0, False),
     ("warp strength", "terrain.warp.strength", 0.0, 0.5, False),
     ("warp frequency", "terrain.warp.frequency", 0.5, 12.0, False),
     ("roughness (d-s)", "terrain.diamond_square.roughness", 0.0, 1.0, False),

@@ -47,7 +47,7 @@ def reference(world):
     pixels a ray meets the mesh in (beyond the near plane)."""
     terrain = world.single("terrain_shape")
     mesh = world.get(terrain, "mesh")
-    band, band_color, kd, ks, shininess = world.resource("pixel_shading").materials
+    band, band_color, kd, ks, shininess, _ambient_scale = world.resource("pixel_shading").materials
     light = world.row("light")
     eye, d, clip_from_world = _rays(world)
     near = float(world.row("camera")["near"])

@@ -24,6 +24,9 @@ def ref_shade(p, n, base, kd, ks, shin, to_light, eye, ambient, light_color=(1.0
 WHITE = np.ones(3, np.float32)
 
 
+ONES = np.ones(3, np.float32)  # no ambient occlusion
+
+
 @pytest.fixture
 def scene():
     rng = np.random.default_rng(11)
@@ -45,7 +48,7 @@ def test_gouraud_matches_the_formula(scene, kind):
     light = light_vector(kind, np.array([-0.6, -0.5, -0.4]), np.array([10.0, 50.0, 5.0]))
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, kind, light, WHITE, eye, 0.15, out, out_ambient)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, out, out_ambient)
     p = pos.astype(np.float64)
     to_light = np.broadcast_to(light, p.shape) if kind == LIGHT_DIRECTIONAL else unit(light - p)
     want = ref_shade(p, nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band], to_light, eye, 0.15)
@@ -57,6 +60,23 @@ def test_gouraud_matches_the_formula(scene, kind):
     np.testing.assert_allclose(out_ambient, np.clip(color[band] * 0.15, 0, 255), atol=1e-3)
 
 
+def test_the_ambient_scale_of_a_band_scales_its_ambient_term_only(scene):
+    # the ambient occlusion reaches the formula as a per-band (per-vertex) scale of the ambient
+    pos, nrm, band, color, kd, ks, shin = scene
+    eye = np.array([3.0, 40.0, -25.0])
+    light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
+    scale = np.array([1.0, 0.5, 0.25], np.float32)
+    out, out_ambient = np.empty((len(pos), 3), np.float32), np.empty((len(pos), 3), np.float32)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, out,
+                   out_ambient)
+    np.testing.assert_allclose(out_ambient, color[band] * 0.15 * scale[band][:, None], atol=1e-3)
+    full = np.empty_like(out)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, full,
+                   np.empty_like(out))
+    lit = full < 255  # where nothing clamps, only the ambient part moved
+    np.testing.assert_allclose((full - out)[lit], (color[band] * 0.15 * (1 - scale[band])[:, None])[lit], atol=1e-3)
+
+
 def test_light_colour_scales_diffuse_and_specular_only(scene):
     pos, nrm, band, color, kd, ks, shin = scene
     eye = np.array([3.0, 40.0, -25.0])
@@ -64,7 +84,8 @@ def test_light_colour_scales_diffuse_and_specular_only(scene):
     warm = np.array([1.0, 0.6, 0.3], np.float32)
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, out, out_ambient)
+    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, out,
+                   out_ambient)
     want = ref_shade(pos.astype(np.float64), nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band],
                      np.broadcast_to(light, pos.shape), eye, 0.15, warm)
     np.testing.assert_allclose(out, want, atol=1e-3)
@@ -76,7 +97,8 @@ def test_flat_uses_face_normal_centroid_and_first_vertex_material(scene):
     eye = np.array([0.0, 30.0, 30.0])
     light = light_vector(LIGHT_DIRECTIONAL, np.array([0.2, -1.0, 0.1]), None)
     out = np.empty((len(tris), 3), np.float32)
-    flat_kernel(pos, tris, band, color, kd, ks, shin, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.2, out, np.empty_like(out))
+    flat_kernel(pos, tris, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.2, out,
+                np.empty_like(out))
     p = pos.astype(np.float64)[tris]
     n = unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
     m = band[tris[:, 0]]

@@ -230,6 +230,9 @@ class GLPeer:
         if tints_water(bands, float(world.get(scene.terrain, "terrain_shape", "water_level"))):
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws opaque water; got a water band with "
                               "clear_depth > 0 (use --set materials.N.clear_depth=0)")
+        if settings.ao > 0:
+            raise ReliefError("relief bench --peer gl: the OpenGL peer draws no ambient occlusion; got render.ao "
+                              f"{settings.ao:g} (use --set render.ao=0)")
         if layers_bands(bands):
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws one band per vertex; got materials with "
                               "blend > 0 or max_slope_deg < 90 (use --set materials.N.blend=0 and "
@@ -343,7 +346,8 @@ def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     the peer draws."""
     opaque = [f"materials.{i}.clear_depth=0" for i, band in enumerate(preset["materials"]) if band.get("water")]
     hard = [f"materials.{i}.{key}" for i in range(len(preset["materials"])) for key in ("blend=0", "max_slope_deg=90")]
-    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0", *opaque, *hard],
+    preset = apply_overrides(preset, ["render.shadow_method=map", "render.sky=false", "render.fog=0", "render.ao=0",
+                                      *opaque, *hard],
                              "relief bench --peer gl")
     relief = BenchScene(preset, moving_light)
     peer = GLPeer(relief.world, moving_light)
