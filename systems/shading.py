@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
@@ -146,18 +147,22 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
 
 
 @inline_kernel
-def _height_at(samples, scale, water, u, v):
-    """The surface's world height at grid position (u = column, v = row), bilinear, clamped to
-    the map; ``scale`` turns a sample into world units, below ``water`` (world; -inf: none) the
-    water plane."""
-    rows = samples.shape[0]
-    cols = samples.shape[1]
+def _grid_cell(u, v, rows, cols):
+    """The cell of a (rows, cols) grid under position (u = column, v = row), clamped to the
+    grid: its first row and column and the position's fractions within it."""
     u = min(max(u, np.float32(0.0)), np.float32(cols - 1))
     v = min(max(v, np.float32(0.0)), np.float32(rows - 1))
     c = min(np.int64(u), cols - 2)
     r = min(np.int64(v), rows - 2)
-    fu = u - np.float32(c)
-    fv = v - np.float32(r)
+    return r, c, u - np.float32(c), v - np.float32(r)
+
+
+@inline_kernel
+def _height_at(samples, scale, water, u, v):
+    """The surface's world height at grid position (u = column, v = row), bilinear, clamped to
+    the map; ``scale`` turns a sample into world units, below ``water`` (world; -inf: none) the
+    water plane."""
+    r, c, fu, fv = _grid_cell(u, v, samples.shape[0], samples.shape[1])
     a = max(np.float32(samples[r, c]) * scale, water)
     b = max(np.float32(samples[r, c + 1]) * scale, water)
     d = max(np.float32(samples[r + 1, c]) * scale, water)
@@ -291,7 +296,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
 class PixelShading:
     """What per-pixel shading needs besides the mesh: the per-vertex materials and the light."""
 
-    materials: tuple  # (band, band_color, band_kd, band_ks, band_shininess)
+    materials: tuple  # (band, band_color, band_kd, band_ks, band_shininess, band_ambient)
     lighting: tuple  # (light_kind, light, light_color, eye, ambient)
 
 
@@ -635,18 +640,12 @@ def _occlusion_kernel(ranges, world_pos, sky, inv_spacing, strength, out):
     """Per vertex in ``ranges``: the ambient term's scale, ``1 - strength * (1 - v)`` with v the
     sky ``sky`` (R, C) float32 (samples ``1 / inv_spacing`` apart) sees at the vertex's (x, z),
     bilinear."""
-    rows = sky.shape[0]
-    cols = sky.shape[1]
     one = np.float32(1.0)
     k = np.float32(strength)
     for span in prange(ranges.shape[0]):
         for i in range(ranges[span, 0], ranges[span, 1]):
-            u = min(max(world_pos[i, 0] * np.float32(inv_spacing), np.float32(0.0)), np.float32(cols - 1))
-            v = min(max(world_pos[i, 2] * np.float32(inv_spacing), np.float32(0.0)), np.float32(rows - 1))
-            c = min(np.int64(u), cols - 2)
-            r = min(np.int64(v), rows - 2)
-            fu = u - np.float32(c)
-            fv = v - np.float32(r)
+            r, c, fu, fv = _grid_cell(world_pos[i, 0] * np.float32(inv_spacing), world_pos[i, 2] * np.float32(inv_spacing),
+                                      sky.shape[0], sky.shape[1])
             top = sky[r, c] + fu * (sky[r, c + 1] - sky[r, c])
             bottom = sky[r + 1, c] + fu * (sky[r + 1, c + 1] - sky[r + 1, c])
             out[i] = one - k * (one - (top + fv * (bottom - top)))
@@ -679,39 +678,54 @@ def _layered(world: World, mesh, bands, level: float, sky: tuple | None = None):
     glint). Built again when the bands or the water level change, or for a new mesh; when the
     level of detail rewrote some of its nodes in place (or grew its buffers, keeping the
     others where they were), only their vertices."""
-    cache = world.resource("layered") if world.has_resource("layered") else None
+    cache: _Layers | None = world.resource("layered") if world.has_resource("layered") else None
     n, b = mesh.n_vertices, len(bands)
-    sky_key = None if sky is None else (id(sky[0]), sky[1], sky[2])
-    kept = (cache is not None and cache[1] == level and not world.changed("materials") and cache[3].shape[1] == b
-            and cache[6] == sky_key)
-    same = kept and cache[0] is mesh and len(cache[3]) == n
+    # The sky grid is compared by identity (a new terrain's grid is a new array), its spacing
+    # and the strength by value.
+    same_sky = (sky is None) if cache is None or cache.sky is None else (
+        sky is not None and sky[0] is cache.sky[0] and sky[1:] == cache.sky[1:])
+    kept = (cache is not None and cache.level == level and not world.changed("materials")
+            and cache.weights.shape[1] == b and same_sky)
+    same = kept and cache.mesh is mesh and len(cache.weights) == n
     # a frame mesh that grew keeps its vertices where they were: the data kept for them holds
-    grown = kept and not same and mesh.lineage >= 0 and mesh.lineage == cache[5] and len(cache[3]) <= n
-    if same and mesh.revision == cache[4]:
-        return cache[2]  # nothing rewritten since
-    if (same or grown) and mesh.revision == cache[4] + 1 and mesh.rewritten is not None:
+    grown = kept and not same and mesh.lineage >= 0 and mesh.lineage == cache.lineage and len(cache.weights) <= n
+    if same and mesh.revision == cache.revision:
+        return cache.buffers  # nothing rewritten since
+    if (same or grown) and mesh.revision == cache.revision + 1 and mesh.rewritten is not None:
         ranges = mesh.rewritten  # the nodes built this frame
     else:
         ranges, grown = spans(n), False
     if grown:
         buffers, weights = _vertex_materials(None, n), np.empty((n, b), np.float32)
-        m = len(cache[3])
-        for new, old in zip((*buffers[1:], weights), (*cache[2][1:], cache[3]), strict=True):
+        m = len(cache.weights)
+        for new, old in zip((*buffers[1:], weights), (*cache.buffers[1:], cache.weights), strict=True):
             new[:m] = old
     else:
-        buffers = _vertex_materials(cache[2] if cache is not None else None, n)
-        weights = cache[3] if cache is not None and cache[3].shape == (n, b) else np.empty((n, b), np.float32)
+        buffers = _vertex_materials(cache.buffers if cache is not None else None, n)
+        weights = cache.weights if cache is not None and cache.weights.shape == (n, b) else np.empty((n, b), np.float32)
     if len(ranges):
         _layer(mesh, bands, level, weights, buffers, np.ascontiguousarray(ranges, np.int64), sky)
-    world.insert_resource("layered", (mesh, level, buffers, weights, mesh.revision, mesh.lineage, sky_key))
+    world.insert_resource("layered", _Layers(mesh, level, buffers, weights, mesh.revision, mesh.lineage, sky))
     return buffers
+
+
+class _Layers(NamedTuple):
+    """What :func:`_layered` keeps between frames: the materials of ``mesh`` at ``revision``."""
+
+    mesh: object
+    level: float
+    buffers: tuple  # :func:`_vertex_materials`
+    weights: np.ndarray  # (N, B) the bands' shares
+    revision: int
+    lineage: int
+    sky: tuple | None  # :func:`_sky`'s (grid, spacing, strength), or None
 
 
 def _sky(world: World, terrain: int, strength: float) -> tuple:
     """The ambient occlusion's inputs (grid, its sample spacing, strength): the share of the
     sky each sample of the drawn surface sees (:func:`relief.systems.shadow.heightfield.sky_visibility`,
     on every k-th sample of a big map), swept again only when the terrain changes."""
-    from relief.systems.shadow.heightfield import ao_step, sky_visibility
+    from relief.systems.shadow.heightfield import AO_LIMIT, field_step, sky_visibility
 
     shape = world.row("terrain_shape", terrain)
     if world.has(terrain, "lod"):
@@ -720,16 +734,17 @@ def _sky(world: World, terrain: int, strength: float) -> tuple:
     else:
         samples, divisor = world.get(terrain, "heightmap"), 1.0
     water, top, cell = float(shape["water_level"]), float(shape["max_height"]), float(shape["cell_size"])
-    key = (id(samples), samples.shape, water, top, cell)
+    # The samples are kept and compared by identity (a new terrain is a new array: an id could
+    # be reused once the old one is freed), the shape's values by value.
     cached = world.resource("sky_visibility") if world.has_resource("sky_visibility") else None
-    if cached is None or cached[0] != key:
-        k = ao_step(samples.shape)
+    if cached is None or cached[0] is not samples or cached[1] != (water, top, cell):
+        k = field_step(samples.shape, AO_LIMIT)
         y = np.asarray(samples[::k, ::k], np.float32) / np.float32(divisor)
         if water >= 0:
             y = np.maximum(y, np.float32(water))
-        cached = (key, sky_visibility(y * np.float32(top), cell * k), cell * k)
+        cached = (samples, (water, top, cell), sky_visibility(y * np.float32(top), cell * k), cell * k)
         world.insert_resource("sky_visibility", cached)
-    return cached[1], cached[2], float(strength)
+    return cached[2], cached[3], float(strength)
 
 
 def _unit_scales(world: World, n: int) -> np.ndarray:

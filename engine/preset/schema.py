@@ -75,31 +75,29 @@ def _num(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else str(x)
 
 
+def _band(name: str, up_to: float, color: list[int], kd: float, ks: float, shininess: float, *, water: bool = False,
+          blend: float = 0.0, max_slope_deg: float = 90.0) -> dict[str, Any]:
+    """A built-in material band with every key written out (``clear_depth`` 0.04, the key's default)."""
+    return {"name": name, "up_to": up_to, "color": color, "kd": kd, "ks": ks, "shininess": shininess, "water": water,
+            "clear_depth": 0.04, "blend": blend, "max_slope_deg": max_slope_deg}
+
+
 # A heightmap or DEM opened as SOURCE gets land bands: its low ground is valleys, not a lake.
 # Both tables fade their land bands into each other (blend) and give the steepest sixth or so of
 # each band's ground to rock (max_slope_deg: about its 85th slope percentile on the built-in maps).
 LAND_MATERIALS: list[dict[str, Any]] = [
-    {"name": "valley", "up_to": 0.25, "color": [96, 128, 72], "kd": 0.8, "ks": 0.03, "shininess": 8.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.08, "max_slope_deg": 55.0},
-    {"name": "forest", "up_to": 0.55, "color": [62, 100, 52], "kd": 0.8, "ks": 0.04, "shininess": 8.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.08, "max_slope_deg": 62.0},
-    {"name": "rock", "up_to": 0.85, "color": [130, 118, 104], "kd": 0.85, "ks": 0.08, "shininess": 16.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.05, "max_slope_deg": 90.0},
-    {"name": "snow", "up_to": 1.00, "color": [240, 240, 246], "kd": 0.9, "ks": 0.25, "shininess": 32.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.0, "max_slope_deg": 56.0},
+    _band("valley", 0.25, [96, 128, 72], 0.8, 0.03, 8.0, blend=0.08, max_slope_deg=55.0),
+    _band("forest", 0.55, [62, 100, 52], 0.8, 0.04, 8.0, blend=0.08, max_slope_deg=62.0),
+    _band("rock", 0.85, [130, 118, 104], 0.85, 0.08, 16.0, blend=0.05),
+    _band("snow", 1.00, [240, 240, 246], 0.9, 0.25, 32.0, max_slope_deg=56.0),
 ]
 
 DEFAULT_MATERIALS: list[dict[str, Any]] = [
-    {"name": "water", "up_to": 0.30, "color": [38, 84, 170], "kd": 0.7, "ks": 0.6, "shininess": 64.0,
-     "water": True, "clear_depth": 0.04, "blend": 0.0, "max_slope_deg": 90.0},
-    {"name": "sand", "up_to": 0.33, "color": [194, 178, 128], "kd": 0.8, "ks": 0.05, "shininess": 8.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.02, "max_slope_deg": 90.0},
-    {"name": "grass", "up_to": 0.60, "color": [70, 140, 60], "kd": 0.8, "ks": 0.05, "shininess": 8.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.06, "max_slope_deg": 48.0},
-    {"name": "rock", "up_to": 0.82, "color": [128, 120, 112], "kd": 0.8, "ks": 0.1, "shininess": 16.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.05, "max_slope_deg": 90.0},
-    {"name": "snow", "up_to": 1.00, "color": [245, 245, 250], "kd": 0.9, "ks": 0.3, "shininess": 32.0,
-     "water": False, "clear_depth": 0.04, "blend": 0.0, "max_slope_deg": 56.0},
+    _band("water", 0.30, [38, 84, 170], 0.7, 0.6, 64.0, water=True),
+    _band("sand", 0.33, [194, 178, 128], 0.8, 0.05, 8.0, blend=0.02),
+    _band("grass", 0.60, [70, 140, 60], 0.8, 0.05, 8.0, blend=0.06, max_slope_deg=48.0),
+    _band("rock", 0.82, [128, 120, 112], 0.8, 0.1, 16.0, blend=0.05),
+    _band("snow", 1.00, [245, 245, 250], 0.9, 0.3, 32.0, max_slope_deg=56.0),
 ]
 
 MATERIAL_FIELDS: dict[str, Field] = {

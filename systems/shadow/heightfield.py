@@ -119,11 +119,11 @@ def facing_kernel(y, spacing, lx, ly, lz, cells):
             cells[r, c, 2] = lo
 
 
-def field_step(shape: tuple[int, int]) -> int:
-    """The sample step of the swept grid: 1 up to FIELD_LIMIT samples a side, else the power
-    of two that brings the larger side within it."""
+def field_step(shape: tuple[int, int], limit: int = FIELD_LIMIT) -> int:
+    """The sample step of a swept grid: 1 up to ``limit`` samples a side, else the power of two
+    that brings the larger side within it."""
     k = 1
-    while (max(shape) - 1) // k + 1 > FIELD_LIMIT:
+    while (max(shape) - 1) // k + 1 > limit:
         k *= 2
     return k
 
@@ -276,15 +276,6 @@ def place_kernel(world_pos, inv_spacing, out):
 AO_BANDS = ((0.0, 17.5), (17.5, 35.0), (35.0, 55.0))
 AO_AZIMUTHS = 8
 AO_LIMIT = 1025  # samples a side swept; bigger maps take every k-th
-
-
-def ao_step(shape: tuple[int, int]) -> int:
-    """The sample step of the occlusion grid: 1 up to AO_LIMIT a side, else the power of two
-    that brings the larger side within it."""
-    k = 1
-    while (max(shape) - 1) // k + 1 > AO_LIMIT:
-        k *= 2
-    return k
 
 
 def sky_visibility(y: np.ndarray, spacing: float) -> np.ndarray:

@@ -65,3 +65,20 @@ def test_the_sky_is_swept_once_per_terrain_and_follows_the_level_of_detail():
     live = np.repeat(lod.frame.keys >= 0, mesh.n_vertices // len(lod.frame.keys))
     scale = world.resource("layered")[2][5]
     assert (scale[live] <= 1.0).all() and (scale[live] < 0.9).any()
+
+
+def test_a_new_terrain_gets_its_own_sky():
+    from relief.engine.scene import apply_preset
+
+    first = resolve(None, [*SMALL, "render.ao=1"])
+    second = resolve(None, [*SMALL, "render.ao=1", "terrain.seed=7"])
+    world = build_world(first)
+    schedule = core_schedule()
+    schedule.run(world)
+    apply_preset(world, second, first)  # as the panel's new-seed button does
+    schedule.run(world)
+    fresh = build_world(second)
+    core_schedule().run(fresh)
+    np.testing.assert_array_equal(world.resource("sky_visibility")[2], fresh.resource("sky_visibility")[2])
+    # the vertices' ambient scales are the new terrain's (the camera, kept live, frames differently)
+    np.testing.assert_array_equal(world.resource("layered").buffers[5], fresh.resource("layered").buffers[5])
