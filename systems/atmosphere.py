@@ -124,20 +124,21 @@ def haze_at(dx, dy, dz, iv, haze_table, glow, sx, sz):
 
 
 @parallel_kernel
-def haze_kernel(points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
-    """Fade colours (N, 3) float32 ``lit`` and ``ambient`` of points (N, 3) float32 towards the
-    sky at the horizon in their direction from ``eye`` (with the sun's glow when ``glow``), by
+def haze_kernel(ranges, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
+    """Fade colours (N, 3) float32 ``lit`` and ``ambient`` of points (N, 3) float32, those in
+    ``ranges`` ((M, 2) int64 [start, end)), towards the sky at the horizon in their direction from ``eye`` (with the sun's glow when ``glow``), by
     1 - exp(-(distance * inv_vis)²) (read from ``haze_table``, HAZE)."""
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
     iv = np.float32(inv_vis * HAZE_STEPS)
     top = np.float32(255.0)
-    for p in prange(points.shape[0]):
-        haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
-        for ch in range(3):
-            target = min(horizon[ch] + g * sun[ch], top)
-            lit[p, ch] += haze * (target - lit[p, ch])
-            ambient[p, ch] += haze * (target - ambient[p, ch])
+    for s in prange(ranges.shape[0]):
+        for p in range(ranges[s, 0], ranges[s, 1]):
+            haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
+            for ch in range(3):
+                target = min(horizon[ch] + g * sun[ch], top)
+                lit[p, ch] += haze * (target - lit[p, ch])
+                ambient[p, ch] += haze * (target - ambient[p, ch])
 
 
 @parallel_kernel
@@ -195,14 +196,15 @@ def air(world: World) -> Air:
                1.0 / (settings.fog * extent) if settings.fog > 0 else 0.0)
 
 
-def haze(world: World, points: np.ndarray, lit: np.ndarray, ambient: np.ndarray) -> None:
+def haze(world: World, ranges: np.ndarray, points: np.ndarray, lit: np.ndarray, ambient: np.ndarray) -> None:
     """Fade the shading's colours of ``points`` (vertices, or triangle centroids for flat
-    shading) into the haze, in place; nothing when ``render.fog`` is 0."""
+    shading), those in ``ranges`` (M, 2), into the haze, in place; nothing when ``render.fog``
+    is 0."""
     a = air(world)
     if a.inv_vis == 0.0:
         return
     eye = np.asarray(world.row("camera")["position"], np.float64)
-    haze_kernel(points, eye, a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE, lit, ambient)
+    haze_kernel(ranges, points, eye, a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE, lit, ambient)
 
 
 def atmosphere_system(world: World) -> None:

@@ -27,6 +27,7 @@ from relief.engine.components import LIGHT_POINT
 from relief.engine.jit import inline_kernel, parallel_kernel
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
+from relief.systems.generation.mesh import spans
 
 
 @inline_kernel
@@ -85,12 +86,13 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
 
 
 @parallel_kernel
-def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
+def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
                    light_kind, light, light_color, eye, ambient, out, out_ambient):
-    """Lit colour of every vertex.
+    """Lit colour of the vertices in ``ranges``.
 
     Parameters
     ----------
+    ranges : (M, 2) int64, the vertex ranges [start, end) to shade (``Mesh.work_spans``)
     world_pos, normals : (N, 3) float32
     band : (N,) int32, material band per vertex
     band_color : (B, 3) float32; band_kd, band_ks, band_shininess : (B,) float32
@@ -105,10 +107,11 @@ def gouraud_kernel(world_pos, normals, band, band_color, band_kd, band_ks, band_
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
-    for i in prange(world_pos.shape[0]):
-        _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
-               band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
-               light_color, ex, ey, ez, amb, out, out_ambient, i)
+    for s in prange(ranges.shape[0]):
+        for i in range(ranges[s, 0], ranges[s, 1]):
+            _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
+                   band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
+                   light_color, ex, ey, ez, amb, out, out_ambient, i)
 
 
 @parallel_kernel
@@ -388,12 +391,13 @@ def shading_system(world: World) -> None:
         if settings.fog > 0:
             points = _buffers(world, terrain, ("triangle_centroids",), mesh.n_triangles)[0]
             centroids_kernel(mesh.world_pos, mesh.triangles, points)
-            haze(world, points, *out)
+            haze(world, spans(mesh.n_triangles), points, *out)
     else:
         names = ("vertex_colors", "vertex_ambient")
         out = _buffers(world, terrain, names, mesh.n_vertices)
-        gouraud_kernel(mesh.world_pos, mesh.normals, *args, *out)
-        haze(world, mesh.world_pos, *out)
+        live = mesh.work_spans()
+        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, *out)
+        haze(world, live, mesh.world_pos, *out)
     for name in names:
         world.mark_changed(name)
 
@@ -604,15 +608,6 @@ def _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shinines
     kd[i] = d
     ks[i] = s
     shininess[i] = e
-
-
-SPAN = 4096  # points per piece of work when a whole array is redone
-
-
-def spans(n: int) -> np.ndarray:
-    """[0, n) as (M, 2) int64 ranges of SPAN points, the pieces the band kernels share out."""
-    start = np.arange(0, n, SPAN, dtype=np.int64)
-    return np.stack([start, np.minimum(start + SPAN, n)], axis=1)
 
 
 def band_arrays(bands: np.ndarray) -> tuple[np.ndarray, ...]:

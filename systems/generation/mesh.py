@@ -19,6 +19,26 @@ from numba import prange
 from relief.engine.jit import kernel, parallel_kernel
 
 CHUNK = 16  # cells per chunk side: 512 triangles, small enough to cull tightly
+SPAN = 4096  # points per piece of work when a pass shares an array out between its threads
+
+
+def spans(n: int, start: int = 0) -> np.ndarray:
+    """[start, n) as (M, 2) int64 ranges of at most SPAN points, the pieces a per-point kernel
+    shares out (``for s in prange(M): for i in range(ranges[s, 0], ranges[s, 1])``)."""
+    lo = np.arange(start, n, SPAN, dtype=np.int64)
+    return np.stack([lo, np.minimum(lo + SPAN, n)], axis=1)
+
+
+def runs_spans(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Ranges [starts[k], ends[k]) (sorted, disjoint) with touching ones merged, as pieces of at
+    most SPAN points, (M, 2) int64."""
+    starts, ends = np.asarray(starts, np.int64), np.asarray(ends, np.int64)
+    if len(starts) == 0:
+        return np.zeros((0, 2), np.int64)
+    new_run = np.ones(len(starts), bool)
+    new_run[1:] = starts[1:] != ends[:-1]
+    lo, hi = starts[new_run], ends[np.append(new_run[1:], True)]
+    return np.concatenate([spans(int(b), int(a)) for a, b in zip(lo, hi, strict=True)])
 
 
 @dataclass
@@ -43,6 +63,9 @@ class Mesh:
     lineage : int, shared by a frame mesh and the bigger buffers it grew into, which keep its
         vertices at the same indices and count its revisions on: per-vertex data kept for the
         smaller one stays valid for them (-1: not a frame mesh)
+    live : (M, 2) int64 or None, the vertex ranges [start, end) the triangles use, in pieces of
+        at most SPAN (a frame mesh's built slots; None: every vertex): what the per-vertex
+        passes (vertex stage, shading, haze, shadow receivers) compute, see :func:`work_spans`
     """
 
     rows: int
@@ -59,10 +82,18 @@ class Mesh:
     revision: int = 0
     rewritten: np.ndarray | None = None
     lineage: int = -1  # the same for a frame mesh and the bigger copies it grows into (-1: none)
+    live: np.ndarray | None = None
 
     @property
     def n_vertices(self) -> int:
         return self.rows * self.cols
+
+    def work_spans(self) -> np.ndarray:
+        """The vertex ranges the per-vertex passes compute (:attr:`live`; every vertex when it
+        is None), in pieces of at most SPAN."""
+        if self.live is None:
+            self.live = spans(self.n_vertices)
+        return self.live
 
     @property
     def n_triangles(self) -> int:

@@ -31,7 +31,7 @@ from relief.engine.files import atomic_write
 from relief.engine.transform import bilinear, frustum_planes, grid_cell
 from relief.engine.world import World
 from relief.engine.worldstore import WorldHeights
-from relief.systems.generation.mesh import Mesh
+from relief.systems.generation.mesh import Mesh, runs_spans
 from relief.systems.shadow import uses_field
 
 from .kernels import (
@@ -383,9 +383,10 @@ class FrameMesh:
     def update(self, lod: TerrainLOD, nodes: np.ndarray) -> tuple[Mesh, int]:
         """Make the mesh hold exactly ``nodes``; returns it and how many nodes were built."""
         keys = node_keys(nodes)
-        # headroom for the nodes that come into view before others leave; every slot costs the
-        # vertex stage and the shading whether it is drawn or not
-        capacity = len(nodes) + max(len(nodes) // 8, 16)
+        # headroom for the nodes that come into view before others leave, generous since a
+        # free slot costs only memory (the per-vertex passes compute the live slots, ``live``)
+        # while growing rebuilds what a frame keeps per vertex
+        capacity = len(nodes) + max(len(nodes) // 2, 64)
         if self.mesh is None:
             self._allocate(capacity)
         live = self.keys >= 0
@@ -415,6 +416,8 @@ class FrameMesh:
         start = slots.astype(np.int64) * NODE_VERTICES
         m.rewritten = np.stack([start, start + NODE_VERTICES], axis=1)
         m.revision += 1
+        used = np.flatnonzero(self.keys >= 0).astype(np.int64) * NODE_VERTICES
+        m.live = runs_spans(used, used + NODE_VERTICES)
         return m, len(built)
 
     def _fill_windows(self, h: WorldHeights, nodes: np.ndarray) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from relief.engine.jit import num_threads
 from relief.engine.transform import frustum_planes
 from relief.engine.world import World
+from relief.systems.generation.mesh import spans
 
 from .kernels import (
     MAX_POLY,
@@ -96,10 +97,11 @@ class RasterBuffers:
     def gbuffer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.tri_id, self.bary, self.shade
 
-    def draw(self, triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
+    def draw(self, triangles, chunk_start, ranges, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
              far: float, background, color, depth, deferred: bool = False) -> None:
         """Premultiply the varyings, split the rows into bands of equal work, and fill the
         visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
+        ``ranges`` (M, 2) are the vertex ranges the triangles use (``Mesh.work_spans``).
         ``shadow`` is the light's ShadowMap or ShadowField, or None for no shadows. With
         ``deferred`` the pixels get no colour but their triangle, weights and lit fraction in
         :attr:`gbuffer` (sized by :meth:`fit_gbuffer` first), for per-pixel shading."""
@@ -108,7 +110,7 @@ class RasterBuffers:
         shadow_map, light_tex, block = (shadow.depth, shadow.receiver_tex, shadow.block) if shadows else self.no_shadow
         soft = heightfield and shadow.disk_degrees > 0
         affine = shadow.affine if shadows else True
-        varyings_kernel(self.inv_w, self.outcode, lit, ambient, light_tex, not (flat or deferred), shadows, self.vary)
+        varyings_kernel(ranges, self.inv_w, self.outcode, lit, ambient, light_tex, not (flat or deferred), shadows, self.vary)
         tri_id, bary, shade = self.gbuffer if deferred else self.no_gbuffer
         band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
                           self.bounds)
@@ -142,7 +144,7 @@ def vertex_system(world: World) -> None:
     cam = world.single("camera")
     cam_row = world.row("camera", cam)
     clip_from_world = cam_row["clip_from_view"] @ cam_row["view_from_world"]
-    vertex_kernel(mesh.world_pos, clip_from_world, settings.width, settings.height,
+    vertex_kernel(mesh.work_spans(), mesh.world_pos, clip_from_world, settings.width, settings.height,
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.n_visible = cull_chunks_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
                                            frustum_planes(clip_from_world), buffers.visible, buffers.cum)
@@ -185,7 +187,7 @@ def raster_system(world: World) -> None:
     else:
         lit, ambient = world.get(terrain, "vertex_colors"), world.get(terrain, "vertex_ambient")
     shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
-    buffers.draw(mesh.triangles, mesh.chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow,
+    buffers.draw(mesh.triangles, mesh.chunk_start, mesh.work_spans(), lit, ambient, tri_lit, tri_amb, flat, shadow,
                  settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred)
     world.mark_changed("framebuffer")
 
@@ -215,7 +217,7 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     buffers = RasterBuffers()
     buffers.fit_mesh(n, 1)
     buffers.fit_frame(height, parts)
-    vertex_kernel(world_pos, np.asarray(clip_from_world, np.float64), width, height,
+    vertex_kernel(spans(n), world_pos, np.asarray(clip_from_world, np.float64), width, height,
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.visible[0] = 0
     buffers.n_visible = 1 if t else 0
@@ -224,7 +226,7 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     none = buffers.no_colors
     color = np.empty((height, width, 3), np.uint8)
     depth = np.full((height, width), np.inf, np.float32)
-    buffers.draw(triangles, np.zeros(1, np.int32), none if flat else colors, none, colors if flat else none,
+    buffers.draw(triangles, np.zeros(1, np.int32), spans(n), none if flat else colors, none, colors if flat else none,
                  none, flat, None, 0, float(far), np.asarray(background, np.int64), color, depth)
     return color, depth
 

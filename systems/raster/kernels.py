@@ -65,11 +65,13 @@ N_CLIP = 4 + N_VARY  # a clipped polygon's vertex: clip x, y, z, w, then the raw
 
 
 @parallel_kernel
-def vertex_kernel(world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
-    """Transform vertices to clip space, classify them, project the ones that need no clipping.
+def vertex_kernel(ranges, world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
+    """Transform the vertices in ``ranges`` to clip space, classify them, project the ones that
+    need no clipping.
 
     Parameters
     ----------
+    ranges : (M, 2) int64, vertex ranges [start, end) (``Mesh.work_spans``)
     world_pos : (N, 3) float32
     clip_from_world : (4, 4) float64
     width, height : int, target size in pixels
@@ -78,37 +80,38 @@ def vertex_kernel(world_pos, clip_from_world, width, height, clip, screen, inv_w
     inv_w : (N,) float32, out: 1 / w_clip (valid where no NEEDS_CLIP bit)
     outcode : (N,) uint8, out: OUT_* bits
     """
-    for i in prange(world_pos.shape[0]):
-        cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
-        clip[i, 0] = cx
-        clip[i, 1] = cy
-        clip[i, 2] = cz
-        clip[i, 3] = cw
-        code = 0
-        if cx < -cw:
-            code |= OUT_LEFT
-        if cx > cw:
-            code |= OUT_RIGHT
-        if cy < -cw:
-            code |= OUT_BOTTOM
-        if cy > cw:
-            code |= OUT_TOP
-        if cz < -cw or not (cw > 0.0):
-            code |= OUT_NEAR
-        if cz > cw:
-            code |= OUT_FAR
-        g = GUARD * cw
-        if not (abs(cx) <= g and abs(cy) <= g):
-            code |= OUT_GUARD
-        outcode[i] = code
-        if (code & NEEDS_CLIP) == 0:
-            iw = 1.0 / cw
-            screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, width, height)
-            inv_w[i] = iw
-        else:
-            screen[i, 0] = 0
-            screen[i, 1] = 0
-            inv_w[i] = 0.0
+    for s in prange(ranges.shape[0]):
+        for i in range(ranges[s, 0], ranges[s, 1]):
+            cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
+            clip[i, 0] = cx
+            clip[i, 1] = cy
+            clip[i, 2] = cz
+            clip[i, 3] = cw
+            code = 0
+            if cx < -cw:
+                code |= OUT_LEFT
+            if cx > cw:
+                code |= OUT_RIGHT
+            if cy < -cw:
+                code |= OUT_BOTTOM
+            if cy > cw:
+                code |= OUT_TOP
+            if cz < -cw or not (cw > 0.0):
+                code |= OUT_NEAR
+            if cz > cw:
+                code |= OUT_FAR
+            g = GUARD * cw
+            if not (abs(cx) <= g and abs(cy) <= g):
+                code |= OUT_GUARD
+            outcode[i] = code
+            if (code & NEEDS_CLIP) == 0:
+                iw = 1.0 / cw
+                screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, width, height)
+                inv_w[i] = iw
+            else:
+                screen[i, 0] = 0
+                screen[i, 1] = 0
+                inv_w[i] = 0.0
 
 
 @kernel
@@ -141,21 +144,22 @@ def cull_chunks_kernel(chunk_min, chunk_max, chunk_start, chunk_end, planes, vis
 
 
 @parallel_kernel
-def varyings_kernel(inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
-    """Premultiply each vertex's varyings by its 1/w (vertices that need clipping are skipped:
-    the clipper interpolates the raw values)."""
-    for i in prange(inv_w.shape[0]):
-        if (outcode[i] & NEEDS_CLIP) != 0:
-            continue
-        iw = inv_w[i]
-        if use_colors:
-            for k in range(3):
-                vary[i, V_LIT + k] = lit[i, k] * iw
-                if use_shadows:
-                    vary[i, V_AMB + k] = ambient[i, k] * iw
-        if use_shadows:
-            for k in range(4):
-                vary[i, V_LIGHT + k] = light_tex[i, k] * iw
+def varyings_kernel(ranges, inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
+    """Premultiply the varyings of each vertex in ``ranges`` by its 1/w (vertices that need
+    clipping are skipped: the clipper interpolates the raw values)."""
+    for s in prange(ranges.shape[0]):
+        for i in range(ranges[s, 0], ranges[s, 1]):
+            if (outcode[i] & NEEDS_CLIP) != 0:
+                continue
+            iw = inv_w[i]
+            if use_colors:
+                for k in range(3):
+                    vary[i, V_LIT + k] = lit[i, k] * iw
+                    if use_shadows:
+                        vary[i, V_AMB + k] = ambient[i, k] * iw
+            if use_shadows:
+                for k in range(4):
+                    vary[i, V_LIGHT + k] = light_tex[i, k] * iw
 
 
 @inline_kernel

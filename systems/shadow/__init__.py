@@ -183,7 +183,7 @@ def shadow_system(world: World) -> None:
     shadow.fit(mesh, max(1, num_threads()))
     shadow.light_from_world = light_from_world
     shadow.affine = not point
-    light_vertex_kernel(mesh.world_pos, light_from_world, shadow.size, shadow.light_tex, shadow._screen,
+    light_vertex_kernel(mesh.work_spans(), mesh.world_pos, light_from_world, shadow.size, shadow.light_tex, shadow._screen,
                         shadow._depth_v, shadow._usable)
     chunk_rows_kernel(mesh.chunk_min, mesh.chunk_max, light_from_world, shadow.size, shadow._chunk_rows)
     band_split_kernel(shadow._chunk_rows, shadow._chunks, mesh.n_chunks, shadow._cum, shadow._row_texels,
@@ -222,7 +222,7 @@ def _field_pass(world: World, terrain: int, lt: int, light_row, settings, receiv
         world.resource("frame_stats").counters["shadow_passes"] = field.passes
     elif not world.changed("mesh"):
         return
-    field.place(receivers.world_pos)
+    field.place(receivers.world_pos, receivers.work_spans())
     world.mark_changed("shadow")
 
 
@@ -233,7 +233,7 @@ def _place_receivers(shadow: ShadowMap, receivers) -> None:
     if shadow.receiver_tex is None or shadow.receiver_tex is shadow.light_tex or len(shadow.receiver_tex) != n:
         shadow.receiver_tex = np.empty((n, 4), np.float32)
         shadow._receiver_scratch = (np.empty((n, 2), np.int64), np.empty(n, np.float32), np.empty(n, np.bool_))
-    light_vertex_kernel(receivers.world_pos, shadow.light_from_world, shadow.size, shadow.receiver_tex,
+    light_vertex_kernel(receivers.work_spans(), receivers.world_pos, shadow.light_from_world, shadow.size, shadow.receiver_tex,
                         *shadow._receiver_scratch)
 
 

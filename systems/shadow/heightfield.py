@@ -254,20 +254,22 @@ class ShadowField:
         self.disk_degrees = radius
         self.passes += 1
 
-    def place(self, world_pos: np.ndarray) -> None:
-        """Each drawn vertex's position on the swept grid (column, row), for the per-pixel test."""
+    def place(self, world_pos: np.ndarray, ranges: np.ndarray) -> None:
+        """The position on the swept grid (column, row) of each vertex in ``ranges`` (the drawn
+        ones), for the per-pixel test."""
         n = len(world_pos)
         if self.receiver_tex is None or len(self.receiver_tex) != n:
             self.receiver_tex = np.zeros((n, 4), np.float32)
             self.receiver_tex[:, 3] = 1.0
-        place_kernel(world_pos, np.float32(1.0 / self.spacing), self.receiver_tex)
+        place_kernel(ranges, world_pos, np.float32(1.0 / self.spacing), self.receiver_tex)
 
 
 @parallel_kernel
-def place_kernel(world_pos, inv_spacing, out):
-    for i in prange(world_pos.shape[0]):
-        out[i, 0] = world_pos[i, 0] * inv_spacing
-        out[i, 1] = world_pos[i, 2] * inv_spacing
+def place_kernel(ranges, world_pos, inv_spacing, out):
+    for s in prange(ranges.shape[0]):
+        for i in range(ranges[s, 0], ranges[s, 1]):
+            out[i, 0] = world_pos[i, 0] * inv_spacing
+            out[i, 1] = world_pos[i, 2] * inv_spacing
 
 
 # The sky a point sees, for ambient occlusion: elevation bands of the hemisphere (degrees) with

@@ -28,30 +28,32 @@ MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an u
 
 
 @parallel_kernel
-def light_vertex_kernel(world_pos, light_from_world, size, light_tex, screen, depth, usable):
-    """Transform vertices to the light's clip space and onto the shadow map.
+def light_vertex_kernel(ranges, world_pos, light_from_world, size, light_tex, screen, depth, usable):
+    """Transform the vertices in ``ranges`` ((M, 2) int64 [start, end)) to the light's clip
+    space and onto the shadow map.
 
     light_tex : (N, 4) float32 out, homogeneous texel position (U, V, D, W) for the main pass's
         per-pixel test: texel (U / W, V / W), depth D / W in [0, 1]
     screen : (N, 2) int64 out, fixed-point texel coordinates; depth : (N,) float32 out
     usable : (N,) bool out, False behind the light or far outside the map
     """
-    for i in prange(world_pos.shape[0]):
-        cx, cy, cz, cw = transform_point(light_from_world, world_pos, i)
-        light_tex[i, 0] = (cx * 0.5 + cw * 0.5) * size
-        light_tex[i, 1] = (cw * 0.5 - cy * 0.5) * size
-        light_tex[i, 2] = cz * 0.5 + cw * 0.5
-        light_tex[i, 3] = cw
-        ok = cw > 0.0 and cz >= -cw and abs(cx) <= GUARD * cw and abs(cy) <= GUARD * cw
-        usable[i] = ok
-        if ok:
-            iw = 1.0 / cw
-            screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, size, size)
-            depth[i] = cz * iw * 0.5 + 0.5
-        else:
-            screen[i, 0] = 0
-            screen[i, 1] = 0
-            depth[i] = 1.0
+    for s in prange(ranges.shape[0]):
+        for i in range(ranges[s, 0], ranges[s, 1]):
+            cx, cy, cz, cw = transform_point(light_from_world, world_pos, i)
+            light_tex[i, 0] = (cx * 0.5 + cw * 0.5) * size
+            light_tex[i, 1] = (cw * 0.5 - cy * 0.5) * size
+            light_tex[i, 2] = cz * 0.5 + cw * 0.5
+            light_tex[i, 3] = cw
+            ok = cw > 0.0 and cz >= -cw and abs(cx) <= GUARD * cw and abs(cy) <= GUARD * cw
+            usable[i] = ok
+            if ok:
+                iw = 1.0 / cw
+                screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, size, size)
+                depth[i] = cz * iw * 0.5 + 0.5
+            else:
+                screen[i, 0] = 0
+                screen[i, 1] = 0
+                depth[i] = 1.0
 
 
 @inline_kernel

@@ -119,7 +119,7 @@ def test_the_level_of_detail_redoes_only_the_nodes_it_built_and_gets_the_same_ma
     from relief.systems.shading import base_colors
 
     world = build_world(apply_overrides(resolve("default"), ["terrain.size=513", "render.lod.max_error_px=1",
-                                                             "render.width=96", "render.height=72"], "test"))
+                                                             "render.width=320", "render.height=240"], "test"))
     schedule = core_schedule()
     schedule.run(world)
     scene = world.resource("scene")

@@ -249,8 +249,58 @@ def test_the_frame_mesh_builds_only_the_nodes_that_come_into_view():
         drawn[int(key)] = mesh.world_pos[slot * NODE_VERTICES:(slot + 1) * NODE_VERTICES]
     keys = node_keys(second)
     assert sorted(drawn) == sorted(keys.tolist())
+    # the per-vertex passes compute exactly the built slots' vertices
+    computed = np.zeros(mesh.n_vertices, bool)
+    for start, end in mesh.work_spans():
+        assert not computed[start:end].any()
+        computed[start:end] = True
+    np.testing.assert_array_equal(computed, np.repeat(frame.keys >= 0, NODE_VERTICES))
     for n, key in enumerate(keys):
         np.testing.assert_array_equal(drawn[int(key)], fresh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES])
+
+
+def test_a_frame_leaves_the_free_slots_alone_and_draws_what_a_fresh_mesh_draws():
+    """The vertex stage, the shading and the shadow receivers compute the built slots only (a
+    free slot's outputs keep what they held), and the picture is the one a mesh built afresh
+    for the same camera gives."""
+    overrides = ["terrain.size=513", "render.lod.max_error_px=1", "render.width=320", "render.height=240"]
+    world = build_world(_preset(overrides))
+    schedule = core_schedule()
+    schedule.run(world)
+    terrain, cam = world.resource("scene").terrain, world.resource("scene").camera
+    lod = world.get(terrain, "lod")
+    start = np.array(world.get(cam, "camera", "position"))
+    for k in range(1, 5):  # fly in: nodes leave, so slots come free
+        world.set(cam, "camera", "position", start + (np.array([256.0, 40.0, 300.0]) - start) * k / 4)
+        schedule.run(world)
+    free = np.repeat(lod.frame.keys < 0, NODE_VERTICES)
+    assert free.any()
+    sentinel = np.float32(-7.0)
+    colors = world.get(terrain, "vertex_colors")
+    colors[free] = sentinel
+    clip = world.resource("raster_buffers").clip
+    clip[free] = sentinel
+    world.set(cam, "camera", "position", np.array(world.get(cam, "camera", "position")) + np.array([0.0, 0.5, 0.0]))
+    schedule.run(world)
+    assert lod.frame.keys[free[::NODE_VERTICES]].max() < 0  # the same nodes: nothing rebuilt
+    assert (world.get(terrain, "vertex_colors")[free] == sentinel).all()
+    assert (world.resource("raster_buffers").clip[free] == sentinel).all()
+    assert (world.get(terrain, "vertex_colors")[~free] != sentinel).all()
+    picture = world.resource("framebuffer").copy()
+    fresh = build_world(_preset(overrides))
+    fresh_schedule = core_schedule()
+    fresh_schedule.run(fresh)  # framed whole: a frame mesh with other nodes in other slots
+    fresh_cam = fresh.resource("scene").camera
+    for name in ("position", "target"):
+        fresh.set(fresh_cam, "camera", name, np.array(world.get(cam, "camera", name)))
+    fresh_schedule.run(fresh)
+    assert np.abs(fresh.resource("framebuffer").astype(int) - picture).mean() < 0.05
+
+
+def _preset(overrides):
+    from relief.engine.preset import apply_overrides
+
+    return apply_overrides(resolve("default"), overrides, "test")
 
 
 def test_the_pyramid_of_a_file_is_cached_beside_it_and_rebuilt_when_the_file_changes(tmp_path, monkeypatch):
@@ -315,7 +365,7 @@ def test_the_frame_mesh_grows_keeping_what_it_built():
 
     lod = build_lod(rough(257), 1.0, 40.0, 1.0, None, np.array([1.0], np.float32))
     few = np.array([[0, i, 0] for i in range(4)], np.int64)
-    many = np.array([[0, i, j] for i in range(16) for j in range(4)], np.int64)  # 64 nodes: more than the slots
+    many = np.array([[0, i, j] for i in range(16) for j in range(8)], np.int64)  # 128 nodes: more than the slots
     frame = FrameMesh()
     frame.update(lod, few)
     capacity = frame.capacity

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from relief.engine.components import LIGHT_DIRECTIONAL, LIGHT_POINT
+from relief.systems.generation.mesh import spans
 from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector
 
 
@@ -48,7 +49,7 @@ def test_gouraud_matches_the_formula(scene, kind):
     light = light_vector(kind, np.array([-0.6, -0.5, -0.4]), np.array([10.0, 50.0, 5.0]))
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, out, out_ambient)
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, out, out_ambient)
     p = pos.astype(np.float64)
     to_light = np.broadcast_to(light, p.shape) if kind == LIGHT_DIRECTIONAL else unit(light - p)
     want = ref_shade(p, nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band], to_light, eye, 0.15)
@@ -67,11 +68,11 @@ def test_the_ambient_scale_of_a_band_scales_its_ambient_term_only(scene):
     light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
     scale = np.array([1.0, 0.5, 0.25], np.float32)
     out, out_ambient = np.empty((len(pos), 3), np.float32), np.empty((len(pos), 3), np.float32)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, out,
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, out,
                    out_ambient)
     np.testing.assert_allclose(out_ambient, color[band] * 0.15 * scale[band][:, None], atol=1e-3)
     full = np.empty_like(out)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, full,
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, full,
                    np.empty_like(out))
     lit = full < 255  # where nothing clamps, only the ambient part moved
     np.testing.assert_allclose((full - out)[lit], (color[band] * 0.15 * (1 - scale[band])[:, None])[lit], atol=1e-3)
@@ -84,7 +85,7 @@ def test_light_colour_scales_diffuse_and_specular_only(scene):
     warm = np.array([1.0, 0.6, 0.3], np.float32)
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, out,
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, out,
                    out_ambient)
     want = ref_shade(pos.astype(np.float64), nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band],
                      np.broadcast_to(light, pos.shape), eye, 0.15, warm)
