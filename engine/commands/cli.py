@@ -198,7 +198,9 @@ def _loaded_note(preset: dict) -> str:
         size = f" ({w}x{h} samples)"
     except ReliefError:
         size = ""
-    return (f"# The terrain is loaded from {path}{size}: terrain.size, terrain.generator and its noise\n"
+    from relief.engine.preset import portable_path
+
+    return (f"# The terrain is loaded from {portable_path(path)}{size}: terrain.size, terrain.generator and its noise\n"
             "# keys (grid, octaves, fractal, warp, ...) are not used while terrain.heightmap is set.\n")
 
 

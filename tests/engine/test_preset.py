@@ -273,3 +273,14 @@ def test_built_in_heightmaps_are_written_portably(tmp_path):
     assert load_preset_file(tmp_path / "mine.yaml") == preset
     assert resolve(None, ["terrain.heightmap=relief:heightmaps/usgs_ned_real1_512.png"])["terrain"]["heightmap"] == \
         preset["terrain"]["heightmap"]
+
+
+
+def test_preset_show_names_a_built_in_heightmap_portably_in_its_note_too(capsys):
+    from relief.engine.commands.cli import main
+    from relief.engine.preset import builtin_path
+
+    assert main(["preset", "show", "usgs-real1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("# The terrain is loaded from relief:heightmaps/usgs_ned_real1_512.png (512x512 samples)")
+    assert str(builtin_path("relief:heightmaps/x.png").parent) not in out
