@@ -7,8 +7,9 @@ rough non-metallic material.
 Wavefront OBJ: one vertex and one normal per heightmap sample (after the ``detail`` step), one
 quad per cell — wound counter-clockwise seen from above, so the faces point up — grouped by
 the material band of the cell's first vertex (r, c), with an ``.mtl`` beside it holding each
-band's colour (Kd), specular reflectivity (Ks) and exponent (Ns). Coordinates are Relief's:
-y up, x = column, z = row, in world units.
+band's specular reflectivity (Ks) and exponent (Ns), and a PNG texture holding the colours the
+GLB's vertices have (sRGB, which every tool reads alike; see :func:`write_obj`). Coordinates are
+Relief's: y up, x = column, z = row, in world units.
 """
 
 from __future__ import annotations
@@ -40,20 +41,36 @@ def quads(rows: int, cols: int) -> np.ndarray:
     return np.stack([a, a + cols, a + cols + 1, a + 1], axis=1)
 
 
-def write_obj(path: str | Path, mesh, bands: np.ndarray, drape: tuple | None = None) -> list[Path]:
-    """Write ``mesh`` as OBJ quads with an MTL beside it; returns the paths written. ``drape``
-    ((H, W, 3) sRGB colormap, its pixels per world unit along x and z) is written beside them as
-    ``STEM_colormap.png``, the texture of every band's material (``map_Kd``), each vertex's
-    texture coordinate at the centre of the pixel the renderer takes for it."""
+PALETTE_TEXELS = 4  # pixels a side of each band's square in an adaptive OBJ's palette texture
+
+
+def write_obj(path: str | Path, mesh, bands: np.ndarray, texture: tuple | None = None) -> list[Path]:
+    """Write ``mesh`` as OBJ quads with an MTL beside it and its colours in a PNG texture;
+    returns the paths written.
+
+    The colours go in a texture, not in the MTL's Kd, because tools read Kd differently
+    (Blender as linear values, three.js as sRGB) while every one decodes a PNG texture as sRGB:
+    so the OBJ looks like the GLB (whose vertex colours are linear by the glTF spec) everywhere.
+    ``texture`` ((H, W, 3) uint8 sRGB image, its pixels per world unit along x and z) is written
+    beside them as ``STEM_colors.png``, the texture of every band's material (``map_Kd``), each
+    vertex's texture coordinate at the centre of the pixel it takes (a drape, or one pixel a
+    vertex of the grid: see :func:`obj_texture`). Without one (an adaptive mesh), the texture is
+    a palette ``STEM_bands.png`` of the bands' colours, each face's corners at its band's."""
     path = check_writable(path)
     mtl_path = path.with_suffix(".mtl")
-    texture_path = path.with_name(f"{path.stem}_colormap.png") if drape is not None else None
+    texture_path = path.with_name(f"{path.stem}_colors.png" if texture is not None else f"{path.stem}_bands.png")
     # a grid as quads; an adaptive mesh (rows 1: not a grid) as its triangles
     faces = quads(mesh.rows, mesh.cols) if mesh.rows > 1 else np.asarray(mesh.triangles, np.int64)
     face_band = mesh.band[faces[:, 0]]
     kind = "quads" if mesh.rows > 1 else "triangles"
-    face_fmt = " ".join(["%d/%d/%d" if drape is not None else "%d//%d"] * faces.shape[1])
+    face_fmt = " ".join(["%d/%d/%d"] * faces.shape[1])
     names = [f"{i}_{n}" for i, n in enumerate(bands["name"])]  # unique even if band names repeat
+    if texture is None:
+        n = len(bands)
+        image = np.repeat(np.repeat(np.asarray(bands["color"], np.uint8)[None], PALETTE_TEXELS, 0), PALETTE_TEXELS, 1)
+        uv = np.stack([(np.arange(n) + 0.5) / n, np.full(n, 0.5)], 1)
+    else:
+        image, uv = texture[0], texture_coordinates(mesh.world_pos, *texture)
 
     def write(f) -> None:
         text = io.TextIOWrapper(f, encoding="utf-8", newline="\n")
@@ -61,8 +78,7 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray, drape: tuple | None = N
         text.write(f"# Relief terrain: {shape} vertices, {len(faces)} {kind}\n")
         text.write(f"mtllib {mtl_path.name}\n")
         np.savetxt(text, mesh.world_pos, fmt="v %.6g %.6g %.6g")
-        if drape is not None:
-            np.savetxt(text, texture_coordinates(mesh.world_pos, *drape), fmt="vt %.7f %.7f")
+        np.savetxt(text, uv, fmt="vt %.7f %.7f")
         np.savetxt(text, mesh.normals, fmt="vn %.6f %.6f %.6f")
         one_based = faces + 1
         for b, name in enumerate(names):
@@ -70,28 +86,33 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray, drape: tuple | None = N
             if len(sel) == 0:
                 continue
             text.write(f"g {name}\nusemtl {name}\n")
-            np.savetxt(text, np.repeat(sel, 3 if drape is not None else 2, axis=1), fmt="f " + face_fmt)
+            corners = np.repeat(sel, 3, axis=1)  # v/vt/vn
+            if texture is None:
+                corners[:, 1::3] = b + 1  # every corner at the band's square of the palette
+            np.savetxt(text, corners, fmt="f " + face_fmt)
         text.flush()
         text.detach()
 
     def write_mtl(f) -> None:
-        lines = ["# Relief material bands" + (f" (base colour: the draped {texture_path.name})" if drape else "")]
+        lines = [f"# Relief material bands; base colour: {texture_path.name} (sRGB), so Kd is white"]
         for b, name in enumerate(names):
-            r, g, bl = (np.asarray(bands["color"][b], np.float64) / 255.0).tolist() if drape is None else (1, 1, 1)
             ks = float(bands["ks"][b])
-            lines += [f"newmtl {name}", f"Kd {r:.4f} {g:.4f} {bl:.4f}", f"Ks {ks:.4f} {ks:.4f} {ks:.4f}",
-                      f"Ns {float(bands['shininess'][b]):.4g}", "d 1.0", "illum 2"]
-            if drape is not None:
-                lines.append(f"map_Kd {texture_path.name}")
-            lines.append("")
+            lines += [f"newmtl {name}", "Kd 1.0000 1.0000 1.0000", f"Ks {ks:.4f} {ks:.4f} {ks:.4f}",
+                      f"Ns {float(bands['shininess'][b]):.4g}", "d 1.0", "illum 2", f"map_Kd {texture_path.name}", ""]
         f.write("\n".join(lines).encode("utf-8"))
 
-    written = []
-    if drape is not None:
-        written.append(_save_png(texture_path, drape[0], "RGB"))
+    written = [_save_png(texture_path, image, "RGB")]
     atomic_write(mtl_path, write_mtl)
     atomic_write(path, write)
     return [path, mtl_path, *written]
+
+
+def obj_texture(mesh, colors: np.ndarray) -> tuple:
+    """A grid mesh's per-vertex sRGB ``colors`` (N, 3) as :func:`write_obj`'s texture: one
+    pixel a vertex, image row r = grid row r."""
+    image = np.clip(np.rint(np.asarray(colors, np.float64)), 0, 255).astype(np.uint8).reshape(mesh.rows, mesh.cols, 3)
+    spacing = float(mesh.world_pos[1, 0] - mesh.world_pos[0, 0])
+    return image, 1.0 / spacing, 1.0 / spacing
 
 
 def texture_coordinates(world_pos: np.ndarray, colormap: np.ndarray, su: float, sv: float) -> np.ndarray:
@@ -311,7 +332,11 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
             mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")
         if suffix == ".glb":
             return [write_glb(output, mesh, bands, _vertex_colors(world, mesh, bands))]
-        return write_obj(output, mesh, bands, _obj_drape(world))
+        texture = _obj_drape(world)
+        if texture is None and mesh.rows > 1:
+            colors = _vertex_colors(world, mesh, bands)
+            texture = obj_texture(mesh, np.asarray(bands["color"])[mesh.band] if colors is None else colors)
+        return write_obj(output, mesh, bands, texture)
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
 
 

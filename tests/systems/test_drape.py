@@ -93,9 +93,9 @@ def test_a_draped_terrain_exports_to_obj_as_a_texture(tmp_path):
     out = tmp_path / "t.obj"
     assert main(["export", "--set", "terrain.size=17", "--set", "terrain.cell_size=2",
                  "--set", f"terrain.colormap={tmp_path / 'c.png'}", "-o", str(out)]) == 0
-    texture = tmp_path / "t_colormap.png"
+    texture = tmp_path / "t_colors.png"
     assert np.array_equal(np.asarray(Image.open(texture)), colormap)
-    assert "map_Kd t_colormap.png" in (tmp_path / "t.mtl").read_text()
+    assert "map_Kd t_colors.png" in (tmp_path / "t.mtl").read_text()
     lines = out.read_text().splitlines()
     v = np.array([[float(x) for x in line.split()[1:]] for line in lines if line.startswith("v ")])
     vt = np.array([[float(x) for x in line.split()[1:]] for line in lines if line.startswith("vt ")])

@@ -200,7 +200,7 @@ def test_export_meshes_the_full_grid_even_with_lod(tmp_path):
     from relief.engine.commands.export import export
 
     preset = resolve(None, ["terrain.size=33", "render.lod.max_error_px=2"])
-    (obj, _mtl) = export(preset, tmp_path / "t.obj")
+    (obj, _mtl, _texture) = export(preset, tmp_path / "t.obj")
     text = obj.read_text()
     assert text.count("\nv ") == 33 * 33
 

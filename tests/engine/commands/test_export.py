@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 import trimesh
+from PIL import Image
 
-from relief.engine.app import scene_heightmap, scene_mesh
+from relief.engine.app import scene_heightmap, scene_mesh, scene_world
 from relief.engine.commands.cli import main
 from relief.engine.commands.export import quads
 from relief.engine.heightmaps import load_heightmap
 from relief.engine.sources import resolve
+from relief.systems.shading import base_colors
 
 SMALL = ["--set", "terrain.size=17"]
 
@@ -37,9 +39,53 @@ def test_obj_loads_in_trimesh_with_materials_and_normals(tmp_path, capsys):
     hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
     np.testing.assert_allclose(lo, mesh.world_pos.min(axis=0), atol=1e-4)
     np.testing.assert_allclose(hi, mesh.world_pos.max(axis=0), atol=1e-4)
-    colours = {tuple(np.round(m.visual.material.diffuse[:3])) for m in meshes}
-    assert colours <= {tuple(float(c) for c in b["color"]) for b in bands}
-    assert len(colours) >= 2
+    # the colours are in an sRGB texture (Kd white), one pixel a vertex: the GLB's colours
+    assert all(tuple(m.visual.material.diffuse[:3]) == (255, 255, 255) for m in meshes)
+    assert "map_Kd terrain_colors.png" in (tmp_path / "terrain.mtl").read_text()
+    texture = np.asarray(Image.open(tmp_path / "terrain_colors.png"))
+    world = scene_world(resolve(None, ["terrain.size=17"]), mesh=True)
+    want = np.rint(base_colors(mesh, bands, float(world.get(world.resource("scene").terrain, "terrain_shape",
+                                                                  "water_level"))))
+    np.testing.assert_array_equal(texture.reshape(-1, 3), want)
+    sampled = np.concatenate([m.visual.to_color().vertex_colors[:, :3] for m in meshes])  # trimesh reads the texture
+    assert len(np.unique(sampled, axis=0)) > 10  # mixed bands, not a few flat colours
+
+
+def test_an_obj_and_a_glb_carry_the_same_colours(tmp_path, capsys):
+    """The GLB's vertex colours are linear (glTF); the OBJ's texture holds the same colours in
+    sRGB, as every tool decodes a PNG texture (an MTL's Kd is linear to Blender, sRGB to
+    three.js, so it carries none)."""
+    import pygltflib
+
+    assert main(["export", *SMALL, "-o", str(tmp_path / "t.obj")]) == 0
+    assert main(["export", *SMALL, "-o", str(tmp_path / "t.glb")]) == 0
+    gltf = pygltflib.GLTF2().load(str(tmp_path / "t.glb"))
+    accessor = gltf.accessors[gltf.meshes[0].primitives[0].attributes.COLOR_0]
+    view = gltf.bufferViews[accessor.bufferView]
+    blob = gltf.binary_blob()
+    linear = np.frombuffer(blob[view.byteOffset:view.byteOffset + view.byteLength], np.float32).reshape(-1, 3)
+    srgb = np.where(linear <= 0.0031308, linear * 12.92, 1.055 * linear ** (1 / 2.4) - 0.055) * 255
+    texture = np.asarray(Image.open(tmp_path / "t_colors.png")).reshape(-1, 3).astype(float)
+    assert np.abs(texture - srgb).max() <= 0.51
+
+
+def test_an_adaptive_obj_takes_its_colours_from_a_palette_of_the_bands(tmp_path, capsys):
+    out = tmp_path / "a.obj"
+    assert main(["export", "--set", "terrain.size=65", "-o", str(out), "--max-error", "2"]) == 0
+    palette = np.asarray(Image.open(tmp_path / "a_bands.png"))
+    bands = resolve(None)["materials"]
+    assert palette.shape == (4, 4 * len(bands), 3)
+    lines = out.read_text().splitlines()
+    vt = np.array([[float(x) for x in line.split()[1:]] for line in lines if line.startswith("vt ")])
+    group = None
+    for line in lines:
+        if line.startswith("usemtl "):
+            group = int(line.split()[1].split("_")[0])
+        elif line.startswith("f "):
+            for corner in line.split()[1:]:
+                u, v = vt[int(corner.split("/")[1]) - 1]
+                picked = palette[int((1 - v) * palette.shape[0]), int(u * palette.shape[1])]
+                assert tuple(picked) == tuple(bands[group]["color"])
 
 
 @pytest.mark.parametrize("suffix", [".png", ".tif", ".r16", ".npy"])
