@@ -21,6 +21,12 @@ def input_system(world: World) -> None:
             over_panel = panel is not None and panel.visible and event.pos[0] >= world.resource("settings").width
             inp.drag_in_view = not over_panel
         if panel is not None and not fly:
+            if panel.visible and panel.typing() and event.type in (pygame.KEYDOWN, pygame.KEYUP, pygame.TEXTINPUT):
+                if event.type == pygame.KEYDOWN and event.key == pygame.K_ESCAPE:
+                    panel.manager.set_focus_set(None)  # Esc leaves the value being typed, not the window
+                else:
+                    panel.manager.process_events(event)  # typed into a value: not a shortcut
+                continue
             panel.handle(event)
             if panel.visible and panel.manager.process_events(event):
                 continue  # the panel took it: a slider drag must not orbit the camera

@@ -2,7 +2,8 @@
 
 Every control edits one preset value; the edited preset goes through ``apply_preset`` like a
 reloaded file, so only what depends on the change is rebuilt (a light slider never regenerates
-the terrain). Dragging a slider applies at most once a frame.
+the terrain). Dragging a slider applies at most once a frame. Beside each slider its value can
+be typed (Enter applies it), beyond the slider's range too, as far as the preset accepts.
 """
 
 from __future__ import annotations
@@ -16,19 +17,28 @@ from typing import Any
 import numpy as np
 import pygame
 import pygame_gui
-from pygame_gui.elements import UIButton, UIDropDownMenu, UIHorizontalSlider, UILabel, UIPanel, UIScrollingContainer
+from pygame_gui.elements import (
+    UIButton,
+    UIDropDownMenu,
+    UIHorizontalSlider,
+    UILabel,
+    UIPanel,
+    UIScrollingContainer,
+    UITextEntryLine,
+)
 
 from relief.engine.components import AA_MODES, FRACTALS, GENERATORS, HILL_SHAPES, LIGHT_KINDS, SHADOW_METHODS
 from relief.engine.errors import ReliefError
 from relief.engine.keys import KEY_Z, KMOD_CTRL, KMOD_META
-from relief.engine.preset import water_level
+from relief.engine.preset import validate, water_level
 from relief.engine.scene import apply_preset
 from relief.engine.world import World
 from relief.systems.light import fix_light_at_camera
 
-PANEL_WIDTH = 320
+PANEL_WIDTH = 340
 ROW = 25
-LABEL_WIDTH = 140
+LABEL_WIDTH = 116  # a control's name
+ENTRY_WIDTH = 60  # a slider's typed value, between its name and the slider
 
 # (label, preset key, low, high, integer?)
 SLIDERS: list[tuple[str, str, float, float, bool]] = [
@@ -165,7 +175,9 @@ class Panel:
 
     manager: pygame_gui.UIManager
     visible: bool = False
-    sliders: dict[Any, tuple[str, bool, UILabel, str]] = field(default_factory=dict)
+    sliders: dict[Any, tuple[str, bool, UITextEntryLine, str]] = field(default_factory=dict)
+    entries: dict[Any, tuple[str, bool, UIHorizontalSlider]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what the panel says on the HUD (a bad typed value)
     menus: dict[Any, str] = field(default_factory=dict)
     buttons: dict[Any, str] = field(default_factory=dict)
     container: UIPanel | None = None
@@ -181,6 +193,7 @@ class Panel:
         if self.container is not None:
             self.container.kill()
         self.sliders.clear()
+        self.entries.clear()
         self.menus.clear()
         self.buttons.clear()
         w, h = window_size
@@ -216,11 +229,15 @@ class Panel:
             value = water_level(preset)
         if value is None:
             value = lo
-        text = UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), _label(label, value, integer), manager=self.manager,
-                       container=box)
-        slider = UIHorizontalSlider(pygame.Rect(LABEL_WIDTH + 6, y, inner - LABEL_WIDTH - 4, ROW - 4),
+        UILabel(pygame.Rect(4, y, LABEL_WIDTH, ROW - 4), label, manager=self.manager, container=box)
+        entry = UITextEntryLine(pygame.Rect(LABEL_WIDTH + 6, y, ENTRY_WIDTH, ROW - 4), manager=self.manager,
+                                container=box, initial_text=_shown(value, integer))
+        entry.set_allowed_characters(list("0123456789.-+e"))
+        left = LABEL_WIDTH + ENTRY_WIDTH + 10
+        slider = UIHorizontalSlider(pygame.Rect(left, y, inner - left + 2, ROW - 4),
                                     float(min(max(value, lo), hi)), (lo, hi), manager=self.manager, container=box)
-        self.sliders[slider] = (key, integer, text, label)
+        self.sliders[slider] = (key, integer, entry, label)
+        self.entries[entry] = (key, integer, slider)
         return y + ROW
 
     def _menu(self, box, y: int, inner: int, preset, label: str, key: str, options) -> int:
@@ -234,12 +251,28 @@ class Panel:
         self.menus[menu] = key
         return y + ROW + 2
 
+    def typing(self) -> bool:
+        """Whether a value is being typed (an entry has the keyboard focus)."""
+        return any(entry.is_focused for entry in self.entries)
+
     def handle(self, event: pygame.event.Event) -> None:
         """Record what a pygame_gui event asks for (applied by :func:`panel_system`)."""
         if event.type == pygame_gui.UI_HORIZONTAL_SLIDER_MOVED and event.ui_element in self.sliders:
-            key, integer, text, label = self.sliders[event.ui_element]
+            key, integer, entry, label = self.sliders[event.ui_element]
             value = int(round(event.value)) if integer else float(event.value)
-            text.set_text(_label(label, value, integer))
+            entry.set_text(_shown(value, integer))
+            self.pending[key] = value
+        elif event.type == pygame_gui.UI_TEXT_ENTRY_FINISHED and event.ui_element in self.entries:
+            key, integer, slider = self.entries[event.ui_element]
+            label = self.sliders[slider][3]
+            value = _typed(event.text, integer)
+            if value is None:
+                kind = "a whole number" if integer else "a number"
+                self.notes.append(f"{label}: expected {kind}, got {event.text.strip()!r}")
+                event.ui_element.set_text(_shown(slider.get_current_value(), integer))
+                return
+            lo, hi = slider.value_range
+            slider.set_current_value(float(min(max(value, lo), hi)))  # typed beyond the range: at its end
             self.pending[key] = value
         elif event.type == pygame_gui.UI_DROP_DOWN_MENU_CHANGED and event.ui_element in self.menus:
             self.pending[self.menus[event.ui_element]] = event.text
@@ -247,8 +280,21 @@ class Panel:
             self.actions.append(self.buttons[event.ui_element])
 
 
-def _label(label: str, value: Any, integer: bool) -> str:
-    return f"{label}: {value}" if integer else f"{label}: {value:.2f}"
+def _shown(value: Any, integer: bool) -> str:
+    """A slider's value as its entry shows it."""
+    return str(int(round(value))) if integer else f"{float(value):.4g}"
+
+
+def _typed(text: str, integer: bool) -> int | float | None:
+    """The number typed in a slider's entry, None when it is not one (or not whole, for an
+    integer key)."""
+    try:
+        value = float(text.strip())
+    except ValueError:
+        return None
+    if not math.isfinite(value) or (integer and value != int(value)):
+        return None
+    return int(value) if integer else value
 
 
 def layout(world: World, window_size: tuple[int, int]) -> None:
@@ -295,6 +341,9 @@ def panel_system(world: World) -> None:
     if panel.opened is None:
         panel.opened = world.resource("preset")
     inp = world.resource("input")
+    for note in panel.notes:
+        world.resource("controls").say(note, world.resource("clock").time_s, 8.0)
+    panel.notes.clear()
     if inp.pressed(KEY_Z, KMOD_CTRL | KMOD_META) or "undo (Ctrl+Z)" in panel.actions:
         panel.actions = [a for a in panel.actions if a != "undo (Ctrl+Z)"]
         panel.pending.clear()
@@ -326,10 +375,12 @@ def panel_system(world: World) -> None:
     for action in panel.actions:
         if action == "new seed":
             preset["terrain"]["seed"] = random.randrange(0, 10000)
-            for slider, (key, *_rest) in panel.sliders.items():
+            for slider, (key, _integer, entry, _label) in panel.sliders.items():
                 if key == "terrain.seed":
                     slider.set_current_value(preset["terrain"]["seed"])
+                    entry.set_text(str(preset["terrain"]["seed"]))
     try:
+        validate(preset, "panel")  # a typed value is checked as a preset file's would be
         apply_preset(world, preset, previous=previous)
         panel.shown = preset  # the widgets already show it: no rebuild in the middle of a drag
         if preset != previous:

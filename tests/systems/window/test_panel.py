@@ -167,3 +167,50 @@ def test_every_control_sits_under_a_section_heading():
     assert set(BUTTONS) == set(BUTTON_SECTIONS) and set(BUTTON_SECTIONS.values()) <= set(SECTIONS)
     assert section_of("light:azimuth") == "Light" and section_of("materials.2.blend") == "Materials"
     assert section_of("render.aa") == "Render" and section_of("erosion.droplets") == "Erosion"
+
+
+def test_a_typed_value_applies_beyond_the_slider_and_a_bad_one_is_refused_with_a_message():
+    log = {}
+
+    def post(kind, **attrs):
+        pygame.event.post(pygame.event.Event(kind, **attrs))
+
+    def entry(world, key):
+        return next(e for e, (k, *_rest) in world.resource("panel").entries.items() if k == key)
+
+    def on_frame(world, n):
+        preset = world.resource("preset")
+        log[n] = dict(height=preset["terrain"]["max_height"], seed=preset["terrain"]["seed"],
+                      message=world.resource("controls").message, fly=world.resource("controls").fly)
+        if n == 1:
+            post(pygame.KEYDOWN, key=pygame.K_p, mod=0, unicode="p", scancode=19)
+        elif n == 2:  # beyond the slider's 150: the preset takes it, the slider stops at its end
+            post(pygame_gui.UI_TEXT_ENTRY_FINISHED, ui_element=entry(world, "terrain.max_height"), text=" 240.5 ")
+        elif n == 3:
+            log["slider"] = slider(world, "terrain.max_height").get_current_value()
+            post(pygame_gui.UI_TEXT_ENTRY_FINISHED, ui_element=entry(world, "terrain.seed"), text="12.5")
+        elif n == 4:
+            post(pygame_gui.UI_TEXT_ENTRY_FINISHED, ui_element=entry(world, "terrain.seed"), text="-3")
+        elif n == 5:
+            log["seed_text"] = entry(world, "terrain.seed").get_text()
+            post(pygame_gui.UI_HORIZONTAL_SLIDER_MOVED, ui_element=slider(world, "terrain.seed"), value=42.0)
+        elif n == 6:
+            log["dragged_text"] = entry(world, "terrain.seed").get_text()
+            # keys typed into a focused entry are the entry's, not shortcuts (F: fly mode)
+            world.resource("panel").manager.set_focus_set(entry(world, "light.ambient"))
+            post(pygame.KEYDOWN, key=pygame.K_f, mod=0, unicode="f", scancode=9)
+        elif n == 7:
+            log["typing"] = world.resource("panel").typing()
+            post(pygame.KEYDOWN, key=pygame.K_ESCAPE, mod=0, unicode="\x1b", scancode=41)  # leaves the entry
+        elif n == 8:
+            log["typing_after_esc"] = world.resource("panel").typing()
+
+    opened = small()
+    run_window(opened, max_frames=9, on_frame=on_frame)
+    assert log[3]["height"] == 240.5 and log["slider"] == 150.0
+    assert log[4]["seed"] == opened["terrain"]["seed"] and "seed: expected a whole number, got '12.5'" in log[4]["message"]
+    # a number the preset refuses: not applied, said, and nothing lost
+    assert log[5]["seed"] == opened["terrain"]["seed"] and "not applied" in log[5]["message"]
+    assert log[7]["seed"] == 42 and log["dragged_text"] == "42"
+    assert not log[8]["fly"] and log["typing"] and not log["typing_after_esc"]
+    assert 9 in log  # Esc left the entry, not the window
