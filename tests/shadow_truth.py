@@ -64,13 +64,14 @@ def faces_away(y: np.ndarray, cell: float, x: np.ndarray, z: np.ndarray, to_ligh
     return to_light[1] - gx * to_light[0] - gz * to_light[2] <= 0
 
 
-def ray_cast_hidden_point(y: np.ndarray, cell: float, points: np.ndarray, light: np.ndarray) -> np.ndarray:
+def ray_cast_hidden_point(y: np.ndarray, cell: float, points: np.ndarray, light: np.ndarray,
+                          faces: bool = True) -> np.ndarray:
     """As :func:`ray_cast_hidden` for a point light at world ``light``: each point's ray runs
     towards the light and ends there."""
     d = np.asarray(light, np.float64)[None, :] - points
     dist = np.linalg.norm(d, axis=1)
     lt = d / np.maximum(dist, 1e-12)[:, None]
-    hidden = faces_away(y, cell, points[:, 0], points[:, 2], lt)
+    hidden = faces_away(y, cell, points[:, 0], points[:, 2], lt) if faces else np.zeros(len(points), bool)
     horizontal = np.hypot(lt[:, 0], lt[:, 2])
     reach = np.hypot(d[:, 0], d[:, 2])  # the light's ground distance: the ray ends there
     flat = horizontal < 1e-12

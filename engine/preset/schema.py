@@ -206,12 +206,12 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "fog": Field("float", 4.0, "haze with distance: the distance, in terrain widths, at which it hides 63 % of "
                      "the terrain's colour behind the sky's (0: none)", 0.0, 1000.0),
         "shadows": Field("bool", True, "cast shadows"),
-        "shadow_method": Field("enum", "heightfield", "a directional light's shadows: heightfield (a sweep over "
-                               "the terrain's samples along the light, tested at each pixel's place on the mesh, "
-                               "no depth offset) or map (a shadow map of render.shadow_map texels; a point light "
-                               "always uses one)",
+        "shadow_method": Field("enum", "heightfield", "how shadows are found: heightfield (a sweep over the "
+                               "terrain's samples along a directional light, or outwards from a point light, tested "
+                               "at each pixel's place on the mesh, no depth offset) or map (a shadow map of "
+                               "render.shadow_map texels)",
                                choices=SHADOW_METHODS),
-        "shadow_map": Field("int", 1024, "shadow map size in texels per side (shadow_method map, or a point light)", 64, 8192),
+        "shadow_map": Field("int", 1024, "shadow map size in texels per side (shadow_method map)", 64, 8192),
         "shadow_filter": Field("enum", "pcf3", "shadow edges: none (hard), pcf3 or pcf5 (soft: a shadow map's "
                                "3x3 or 5x5 texels; with heightfield shadows, a light 1.5° or 3° in radius)",
                                choices=SHADOW_FILTERS),

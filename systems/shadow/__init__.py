@@ -139,9 +139,9 @@ def _slope_factor(radius: int) -> float:
 
 
 def uses_field(settings, light_kind: int) -> bool:
-    """Whether the light's shadows are a heightfield's (a directional light, shadow_method
-    heightfield) rather than a shadow map's."""
-    return settings.shadow_method == "heightfield" and light_kind != LIGHT_POINT
+    """Whether the light's shadows are a heightfield's (shadow_method heightfield, either kind
+    of light) rather than a shadow map's."""
+    return settings.shadow_method == "heightfield"
 
 
 def shadow_system(world: World) -> None:
@@ -209,16 +209,21 @@ def _field_pass(world: World, terrain: int, lt: int, light_row, settings, receiv
     (or the surface, or the filter) changed, the drawn vertices' grid positions when the mesh did."""
     field = world.get(lt, "shadow") if world.has(lt, "shadow") else None
     h = world.get(terrain, "heightmap")
-    fresh = not isinstance(field, ShadowField) or field.source is not h or world.changed("heightmap", "terrain_shape")
+    point = int(light_row["kind"]) == LIGHT_POINT
+    fresh = (not isinstance(field, ShadowField) or field.source is not h or field.point != point
+             or world.changed("heightmap", "terrain_shape"))
     if fresh:
         shape = world.row("terrain_shape", terrain)
         water = float(shape["water_level"])
         field = ShadowField.of_heightmap(h, float(shape["cell_size"]), float(shape["max_height"]),
-                                         None if water < 0 else water)
+                                         None if water < 0 else water, point)
         world.put(lt, "shadow", field)
     if fresh or world.changed("light", "settings"):
-        direction = np.asarray(light_row["direction"], np.float64)
-        field.light(-direction / np.linalg.norm(direction), settings.pcf_radius)
+        if point:
+            field.light_point(np.asarray(light_row["position"], np.float64), settings.pcf_radius)
+        else:
+            direction = np.asarray(light_row["direction"], np.float64)
+            field.light(-direction / np.linalg.norm(direction), settings.pcf_radius)
         world.resource("frame_stats").counters["shadow_passes"] = field.passes
     elif not world.changed("mesh"):
         return

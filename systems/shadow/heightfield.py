@@ -1,4 +1,5 @@
-"""Heightfield shadows for a directional light: a horizon sweep over the terrain's samples.
+"""Heightfield shadows: a horizon sweep over the terrain's samples, for a directional light
+and (see :func:`point_sweep_kernel`) a point light.
 
 A directional light's shadows on a heightfield need no shadow map. For a sample p and the
 unit horizontal direction ``a`` towards the light, the ray from p to the light climbs
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import kernel, parallel_kernel
+from relief.engine.jit import inline_kernel, kernel, parallel_kernel
 
 FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps take every k-th
 BIG = np.float32(1e30)  # the clearance where nothing lies upstream (finite, so it interpolates)
@@ -82,6 +83,100 @@ def sweep_kernel(y, r0, dr_k, dr_j, c0, dc_k, dc_j, n_k, n_j, shift, frac, drop,
             m_prev[j] = m_cur[j]
 
 
+# A point light's sweep (point_sweep_kernel) steps POINT_STEP samples towards the light from each
+# sample, to a point whose cell's corners all lie nearer to the light than the sample (more than
+# a cell's diagonal, so a sort of the samples by distance in buckets of POINT_BUCKET orders them
+# enough), and tests the surface at POINT_PROBES in between.
+POINT_STEP = 1.5
+POINT_BUCKET = 0.05
+POINT_PROBES = (0.5, 1.0)
+POINT_LIMIT = 2049  # samples per side a point light's sweep takes at full resolution
+
+
+@kernel
+def point_order_kernel(rows, cols, pu, pv, bucket, counts, order):
+    """The samples of a (rows, cols) grid, flat indices, ordered by distance from (pu, pv) (grid
+    columns, rows) to within ``bucket`` samples (a counting sort), into ``order``; ``counts``
+    (B + 1,) int64 scratch with B at least the largest distance / bucket + 1."""
+    counts[:] = 0
+    inv = 1.0 / bucket
+    for r in range(rows):
+        for c in range(cols):
+            k = np.int64(np.hypot(c - pu, r - pv) * inv)
+            counts[k + 1] += 1
+    for k in range(1, counts.shape[0]):
+        counts[k] += counts[k - 1]
+    for r in range(rows):
+        for c in range(cols):
+            k = np.int64(np.hypot(c - pu, r - pv) * inv)
+            order[counts[k]] = r * cols + c
+            counts[k] += 1
+
+
+@inline_kernel
+def _on_surface(f, u, v):
+    """``f`` (R, C) on the mesh's surface at (u, v) (column, row): linear over the cell's two
+    triangles, split along (r, c)-(r+1, c+1); None-free: clamped to the grid."""
+    rows = f.shape[0]
+    cols = f.shape[1]
+    c = min(max(np.int64(np.floor(u)), 0), cols - 2)
+    r = min(max(np.int64(np.floor(v)), 0), rows - 2)
+    fu = min(max(u - c, 0.0), 1.0)
+    fv = min(max(v - r, 0.0), 1.0)
+    f00 = np.float64(f[r, c])
+    f11 = np.float64(f[r + 1, c + 1])
+    if fu >= fv:
+        f01 = np.float64(f[r, c + 1])
+        return f00 + fu * (f01 - f00) + fv * (f11 - f01)
+    f10 = np.float64(f[r + 1, c])
+    return f00 + fv * (f10 - f00) + fu * (f11 - f10)
+
+
+@kernel
+def point_sweep_kernel(y, pu, pv, py, order, top, out):
+    """The clearance ``out`` (R, C) float32 of every sample of ``y`` ((R, C) float32 world
+    heights) below a point light at grid position (pu, pv) (column, row) and height ``py``, in
+    the ``order`` of :func:`point_order_kernel`.
+
+    The ray from sample q towards the light reaches, POINT_STEP samples on, a fraction t of the
+    way; a point at q of height h sees the light past there when h + t (py - h) >= M there, with
+    M = max(y, S) the highest of the surface and of the shadow over it:
+
+        S(q) = max((M(q') - t py) / (1 - t), the same for y at POINT_PROBES)     C(q) = y(q) - S(q)
+
+    ``top`` (R, C) float64 scratch holds M. Samples within POINT_STEP of the light, and rays that
+    leave the map before the step, are open (BIG); a sample above a light that stands over the
+    map's surface is tested as any other."""
+    rows = y.shape[0]
+    cols = y.shape[1]
+    for n in range(order.shape[0]):
+        r = order[n] // cols
+        c = order[n] - r * cols
+        h = np.float64(y[r, c])
+        du = pu - c
+        dv = pv - r
+        d = np.hypot(du, dv)
+        shadow = -1e300
+        if d > POINT_STEP:
+            t = POINT_STEP / d
+            u = c + du * t
+            v = r + dv * t
+            if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
+                shadow = (_on_surface(top, u, v) - t * py) / (1.0 - t)
+            for s in POINT_PROBES:
+                ts = s / d
+                u = c + du * ts
+                v = r + dv * ts
+                if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
+                    shadow = max(shadow, (_on_surface(y, u, v) - ts * py) / (1.0 - ts))
+        if shadow <= -1e299:
+            out[r, c] = BIG
+            top[r, c] = h
+        else:
+            out[r, c] = np.float32(min(max(h - shadow, -1e30), 1e30))
+            top[r, c] = max(h, shadow)
+
+
 @parallel_kernel
 def surface_kernel(h, divisor, water, max_height, out):
     """World heights of the drawn surface: ``h / divisor``, not below ``water`` (< 0: none),
@@ -95,26 +190,40 @@ def surface_kernel(h, divisor, water, max_height, out):
 
 
 @parallel_kernel
-def facing_kernel(y, spacing, lx, ly, lz, cells):
+def facing_kernel(y, spacing, lx, ly, lz, point, cells):
     """Whether each cell's upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1)
-    triangle faces the light ``(lx, ly, lz)`` (1) or not (0: N·L <= 0), into ``cells[..., 1]``
-    and ``cells[..., 2]`` ((R, C, 4) float32), for the main pass's hard edges."""
+    triangle faces the light (1) or not (0: N·L <= 0), into ``cells[..., 1]`` and
+    ``cells[..., 2]`` ((R, C, 4) float32), for the main pass's hard edges: a light towards
+    ``(lx, ly, lz)``, or with ``point`` a light at world position ``(lx, ly, lz)`` (L from each
+    triangle's centroid)."""
     rows, cols = y.shape
     inv = 1.0 / spacing
+    third = 1.0 / 3.0
     for r in prange(rows):
         for c in range(cols):
             up = np.float32(1.0)
             lo = np.float32(1.0)
             if r + 1 < rows and c + 1 < cols:
                 y00 = np.float64(y[r, c])
+                y01 = np.float64(y[r, c + 1])
+                y10 = np.float64(y[r + 1, c])
                 y11 = np.float64(y[r + 1, c + 1])
+                ax, ay, az = lx, ly, lz
+                bx, by, bz = lx, ly, lz
+                if point:
+                    ax = lx - (c + 2.0 * third) * spacing
+                    ay = ly - (y00 + y01 + y11) * third
+                    az = lz - (r + third) * spacing
+                    bx = lx - (c + third) * spacing
+                    by = ly - (y00 + y10 + y11) * third
+                    bz = lz - (r + 2.0 * third) * spacing
                 # N ∝ (-gx, 1, -gz)
-                gx = (y[r, c + 1] - y00) * inv
-                gz = (y11 - y[r, c + 1]) * inv
-                up = np.float32(1.0) if ly - gx * lx - gz * lz > 0.0 else np.float32(0.0)
-                gz = (y[r + 1, c] - y00) * inv
-                gx = (y11 - y[r + 1, c]) * inv
-                lo = np.float32(1.0) if ly - gx * lx - gz * lz > 0.0 else np.float32(0.0)
+                gx = (y01 - y00) * inv
+                gz = (y11 - y01) * inv
+                up = np.float32(1.0) if ay - gx * ax - gz * az > 0.0 else np.float32(0.0)
+                gz = (y10 - y00) * inv
+                gx = (y11 - y10) * inv
+                lo = np.float32(1.0) if by - gx * bx - gz * bz > 0.0 else np.float32(0.0)
             cells[r, c, 1] = up
             cells[r, c, 2] = lo
 
@@ -219,13 +328,18 @@ class ShadowField:
     block: np.ndarray | None = None
     field: bool = True
     source: object = None  # the heightmap the surface was taken from
+    point: bool = False  # swept for a point light (a grid of at most POINT_LIMIT a side)
     _scratch: np.ndarray | None = None
+    _order: tuple | None = None  # a point light's sort scratch: counts, order, top (see light_point)
 
     @classmethod
-    def of_heightmap(cls, h, cell_size: float, max_height: float, water: float | None) -> ShadowField:
+    def of_heightmap(cls, h, cell_size: float, max_height: float, water: float | None,
+                     point: bool = False) -> ShadowField:
         """The swept surface of heightmap ``h`` (an array, a memory-mapped or a streamed map:
-        anything that slices ``h[::k, ::k]``), water flattened as the mesh draws it."""
-        step = field_step(h.shape)
+        anything that slices ``h[::k, ::k]``), water flattened as the mesh draws it; for a point
+        light (``point``) at most POINT_LIMIT samples a side, since its sweep runs whenever the
+        light moves."""
+        step = field_step(h.shape, POINT_LIMIT if point else FIELD_LIMIT)
         if hasattr(h, "raw"):  # a memory-mapped file: its own samples, divided in the kernel
             samples, divisor = np.ascontiguousarray(h.raw[::step, ::step]), float(h.divisor)
         else:
@@ -233,7 +347,7 @@ class ShadowField:
         surface = np.empty(samples.shape, np.float32)
         surface_kernel(samples, divisor, -1.0 if water is None else float(water), float(max_height), surface)
         return cls(step, cell_size * step, surface, np.empty(samples.shape, np.float32),
-                   block=np.empty((*samples.shape, 4), np.float32), source=h,
+                   block=np.empty((*samples.shape, 4), np.float32), source=h, point=point,
                    _scratch=np.empty((2, max(samples.shape)), np.float64))
 
     def light(self, to_light: np.ndarray, soft: int) -> None:
@@ -246,10 +360,40 @@ class ShadowField:
             clearance(self.surface, self.spacing, to_light, self.depth, self._scratch)
             self.block[..., 0] = self.depth
             lx, ly, lz = (float(v) for v in to_light)
-            facing_kernel(self.surface, float(self.spacing), lx, ly, lz, self.block)
+            facing_kernel(self.surface, float(self.spacing), lx, ly, lz, False, self.block)
         else:
             for channel, degrees in ((0, -radius), (3, radius)):
                 clearance(self.surface, self.spacing, tilted(to_light, degrees), self.depth, self._scratch)
+                self.block[..., channel] = self.depth
+        self.disk_degrees = radius
+        self.passes += 1
+
+    def light_point(self, position: np.ndarray, soft: int) -> None:
+        """Sweep for a point light at world ``position``: the samples in order of distance from
+        it, each stepping towards it (:func:`point_sweep_kernel`). Soft edges (``soft`` as in
+        :meth:`light`) take the light as a ball whose radius subtends SOFT_DEGREES from the
+        map's middle: the clearances below it lowered and raised by that radius fill
+        ``block[..., 0]`` and ``block[..., 3]``."""
+        rows, cols = self.surface.shape
+        pu, pv, py = float(position[0]) / self.spacing, float(position[2]) / self.spacing, float(position[1])
+        reach = math.hypot(max(abs(pu), abs(pu - (cols - 1))), max(abs(pv), abs(pv - (rows - 1))))
+        buckets = int(reach / POINT_BUCKET) + 2
+        if self._order is None or len(self._order[0]) < buckets + 1:
+            self._order = (np.zeros(buckets + 1, np.int64), np.empty(rows * cols, np.int64),
+                           np.empty((rows, cols), np.float64))
+        counts, order, top = self._order
+        point_order_kernel(rows, cols, pu, pv, POINT_BUCKET, counts, order)
+        radius = SOFT_DEGREES[soft]
+        if radius == 0.0:
+            point_sweep_kernel(self.surface, pu, pv, py, order, top, self.depth)
+            self.block[..., 0] = self.depth
+            facing_kernel(self.surface, float(self.spacing), float(position[0]), py, float(position[2]), True,
+                          self.block)
+        else:
+            middle = np.array([(cols - 1) / 2 * self.spacing, float(self.surface.mean()), (rows - 1) / 2 * self.spacing])
+            ball = float(np.linalg.norm(np.asarray(position, np.float64) - middle)) * math.tan(math.radians(radius))
+            for channel, lift in ((0, -ball), (3, ball)):
+                point_sweep_kernel(self.surface, pu, pv, py + lift, order, top, self.depth)
                 self.block[..., channel] = self.depth
         self.disk_degrees = radius
         self.passes += 1

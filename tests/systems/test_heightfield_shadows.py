@@ -144,10 +144,17 @@ def test_the_sweep_runs_when_the_light_moves_and_not_when_the_camera_does():
     assert world.get(lt, "shadow").passes == 2
 
 
-def test_a_point_light_keeps_its_shadow_map():
-    from relief.systems.shadow import ShadowMap
+def test_a_point_light_is_swept_too_and_keeps_its_shadow_map_with_the_map_method():
+    from relief.systems.shadow import ShadowField, ShadowMap
 
-    world, _ = _world("light.type=point", "light.position=[40, 90, 40]")
+    world, schedule = _world("light.type=point", "light.position=[40, 90, 40]")
+    lt = world.resource("scene").light
+    assert isinstance(world.get(lt, "shadow"), ShadowField) and world.get(lt, "shadow").point
+    passes = world.get(lt, "shadow").passes
+    world.set(lt, "light", "position", [60.0, 90.0, 40.0])  # the light moves: swept again
+    schedule.run(world)
+    assert world.get(lt, "shadow").passes == passes + 1
+    world, _ = _world("light.type=point", "light.position=[40, 90, 40]", "render.shadow_method=map")
     assert isinstance(world.get(world.resource("scene").light, "shadow"), ShadowMap)
 
 
@@ -187,16 +194,42 @@ def test_soft_edges_blend_between_lit_and_shadowed():
 
 
 @pytest.mark.parametrize("source, position", [("default", "[20, 70, 128]"), ("usgs-real1", "[30, 90, 250]")])
-def test_a_point_light_s_shadow_map_has_no_acne(source, position):
-    # Point lights keep a shadow map; the ray caster follows each pixel's own ray to the light.
-    # (Its shaded share is well under the reference's, 11 % against 28 % on the default: the
-    # map leaks, which this test does not hide; see the note of issue 15.)
+def test_a_point_light_shades_what_a_ray_caster_shades_without_acne(source, position):
+    # The ray caster follows each pixel's own ray to the light. The point light's sweep shades
+    # within a point of it (default 28.8 % against 28.5 %); its shadow map, which misses the
+    # occluders a texel or two from what they hide at a grazing light, shaded 11 %.
     preset = apply_overrides(resolve(source), ["render.shadow_filter=none", "light.type=point",
                                                f"light.position={position}", "render.width=400",
                                                "render.height=300"], "test")
     r = compare(preset)
     assert r["pixels"] > 10000 and r["truth_pct"] > 5.0, r
+    assert abs(r["shaded_pct"] - r["truth_pct"]) < 1.0, r
+    assert r["disagree_pct"] < 4.0, r
     assert r["acne"] <= 0.0005 * r["pixels"], r
+    # the shadow map (shadow_method map) has no acne either, but leaks
+    m = compare(apply_overrides(preset, ["render.shadow_method=map"], "test"))
+    assert m["acne"] <= 0.0005 * m["pixels"], m
+    assert m["disagree_pct"] > r["disagree_pct"], m
+
+
+def test_a_point_light_s_sweep_agrees_with_ray_casting_at_every_sample(real_ground):
+    from relief.systems.shadow.heightfield import ShadowField
+
+    from ..shadow_truth import ray_cast_hidden_point
+
+    y = real_ground
+    top = float(y.max())
+    field = ShadowField.of_heightmap(y / top, 1.0, top, None, point=True)
+    rows, cols = y.shape
+    # over the map, and beyond its edge (rays that leave it)
+    for light in ([0.3 * cols, 1.6 * top, 0.4 * rows], [1.3 * cols, 1.2 * top, 0.5 * rows]):
+        field.light_point(np.array(light), 0)
+        truth = ray_cast_hidden_point(y.astype(np.float64), 1.0, _samples(y, 1.0), np.array(light),
+                                      faces=False).reshape(y.shape)
+        ours = field.block[..., 0] < 0
+        assert 0.05 < truth.mean() < 0.95
+        assert (ours != truth).mean() < 0.02, f"{(ours != truth).mean():.3%} of samples disagree"
+        assert abs(ours.mean() - truth.mean()) < 0.01
 
 
 def test_the_point_light_reference_is_the_directional_one_for_a_far_light():
