@@ -189,6 +189,7 @@ class Controls:
     walk_height: float = 2.0  # world units above the ground when walking
     show_help: bool = False
     show_systems: bool = False
+    show_minimap: bool = True
     message: str = ""  # shown in the HUD until message_until (clock time)
     message_until: float = 0.0
 

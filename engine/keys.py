@@ -7,8 +7,8 @@ codes through unchanged (``tests/systems/window/test_input.py`` checks that they
 KEY_TAB = 9
 KEY_ESCAPE = 27
 KEY_SPACE = 32
-KEY_A, KEY_D, KEY_E, KEY_F, KEY_G, KEY_H, KEY_L, KEY_P, KEY_Q, KEY_R, KEY_S, KEY_T, KEY_W, KEY_Z = (
-    ord(c) for c in "adefghlpqrstwz")
+KEY_A, KEY_D, KEY_E, KEY_F, KEY_G, KEY_H, KEY_L, KEY_M, KEY_P, KEY_Q, KEY_R, KEY_S, KEY_T, KEY_W, KEY_Z = (
+    ord(c) for c in "adefghlmpqrstwz")
 KEY_F1 = 1073741882
 KEY_F12 = 1073741893
 KEY_LSHIFT = 1073742049

@@ -27,7 +27,7 @@ from relief.engine.components import Controls
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, save_rgb_png
 from relief.engine.heightmaps import is_heightmap, save_heightmap
-from relief.engine.keys import KEY_F, KEY_F1, KEY_F12, KEY_G, KEY_H, KEY_P, KEY_R, KEY_S, KEY_T, KEY_TAB, KMOD_CTRL, KMOD_META
+from relief.engine.keys import KEY_F, KEY_F1, KEY_F12, KEY_G, KEY_H, KEY_M, KEY_P, KEY_R, KEY_S, KEY_T, KEY_TAB, KMOD_CTRL, KMOD_META
 from relief.engine.preset import dump_preset, load_preset_file
 from relief.engine.scene import apply_camera, apply_preset
 from relief.engine.sources import heightmap_preset
@@ -45,6 +45,7 @@ HELP = [
     ("P", "parameter panel"),
     ("Ctrl+Z", "undo the last panel edit"),
     ("T", "per-system milliseconds"),
+    ("M", "minimap on / off"),
     ("Ctrl+S / F12 / Ctrl+P", "save heightmap / screenshot / preset"),
     ("drop a file", "open a heightmap or a preset"),
     ("H or F1", "this help"),
@@ -134,6 +135,8 @@ def controls_system(world: World) -> None:
         controls.show_help = not controls.show_help
     if inp.pressed(KEY_T):
         controls.show_systems = not controls.show_systems
+    if inp.pressed(KEY_M):
+        controls.show_minimap = not controls.show_minimap
     if inp.pressed(KEY_R):
         apply_camera(world, world.resource("preset")["camera"])
         controls.say("view reset", now)

@@ -17,6 +17,7 @@ import pygame
 from relief.engine.world import World
 from relief.systems.camera import readout
 from relief.systems.window.controls import HELP
+from relief.systems.window.minimap import Minimap
 
 HUD_REFRESH_S = 0.5
 
@@ -32,6 +33,7 @@ class Window:
     error_text: str | None = None
     error_surfaces: list[pygame.Surface] = field(default_factory=list)
     captured: bool = False  # the pointer is captured (fly mode)
+    minimap: Minimap = field(default_factory=Minimap)
     help_surface: pygame.Surface | None = None
     message_text: str = ""
     message_surface: pygame.Surface | None = None
@@ -131,6 +133,8 @@ def present_system(world: World) -> None:
             window.help_surface = _help_surface(pygame.font.Font(None, 22))
         rect = window.help_surface.get_rect(center=screen.get_rect().center)
         screen.blit(window.help_surface, rect)
+    if controls.show_minimap:
+        window.minimap.draw(world, screen)
     _draw_error(window, world, screen)
     if world.has_resource("panel"):
         panel = world.resource("panel")
