@@ -170,7 +170,7 @@ def test_output_path_errors(tmp_path):
         save_heightmap(tmp_path / "h.png", np.zeros((2, 2)), bits=12)
 
 
-def test_progress_bars_name_their_unit_and_time_left():
+def test_progress_bars_name_their_unit_and_time_left(monkeypatch):
     import io
 
     from relief.engine.progress import Progress, format_seconds
@@ -179,10 +179,14 @@ def test_progress_bars_name_their_unit_and_time_left():
         def isatty(self):
             return True
 
+    monkeypatch.setattr(Progress, "MIN_INTERVAL_S", 0.0)
     out = Terminal()
     bar = Progress(200, "eroding", stream=out, unit="droplets")
     bar.update(50)
     assert "50/200" in out.getvalue() and "droplets/s" in out.getvalue() and "left" in out.getvalue()
+    bar.update(200)
+    bar.close()
+    assert out.getvalue().rstrip().endswith("left") and "200/200" in out.getvalue() and out.getvalue().endswith("\n")
     assert (format_seconds(42), format_seconds(185), format_seconds(7620)) == ("42 s", "3 min 05 s", "2 h 07 min")
 
 
