@@ -84,59 +84,95 @@ def sweep_kernel(y, r0, dr_k, dr_j, c0, dc_k, dc_j, n_k, n_j, shift, frac, drop,
 
 
 # A point light's sweep (point_sweep_kernel) steps POINT_STEP samples towards the light from each
-# sample, to a point whose cell's corners all lie nearer to the light than the sample (more than
-# a cell's diagonal, so a sort of the samples by distance in buckets of POINT_BUCKET orders them
-# enough), and tests the surface at POINT_PROBES in between.
+# sample, and tests the surface at POINT_PROBES in between.
 POINT_STEP = 1.5
-POINT_BUCKET = 0.05
 POINT_PROBES = (0.5, 1.0)
-POINT_LIMIT = 2049  # samples per side a point light's sweep takes at full resolution
-
-
-@kernel
-def point_order_kernel(rows, cols, pu, pv, bucket, counts, order):
-    """The samples of a (rows, cols) grid, flat indices, ordered by distance from (pu, pv) (grid
-    columns, rows) to within ``bucket`` samples (a counting sort), into ``order``; ``counts``
-    (B + 1,) int64 scratch with B at least the largest distance / bucket + 1."""
-    counts[:] = 0
-    inv = 1.0 / bucket
-    for r in range(rows):
-        for c in range(cols):
-            k = np.int64(np.hypot(c - pu, r - pv) * inv)
-            counts[k + 1] += 1
-    for k in range(1, counts.shape[0]):
-        counts[k] += counts[k - 1]
-    for r in range(rows):
-        for c in range(cols):
-            k = np.int64(np.hypot(c - pu, r - pv) * inv)
-            order[counts[k]] = r * cols + c
-            counts[k] += 1
+POINT_LIMIT = 1025  # samples per side a point light's sweep takes at full resolution (it runs as the light moves)
 
 
 @inline_kernel
-def _on_surface(f, u, v):
-    """``f`` (R, C) on the mesh's surface at (u, v) (column, row): linear over the cell's two
-    triangles, split along (r, c)-(r+1, c+1); None-free: clamped to the grid."""
-    rows = f.shape[0]
-    cols = f.shape[1]
-    c = min(max(np.int64(np.floor(u)), 0), cols - 2)
-    r = min(max(np.int64(np.floor(v)), 0), rows - 2)
-    fu = min(max(u - c, 0.0), 1.0)
-    fv = min(max(v - r, 0.0), 1.0)
+def _cell_at(u, v, rows, cols):
+    """The mesh triangle under (u, v) (column, row, both >= 0 and on the grid): cell (r, c),
+    upper or lower triangle (split along (r, c)-(r+1, c+1)) and the offsets in it."""
+    c = min(np.int64(u), cols - 2)  # u, v >= 0 (the callers test): truncation is the floor
+    r = min(np.int64(v), rows - 2)
+    fu = min(u - c, 1.0)
+    fv = min(v - r, 1.0)
+    return r, c, fu >= fv, fu, fv
+
+
+@inline_kernel
+def _on_surface(f, r, c, upper, fu, fv):
+    """``f`` (R, C) on the mesh's surface at a point of :func:`_cell_at`: linear over its triangle."""
     f00 = np.float64(f[r, c])
     f11 = np.float64(f[r + 1, c + 1])
-    if fu >= fv:
+    if upper:
         f01 = np.float64(f[r, c + 1])
         return f00 + fu * (f01 - f00) + fv * (f11 - f01)
     f10 = np.float64(f[r + 1, c])
     return f00 + fv * (f10 - f00) + fu * (f11 - f10)
 
 
-@kernel
-def point_sweep_kernel(y, pu, pv, py, order, top, out):
-    """The clearance ``out`` (R, C) float32 of every sample of ``y`` ((R, C) float32 world
-    heights) below a point light at grid position (pu, pv) (column, row) and height ``py``, in
-    the ``order`` of :func:`point_order_kernel`.
+@inline_kernel
+def _point_sample(y, r, c, pu, pv, lights, top, out):
+    """One sample of :func:`point_sweep_kernel`, for each light height."""
+    rows = y.shape[0]
+    cols = y.shape[1]
+    h = np.float64(y[r, c])
+    du = pu - c
+    dv = pv - r
+    d = np.sqrt(du * du + dv * dv)  # (np.hypot is several times slower)
+    for k in range(lights.shape[0]):
+        out[k, r, c] = BIG
+        top[k, r, c] = h
+    if d <= POINT_STEP:
+        return
+    inv_d = 1.0 / d
+    t = POINT_STEP * inv_d
+    u = c + du * t
+    v = r + dv * t
+    stepped = 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1
+    if stepped:
+        sr, sc, s_up, sfu, sfv = _cell_at(u, v, rows, cols)
+    else:
+        sr, sc, s_up, sfu, sfv = 0, 0, True, 0.0, 0.0
+    # the terrain at the probes, the same for every light height
+    g0 = -1e300
+    g1 = -1e300
+    t0 = POINT_PROBES[0] * inv_d
+    u = c + du * t0
+    v = r + dv * t0
+    if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
+        pr, pc, p_up, pfu, pfv = _cell_at(u, v, rows, cols)
+        g0 = _on_surface(y, pr, pc, p_up, pfu, pfv)
+    t1 = POINT_PROBES[1] * inv_d
+    u = c + du * t1
+    v = r + dv * t1
+    if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
+        pr, pc, p_up, pfu, pfv = _cell_at(u, v, rows, cols)
+        g1 = _on_surface(y, pr, pc, p_up, pfu, pfv)
+    a = 1.0 / (1.0 - t)  # divisions are the costly part: one each, shared by the light heights
+    a0 = 1.0 / (1.0 - t0)
+    a1 = 1.0 / (1.0 - t1)
+    for k in range(lights.shape[0]):
+        py = lights[k]
+        shadow = -1e300
+        if stepped:
+            shadow = (_on_surface(top[k], sr, sc, s_up, sfu, sfv) - t * py) * a
+        if g0 > -1e299:
+            shadow = max(shadow, (g0 - t0 * py) * a0)
+        if g1 > -1e299:
+            shadow = max(shadow, (g1 - t1 * py) * a1)
+        if shadow > -1e299:
+            out[k, r, c] = np.float32(min(max(h - shadow, -1e30), 1e30))
+            top[k, r, c] = max(h, shadow)
+
+
+@parallel_kernel
+def point_sweep_kernel(y, pu, pv, lights, top, out):
+    """The clearance ``out[k]`` ((L, R, C) float32) of every sample of ``y`` ((R, C) float32
+    world heights) below a point light at grid position (pu, pv) (column, row) and height
+    ``lights[k]`` ((L,) float64: one height, or a ball's bottom and top for soft edges).
 
     The ray from sample q towards the light reaches, POINT_STEP samples on, a fraction t of the
     way; a point at q of height h sees the light past there when h + t (py - h) >= M there, with
@@ -144,37 +180,52 @@ def point_sweep_kernel(y, pu, pv, py, order, top, out):
 
         S(q) = max((M(q') - t py) / (1 - t), the same for y at POINT_PROBES)     C(q) = y(q) - S(q)
 
-    ``top`` (R, C) float64 scratch holds M. Samples within POINT_STEP of the light, and rays that
-    leave the map before the step, are open (BIG); a sample above a light that stands over the
-    map's surface is tested as any other."""
+    ``top`` (L, R, C) float64 scratch holds M. The samples go in order of their largest axis
+    distance to the light, K = max(|c - pu|, |r - pv|): the step lands at K (1 - POINT_STEP / d)
+    <= K - POINT_STEP / sqrt(2), so the corners of its cell (less than a sample further in each
+    axis) were all done before — and the order is whole rows (the samples of a row within K of
+    the light's column, K the row's distance) and columns (the rest), not a sort. Samples within
+    POINT_STEP of the light, and rays that leave the map before the step, are open (BIG)."""
     rows = y.shape[0]
     cols = y.shape[1]
-    for n in range(order.shape[0]):
-        r = order[n] // cols
-        c = order[n] - r * cols
-        h = np.float64(y[r, c])
-        du = pu - c
-        dv = pv - r
-        d = np.hypot(du, dv)
-        shadow = -1e300
-        if d > POINT_STEP:
-            t = POINT_STEP / d
-            u = c + du * t
-            v = r + dv * t
-            if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
-                shadow = (_on_surface(top, u, v) - t * py) / (1.0 - t)
-            for s in POINT_PROBES:
-                ts = s / d
-                u = c + du * ts
-                v = r + dv * ts
-                if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
-                    shadow = max(shadow, (_on_surface(y, u, v) - ts * py) / (1.0 - ts))
-        if shadow <= -1e299:
-            out[r, c] = BIG
-            top[r, c] = h
-        else:
-            out[r, c] = np.float32(min(max(h - shadow, -1e30), 1e30))
-            top[r, c] = max(h, shadow)
+    # the next row (column) on each side of the light: at or before it (lo), after it (hi)
+    r_lo = min(max(np.int64(np.floor(pv)), -1), rows - 1)
+    r_hi = r_lo + 1
+    c_lo = min(max(np.int64(np.floor(pu)), -1), cols - 1)
+    c_hi = c_lo + 1
+    while True:
+        # the nearest row and column not done yet, and their distances
+        r, kr = -1, np.inf
+        if r_lo >= 0 and (r_hi >= rows or pv - r_lo <= r_hi - pv):
+            r, kr = r_lo, pv - r_lo
+        elif r_hi < rows:
+            r, kr = r_hi, r_hi - pv
+        c, kc = -1, np.inf
+        if c_lo >= 0 and (c_hi >= cols or pu - c_lo <= c_hi - pu):
+            c, kc = c_lo, pu - c_lo
+        elif c_hi < cols:
+            c, kc = c_hi, c_hi - pu
+        if r < 0 and c < 0:
+            break
+        if r >= 0 and kr <= kc:  # a row: its samples with |col - pu| <= kr
+            c0 = max(np.int64(np.ceil(pu - kr)), 0)
+            c1 = min(np.int64(np.floor(pu + kr)), cols - 1)
+            for cc in prange(c0, c1 + 1):  # one row's samples depend only on nearer ones
+                _point_sample(y, r, cc, pu, pv, lights, top, out)
+            if r == r_lo:
+                r_lo -= 1
+            else:
+                r_hi += 1
+        else:  # a column: its samples with |row - pv| < kc
+            r0 = max(np.int64(np.floor(pv - kc)), 0)
+            r1 = min(np.int64(np.ceil(pv + kc)), rows - 1)
+            for rr in prange(r0, r1 + 1):
+                if abs(rr - pv) < kc:
+                    _point_sample(y, rr, c, pu, pv, lights, top, out)
+            if c == c_lo:
+                c_lo -= 1
+            else:
+                c_hi += 1
 
 
 @parallel_kernel
@@ -330,7 +381,8 @@ class ShadowField:
     source: object = None  # the heightmap the surface was taken from
     point: bool = False  # swept for a point light (a grid of at most POINT_LIMIT a side)
     _scratch: np.ndarray | None = None
-    _order: tuple | None = None  # a point light's sort scratch: counts, order, top (see light_point)
+    _top: np.ndarray | None = None  # a point light's sweep scratch (see point_sweep_kernel)
+    _clear: np.ndarray | None = None  # and its clearances, (L, R, C)
 
     @classmethod
     def of_heightmap(cls, h, cell_size: float, max_height: float, water: float | None,
@@ -376,25 +428,23 @@ class ShadowField:
         ``block[..., 0]`` and ``block[..., 3]``."""
         rows, cols = self.surface.shape
         pu, pv, py = float(position[0]) / self.spacing, float(position[2]) / self.spacing, float(position[1])
-        reach = math.hypot(max(abs(pu), abs(pu - (cols - 1))), max(abs(pv), abs(pv - (rows - 1))))
-        buckets = int(reach / POINT_BUCKET) + 2
-        if self._order is None or len(self._order[0]) < buckets + 1:
-            self._order = (np.zeros(buckets + 1, np.int64), np.empty(rows * cols, np.int64),
-                           np.empty((rows, cols), np.float64))
-        counts, order, top = self._order
-        point_order_kernel(rows, cols, pu, pv, POINT_BUCKET, counts, order)
         radius = SOFT_DEGREES[soft]
         if radius == 0.0:
-            point_sweep_kernel(self.surface, pu, pv, py, order, top, self.depth)
-            self.block[..., 0] = self.depth
-            facing_kernel(self.surface, float(self.spacing), float(position[0]), py, float(position[2]), True,
-                          self.block)
+            lights = np.array([py])
         else:
             middle = np.array([(cols - 1) / 2 * self.spacing, float(self.surface.mean()), (rows - 1) / 2 * self.spacing])
             ball = float(np.linalg.norm(np.asarray(position, np.float64) - middle)) * math.tan(math.radians(radius))
-            for channel, lift in ((0, -ball), (3, ball)):
-                point_sweep_kernel(self.surface, pu, pv, py + lift, order, top, self.depth)
-                self.block[..., channel] = self.depth
+            lights = np.array([py - ball, py + ball])
+        if self._top is None or self._top.shape[0] != len(lights):
+            self._top = np.empty((len(lights), rows, cols), np.float64)
+            self._clear = np.empty((len(lights), rows, cols), np.float32)
+        point_sweep_kernel(self.surface, pu, pv, lights, self._top, self._clear)
+        self.block[..., 0] = self._clear[0]
+        if radius == 0.0:
+            facing_kernel(self.surface, float(self.spacing), float(position[0]), py, float(position[2]), True,
+                          self.block)
+        else:
+            self.block[..., 3] = self._clear[1]
         self.disk_degrees = radius
         self.passes += 1
 
