@@ -67,7 +67,13 @@ def faces_away(y: np.ndarray, cell: float, x: np.ndarray, z: np.ndarray, to_ligh
 def ray_cast_hidden_point(y: np.ndarray, cell: float, points: np.ndarray, light: np.ndarray,
                           faces: bool = True) -> np.ndarray:
     """As :func:`ray_cast_hidden` for a point light at world ``light``: each point's ray runs
-    towards the light and ends there."""
+    towards the light and ends there. Points off the map (a skirt's pixel at its edge, at height
+    -inf) are lit."""
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        out = np.zeros(len(points), bool)
+        out[finite] = ray_cast_hidden_point(y, cell, points[finite], light, faces)
+        return out
     d = np.asarray(light, np.float64)[None, :] - points
     dist = np.linalg.norm(d, axis=1)
     lt = d / np.maximum(dist, 1e-12)[:, None]

@@ -114,10 +114,12 @@ def test_renders_shade_what_a_ray_caster_shades_without_acne(source):
     assert m["disagree_pct"] > r["disagree_pct"] and m["acne"] > r["acne"]
 
 
-def test_the_level_of_detail_is_shaded_at_the_true_surface():
+@pytest.mark.parametrize("light", [[], ["light.type=point", "light.position=[100, 90, 300]"]],
+                         ids=["directional", "point"])
+def test_the_level_of_detail_is_shaded_at_the_true_surface(light):
     # Its coarse triangles stand off the full-resolution surface; their pixels are tested (and
     # judged) at the true surface where they are, so the coarse mesh shadows no more.
-    lod = compare(_scene("terrain.size=513", "render.lod.max_error_px=1", size=(400, 300)))
+    lod = compare(_scene("terrain.size=513", "render.lod.max_error_px=1", *light, size=(400, 300)))
     assert abs(lod["shaded_pct"] - lod["truth_pct"]) < 1.0, lod
     assert lod["acne"] <= 0.0005 * lod["pixels"], lod
 
