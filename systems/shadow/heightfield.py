@@ -114,6 +114,15 @@ def _on_surface(f, r, c, upper, fu, fv):
 
 
 @inline_kernel
+def _probe(y, u, v):
+    """The surface ``y`` at (u, v), -1e300 off the grid."""
+    if 0.0 <= u <= y.shape[1] - 1 and 0.0 <= v <= y.shape[0] - 1:
+        r, c, upper, fu, fv = _cell_at(u, v, y.shape[0], y.shape[1])
+        return _on_surface(y, r, c, upper, fu, fv)
+    return -1e300
+
+
+@inline_kernel
 def _point_sample(y, r, c, pu, pv, lights, top, out):
     """One sample of :func:`point_sweep_kernel`, for each light height."""
     rows = y.shape[0]
@@ -137,21 +146,11 @@ def _point_sample(y, r, c, pu, pv, lights, top, out):
     else:
         sr, sc, s_up, sfu, sfv = 0, 0, True, 0.0, 0.0
     # the terrain at the probes, the same for every light height
-    g0 = -1e300
-    g1 = -1e300
     t0 = POINT_PROBES[0] * inv_d
-    u = c + du * t0
-    v = r + dv * t0
-    if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
-        pr, pc, p_up, pfu, pfv = _cell_at(u, v, rows, cols)
-        g0 = _on_surface(y, pr, pc, p_up, pfu, pfv)
+    g0 = _probe(y, c + du * t0, r + dv * t0)
     t1 = POINT_PROBES[1] * inv_d
-    u = c + du * t1
-    v = r + dv * t1
-    if 0.0 <= u <= cols - 1 and 0.0 <= v <= rows - 1:
-        pr, pc, p_up, pfu, pfv = _cell_at(u, v, rows, cols)
-        g1 = _on_surface(y, pr, pc, p_up, pfu, pfv)
-    a = 1.0 / (1.0 - t)  # divisions are the costly part: one each, shared by the light heights
+    g1 = _probe(y, c + du * t1, r + dv * t1)
+    a = 1.0 / (1.0 - t)  # shared by the light heights
     a0 = 1.0 / (1.0 - t0)
     a1 = 1.0 / (1.0 - t1)
     for k in range(lights.shape[0]):
