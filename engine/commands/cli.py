@@ -254,6 +254,7 @@ def _scene(args: argparse.Namespace):
 # What a first launch (numba's disk cache empty) takes on the project's two-core machines.
 COLD_RENDER_S = "15-20 s"
 COLD_GENERATION_S = "5-10 s"
+COLD_LOD_S = "5-15 s"  # measured 15 s from an empty cache with the machine five times slow
 
 
 def _say_if_compiling(command: str) -> None:
@@ -274,9 +275,24 @@ def _say_if_compiling(command: str) -> None:
               "from the cache)", file=sys.stderr, flush=True)
 
 
+def _say_if_compiling_lod(args: argparse.Namespace) -> None:
+    """The level of detail's kernels compile on its first use, which may come long after the
+    renderer's (a first big map): say so then too."""
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.lod.kernels import select_kernel
+
+    if cache_is_warm(select_kernel) is not False or not getattr(args, "source", None) and not args.overrides:
+        return
+    if _scene(args)["render"]["lod"]["max_error_px"] > 0:
+        print(f"relief: compiling the level of detail (its first use only: about {COLD_LOD_S}; later launches "
+              "load it from the cache)", file=sys.stderr, flush=True)
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.command in ("explore", "render", "demo", "heightmap", "export", "bench", "compare-generators"):
         _say_if_compiling(args.command)
+    if args.command in ("explore", "render", "demo", "bench"):
+        _say_if_compiling_lod(args)
     if args.command == "presets":
         from relief.engine.sources import builtin_presets, describe
 

@@ -232,6 +232,19 @@ def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
     assert "compiling" not in capsys.readouterr().err  # a later launch says nothing
 
 
+def test_a_first_use_of_the_level_of_detail_says_it_compiles(monkeypatch, capsys, tmp_path):
+    from relief.engine.app import warmup
+    from relief.systems.lod.kernels import select_kernel
+
+    monkeypatch.setattr(warmup, "cache_warm", lambda: True)  # the renderer was compiled before
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is not select_kernel)
+    small = ["--set", "terrain.size=65", "--size", "16x12"]
+    assert main(["render", *small, "--set", "render.lod.max_error_px=1", "-o", str(tmp_path / "a.png")]) == 0
+    assert capsys.readouterr().err.startswith("relief: compiling the level of detail (its first use only")
+    assert main(["render", *small, "-o", str(tmp_path / "b.png")]) == 0
+    assert "compiling" not in capsys.readouterr().err  # no level of detail: nothing to say
+
+
 def test_the_bench_table_lines_up_whatever_the_system_names(capsys):
     assert main(["bench", "--set", "terrain.size=17", "--size", "32x24", "--frames", "2"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines()
