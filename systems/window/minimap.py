@@ -24,9 +24,12 @@ VIEW_PX = 28  # the length of the view's edge lines
 
 def thumbnail(h, size: int = MINIMAP_PX) -> tuple[np.ndarray, int]:
     """Every k-th sample of heightmap ``h`` (an array, a memory-mapped or a streamed map) with k
-    the smallest step that brings its longer side within ``size``: (float32 array, k)."""
+    the smallest power of two that brings its longer side within ``size`` (a streamed world
+    reads those samples from the mip level that holds them): (float32 array, k)."""
     rows, cols = h.shape
-    k = max(1, math.ceil((max(rows, cols) - 1) / (size - 1)))
+    k = 1
+    while (max(rows, cols) - 1) // k + 1 > size:
+        k *= 2
     return np.asarray(h[::k, ::k], np.float32), k
 
 

@@ -281,6 +281,14 @@ def test_a_world_seen_whole_reads_its_coarse_levels_only(tmp_path, cluster):
     assert ("height", 0) not in levels and levels <= {("height", 3), ("slope", 3)}
     _, fine = view([60.0, 120.0, 60.0], [0.0, 60.0, 0.0], (320, 240))
     assert fine and len(fine) < 9 and ("height", 0, 0, 0) in fine
+    # the window's minimap reads the mip level that holds its samples, not height/0
+    from relief.systems.window.minimap import thumbnail
+
+    h.cache.clear()
+    small, k = thumbnail(h)
+    assert k == 8 and small.shape == (129, 129)
+    assert {key[:2] for key in h.cache.blocks} == {("height", 3)}
+    np.testing.assert_array_equal(small, np.asarray(h[:, :])[::8, ::8])
 
 
 def test_a_flight_over_a_world_reports_what_it_streamed(tmp_path, cluster, capsys):

@@ -7,7 +7,7 @@ import pytest
 from relief.engine.app import run_window
 from relief.engine.components import materials_array
 from relief.engine.preset import apply_overrides, defaults
-from relief.systems.window.minimap import MINIMAP_PX, camera_marker, minimap_pixels
+from relief.systems.window.minimap import MINIMAP_PX, camera_marker, minimap_pixels, thumbnail
 
 BANDS = materials_array([
     {"name": "water", "up_to": 0.3, "color": [20, 60, 200], "kd": 0.5, "ks": 0.5, "shininess": 32},
@@ -20,13 +20,16 @@ def test_the_picture_is_the_bands_by_height_with_water_and_hill_shading():
     # a ridge along the map's north-south middle: its west face looks north-west, its east face away
     x = np.linspace(-1.0, 1.0, 401, dtype=np.float32)
     h = np.tile(0.5 - 0.4 * np.abs(x), (301, 1)).astype(np.float32)
-    h[:40, :40] = 0.05  # a lake in the north-west corner
+    h[:40, 120:160] = 0.05  # a lake on the ridge's grassy west slope, in the north
     pixels = minimap_pixels(h, BANDS, 0.3, 60.0, 1.0)
     assert pixels.dtype == np.uint8 and max(pixels.shape[:2]) <= MINIMAP_PX
     assert pixels.shape[1] > pixels.shape[0]  # the map's proportions
-    k = -(-400 // (MINIMAP_PX - 1))
-    lake = pixels[: 40 // k, : 40 // k]
+    _small, k = thumbnail(h)
+    assert k == 4  # a power of two: a streamed world reads it from a mip level
+    lake = pixels[: 40 // k, 120 // k: 160 // k]
     assert (lake[..., 2] > lake[..., 1]).all()  # water is the water band's blue
+    shore = pixels[: 40 // k, 160 // k + 1]
+    assert (shore[..., 1] > shore[..., 2]).all()  # beside it, grass
     mid = pixels.shape[1] // 2
     west, east = pixels[pixels.shape[0] // 2, mid - 20], pixels[pixels.shape[0] // 2, mid + 20]
     assert west[1] > east[1] > 0  # the same grass, lit from the north-west
