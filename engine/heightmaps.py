@@ -21,6 +21,8 @@ normalised float32 only for the part that is sliced out of it, so a 16385² file
 from __future__ import annotations
 
 import math
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -234,16 +236,14 @@ def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, fli
                           (" or float" if suffix == ".npy" else ""))
     if suffix in RAW_SUFFIXES or suffix == ".npy":
         return _save_streamed(path, suffix, heights, flip_y)
+    if suffix == ".png":
+        return _save_png_streamed(path, heights, bits, flip_y)
     h = np.clip(np.asarray(heights, np.float64), 0.0, 1.0)
     if flip_y:
         h = h[::-1]
     levels = np.rint(h * 65535.0).astype("<u2")
-    if bits == 8:
-        image = Image.fromarray(np.rint(h * 255.0).astype(np.uint8), "L")
-    else:
-        image = Image.frombytes("I;16", (levels.shape[1], levels.shape[0]), levels.tobytes())
-    fmt = "PNG" if suffix == ".png" else "TIFF"
-    return atomic_write(path, lambda f: image.save(f, format=fmt))
+    image = Image.frombytes("I;16", (levels.shape[1], levels.shape[0]), levels.tobytes())
+    return atomic_write(path, lambda f: image.save(f, format="TIFF"))
 
 
 def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation | None:
@@ -270,6 +270,20 @@ def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation 
 STREAM_SAMPLES = 1 << 23
 
 
+def _bands(heights, flip_y: bool):
+    """The heightmap's rows in bands of about STREAM_SAMPLES samples, in file order (the last
+    rows first with ``flip_y``), clipped to [0, 1], float64."""
+    rows, cols = heights.shape
+    band = max(1, STREAM_SAMPLES // cols)
+    for start in range(0, rows, band):
+        if flip_y:  # the file's first rows are the map's last
+            lo, hi = max(0, rows - start - band), rows - start
+            block = np.asarray(heights[lo:hi], np.float64)[::-1]
+        else:
+            block = np.asarray(heights[start:start + band], np.float64)
+        yield np.clip(block, 0.0, 1.0)
+
+
 def _save_streamed(path: Path, suffix: str, heights, flip_y: bool) -> Path:
     """.r16/.raw and .npy written a band of rows at a time, so that exporting a big mapped map
     (a world, a 16385² file) never holds it whole in memory; the same bytes as converting it at
@@ -277,22 +291,59 @@ def _save_streamed(path: Path, suffix: str, heights, flip_y: bool) -> Path:
     rows, cols = heights.shape
     if suffix in RAW_SUFFIXES and rows != cols:
         raise ReliefError(f"{path}: RAW heightmaps are square; this one is {cols}x{rows}")
-    band = max(1, STREAM_SAMPLES // cols)
 
     def write(f) -> None:
         if suffix == ".npy":
             header = {"descr": np.lib.format.dtype_to_descr(np.dtype("<f4")), "fortran_order": False,
                       "shape": (rows, cols)}
             np.lib.format.write_array_header_1_0(f, header)
-        for start in range(0, rows, band):
-            if flip_y:  # the file's first rows are the map's last
-                lo, hi = max(0, rows - start - band), rows - start
-                block = np.asarray(heights[lo:hi], np.float64)[::-1]
-            else:
-                block = np.asarray(heights[start:start + band], np.float64)
-            block = np.clip(block, 0.0, 1.0)
+        for block in _bands(heights, flip_y):
             out = block.astype("<f4") if suffix == ".npy" else np.rint(block * 65535.0).astype("<u2")
             f.write(np.ascontiguousarray(out).tobytes())
+
+    return atomic_write(path, write)
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+def _png_up(raw: np.ndarray, above: np.ndarray) -> np.ndarray:
+    """Rows of PNG image bytes ``raw`` (n, L) uint8, the raw row before them ``above``, with
+    PNG's "Up" filter (each byte less the one above it, mod 256) and its filter byte, 2, first:
+    (n, 1 + L) uint8. On heightmaps it compresses about as well as Pillow's adaptive filtering
+    (a smooth 8193² map: 23.5 MB against 25.6 MB; usgs-real1 178 kB against 191 kB; the default
+    map 114 kB against 111 kB; libpng's per-row adaptive choice came out bigger than one filter
+    for every row) and costs one subtraction."""
+    out = np.empty((len(raw), 1 + raw.shape[1]), np.uint8)
+    out[:, 0] = 2
+    np.subtract(raw[0], above, out=out[0, 1:])  # uint8: wraps mod 256
+    np.subtract(raw[1:], raw[:-1], out=out[1:, 1:])
+    return out
+
+
+def _save_png_streamed(path: Path, heights, bits: int, flip_y: bool) -> Path:
+    """A grayscale PNG (16-bit, or 8-bit with ``bits``) written a band of rows at a time: each
+    band's rows (big-endian samples, PNG's Up filter: :func:`_png_up`) go through one zlib
+    stream into IDAT chunks,
+    so a big mapped map is never held whole in memory. Any PNG reader reads it (Pillow does, in
+    the tests, to the same samples as its own writer's)."""
+    rows, cols = heights.shape
+    dtype, scale = (">u2", 65535.0) if bits == 16 else ("u1", 255.0)
+
+    def write(f) -> None:
+        f.write(b"\x89PNG\r\n\x1a\n")
+        f.write(_png_chunk(b"IHDR", struct.pack(">IIBBBBB", cols, rows, bits, 0, 0, 0, 0)))
+        z = zlib.compressobj(6)
+        above = np.zeros(cols * (bits // 8), np.uint8)  # the row before the band, raw
+        for block in _bands(heights, flip_y):
+            raw = np.ascontiguousarray(np.rint(block * scale).astype(dtype)).view(np.uint8).reshape(len(block), -1)
+            data = z.compress(_png_up(raw, above).tobytes())
+            above = raw[-1]
+            if data:
+                f.write(_png_chunk(b"IDAT", data))
+        f.write(_png_chunk(b"IDAT", z.flush()))
+        f.write(_png_chunk(b"IEND", b""))
 
     return atomic_write(path, write)
 

@@ -183,6 +183,43 @@ def test_streamed_writes_equal_writing_at_once(tmp_path, monkeypatch, suffix, fl
     assert (tmp_path / f"again{suffix}").read_bytes() == (tmp_path / f"s{suffix}").read_bytes()
 
 
+@pytest.mark.parametrize("bits", [16, 8])
+@pytest.mark.parametrize("flip", [False, True])
+def test_a_png_is_written_a_band_of_rows_at_a_time_with_the_samples_pillow_writes(tmp_path, monkeypatch, bits, flip):
+    """PNG heightmaps are encoded band by band (7 rows here, never the whole map), and decode
+    (Pillow, an independent reader) to exactly the samples Pillow's own encoder gets."""
+    from PIL import Image
+
+    import relief.engine.heightmaps as hm
+
+    rng = np.random.default_rng(5)
+    h = rng.random((37, 29)).astype(np.float32)
+    h[0, 0], h[1, 1] = -0.5, 1.5  # clipped
+
+    class Rows:
+        """A map that lets itself be read only 7 rows at a time."""
+
+        shape = h.shape
+
+        def __getitem__(self, key):
+            assert isinstance(key, slice) and key.stop - key.start <= 7, key
+            return h[key]
+
+    monkeypatch.setattr(hm, "STREAM_SAMPLES", 7 * 29)
+    save_heightmap(tmp_path / "s.png", Rows(), bits=bits, flip_y=flip)
+    whole = np.clip(h.astype(np.float64), 0, 1)[::-1 if flip else 1]
+    want = np.rint(whole * (65535 if bits == 16 else 255)).astype(np.uint16 if bits == 16 else np.uint8)
+    with Image.open(tmp_path / "s.png") as im:
+        assert im.mode == ("I;16" if bits == 16 else "L") and im.size == (29, 37)
+        np.testing.assert_array_equal(np.asarray(im), want)
+    mode = "I;16" if bits == 16 else "L"
+    Image.frombytes(mode, (29, 37), want.astype("<u2" if bits == 16 else "u1").tobytes()).save(tmp_path / "ref.png")
+    with Image.open(tmp_path / "ref.png") as ref:
+        np.testing.assert_array_equal(np.asarray(ref), want)
+    np.testing.assert_allclose(np.asarray(load_heightmap(tmp_path / "s.png")), want / (65535 if bits == 16 else 255),
+                               atol=1e-7)
+
+
 def test_opening_an_npy_source_scans_its_values_once(tmp_path, monkeypatch):
     """The preset (is it elevations?) and the scene (are they finite, in range?) share one scan."""
     import relief.engine.heightmaps as hm
