@@ -26,7 +26,6 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from .errors import ReliefError
 from .files import Elevation, atomic_write, image_size, load_heightmap_image, normalised_range, read_heightmap_image
@@ -238,12 +237,7 @@ def save_heightmap(path: str | Path, heights: np.ndarray, *, bits: int = 16, fli
         return _save_streamed(path, suffix, heights, flip_y)
     if suffix == ".png":
         return _save_png_streamed(path, heights, bits, flip_y)
-    h = np.clip(np.asarray(heights, np.float64), 0.0, 1.0)
-    if flip_y:
-        h = h[::-1]
-    levels = np.rint(h * 65535.0).astype("<u2")
-    image = Image.frombytes("I;16", (levels.shape[1], levels.shape[0]), levels.tobytes())
-    return atomic_write(path, lambda f: image.save(f, format="TIFF"))
+    return _save_tiff_streamed(path, heights, flip_y)
 
 
 def heightmap_elevation(path: str | Path, luminance: bool = False) -> Elevation | None:
@@ -320,6 +314,42 @@ def _png_up(raw: np.ndarray, above: np.ndarray) -> np.ndarray:
     np.subtract(raw[0], above, out=out[0, 1:])  # uint8: wraps mod 256
     np.subtract(raw[1:], raw[:-1], out=out[1:, 1:])
     return out
+
+
+def _save_tiff_streamed(path: Path, heights, flip_y: bool) -> Path:
+    """A 16-bit grayscale baseline TIFF (uncompressed, little-endian, one strip per band of
+    rows), written a band at a time: the header, one IFD and the strips' offsets come first,
+    all known from the shape, then the samples."""
+    rows, cols = heights.shape
+    band = max(1, STREAM_SAMPLES // cols)
+    strips = -(-rows // band)
+    counts = [min(band, rows - k * band) * cols * 2 for k in range(strips)]
+    tags = 11
+    ifd = 8
+    arrays = ifd + 2 + 12 * tags + 4  # the strip offsets, then the byte counts (more than one strip)
+    data = arrays + (8 * strips if strips > 1 else 0)
+    if data + rows * cols * 2 >= 2**32:
+        raise ReliefError(f"{path}: a {cols}x{rows} TIFF would pass 4 GB, the format's limit; write .r16, .raw or .npy")
+    offsets = [data + sum(counts[:k]) for k in range(strips)]
+
+    def entry(tag: int, kind: int, count: int, value: int) -> bytes:  # kind 3: SHORT, 4: LONG
+        packed = struct.pack("<H", value) + b"\0\0" if kind == 3 and count == 1 else struct.pack("<I", value)
+        return struct.pack("<HHI", tag, kind, count) + packed
+
+    def write(f) -> None:
+        f.write(b"II*\0" + struct.pack("<I", ifd))
+        many = strips > 1
+        f.write(struct.pack("<H", tags) + b"".join([
+            entry(256, 4, 1, cols), entry(257, 4, 1, rows), entry(258, 3, 1, 16), entry(259, 3, 1, 1),
+            entry(262, 3, 1, 1), entry(273, 4, strips, arrays if many else offsets[0]), entry(277, 3, 1, 1),
+            entry(278, 4, 1, band), entry(279, 4, strips, arrays + 4 * strips if many else counts[0]),
+            entry(284, 3, 1, 1), entry(339, 3, 1, 1)]) + struct.pack("<I", 0))
+        if many:
+            f.write(struct.pack(f"<{strips}I", *offsets) + struct.pack(f"<{strips}I", *counts))
+        for block in _bands(heights, flip_y):
+            f.write(np.ascontiguousarray(np.rint(block * 65535.0).astype("<u2")).tobytes())
+
+    return atomic_write(path, write)
 
 
 def _save_png_streamed(path: Path, heights, bits: int, flip_y: bool) -> Path:

@@ -220,6 +220,34 @@ def test_a_png_is_written_a_band_of_rows_at_a_time_with_the_samples_pillow_write
                                atol=1e-7)
 
 
+@pytest.mark.parametrize("rows_per_strip", [7, 100])
+@pytest.mark.parametrize("flip", [False, True])
+def test_a_tiff_is_written_a_band_of_rows_at_a_time_and_reads_back_exactly(tmp_path, monkeypatch, rows_per_strip,
+                                                                           flip):
+    """TIFF heightmaps are written a strip (a band of rows) at a time, never the whole map, and
+    read back (Pillow) to the 16-bit samples; one strip or several."""
+    from PIL import Image
+
+    import relief.engine.heightmaps as hm
+
+    h = np.random.default_rng(6).random((37, 29)).astype(np.float32)
+
+    class Rows:
+        shape = h.shape
+
+        def __getitem__(self, key):
+            assert isinstance(key, slice) and key.stop - key.start <= rows_per_strip, key
+            return h[key]
+
+    monkeypatch.setattr(hm, "STREAM_SAMPLES", rows_per_strip * 29)
+    save_heightmap(tmp_path / "s.tif", Rows(), flip_y=flip)
+    want = np.rint(np.clip(h.astype(np.float64), 0, 1)[::-1 if flip else 1] * 65535).astype(np.uint16)
+    with Image.open(tmp_path / "s.tif") as im:
+        assert im.mode == "I;16" and im.size == (29, 37)
+        np.testing.assert_array_equal(np.asarray(im), want)
+    assert (tmp_path / "s.tif").stat().st_size < 37 * 29 * 2 + 400  # uncompressed, a small header
+
+
 def test_opening_an_npy_source_scans_its_values_once(tmp_path, monkeypatch):
     """The preset (is it elevations?) and the scene (are they finite, in range?) share one scan."""
     import relief.engine.heightmaps as hm
