@@ -248,6 +248,18 @@ def test_a_tiff_is_written_a_band_of_rows_at_a_time_and_reads_back_exactly(tmp_p
     assert (tmp_path / "s.tif").stat().st_size < 37 * 29 * 2 + 400  # uncompressed, a small header
 
 
+def test_a_tiff_past_4_gb_is_refused_before_anything_is_written(tmp_path):
+    class Huge:
+        shape = (50000, 50000)
+
+        def __getitem__(self, key):
+            raise AssertionError("nothing is read")
+
+    with pytest.raises(ReliefError, match="would pass 4 GB, the format's limit; write .r16, .raw or .npy"):
+        save_heightmap(tmp_path / "h.tif", Huge())
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_opening_an_npy_source_scans_its_values_once(tmp_path, monkeypatch):
     """The preset (is it elevations?) and the scene (are they finite, in range?) share one scan."""
     import relief.engine.heightmaps as hm
