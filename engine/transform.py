@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from relief.engine.jit import inline_kernel
+
 
 def _normalize(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
@@ -106,6 +108,18 @@ def grid_cell(u: float, v: float, rows: int, cols: int) -> tuple[int, int, float
         return None
     c0, r0 = min(int(u), cols - 2), min(int(v), rows - 2)
     return r0, c0, u - c0, v - r0
+
+
+@inline_kernel
+def clamped_grid_cell(u, v, rows, cols):
+    """:func:`grid_cell` for kernels, clamped to the grid instead of None off it: the cell's
+    first row and column and the position's fractions within it (float32 in, float32 out;
+    float64 in, float64 out)."""
+    u = min(max(u, np.float32(0.0)), np.float32(cols - 1))
+    v = min(max(v, np.float32(0.0)), np.float32(rows - 1))
+    c = min(np.int64(u), cols - 2)
+    r = min(np.int64(v), rows - 2)
+    return r, c, u - np.float32(c), v - np.float32(r)
 
 
 def bilinear(patch, fu: float, fv: float):

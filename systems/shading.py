@@ -25,6 +25,7 @@ from numba import prange
 
 from relief.engine.components import LIGHT_POINT
 from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
 from relief.systems.generation.mesh import spans
@@ -150,22 +151,11 @@ def flat_kernel(world_pos, triangles, band, band_color, band_kd, band_ks, band_s
 
 
 @inline_kernel
-def _grid_cell(u, v, rows, cols):
-    """The cell of a (rows, cols) grid under position (u = column, v = row), clamped to the
-    grid: its first row and column and the position's fractions within it."""
-    u = min(max(u, np.float32(0.0)), np.float32(cols - 1))
-    v = min(max(v, np.float32(0.0)), np.float32(rows - 1))
-    c = min(np.int64(u), cols - 2)
-    r = min(np.int64(v), rows - 2)
-    return r, c, u - np.float32(c), v - np.float32(r)
-
-
-@inline_kernel
 def _height_at(samples, scale, water, u, v):
     """The surface's world height at grid position (u = column, v = row), bilinear, clamped to
     the map; ``scale`` turns a sample into world units, below ``water`` (world; -inf: none) the
     water plane."""
-    r, c, fu, fv = _grid_cell(u, v, samples.shape[0], samples.shape[1])
+    r, c, fu, fv = clamped_grid_cell(u, v, samples.shape[0], samples.shape[1])
     a = max(np.float32(samples[r, c]) * scale, water)
     b = max(np.float32(samples[r, c + 1]) * scale, water)
     d = max(np.float32(samples[r + 1, c]) * scale, water)
@@ -639,7 +629,7 @@ def _occlusion_kernel(ranges, world_pos, sky, inv_spacing, strength, out):
     k = np.float32(strength)
     for span in prange(ranges.shape[0]):
         for i in range(ranges[span, 0], ranges[span, 1]):
-            r, c, fu, fv = _grid_cell(world_pos[i, 0] * np.float32(inv_spacing), world_pos[i, 2] * np.float32(inv_spacing),
+            r, c, fu, fv = clamped_grid_cell(world_pos[i, 0] * np.float32(inv_spacing), world_pos[i, 2] * np.float32(inv_spacing),
                                       sky.shape[0], sky.shape[1])
             top = sky[r, c] + fu * (sky[r, c + 1] - sky[r, c])
             bottom = sky[r + 1, c] + fu * (sky[r + 1, c + 1] - sky[r + 1, c])

@@ -549,9 +549,9 @@ def _select_casters(world: World, terrain: int, lod: TerrainLOD) -> None:
     settings = world.resource("settings")
     if not settings.shadows:
         return
-    light_row = world.row("light")
-    if uses_field(settings, int(light_row["kind"])):
+    if uses_field(settings):
         return  # heightfield shadows sweep the map's samples: no casters
+    light_row = world.row("light")
     if int(light_row["kind"]) == LIGHT_POINT:
         if world.changed("mesh", "light") or not world.has(terrain, "shadow_caster"):
             world.put(terrain, "shadow_caster", world.get(terrain, "mesh"))

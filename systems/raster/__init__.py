@@ -217,7 +217,8 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     buffers = RasterBuffers()
     buffers.fit_mesh(n, 1)
     buffers.fit_frame(height, parts)
-    vertex_kernel(spans(n), world_pos, np.asarray(clip_from_world, np.float64), width, height,
+    ranges = spans(n)
+    vertex_kernel(ranges, world_pos, np.asarray(clip_from_world, np.float64), width, height,
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.visible[0] = 0
     buffers.n_visible = 1 if t else 0
@@ -226,7 +227,7 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     none = buffers.no_colors
     color = np.empty((height, width, 3), np.uint8)
     depth = np.full((height, width), np.inf, np.float32)
-    buffers.draw(triangles, np.zeros(1, np.int32), spans(n), none if flat else colors, none, colors if flat else none,
+    buffers.draw(triangles, np.zeros(1, np.int32), ranges, none if flat else colors, none, colors if flat else none,
                  none, flat, None, 0, float(far), np.asarray(background, np.int64), color, depth)
     return color, depth
 

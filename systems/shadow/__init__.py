@@ -138,7 +138,7 @@ def _slope_factor(radius: int) -> float:
     return SLOPE_FACTOR * (1 + radius)
 
 
-def uses_field(settings, light_kind: int) -> bool:
+def uses_field(settings) -> bool:
     """Whether the light's shadows are a heightfield's (shadow_method heightfield, either kind
     of light) rather than a shadow map's."""
     return settings.shadow_method == "heightfield"
@@ -156,7 +156,7 @@ def shadow_system(world: World) -> None:
     if not settings.shadows or not world.has(terrain, "mesh"):
         return
     receivers = world.get(terrain, "mesh")
-    if uses_field(settings, int(light_row["kind"])):
+    if uses_field(settings):
         _field_pass(world, terrain, lt, light_row, settings, receivers)
         return
     separate = world.has(terrain, "shadow_caster") and settings.lod_max_error_px > 0

@@ -41,6 +41,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.transform import clamped_grid_cell
 
 FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps take every k-th
 BIG = np.float32(1e30)  # the clearance where nothing lies upstream (finite, so it interpolates)
@@ -92,12 +93,9 @@ POINT_LIMIT = 1025  # samples per side a point light's sweep takes at full resol
 
 @inline_kernel
 def _cell_at(u, v, rows, cols):
-    """The mesh triangle under (u, v) (column, row, both >= 0 and on the grid): cell (r, c),
-    upper or lower triangle (split along (r, c)-(r+1, c+1)) and the offsets in it."""
-    c = min(np.int64(u), cols - 2)  # u, v >= 0 (the callers test): truncation is the floor
-    r = min(np.int64(v), rows - 2)
-    fu = min(u - c, 1.0)
-    fv = min(v - r, 1.0)
+    """The mesh triangle under (u, v) (column, row, on the grid): cell (r, c), upper or lower
+    triangle (split along (r, c)-(r+1, c+1)) and the offsets in it."""
+    r, c, fu, fv = clamped_grid_cell(u, v, rows, cols)
     return r, c, fu >= fv, fu, fv
 
 
@@ -357,8 +355,9 @@ def tilted(to_light: np.ndarray, degrees: float) -> np.ndarray:
 
 @dataclass
 class ShadowField:
-    """A directional light's heightfield shadows (the light entity's ``shadow`` component
-    when ``render.shadow_method`` is heightfield): what the main pass tests against.
+    """A light's heightfield shadows (the light entity's ``shadow`` component when
+    ``render.shadow_method`` is heightfield, directional or point): what the main pass tests
+    against.
 
     ``depth`` is scratch for a sweep's clearance; ``block`` what the raster tests, (R, C, 4)
     float32: the clearance (under the light's disk's bottom edge), each cell's two triangles'
@@ -420,8 +419,8 @@ class ShadowField:
         self.passes += 1
 
     def light_point(self, position: np.ndarray, soft: int) -> None:
-        """Sweep for a point light at world ``position``: the samples in order of distance from
-        it, each stepping towards it (:func:`point_sweep_kernel`). Soft edges (``soft`` as in
+        """Sweep for a point light at world ``position``: each sample stepping towards it, in
+        order of its axis distance to it (:func:`point_sweep_kernel`). Soft edges (``soft`` as in
         :meth:`light`) take the light as a ball whose radius subtends SOFT_DEGREES from the
         map's middle: the clearances below it lowered and raised by that radius fill
         ``block[..., 0]`` and ``block[..., 3]``."""

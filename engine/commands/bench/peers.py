@@ -221,7 +221,7 @@ class GLPeer:
         if settings.shading != "gouraud":
             raise ReliefError(f"relief bench --peer gl: the OpenGL peer draws Gouraud shading only; "
                               f"got render.shading: {settings.shading}")
-        if settings.shadows and uses_field(settings, int(world.get(scene.light, "light", "kind"))):
+        if settings.shadows and uses_field(settings):
             raise ReliefError("relief bench --peer gl: the OpenGL peer draws shadow maps only; got "
                               "render.shadow_method: heightfield (use --set render.shadow_method=map)")
         if settings.sky or settings.fog > 0:
