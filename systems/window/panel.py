@@ -176,7 +176,7 @@ class Panel:
     manager: pygame_gui.UIManager
     visible: bool = False
     sliders: dict[Any, tuple[str, bool, UITextEntryLine, str]] = field(default_factory=dict)
-    entries: dict[Any, tuple[str, bool, UIHorizontalSlider]] = field(default_factory=dict)
+    entries: dict[Any, UIHorizontalSlider] = field(default_factory=dict)  # a slider's typed-value box: its slider
     notes: list[str] = field(default_factory=list)  # what the panel says on the HUD (a bad typed value)
     menus: dict[Any, str] = field(default_factory=dict)
     buttons: dict[Any, str] = field(default_factory=dict)
@@ -237,7 +237,7 @@ class Panel:
         slider = UIHorizontalSlider(pygame.Rect(left, y, inner - left + 2, ROW - 4),
                                     float(min(max(value, lo), hi)), (lo, hi), manager=self.manager, container=box)
         self.sliders[slider] = (key, integer, entry, label)
-        self.entries[entry] = (key, integer, slider)
+        self.entries[entry] = slider
         return y + ROW
 
     def _menu(self, box, y: int, inner: int, preset, label: str, key: str, options) -> int:
@@ -263,8 +263,8 @@ class Panel:
             entry.set_text(_shown(value, integer))
             self.pending[key] = value
         elif event.type == pygame_gui.UI_TEXT_ENTRY_FINISHED and event.ui_element in self.entries:
-            key, integer, slider = self.entries[event.ui_element]
-            label = self.sliders[slider][3]
+            slider = self.entries[event.ui_element]
+            key, integer, _entry, label = self.sliders[slider]
             value = _typed(event.text, integer)
             if value is None:
                 kind = "a whole number" if integer else "a number"

@@ -176,7 +176,8 @@ def test_a_typed_value_applies_beyond_the_slider_and_a_bad_one_is_refused_with_a
         pygame.event.post(pygame.event.Event(kind, **attrs))
 
     def entry(world, key):
-        return next(e for e, (k, *_rest) in world.resource("panel").entries.items() if k == key)
+        panel = world.resource("panel")
+        return next(e for e, s in panel.entries.items() if panel.sliders[s][0] == key)
 
     def on_frame(world, n):
         preset = world.resource("preset")
