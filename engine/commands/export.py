@@ -182,7 +182,8 @@ def splat_images(heights: np.ndarray, bands: np.ndarray, cell_size: float, max_h
     slope: :func:`relief.systems.shading.band_weights_kernel`, with the normals of the surface the
     mesh draws, water flattened to its plane), in 255ths that sum to 255 at every pixel (largest
     remainders rounded up). Hard bands give 255 in one channel."""
-    from relief.systems.shading import band_arrays, band_weights_kernel, spans
+    from relief.systems.generation.mesh import spans
+    from relief.systems.shading import band_arrays, band_weights_kernel
 
     h = np.ascontiguousarray(heights, np.float32)
     surface = h if water is None else np.maximum(h, np.float32(water))
