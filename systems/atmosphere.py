@@ -28,7 +28,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
 
@@ -132,6 +132,7 @@ def haze_kernel(ranges, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_t
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
     iv = np.float32(inv_vis * HAZE_STEPS)
     top = np.float32(255.0)
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         for p in range(ranges[s, 0], ranges[s, 1]):
             haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
@@ -139,6 +140,7 @@ def haze_kernel(ranges, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_t
                 target = min(horizon[ch] + g * sun[ch], top)
                 lit[p, ch] += haze * (target - lit[p, ch])
                 ambient[p, ch] += haze * (target - ambient[p, ch])
+    chunk_size(old)
 
 
 @parallel_kernel

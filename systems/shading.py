@@ -24,7 +24,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
@@ -108,11 +108,13 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         for i in range(ranges[s, 0], ranges[s, 1]):
             _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
                    band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
                    light_color, ex, ey, ez, amb, out, out_ambient, i)
+    chunk_size(old)
 
 
 @parallel_kernel

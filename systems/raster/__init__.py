@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from relief.engine.jit import num_threads
+from relief.engine.jit import bands
 from relief.engine.transform import frustum_planes
 from relief.engine.world import World
 from relief.systems.generation.mesh import spans
@@ -175,7 +175,7 @@ def raster_system(world: World) -> None:
         world.mark_changed("framebuffer")
         return
     mesh = world.get(terrain, "mesh")
-    buffers.fit_frame(settings.height, max(1, num_threads()))
+    buffers.fit_frame(settings.height, bands())
     flat = settings.shading == "flat"
     deferred = settings.shading == "phong"  # shaded per pixel afterwards (systems.shading.phong_system)
     none = buffers.no_colors

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel
 
 from .primitives import (
     GUARD,
@@ -80,6 +80,7 @@ def vertex_kernel(ranges, world_pos, clip_from_world, width, height, clip, scree
     inv_w : (N,) float32, out: 1 / w_clip (valid where no NEEDS_CLIP bit)
     outcode : (N,) uint8, out: OUT_* bits
     """
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         for i in range(ranges[s, 0], ranges[s, 1]):
             cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
@@ -112,6 +113,7 @@ def vertex_kernel(ranges, world_pos, clip_from_world, width, height, clip, scree
                 screen[i, 0] = 0
                 screen[i, 1] = 0
                 inv_w[i] = 0.0
+    chunk_size(old)
 
 
 @kernel
@@ -147,6 +149,7 @@ def cull_chunks_kernel(chunk_min, chunk_max, chunk_start, chunk_end, planes, vis
 def varyings_kernel(ranges, inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
     """Premultiply the varyings of each vertex in ``ranges`` by its 1/w (vertices that need
     clipping are skipped: the clipper interpolates the raw values)."""
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         for i in range(ranges[s, 0], ranges[s, 1]):
             if (outcode[i] & NEEDS_CLIP) != 0:
@@ -160,6 +163,7 @@ def varyings_kernel(ranges, inv_w, outcode, lit, ambient, light_tex, use_colors,
             if use_shadows:
                 for k in range(4):
                     vary[i, V_LIGHT + k] = light_tex[i, k] * iw
+    chunk_size(old)
 
 
 @inline_kernel
@@ -464,8 +468,8 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
 
 @parallel_kernel
 def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch):
-    """Draw the visible chunks' triangles into ``color`` and ``depth``, one band of rows per
-    thread.
+    """Draw the visible chunks' triangles into ``color`` and ``depth``, a band of rows at a time
+    (several a thread, :func:`relief.engine.jit.bands`, each to whichever thread is free).
 
     Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
     frame covered in each row (``row_pixels``, for the next split), clears the rows to
@@ -521,6 +525,7 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     bg0 = np.uint8(background[0])
     bg1 = np.uint8(background[1])
     bg2 = np.uint8(background[2])
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for p in prange(n_bands):
         lo = bounds[p]
         hi = bounds[p + 1]
@@ -561,3 +566,4 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
                                    flat, shadows, affine, shadow_map, block, radius, field, soft, far,
                                    width, height, color, depth, deferred, tri_id, bary, shade, lo, hi,
                                    poly[p], p_screen[p], p_inv_w[p], p_vary[p])
+    chunk_size(old)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import num_threads
+from relief.engine.jit import bands
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
@@ -180,7 +180,7 @@ def shadow_system(world: World) -> None:
     else:
         shadow = ShadowMap(settings.shadow_map, np.full((settings.shadow_map,) * 2, np.inf, np.float32))
         world.put(lt, "shadow", shadow)
-    shadow.fit(mesh, max(1, num_threads()))
+    shadow.fit(mesh, bands())
     shadow.light_from_world = light_from_world
     shadow.affine = not point
     light_vertex_kernel(mesh.work_spans(), mesh.world_pos, light_from_world, shadow.size, shadow.light_tex, shadow._screen,

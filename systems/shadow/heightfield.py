@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel
 from relief.engine.transform import clamped_grid_cell
 
 FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps take every k-th
@@ -458,10 +458,12 @@ class ShadowField:
 
 @parallel_kernel
 def place_kernel(ranges, world_pos, inv_spacing, out):
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         for i in range(ranges[s, 0], ranges[s, 1]):
             out[i, 0] = world_pos[i, 0] * inv_spacing
             out[i, 1] = world_pos[i, 2] * inv_spacing
+    chunk_size(old)
 
 
 # The sky a point sees, for ambient occlusion: elevation bands of the hemisphere (degrees) with

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel
 from relief.systems.raster.primitives import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point, viewport
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
@@ -37,6 +37,7 @@ def light_vertex_kernel(ranges, world_pos, light_from_world, size, light_tex, sc
     screen : (N, 2) int64 out, fixed-point texel coordinates; depth : (N,) float32 out
     usable : (N,) bool out, False behind the light or far outside the map
     """
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         for i in range(ranges[s, 0], ranges[s, 1]):
             cx, cy, cz, cw = transform_point(light_from_world, world_pos, i)
@@ -54,6 +55,7 @@ def light_vertex_kernel(ranges, world_pos, light_from_world, size, light_tex, sc
                 screen[i, 0] = 0
                 screen[i, 1] = 0
                 depth[i] = 1.0
+    chunk_size(old)
 
 
 @inline_kernel
@@ -148,13 +150,14 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     """Draw every triangle's biased light-space depth into ``target`` ((S, S) float32, cleared
     here to +inf).
 
-    The map is split into bands of rows, one per thread: band p is rows ``bounds[p]`` to
+    The map is split into bands of rows (:func:`relief.engine.jit.bands`, handed out to the threads): band p is rows ``bounds[p]`` to
     ``bounds[p + 1] - 1`` (split by :func:`~relief.systems.raster.primitives.band_split_kernel`, so that the
     bands' work is about equal). Each thread counts the texels the last pass covered in each of
     its rows (``row_texels``, for the next split), clears its band and draws every triangle that
     reaches it, clipped to it, skipping whole chunks whose ``chunk_rows`` miss it. Threads never
     write the same texel, and there is no per-thread copy of the map to clear and merge.
     """
+    old = chunk_size(1)  # pieces go to whichever thread is free
     for p in prange(bounds.shape[0] - 1):
         lo = bounds[p]
         hi = bounds[p + 1]
@@ -193,6 +196,7 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
                     _fill_depth_pair(screen[a, 0], ya - shift, depth[a], screen[b, 0], yb - shift, depth[b],
                                      screen[c, 0], yc - shift, depth[c], screen[d, 0], yd - shift, depth[d],
                                      use1, use2, slope_factor, constant, band)
+    chunk_size(old)
 
 
 @parallel_kernel
