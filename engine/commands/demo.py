@@ -19,6 +19,7 @@ from relief.engine.app import build_world, core_schedule
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, check_writable, file_mode, save_rgb_png
 from relief.engine.progress import Progress
+from relief.engine.threads import placement
 
 FORMATS = {".gif": "GIF", ".png": "PNG", ".apng": "PNG", ".mp4": "MP4", ".webm": "WEBM"}
 # Video through imageio-ffmpeg, whose wheel ships an ffmpeg: H.264 in MP4 (plays everywhere) and
@@ -50,10 +51,15 @@ def demo_frames(preset: dict[str, Any], frames: int, fps: float) -> Iterator[np.
     schedule = core_schedule()
     clock = world.resource("clock")
     schedule.run(world)  # builds the terrain and places automatic cameras and lights at t = 0
-    for k in range(frames):
-        clock.time_s = k / fps
-        schedule.run(world)
-        yield world.resource("framebuffer")
+    try:
+        for k in range(frames):
+            clock.time_s = k / fps
+            schedule.run(world)
+            yield world.resource("framebuffer")
+            if k == 0:  # a video's ffmpeg has started by now, with every CPU (relief.engine.threads)
+                placement.spread()
+    finally:
+        placement.restore()
 
 
 def write_demo(preset: dict[str, Any], output: str | Path, frames: int, fps: float, progress: bool = True) -> Path:

@@ -16,6 +16,7 @@ import pygame
 import pygame_gui
 
 from relief.engine.errors import ReliefError
+from relief.engine.threads import placement
 from relief.engine.world import World
 from relief.systems.generation.erosion import Cancelled
 from relief.systems.window.input import input_system
@@ -108,19 +109,24 @@ def run(world: World, schedule, max_frames: int | None = None,
     frames = 0
     pacer = Pacer(MAX_FPS)
     last = time.perf_counter()
-    while True:
-        now = time.perf_counter()
-        # Clamp dt so a stalled frame (a drag of the window, a regeneration) does not jump.
-        clock.dt_s = min(now - last, 0.1)
-        clock.time_s += clock.dt_s
-        last = now
-        schedule.run(world)
-        frames += 1
-        if on_frame is not None:
-            on_frame(world, frames)
-        if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
-            break
-        pacer.tick()  # sleep off what is left of the frame: no busy loop when idle
+    try:
+        while True:
+            now = time.perf_counter()
+            # Clamp dt so a stalled frame (a drag of the window, a regeneration) does not jump.
+            clock.dt_s = min(now - last, 0.1)
+            clock.time_s += clock.dt_s
+            last = now
+            schedule.run(world)
+            frames += 1
+            if frames == 1:  # after the first frame, whose kernels (and the helper's) have compiled
+                placement.spread()  # numba's threads one CPU each: see relief.engine.threads
+            if on_frame is not None:
+                on_frame(world, frames)
+            if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
+                break
+            pacer.tick()  # sleep off what is left of the frame: no busy loop when idle
+    finally:
+        placement.restore()
 
 
 def close() -> None:

@@ -14,6 +14,7 @@ import numpy as np
 
 from relief.engine.app import build_world, core_schedule
 from relief.engine.jit import num_threads
+from relief.engine.threads import spread_threads
 from relief.systems.window.present import OffscreenPresent
 
 
@@ -57,8 +58,9 @@ def bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     once, in the warm-up frame, whose time (with JIT compilation or cache loading) is reported
     apart as ``first_frame_ms``."""
     scene = BenchScene(preset, moving_light)
-    for _ in range(frames):
-        scene.frame()
+    with spread_threads():
+        for _ in range(frames):
+            scene.frame()
     world, frame_ms, per_system, first_frame_ms = scene.world, scene.frame_ms, scene.per_system, scene.first_frame_ms
     stats = world.resource("frame_stats")
     mesh = world.get(world.single("terrain_shape"), "mesh")

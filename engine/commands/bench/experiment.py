@@ -23,6 +23,7 @@ from relief.engine.commands.bench import BenchScene
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write
 from relief.engine.preset import apply_overrides
+from relief.engine.threads import spread_threads
 
 MAPS = [(300, d) for d in (8, 6, 4, 3, 2, 1)] + [(513, 1), (1025, 1)]
 COVERAGE = (0.25, 0.5, 1.0)
@@ -55,8 +56,9 @@ def run(base: dict[str, Any], frames: int = 10, maps=MAPS, coverage=COVERAGE, re
         for cover in coverage:
             for size, detail in maps:
                 scene = BenchScene(_scene(base, size, detail, cover, resolution))
-                for _ in range(frames):
-                    scene.frame()
+                with spread_threads():
+                    for _ in range(frames):
+                        scene.frame()
                 mesh = scene.world.get(scene.world.resource("scene").terrain, "mesh")
                 rows.append({
                     "width": resolution[0], "height": resolution[1], "coverage": cover, "size": size,

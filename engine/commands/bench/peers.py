@@ -24,6 +24,7 @@ from relief.engine.components import LIGHT_POINT
 from relief.engine.errors import ReliefError
 from relief.engine.jit import num_threads
 from relief.engine.preset import apply_overrides
+from relief.engine.threads import spread_threads
 from relief.systems.camera import terrain_bounds
 from relief.systems.shading import layers_bands, light_vector, tints_water
 from relief.systems.shadow import _slope_factor, directional_light_matrix, point_light_matrix, uses_field
@@ -355,8 +356,9 @@ def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
         peer.frame()  # warm-up: llvmpipe compiles its shaders on the first draw
         peer.frame_ms.clear()
         while len(relief.frame_ms) < frames:
-            for _ in range(min(BLOCK, frames - len(relief.frame_ms))):
-                relief.frame()
+            with spread_threads():  # ours only: llvmpipe's threads keep every CPU
+                for _ in range(min(BLOCK, frames - len(relief.frame_ms))):
+                    relief.frame()
             for _ in range(min(BLOCK, frames - len(peer.frame_ms))):
                 peer.frame()
         image = peer.image()

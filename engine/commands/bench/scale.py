@@ -26,6 +26,7 @@ import numpy as np
 from relief.engine.commands.bench import BenchScene
 from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write
+from relief.engine.threads import spread_threads
 
 DEFAULT_SIZES = (257, 1025, 4097, 8193)
 
@@ -138,12 +139,13 @@ def flight_bench(preset: dict, frames: int) -> dict:
     stream = lod.stream if lod is not None else None  # a streamed world: what the flight read
     before = (stream.cache.misses, stream.cache.read_bytes) if stream is not None else None
     nodes = []
-    for k in range(frames):
-        position, target = flight_path(lo, hi, k / max(frames - 1, 1))
-        world.set(cam, "camera", "position", position)
-        world.set(cam, "camera", "target", target)
-        scene.frame()
-        nodes.append(world.resource("frame_stats").counters.get("lod_nodes", 0))
+    with spread_threads():
+        for k in range(frames):
+            position, target = flight_path(lo, hi, k / max(frames - 1, 1))
+            world.set(cam, "camera", "position", position)
+            world.set(cam, "camera", "target", target)
+            scene.frame()
+            nodes.append(world.resource("frame_stats").counters.get("lod_nodes", 0))
     ms = scene.frame_ms
     settings = world.resource("settings")
     return {"frames": frames, "frame_ms": statistics.median(ms), "frame_ms_p99": float(np.percentile(ms, 99)),

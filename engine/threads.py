@@ -1,0 +1,140 @@
+"""Where numba's threads run while frames are drawn: one CPU each.
+
+Beside another busy program on a two-core machine, Linux tends to keep both of our threads on
+one core (a woken thread goes to its waker's CPU when none is idle) while the other program
+has the second core to itself: two threads then do one core's work (issue 16, measured with
+``relief bench SOURCE --load 1`` and per-thread ``/proc/self/task/*/schedstat``). Pinning each
+of numba's threads to a CPU of its own, as OpenMP's ``OMP_PROC_BIND`` does, means a busy
+program shares a core with at most one of them, and the frame's pieces (handed out dynamically,
+:data:`relief.engine.jit.chunk_size`) go to whichever thread runs.
+
+The placement is used only around frame loops (the window, the benchmarks) and only when
+numba's threads are exactly the CPUs this process may use (one a CPU; with fewer threads than
+CPUs, pinning would keep a thread off an idle core). ``RELIEF_SPREAD_THREADS=0`` turns it off.
+Processes started while it holds would inherit the pinned thread's CPU, so such a process is
+given the whole set back (:meth:`ThreadPlacement.free`).
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+
+import numba
+import numpy as np
+from numba import prange, types
+
+from relief.engine.jit import chunk_size, parallel_kernel
+
+ENV = "RELIEF_SPREAD_THREADS"
+_gettid = types.ExternalFunction("gettid", types.int32())  # glibc >= 2.30
+
+
+@parallel_kernel
+def _thread_ids_kernel(tids: np.ndarray, sink: np.ndarray, spin: np.int64) -> None:
+    """tids[k] = the Linux thread id of numba thread k, for the threads that took a piece
+    (``sink[k]``, the spin's result, keeps the spin from being optimised away)."""
+    old = chunk_size(1)
+    for piece in prange(tids.shape[0] * 8):
+        acc = np.float64(piece)
+        for i in range(spin):  # long enough that every thread wakes and takes a piece
+            acc = acc * np.float64(0.5) + np.float64(i)
+        k = numba.get_thread_id()
+        if k < tids.shape[0]:
+            tids[k] = np.int64(_gettid())
+            sink[k] = acc
+    chunk_size(old)
+
+
+def _spreadable() -> tuple[int, ...] | None:
+    """The CPUs to spread numba's threads over, or None when the placement should not apply."""
+    if os.environ.get(ENV, "1") == "0" or not hasattr(os, "sched_setaffinity"):
+        return None
+    cpus = tuple(sorted(os.sched_getaffinity(0)))
+    n = numba.get_num_threads()
+    return cpus if 2 <= n == len(cpus) else None
+
+
+def compile_placement() -> None:
+    """Compile (or load) the kernel that finds the threads, as the first launch's helper does."""
+    n = numba.config.NUMBA_NUM_THREADS
+    _thread_ids_kernel(np.full(n, -1, np.int64), np.zeros(n, np.float64), np.int64(1))
+
+
+class ThreadPlacement:
+    """Pins numba's threads one a CPU (:meth:`spread`) and puts their masks back (:meth:`restore`)."""
+
+    def __init__(self) -> None:
+        self.cpus: tuple[int, ...] | None = None  # the whole set, saved before any pinning
+        self.tids: list[int] = []
+        self.spread_now = False
+
+    def _find_threads(self, n: int) -> list[int] | None:
+        tids = np.full(numba.config.NUMBA_NUM_THREADS, -1, np.int64)
+        sink = np.zeros(len(tids), np.float64)
+        spin = 20_000
+        for _ in range(12):
+            _thread_ids_kernel(tids, sink, np.int64(spin))
+            if (tids[:n] >= 0).all():
+                return [int(t) for t in tids[:n]]
+            spin *= 2
+        return None  # a thread never took a piece: leave the placement alone
+
+    def spread(self) -> bool:
+        """Pin numba thread k to the k-th allowed CPU; True when the threads are now spread."""
+        if self.spread_now:
+            return True
+        cpus = self.cpus if self.cpus is not None else _spreadable()
+        if cpus is None or numba.get_num_threads() != len(cpus):
+            return False
+        self.cpus = cpus
+        if not self.tids or not all(os.path.exists(f"/proc/self/task/{t}") for t in self.tids):
+            try:
+                found = self._find_threads(len(cpus))
+            except Exception:  # no gettid in this C library: nothing to pin by
+                found = None
+            if found is None:
+                return False
+            self.tids = found
+        try:
+            for tid, cpu in zip(self.tids, cpus, strict=True):
+                os.sched_setaffinity(tid, {cpu})
+        except OSError:  # a thread has gone, or the mask is refused: back to where we were
+            self.restore(force=True)
+            return False
+        self.spread_now = True
+        return True
+
+    def restore(self, force: bool = False) -> None:
+        """Give every thread pinned by :meth:`spread` the whole set of CPUs again."""
+        if not (self.spread_now or force) or self.cpus is None:
+            return
+        for tid in self.tids:
+            try:
+                os.sched_setaffinity(tid, set(self.cpus))
+            except OSError:
+                pass  # the thread has ended
+        self.spread_now = False
+
+    def free(self, pid: int) -> None:
+        """Give a process started while the threads were spread the whole set of CPUs."""
+        if self.cpus is not None:
+            try:
+                os.sched_setaffinity(pid, set(self.cpus))
+            except OSError:
+                pass  # it has ended already
+
+
+placement = ThreadPlacement()
+"""The process's one placement (numba's threads are the process's)."""
+
+
+@contextmanager
+def spread_threads():
+    """Numba's threads one a CPU while the block runs (see the module's docstring)."""
+    spread = placement.spread()
+    try:
+        yield spread
+    finally:
+        if spread:
+            placement.restore()

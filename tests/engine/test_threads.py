@@ -1,0 +1,80 @@
+"""Numba's threads one CPU each while frames are drawn, and everything given back after."""
+
+import os
+import subprocess
+import sys
+import threading
+
+import numba
+import pytest
+
+from relief.engine import threads
+from relief.engine.threads import ThreadPlacement, spread_threads
+
+needs_cpus = pytest.mark.skipif(threads._spreadable() is None,
+                                reason="numba's threads do not fill this machine's CPUs (or RELIEF_SPREAD_THREADS=0)")
+
+
+def masks(tids):
+    return [os.sched_getaffinity(t) for t in tids]
+
+
+@needs_cpus
+def test_spread_pins_each_numba_thread_to_a_cpu_of_its_own_and_restore_gives_them_back():
+    cpus = sorted(os.sched_getaffinity(0))
+    p = ThreadPlacement()
+    assert p.spread()
+    assert len(set(p.tids)) == len(cpus) == numba.get_num_threads()
+    assert threading.get_native_id() in p.tids  # the main thread draws too
+    assert sorted(min(m) for m in masks(p.tids)) == cpus and all(len(m) == 1 for m in masks(p.tids))
+    assert p.spread()  # again: nothing changes
+    p.restore()
+    assert all(m == set(cpus) for m in masks(p.tids))
+
+
+@needs_cpus
+def test_no_placement_when_asked_not_to_or_when_the_threads_do_not_fill_the_cpus(monkeypatch):
+    everything = os.sched_getaffinity(0)
+    monkeypatch.setenv(threads.ENV, "0")
+    assert not ThreadPlacement().spread()
+    monkeypatch.delenv(threads.ENV)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)  # as NUMBA_NUM_THREADS=1: one thread, left where the system puts it
+        assert not ThreadPlacement().spread()
+    finally:
+        numba.set_num_threads(before)
+    assert os.sched_getaffinity(0) == everything
+
+
+@needs_cpus
+def test_a_process_started_while_spread_gets_every_cpu_back():
+    everything = os.sched_getaffinity(0)
+    with spread_threads() as spread:
+        assert spread and len(os.sched_getaffinity(0)) == 1
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+        try:
+            assert len(os.sched_getaffinity(child.pid)) == 1  # inherited from the pinned thread
+            threads.placement.free(child.pid)
+            assert os.sched_getaffinity(child.pid) == everything
+        finally:
+            child.kill()
+            child.wait()
+    assert os.sched_getaffinity(0) == everything
+
+
+@needs_cpus
+def test_the_window_spreads_its_threads_while_it_runs_and_not_after():
+    from relief.engine.app import run_window
+    from relief.engine.preset import apply_overrides, defaults
+
+    everything = os.sched_getaffinity(0)
+    seen = {}
+
+    def on_frame(world, n):
+        seen[n] = os.sched_getaffinity(0)
+
+    preset = apply_overrides(defaults(), ["terrain.size=33", "render.width=160", "render.height=120"], "test")
+    run_window(preset, max_frames=3, on_frame=on_frame)
+    assert len(seen[2]) == 1 and seen[2] < everything
+    assert os.sched_getaffinity(0) == everything
