@@ -8,7 +8,10 @@ No ``fastmath``: the depth buffer is cleared to +inf and NaN checks must keep wo
 from __future__ import annotations
 
 import numba
+from llvmlite import ir
 from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 kernel = numba.njit(cache=True, nogil=True)
 """Decorator for a serial kernel."""
@@ -21,17 +24,51 @@ inline_kernel = numba.njit(cache=True, nogil=True, inline="always")
 """Decorator for small helpers that must be inlined into their caller (triangle setup)."""
 
 
-chunk_size = types.ExternalFunction("set_parallel_chunksize", types.uintp(types.uintp))
-"""``old = chunk_size(n)`` inside a kernel, just before a ``prange`` over pieces of work (bands,
-spans), makes that loop hand its iterations out ``n`` at a time to whichever thread is free,
-instead of one equal block per thread; ``chunk_size(old)`` after it puts the setting back.
+# numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which
+# make a kernel uncacheable) with the very types its parallel-loop lowering declares them with,
+# since a kernel's module holds one declaration of each.
+_get_chunks = types.ExternalFunction("get_parallel_chunksize", types.uintp())
+_threads_now = types.ExternalFunction("get_num_threads", types.intp())
 
-numba splits a prange into exactly one block per thread unless told otherwise, so a thread
-whose core is shared with another program holds the whole loop up (issue 16: two threads were
-no faster than one beside a busy process). The pieces must be coarse (a few hundred at most):
-each is one task. This is numba's own ``set_parallel_chunksize``, declared by its C symbol so
-that the kernels calling it stay cacheable (numba's Python binding is a ctypes pointer, which
-is not)."""
+
+@intrinsic
+def _set_chunks(typingctx, n):
+    """numba's ``set_parallel_chunksize(n)``, which returns nothing (an ExternalFunction of
+    void cannot be called: its result would have to be stored)."""
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [context.get_value_type(types.uintp)])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "set_parallel_chunksize")
+        builder.call(fn, [context.cast(builder, args[0], signature.args[0], types.uintp)])
+        return context.get_dummy_value()
+
+    return types.none(n), codegen
+
+
+@inline_kernel
+def chunk_size(n):
+    """``old = chunk_size(n)`` inside a kernel, just before a ``prange`` over pieces of work
+    (bands, spans, rows), makes that loop hand its iterations out ``n`` at a time to whichever
+    thread is free, instead of one equal block per thread; ``chunk_size(old)`` after it puts the
+    setting back.
+
+    numba splits a prange into exactly one block per thread unless told otherwise, so a thread
+    whose core is shared with another program holds the whole loop up (issue 16: two threads
+    were no faster than one beside a busy process). The pieces must be coarse (a few hundred at
+    most): each is one task."""
+    old = _get_chunks()
+    _set_chunks(n)
+    return old
+
+
+ROW_PIECES_PER_THREAD = 16
+
+
+@inline_kernel
+def row_chunk(rows):
+    """The :func:`chunk_size` for a prange over ``rows`` rows: about 16 pieces a thread, so that a
+    thread that loses its core leaves its other rows to the others."""
+    return max(1, rows // (ROW_PIECES_PER_THREAD * max(1, _threads_now())))
 
 
 def num_threads() -> int:
@@ -40,7 +77,7 @@ def num_threads() -> int:
 
 BANDS_PER_THREAD = 4
 """A pass split into bands of rows (the raster, the shadow map) makes this many a thread, handed
-out by :data:`chunk_size`: a thread that loses its core for a while leaves its other bands to
+out by :func:`chunk_size`: a thread that loses its core for a while leaves its other bands to
 the threads that run (measured in issue 16: with one band a thread, two threads beside one busy
 process were no faster than one)."""
 

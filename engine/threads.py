@@ -6,7 +6,7 @@ has the second core to itself: two threads then do one core's work (issue 16, me
 ``relief bench SOURCE --load 1`` and per-thread ``/proc/self/task/*/schedstat``). Pinning each
 of numba's threads to a CPU of its own, as OpenMP's ``OMP_PROC_BIND`` does, means a busy
 program shares a core with at most one of them, and the frame's pieces (handed out dynamically,
-:data:`relief.engine.jit.chunk_size`) go to whichever thread runs.
+:func:`relief.engine.jit.chunk_size`) go to whichever thread runs.
 
 The placement is used only around frame loops (the window, the benchmarks) and only when
 numba's threads are exactly the CPUs this process may use (one a CPU; with fewer threads than

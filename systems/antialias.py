@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
 from relief.engine.world import World
 
 # FXAA 3.11's default thresholds and its quality preset 12 (five search steps each way): the
@@ -43,10 +43,12 @@ STEPS = np.array([1.0, 1.5, 2.0, 4.0, 12.0], np.float32)  # the edge search's st
 def luma_kernel(color, luma):
     """Each pixel's luma (Rec. 601 weights on the stored, gamma-encoded values) in [0, 1]."""
     k = np.float32(1.0 / 255.0)
+    old = chunk_size(row_chunk(color.shape[0]))  # rows go to whichever thread is free
     for j in prange(color.shape[0]):
         for i in range(color.shape[1]):
             luma[j, i] = (np.float32(0.299) * np.float32(color[j, i, 0]) + np.float32(0.587) * np.float32(color[j, i, 1])
                           + np.float32(0.114) * np.float32(color[j, i, 2])) * k
+    chunk_size(old)
 
 
 @inline_kernel
@@ -78,6 +80,7 @@ def fxaa_kernel(src, luma, steps, dst):
     one = np.float32(1.0)
     half = np.float32(0.5)
     quarter = np.float32(0.25)
+    old = chunk_size(row_chunk(height - 2))  # rows go to whichever thread is free
     for row in prange(1, height - 1):
         j = np.int64(row)  # a signed row: j - 1 must not turn into a float
         for i in range(1, width - 1):
@@ -158,6 +161,7 @@ def fxaa_kernel(src, luma, steps, dst):
             for ch in range(3):
                 a = np.float32(src[j, i, ch])
                 dst[j, i, ch] = np.uint8(a + offset * (np.float32(src[oj, oi, ch]) - a) + half)
+    chunk_size(old)
 
 
 class Scratch:

@@ -28,7 +28,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
 
@@ -76,6 +76,7 @@ def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, 
     one = np.float32(1.0)
     scale = np.float32(0.5 * (gradient.shape[0] - 1))
     step = np.float32(2.0 * ndc_scale[0] / width)
+    old = chunk_size(row_chunk(height))  # rows go to whichever thread is free
     for j in prange(height):
         vy = np.float32((1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1])
         vy2 = vy * vy + one
@@ -103,6 +104,7 @@ def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, 
             color[j, i, 0] = np.uint8(r + half)
             color[j, i, 1] = np.uint8(g + half)
             color[j, i, 2] = np.uint8(b + half)
+    chunk_size(old)
 
 
 @inline_kernel

@@ -24,7 +24,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
@@ -235,6 +235,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
     rounding = np.float32(0.5)
     infinity = np.float32(np.inf)
     height, width = depth.shape
+    old = chunk_size(row_chunk(height))  # rows go to whichever thread is free
     for j in prange(height):
         for i in range(width):
             if not (depth[j, i] < infinity):
@@ -285,6 +286,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
                 if hazy:
                     value += haze * (min(horizon[ch] + g * sun[ch], top) - value)
                 color[j, i, ch] = np.uint8(value + rounding)
+    chunk_size(old)
 
 
 @dataclass

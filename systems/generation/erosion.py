@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, row_chunk
 
 
 class Cancelled(Exception):
@@ -151,6 +151,7 @@ def _merge_kernel(base, copies):
     clamping at zero had to add back (two parts eroding the same spot to the bottom)."""
     rows, cols = base.shape
     added = np.zeros(rows)
+    old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         for c in range(cols):
             value = base[r, c]
@@ -160,6 +161,7 @@ def _merge_kernel(base, copies):
                 added[r] -= value
                 value = 0.0
             base[r, c] = value
+    chunk_size(old)
     return added.sum()
 
 
@@ -205,6 +207,7 @@ BATCHES = 16
 @parallel_kernel
 def _thermal_kernel(src, talus, rate, dst):
     rows, cols = src.shape
+    old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         for c in range(cols):
             here = src[r, c]
@@ -224,6 +227,7 @@ def _thermal_kernel(src, talus, rate, dst):
                         elif -diff > talus:
                             change += rate * (-diff - talus) / 16.0
             dst[r, c] = here + change
+    chunk_size(old)
 
 
 def thermal(h: np.ndarray, iterations: int, talus: float, rate: float = 0.5) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, row_chunk
 
 from .noise import _hash3, hash_u32
 
@@ -76,6 +76,7 @@ def diamond_square(size: int, seed: int, roughness: float) -> np.ndarray:
 @parallel_kernel
 def _hills_kernel(cx, cy, radius, height, gauss, out):
     rows, cols = out.shape
+    old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         for c in range(cols):
             out[r, c] = 0.0
@@ -94,6 +95,7 @@ def _hills_kernel(cx, cy, radius, height, gauss, out):
                         out[r, c] += height[k] * np.exp(-4.0 * d2 / (rad * rad))
                     else:
                         out[r, c] += height[k] * (rad * rad - d2) / (rad * rad)
+    chunk_size(old)
 
 
 def hills(size: int, seed: int, count: int, radius_min: float, radius_max: float, shape: str) -> np.ndarray:

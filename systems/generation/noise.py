@@ -15,7 +15,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import BILLOW, FBM, FRACTALS
-from relief.engine.jit import inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
 
 N_GRADIENTS = 16
 _ANGLES = 2.0 * np.pi * np.arange(N_GRADIENTS) / N_GRADIENTS
@@ -136,6 +136,7 @@ def _fbm_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, p
     """
     n_oct = freqs.shape[0]
     inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
+    old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         noise = np.empty(cols, np.float64)
         for c in range(cols):
@@ -178,6 +179,7 @@ def _fbm_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, p
                     noise[c - col0] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
                 start = end
             _accumulate(out, r, noise, amps[o], mode, inv_bound)
+    chunk_size(old)
 
 
 @parallel_kernel
@@ -190,6 +192,7 @@ def _fbm_warp_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, see
     sample's cell; the arithmetic is again that of :func:`_perlin_periodic`."""
     n_oct = freqs.shape[0]
     inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
+    old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         noise = np.empty(cols, np.float64)
         bx = np.empty(cols, np.float64)
@@ -225,6 +228,7 @@ def _fbm_warp_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, see
                 fy = y - y0
                 noise[c] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade(fy))
             _accumulate(out, r, noise, amps[o], mode, inv_bound)
+    chunk_size(old)
 
 
 def perlin(x: np.ndarray, y: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -309,6 +313,7 @@ def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, o
 
 @parallel_kernel
 def _row_range_kernel(raw, lo, hi):
+    old = chunk_size(row_chunk(raw.shape[0]))  # rows go to whichever thread is free
     for r in prange(raw.shape[0]):
         a = raw[r, 0]
         b = a
@@ -318,13 +323,16 @@ def _row_range_kernel(raw, lo, hi):
             b = max(b, v)
         lo[r] = a
         hi[r] = b
+    chunk_size(old)
 
 
 @parallel_kernel
 def _scale_kernel(raw, lo, span, out):
+    old = chunk_size(row_chunk(raw.shape[0]))  # rows go to whichever thread is free
     for r in prange(raw.shape[0]):
         for c in range(raw.shape[1]):
             out[r, c] = np.float32((raw[r, c] - lo) / span)
+    chunk_size(old)
 
 
 def normalise(raw: np.ndarray) -> np.ndarray:

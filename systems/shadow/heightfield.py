@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, row_chunk
 from relief.engine.transform import clamped_grid_cell
 
 FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps take every k-th
@@ -229,12 +229,14 @@ def point_sweep_kernel(y, pu, pv, lights, top, out):
 def surface_kernel(h, divisor, water, max_height, out):
     """World heights of the drawn surface: ``h / divisor``, not below ``water`` (< 0: none),
     times ``max_height``; (R, C) float32 out."""
+    old = chunk_size(row_chunk(h.shape[0]))  # rows go to whichever thread is free
     for r in prange(h.shape[0]):
         for c in range(h.shape[1]):
             x = np.float32(h[r, c] / divisor)
             if water >= 0.0:
                 x = max(x, np.float32(water))
             out[r, c] = x * np.float32(max_height)
+    chunk_size(old)
 
 
 @parallel_kernel
@@ -247,6 +249,7 @@ def facing_kernel(y, spacing, lx, ly, lz, point, cells):
     rows, cols = y.shape
     inv = 1.0 / spacing
     third = 1.0 / 3.0
+    old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         for c in range(cols):
             up = np.float32(1.0)
@@ -274,6 +277,7 @@ def facing_kernel(y, spacing, lx, ly, lz, point, cells):
                 lo = np.float32(1.0) if by - gx * bx - gz * bz > 0.0 else np.float32(0.0)
             cells[r, c, 1] = up
             cells[r, c, 2] = lo
+    chunk_size(old)
 
 
 def field_step(shape: tuple[int, int], limit: int = FIELD_LIMIT) -> int:

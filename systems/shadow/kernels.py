@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
 from relief.systems.raster.primitives import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point, viewport
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
@@ -202,14 +202,17 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
 @parallel_kernel
 def _pad_kernel(depth, radius, padded):
     size = depth.shape[0]
+    old = chunk_size(row_chunk(size))  # rows go to whichever thread is free
     for j in prange(size):
         for i in range(size):
             padded[j + radius, i + radius] = depth[j, i]
+    chunk_size(old)
 
 
 @parallel_kernel
 def _rows_kernel(padded, radius, rows_min, rows_max):
     n, size = rows_min.shape
+    old = chunk_size(row_chunk(n))  # rows go to whichever thread is free
     for j in prange(n):
         for i in range(size):
             lo = padded[j, i]
@@ -220,11 +223,13 @@ def _rows_kernel(padded, radius, rows_min, rows_max):
                 hi = v if v > hi else hi
             rows_min[j, i] = lo
             rows_max[j, i] = hi
+    chunk_size(old)
 
 
 @parallel_kernel
 def _cols_kernel(rows_min, rows_max, radius, block):
     size = block.shape[0]
+    old = chunk_size(row_chunk(size))  # rows go to whichever thread is free
     for j in prange(size):
         for i in range(size):
             lo = rows_min[j, i]
@@ -236,6 +241,7 @@ def _cols_kernel(rows_min, rows_max, radius, block):
                 hi = b if b > hi else hi
             block[j, i, 0] = lo
             block[j, i, 1] = hi
+    chunk_size(old)
 
 
 class BlockMinMax:

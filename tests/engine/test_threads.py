@@ -78,3 +78,34 @@ def test_the_window_spreads_its_threads_while_it_runs_and_not_after():
     run_window(preset, max_frames=3, on_frame=on_frame)
     assert len(seen[2]) == 1 and seen[2] < everything
     assert os.sched_getaffinity(0) == everything
+
+
+def test_a_loop_under_chunk_size_hands_its_pieces_to_whichever_thread_is_free():
+    """With ``chunk_size(1)`` a loop's pieces go one at a time to the free thread: while one
+    thread is held up by a long piece, the other takes the rest (numba's default would give
+    each thread one block of 8 of the 16); the setting is back to numba's default afterwards."""
+    import numpy as np
+    from numba import njit, prange
+
+    from relief.engine.jit import chunk_size
+
+    if numba.get_num_threads() < 2:
+        pytest.skip("one thread")
+
+    @njit(parallel=True)
+    def pieces(work, who, sink):
+        old = chunk_size(1)
+        for p in prange(work.shape[0]):
+            acc = 0.0
+            for i in range(work[p]):
+                acc = acc * 0.5 + i
+            who[p] = numba.get_thread_id()
+            sink[p] = acc
+        chunk_size(old)
+
+    work = np.full(16, 1000, np.int64)
+    work[0] = 200_000_000  # about 0.2 s
+    who, sink = np.zeros(16, np.int64), np.zeros(16)
+    pieces(work, who, sink)
+    assert (who == who[0]).sum() < 8  # the thread on the long piece did not keep its half
+    assert numba.get_parallel_chunksize() == 0
