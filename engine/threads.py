@@ -8,9 +8,10 @@ of numba's threads to a CPU of its own, as OpenMP's ``OMP_PROC_BIND`` does, mean
 program shares a core with at most one of them, and the frame's pieces (handed out dynamically,
 :func:`relief.engine.jit.chunk_size`) go to whichever thread runs.
 
-The placement is used only around frame loops (the window, the benchmarks) and only when
-numba's threads are exactly the CPUs this process may use (one a CPU; with fewer threads than
-CPUs, pinning would keep a thread off an idle core). ``RELIEF_SPREAD_THREADS=0`` turns it off.
+The placement is used only around frame loops (the window and ``relief demo`` after their
+first frame, the benchmarks) and only when numba's threads are exactly the CPUs this process
+may use (one a CPU; with fewer threads than CPUs, pinning would keep a thread off an idle
+core). ``RELIEF_SPREAD_THREADS=0`` turns it off.
 Processes started while it holds would inherit the pinned thread's CPU, so such a process is
 given the whole set back (:meth:`ThreadPlacement.free`).
 """
@@ -56,7 +57,10 @@ def _spreadable() -> tuple[int, ...] | None:
 
 
 def compile_placement() -> None:
-    """Compile (or load) the kernel that finds the threads, as the first launch's helper does."""
+    """Compile (or load) the kernel that finds the threads, as the first launch's helper does
+    (where threads can be pinned: Linux)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return
     n = numba.config.NUMBA_NUM_THREADS
     _thread_ids_kernel(np.full(n, -1, np.int64), np.zeros(n, np.float64), np.int64(1))
 
