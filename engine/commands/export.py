@@ -1,8 +1,12 @@
 """Exporting the terrain: heightmap files (see :mod:`engine.heightmaps`) and meshes.
 
-Binary glTF 2.0 (``.glb``, written with pygltflib): indexed triangles with positions, normals and
-vertex colours (each band's colour, converted from sRGB to glTF's linear values), one mesh, one
-rough non-metallic material.
+Binary glTF 2.0 (``.glb``, its JSON made with pygltflib): indexed triangles with positions,
+normals and vertex colours (the renderer's base colours, converted from sRGB to glTF's linear
+values), one mesh, one rough non-metallic material; at most 4 GiB, as the format's 32-bit
+lengths allow (an 8193² grid just fits).
+
+The full grid is written a band of rows at a time (:class:`Grid`): an export holds the
+heightmap and one band of its mesh, never the whole mesh.
 
 Wavefront OBJ: one vertex and one normal per heightmap sample (after the ``detail`` step), one
 quad per cell — wound counter-clockwise seen from above, so the faces point up — grouped by
@@ -16,6 +20,8 @@ from __future__ import annotations
 
 import io
 import math
+import struct
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,26 +33,157 @@ from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, check_writable
 from relief.engine.heightmaps import SUFFIXES, save_heightmap
 from relief.engine.preset import height_scale
-from relief.systems.generation.mesh import surface_normals
+from relief.systems.generation.mesh import CHUNK, assign_bands, build_mesh, grid_triangles, surface_normals
 
 MESH_SUFFIXES = (".obj", ".glb")
 EXPORT_SUFFIXES = (*SUFFIXES, *MESH_SUFFIXES)
 
 
-def quads(rows: int, cols: int) -> np.ndarray:
-    """(Q, 4) int64 vertex indices of every cell, counter-clockwise seen from above:
-    (r, c), (r + 1, c), (r + 1, c + 1), (r, c + 1)."""
-    r, c = np.meshgrid(np.arange(rows - 1), np.arange(cols - 1), indexing="ij")
+def quads(rows: int, cols: int, row0: int = 0, row1: int | None = None) -> np.ndarray:
+    """(Q, 4) int64 vertex indices of the cells of rows ``row0`` to ``row1 - 1`` (all of them
+    by default), counter-clockwise seen from above: (r, c), (r + 1, c), (r + 1, c + 1), (r, c + 1)."""
+    r, c = np.meshgrid(np.arange(row0, rows - 1 if row1 is None else row1), np.arange(cols - 1), indexing="ij")
     a = (r * cols + c).ravel()
     return np.stack([a, a + cols, a + cols + 1, a + 1], axis=1)
+
+
+GRID_BAND_ROWS = 16 * CHUNK
+"""Vertex rows of the full grid an export builds at a time: whole rows of chunks, so that its
+triangles come in the order the in-memory mesh has them (:func:`~relief.systems.generation.mesh.build_mesh`)."""
+
+
+@dataclass
+class GridPart:
+    """Vertex rows ``v0`` to ``v1 - 1`` of a :class:`Grid`, and the triangles of its cell rows
+    ``v0`` to ``min(v1, rows - 1) - 1`` (global vertex indices, int64)."""
+
+    v0: int
+    v1: int
+    world_pos: np.ndarray
+    normals: np.ndarray
+    band: np.ndarray
+    colors: np.ndarray | None  # (N, 3) sRGB values as the renderer mixes them; None: the bands'
+    triangles: np.ndarray
+
+
+class Grid:
+    """The scene's full grid (what ``scene_world(preset, mesh=True)`` builds whole), a band of
+    :data:`GRID_BAND_ROWS` rows at a time: an export of a big map holds one band of its mesh,
+    never all of it (an 8193² grid is 67 M vertices, about 5 GB of mesh arrays). Each band is
+    built by :func:`build_mesh` with a row of margin on either side, so its normals, bands and
+    colours are the whole mesh's to the bit."""
+
+    def __init__(self, world) -> None:
+        terrain = world.resource("scene").terrain
+        table = world.table("terrain_shape")
+        shape = table.data[table.row(terrain)]
+        self.world = world
+        self.heightmap = world.get(terrain, "heightmap")
+        self.materials = world.get(terrain, "materials")
+        self.up_to = np.asarray(self.materials["up_to"], np.float32)
+        self.detail = int(shape["detail"])
+        self.spacing = float(shape["cell_size"]) * self.detail
+        self.max_height = float(shape["max_height"])
+        water = float(shape["water_level"])
+        self.water = None if water < 0 else water
+        h, w = self.heightmap.shape
+        self.rows, self.cols = (h - 1) // self.detail + 1, (w - 1) // self.detail + 1
+        if self.rows < 2 or self.cols < 2:
+            raise ValueError(f"a {self.heightmap.shape} heightmap at detail {self.detail} has fewer than 2x2 vertices")
+
+    @property
+    def n_vertices(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    def n_triangles(self) -> int:
+        return 2 * (self.rows - 1) * (self.cols - 1)
+
+    def heights(self, v0: int, v1: int) -> np.ndarray:
+        """The normalised heights of vertex rows ``v0`` to ``v1 - 1``, (v1 - v0, cols) float32."""
+        d = self.detail
+        return np.ascontiguousarray(self.heightmap[v0 * d:(v1 - 1) * d + 1:d, ::d], np.float32)
+
+    def bounds(self) -> tuple[list[float], list[float]]:
+        """The vertices' smallest and largest x, y, z (a pass over the heights only)."""
+        lo, hi = np.inf, -np.inf
+        for v0 in range(0, self.rows, GRID_BAND_ROWS):
+            sub = self.heights(v0, min(v0 + GRID_BAND_ROWS, self.rows))
+            lo, hi = min(lo, float(sub.min())), max(hi, float(sub.max()))
+        if self.water is not None:  # the surface is drawn at the water where it is lower
+            lo, hi = (max(v, float(np.float32(self.water))) for v in (lo, hi))
+        # y = float32(h * max_height) as the mesh kernel computes it, which keeps the order of h
+        y = [float(np.float32(np.float32(v) * self.max_height)) for v in (lo, hi)]
+        x, z = float(np.float32((self.cols - 1) * self.spacing)), float(np.float32((self.rows - 1) * self.spacing))
+        return [0.0, y[0], 0.0], [x, y[1], z]
+
+    def part(self, v0: int, v1: int, colors: bool = False) -> GridPart:
+        m0, m1 = max(v0 - 1, 0), min(v1 + 1, self.rows)  # a row of margin: the normals' neighbours
+        local = build_mesh(self.heights(m0, m1), 1, self.spacing, self.max_height, self.up_to, self.water)
+        cols = self.cols
+        local.world_pos[:, 2] = np.repeat(np.arange(m0, m1, dtype=np.float64) * self.spacing, cols).astype(np.float32)
+        keep = slice((v0 - m0) * cols, (v1 - m0) * cols)
+        rgb = _vertex_colors(self.world, local, self.materials) if colors else None
+        c1 = min(v1, self.rows - 1)  # the band's cells end at the next band's first row
+        if c1 > v0:
+            n = c1 - v0 + 1
+            start = (v0 - m0) * cols
+            triangles = grid_triangles(n, cols, local.world_pos[start:start + n * cols]).astype(np.int64) + v0 * cols
+        else:
+            triangles = np.empty((0, 3), np.int64)
+        return GridPart(v0, v1, local.world_pos[keep], local.normals[keep], local.band[keep],
+                        None if rgb is None else rgb[keep], triangles)
+
+    def parts(self, colors: bool = False):
+        """Every band's :class:`GridPart`, top to bottom."""
+        for v0 in range(0, self.rows, GRID_BAND_ROWS):
+            yield self.part(v0, min(v0 + GRID_BAND_ROWS, self.rows), colors)
+
+    # what write_obj reads
+    kind = "quads"
+
+    def describe(self) -> str:
+        return f"{self.rows} x {self.cols} vertices, {(self.rows - 1) * (self.cols - 1)} quads"
+
+    def vertex_blocks(self):
+        for part in self.parts():
+            yield part.world_pos, part.normals
+
+    def face_blocks(self, b: int):
+        """The quads (0-based, (Q, 4) int64) of material band ``b``: the band of each cell's
+        first vertex (r, c), in row order."""
+        for v0 in range(0, self.rows - 1, GRID_BAND_ROWS):
+            c1 = min(v0 + GRID_BAND_ROWS, self.rows - 1)
+            cell_band = assign_bands(self.heights(v0, c1)[:, :-1], self.up_to).ravel()
+            yield quads(self.rows, self.cols, v0, c1)[cell_band == b]
+
+
+class MeshFaces:
+    """An in-memory mesh (the adaptive export's) as :func:`write_obj` reads it: one block."""
+
+    kind = "triangles"
+
+    def __init__(self, mesh) -> None:
+        self.mesh = mesh
+        self.face_band = mesh.band[np.asarray(mesh.triangles[:, 0], np.int64)]
+
+    def describe(self) -> str:
+        return f"{self.mesh.cols} (adaptive) vertices, {len(self.mesh.triangles)} triangles"
+
+    def vertex_blocks(self):
+        yield self.mesh.world_pos, self.mesh.normals
+
+    def face_blocks(self, b: int):
+        yield np.asarray(self.mesh.triangles, np.int64)[self.face_band == b]
 
 
 PALETTE_TEXELS = 4  # pixels a side of each band's square in an adaptive OBJ's palette texture
 
 
-def write_obj(path: str | Path, mesh, bands: np.ndarray, texture: tuple | None = None) -> list[Path]:
-    """Write ``mesh`` as OBJ quads with an MTL beside it and its colours in a PNG texture;
-    returns the paths written.
+def write_obj(path: str | Path, source, bands: np.ndarray, texture: tuple | None = None) -> list[Path]:
+    """Write ``source`` (a :class:`Grid`, written as quads a band of rows at a time, or
+    :class:`MeshFaces`, an adaptive mesh's triangles) as OBJ with an MTL beside it and its
+    colours in a PNG texture; returns the paths written.
 
     The colours go in a texture, not in the MTL's Kd, because tools read Kd differently
     (Blender as linear values, three.js as sRGB) while every one decodes a PNG texture as sRGB:
@@ -54,42 +191,44 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray, texture: tuple | None =
     ``texture`` ((H, W, 3) uint8 sRGB image, its pixels per world unit along x and z) is written
     beside them as ``STEM_colors.png``, the texture of every band's material (``map_Kd``), each
     vertex's texture coordinate at the centre of the pixel it takes (a drape, or one pixel a
-    vertex of the grid: see :func:`obj_texture`). Without one (an adaptive mesh), the texture is
+    vertex of the grid: see :func:`grid_texture`). Without one (an adaptive mesh), the texture is
     a palette ``STEM_bands.png`` of the bands' colours, each face's corners at its band's."""
     path = check_writable(path)
     mtl_path = path.with_suffix(".mtl")
     texture_path = path.with_name(f"{path.stem}_colors.png" if texture is not None else f"{path.stem}_bands.png")
-    # a grid as quads; an adaptive mesh (rows 1: not a grid) as its triangles
-    faces = quads(mesh.rows, mesh.cols) if mesh.rows > 1 else np.asarray(mesh.triangles, np.int64)
-    face_band = mesh.band[faces[:, 0]]
-    kind = "quads" if mesh.rows > 1 else "triangles"
-    face_fmt = " ".join(["%d/%d/%d"] * faces.shape[1])
     names = [f"{i}_{n}" for i, n in enumerate(bands["name"])]  # unique even if band names repeat
     if texture is None:
         n = len(bands)
         image = np.repeat(np.repeat(np.asarray(bands["color"], np.uint8)[None], PALETTE_TEXELS, 0), PALETTE_TEXELS, 1)
-        uv = np.stack([(np.arange(n) + 0.5) / n, np.full(n, 0.5)], 1)
+        palette = np.stack([(np.arange(n) + 0.5) / n, np.full(n, 0.5)], 1)
     else:
-        image, uv = texture[0], texture_coordinates(mesh.world_pos, *texture)
+        image = texture[0]
 
     def write(f) -> None:
         text = io.TextIOWrapper(f, encoding="utf-8", newline="\n")
-        shape = f"{mesh.rows} x {mesh.cols}" if mesh.rows > 1 else f"{mesh.cols} (adaptive)"
-        text.write(f"# Relief terrain: {shape} vertices, {len(faces)} {kind}\n")
+        text.write(f"# Relief terrain: {source.describe()}\n")
         text.write(f"mtllib {mtl_path.name}\n")
-        np.savetxt(text, mesh.world_pos, fmt="v %.6g %.6g %.6g")
-        np.savetxt(text, uv, fmt="vt %.7f %.7f")
-        np.savetxt(text, mesh.normals, fmt="vn %.6f %.6f %.6f")
-        one_based = faces + 1
+        for world_pos, _ in source.vertex_blocks():
+            np.savetxt(text, world_pos, fmt="v %.6g %.6g %.6g")
+        if texture is None:
+            np.savetxt(text, palette, fmt="vt %.7f %.7f")
+        else:
+            for world_pos, _ in source.vertex_blocks():
+                np.savetxt(text, texture_coordinates(world_pos, *texture), fmt="vt %.7f %.7f")
+        for _, normals in source.vertex_blocks():
+            np.savetxt(text, normals, fmt="vn %.6f %.6f %.6f")
         for b, name in enumerate(names):
-            sel = one_based[face_band == b]
-            if len(sel) == 0:
-                continue
-            text.write(f"g {name}\nusemtl {name}\n")
-            corners = np.repeat(sel, 3, axis=1)  # v/vt/vn
-            if texture is None:
-                corners[:, 1::3] = b + 1  # every corner at the band's square of the palette
-            np.savetxt(text, corners, fmt="f " + face_fmt)
+            started = False
+            for faces in source.face_blocks(b):
+                if len(faces) == 0:
+                    continue
+                if not started:
+                    text.write(f"g {name}\nusemtl {name}\n")
+                    started = True
+                corners = np.repeat(faces + 1, 3, axis=1)  # v/vt/vn, one-based
+                if texture is None:
+                    corners[:, 1::3] = b + 1  # every corner at the band's square of the palette
+                np.savetxt(text, corners, fmt="f " + " ".join(["%d/%d/%d"] * faces.shape[1]))
         text.flush()
         text.detach()
 
@@ -107,11 +246,17 @@ def write_obj(path: str | Path, mesh, bands: np.ndarray, texture: tuple | None =
     return [path, mtl_path, *written]
 
 
-def obj_texture(mesh, colors: np.ndarray) -> tuple:
-    """A grid mesh's per-vertex sRGB ``colors`` (N, 3) as :func:`write_obj`'s texture: one
-    pixel a vertex, image row r = grid row r."""
-    image = np.clip(np.rint(np.asarray(colors, np.float64)), 0, 255).astype(np.uint8).reshape(mesh.rows, mesh.cols, 3)
-    spacing = float(mesh.world_pos[1, 0] - mesh.world_pos[0, 0])
+def grid_texture(grid: Grid) -> tuple:
+    """The grid's per-vertex colours (the renderer's mix, else the bands') as
+    :func:`write_obj`'s texture: one sRGB pixel a vertex, image row r = grid row r (built a band
+    at a time: 3 bytes a vertex is all it holds)."""
+    image = np.empty((grid.rows, grid.cols, 3), np.uint8)
+    palette = np.asarray(grid.materials["color"], np.float64)
+    for part in grid.parts(colors=True):
+        colors = palette[part.band] if part.colors is None else part.colors
+        image[part.v0:part.v1] = np.clip(np.rint(np.asarray(colors, np.float64)), 0, 255).astype(np.uint8).reshape(
+            part.v1 - part.v0, grid.cols, 3)
+    spacing = float(np.float32(grid.spacing))  # the vertices' spacing, as their float32 x has it
     return image, 1.0 / spacing, 1.0 / spacing
 
 
@@ -129,30 +274,24 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def write_glb(path: str | Path, mesh, bands: np.ndarray, vertex_rgb: np.ndarray | None = None) -> Path:
-    """Write ``mesh`` as a binary glTF 2.0 file; ``vertex_rgb`` ((N, 3) sRGB values: a draped
-    colormap's, or the bands as the renderer mixes them) replaces the bands' colours."""
+GLB_MAX_BYTES = 2**32 - 1  # a GLB's lengths are 32-bit
+
+
+def _write_glb(path: Path, n: int, n_indices: int, lo: list[float], hi: list[float], blocks) -> Path:
+    """Write a binary glTF 2.0 file of ``n`` vertices and ``n_indices`` indices, whose data
+    ``blocks()`` yields in order as (positions, normals, linear colours, indices) pieces; each
+    piece is written at its place in the file as it comes, so no more than one is held."""
     import pygltflib as g
 
-    path = check_writable(path)
-    positions = np.ascontiguousarray(mesh.world_pos, np.float32)
-    normals = np.ascontiguousarray(mesh.normals, np.float32)
-    if vertex_rgb is None:
-        colors = _srgb_to_linear(np.asarray(bands["color"], np.float64))[mesh.band].astype(np.float32)
-    else:
-        colors = _srgb_to_linear(vertex_rgb).astype(np.float32)
-    indices = np.ascontiguousarray(mesh.triangles, np.uint32).ravel()
-    blobs = [positions.tobytes(), normals.tobytes(), colors.tobytes(), indices.tobytes()]
-    offsets = np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).tolist()
-    views = [g.BufferView(buffer=0, byteOffset=offsets[k], byteLength=len(blobs[k]),
+    sizes = [12 * n, 12 * n, 12 * n, 4 * n_indices]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).tolist()
+    views = [g.BufferView(buffer=0, byteOffset=offsets[k], byteLength=sizes[k],
                           target=g.ELEMENT_ARRAY_BUFFER if k == 3 else g.ARRAY_BUFFER) for k in range(4)]
-    n = len(positions)
     accessors = [
-        g.Accessor(bufferView=0, componentType=g.FLOAT, count=n, type=g.VEC3,
-                   min=positions.min(axis=0).tolist(), max=positions.max(axis=0).tolist()),
+        g.Accessor(bufferView=0, componentType=g.FLOAT, count=n, type=g.VEC3, min=lo, max=hi),
         g.Accessor(bufferView=1, componentType=g.FLOAT, count=n, type=g.VEC3),
         g.Accessor(bufferView=2, componentType=g.FLOAT, count=n, type=g.VEC3),
-        g.Accessor(bufferView=3, componentType=g.UNSIGNED_INT, count=len(indices), type=g.SCALAR),
+        g.Accessor(bufferView=3, componentType=g.UNSIGNED_INT, count=n_indices, type=g.SCALAR),
     ]
     gltf = g.GLTF2(
         asset=g.Asset(generator="Relief", version="2.0"),
@@ -167,9 +306,59 @@ def write_glb(path: str | Path, mesh, bands: np.ndarray, vertex_rgb: np.ndarray 
         bufferViews=views,
         buffers=[g.Buffer(byteLength=offsets[-1])],
     )
-    gltf.set_binary_blob(b"".join(blobs))
-    data = gltf.save_to_bytes()
-    return atomic_write(path, lambda f: f.write(b"".join(data) if isinstance(data, list) else data))
+    doc = gltf.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
+    doc += b" " * (-len(doc) % 4)  # chunks are 4-byte aligned
+    total = 12 + 8 + len(doc) + 8 + offsets[-1]  # every piece is a multiple of 4 bytes
+    if total > GLB_MAX_BYTES:
+        raise ReliefError(f"{path}: a GLB file holds at most 4 GiB, and this mesh ({n:,} vertices, {n_indices // 3:,} "
+                          f"triangles) needs {total / 2**30:.1f} GiB: export an adaptive mesh (--max-error, in world "
+                          "units) or set a coarser terrain.detail")
+
+    def write(f) -> None:
+        f.write(struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(doc), b"JSON") + doc
+                + struct.pack("<I4s", offsets[-1], b"BIN\0"))
+        base = f.tell()
+        done_v = done_i = 0
+        for positions, normals, colors, indices in blocks():
+            for k, data, at in ((0, positions, done_v * 12), (1, normals, done_v * 12), (2, colors, done_v * 12),
+                                (3, indices, done_i * 4)):
+                f.seek(base + offsets[k] + at)
+                f.write(np.ascontiguousarray(data, np.uint32 if k == 3 else np.float32).tobytes())
+            done_v += len(positions)
+            done_i += indices.size
+        if (done_v, done_i) != (n, n_indices):
+            raise AssertionError(f"GLB blocks gave {done_v} vertices and {done_i} indices, expected {n} and {n_indices}")
+        f.seek(base + offsets[-1])
+
+    return atomic_write(path, write)
+
+
+def write_glb(path: str | Path, mesh, bands: np.ndarray, vertex_rgb: np.ndarray | None = None) -> Path:
+    """Write an in-memory ``mesh`` (an adaptive one) as a binary glTF 2.0 file; ``vertex_rgb``
+    ((N, 3) sRGB values: a draped colormap's, or the bands as the renderer mixes them) replaces
+    the bands' colours."""
+    path = check_writable(path)
+    positions = np.ascontiguousarray(mesh.world_pos, np.float32)
+    rgb = np.asarray(bands["color"], np.float64)[mesh.band] if vertex_rgb is None else vertex_rgb
+    indices = np.ascontiguousarray(mesh.triangles, np.uint32).ravel()
+    lo, hi = positions.min(axis=0).tolist(), positions.max(axis=0).tolist()
+    return _write_glb(path, len(positions), len(indices), lo, hi,
+                      lambda: iter([(positions, mesh.normals, _srgb_to_linear(rgb), indices)]))
+
+
+def write_grid_glb(path: str | Path, grid: Grid) -> Path:
+    """Write the full grid as a binary glTF 2.0 file a band of rows at a time, with the
+    renderer's vertex colours (the drape, or the bands mixed by height and slope)."""
+    path = check_writable(path)
+    palette = np.asarray(grid.materials["color"], np.float64)
+    lo, hi = grid.bounds()
+
+    def blocks():
+        for part in grid.parts(colors=True):
+            rgb = palette[part.band] if part.colors is None else part.colors
+            yield part.world_pos, part.normals, _srgb_to_linear(rgb), part.triangles.ravel()
+
+    return _write_glb(path, grid.n_vertices, 3 * grid.n_triangles, lo, hi, blocks)
 
 
 MAPS = ("height", "splat", "normal")
@@ -327,17 +516,14 @@ def export(preset: dict[str, Any], output: str | Path, *, bits: int = 16, flip_y
                 note = f"{bound:.3g} (relaxed from {max_error:g}: the node limit)" if relaxed else f"{max_error:g}"
                 say(f"{len(mesh.triangles):,} triangles within {note} world units of the heightmap; "
                     f"the full grid has {full:,} ({len(mesh.triangles) / full:.1%})")
-        else:
-            world = scene_world(preset, mesh=True)
-            terrain = world.resource("scene").terrain
-            mesh, bands = world.get(terrain, "mesh"), world.get(terrain, "materials")
+            if suffix == ".glb":
+                return [write_glb(output, mesh, bands, _vertex_colors(world, mesh, bands))]
+            return write_obj(output, MeshFaces(mesh), bands, _obj_drape(world))
+        world = scene_world(preset)  # the heightmap only: the grid is built a band at a time
+        grid = Grid(world)
         if suffix == ".glb":
-            return [write_glb(output, mesh, bands, _vertex_colors(world, mesh, bands))]
-        texture = _obj_drape(world)
-        if texture is None and mesh.rows > 1:
-            colors = _vertex_colors(world, mesh, bands)
-            texture = obj_texture(mesh, np.asarray(bands["color"])[mesh.band] if colors is None else colors)
-        return write_obj(output, mesh, bands, texture)
+            return [write_grid_glb(output, grid)]
+        return write_obj(output, grid, grid.materials, _obj_drape(world) or grid_texture(grid))
     return [save_heightmap(output, scene_heightmap(preset), bits=bits, flip_y=flip_y)]
 
 

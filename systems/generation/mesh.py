@@ -189,6 +189,25 @@ def assign_bands(heights: np.ndarray, up_to: np.ndarray) -> np.ndarray:
     return band
 
 
+def _grid_chunks(rows: int, cols: int, world_pos: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The triangles of a rows x cols vertex grid, chunk by chunk, and each chunk's triangle
+    range and bounding box (of ``world_pos``, (rows * cols, 3) float32)."""
+    n_chunks = ((rows - 2) // CHUNK + 1) * ((cols - 2) // CHUNK + 1)
+    triangles = np.empty((2 * (rows - 1) * (cols - 1), 3), np.int32)
+    chunk_start = np.empty(n_chunks, np.int32)
+    chunk_end = np.empty(n_chunks, np.int32)
+    chunk_min = np.empty((n_chunks, 3), np.float32)
+    chunk_max = np.empty((n_chunks, 3), np.float32)
+    _triangles_kernel(rows, cols, CHUNK, world_pos, triangles, chunk_start, chunk_end, chunk_min, chunk_max)
+    return triangles, chunk_start, chunk_end, chunk_min, chunk_max
+
+
+def grid_triangles(rows: int, cols: int, world_pos: np.ndarray) -> np.ndarray:
+    """(2 (rows - 1)(cols - 1), 3) int32: the triangles of a rows x cols vertex grid in the
+    order :func:`build_mesh` gives them (chunk by chunk); ``world_pos`` only bounds the chunks."""
+    return _grid_chunks(rows, cols, world_pos)[0]
+
+
 def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, up_to: np.ndarray,
                water_level: float | None = None) -> Mesh:
     """Mesh ``h[::detail, ::detail]`` (DESIGN.md triangulation and normals).
@@ -212,13 +231,7 @@ def build_mesh(h: np.ndarray, detail: int, cell_size: float, max_height: float, 
     normals = np.empty((n, 3), np.float32)
     surface = sub if water_level is None else np.maximum(sub, np.float32(water_level))
     _positions_normals_kernel(surface, float(cell_size) * detail, float(max_height), world_pos, normals)
-    n_chunks = ((rows - 2) // CHUNK + 1) * ((cols - 2) // CHUNK + 1)
-    triangles = np.empty((2 * (rows - 1) * (cols - 1), 3), np.int32)
-    chunk_start = np.empty(n_chunks, np.int32)
-    chunk_end = np.empty(n_chunks, np.int32)
-    chunk_min = np.empty((n_chunks, 3), np.float32)
-    chunk_max = np.empty((n_chunks, 3), np.float32)
-    _triangles_kernel(rows, cols, CHUNK, world_pos, triangles, chunk_start, chunk_end, chunk_min, chunk_max)
+    triangles, chunk_start, chunk_end, chunk_min, chunk_max = _grid_chunks(rows, cols, world_pos)
     heights = sub.ravel()
     return Mesh(
         rows=rows,

@@ -179,3 +179,94 @@ def test_normal_map_decodes_to_the_surface_normals(tmp_path, capsys):
 def test_maps_need_png(tmp_path, capsys):
     assert main(["export", *SMALL, "--map", "normal", "-o", str(tmp_path / "n.tif")]) == 2
     assert "writes PNG" in capsys.readouterr().err
+
+
+def _accessor(gltf, index):
+    accessor = gltf.accessors[index]
+    view = gltf.bufferViews[accessor.bufferView]
+    blob = gltf.binary_blob()
+    dtype, width = (np.uint32, 1) if accessor.type == "SCALAR" else (np.float32, 3)
+    return np.frombuffer(blob[view.byteOffset:view.byteOffset + view.byteLength], dtype).reshape(-1, width), accessor
+
+
+class Rows:
+    """A heightmap that lets itself be read only a few rows at a time."""
+
+    def __init__(self, h, most):
+        self.h, self.most, self.shape = h, most, h.shape
+
+    def __getitem__(self, key):
+        rows = key[0] if isinstance(key, tuple) else key
+        assert isinstance(rows, slice) and len(range(*rows.indices(self.shape[0]))) <= self.most, key
+        return self.h[key]
+
+
+@pytest.mark.parametrize("detail", [1, 2])
+def test_the_full_grid_is_exported_a_band_of_rows_at_a_time_with_the_whole_mesh_values(tmp_path, monkeypatch,
+                                                                                     detail):
+    """A big map's GLB and OBJ are built a band of chunk rows at a time (here 16 rows, so 65
+    rows make five bands, the last one a single row; the heightmap refuses to be read more
+    than a band and its two margin rows at once), and hold exactly what the in-memory mesh
+    holds: positions, normals, the renderer's mixed colours, the triangles in their order."""
+    import pygltflib
+
+    import relief.engine.commands.export as ex
+    from relief.systems.generation.mesh import CHUNK
+
+    monkeypatch.setattr(ex, "GRID_BAND_ROWS", CHUNK)
+    preset = resolve(None, ["terrain.size=65", f"terrain.detail={detail}", "terrain.water_level=0.4"])
+    mesh, bands = scene_mesh(preset)
+    world = scene_world(preset, mesh=True)
+    colors = ex._vertex_colors(world, mesh, bands)
+    assert colors is not None  # the default bands mix by height and slope
+
+    grid = ex.Grid(scene_world(preset))
+    grid.heightmap = Rows(grid.heightmap, (CHUNK + 1) * detail + 1)
+    assert (grid.rows, grid.cols) == (mesh.rows, mesh.cols)
+    ex.write_grid_glb(tmp_path / "t.glb", grid)
+    gltf = pygltflib.GLTF2().load(str(tmp_path / "t.glb"))
+    primitive = gltf.meshes[0].primitives[0]
+    positions, accessor = _accessor(gltf, primitive.attributes.POSITION)
+    np.testing.assert_array_equal(positions, mesh.world_pos)
+    assert accessor.min == mesh.world_pos.min(axis=0).tolist() and accessor.max == mesh.world_pos.max(axis=0).tolist()
+    np.testing.assert_array_equal(_accessor(gltf, primitive.attributes.NORMAL)[0], mesh.normals)
+    np.testing.assert_array_equal(_accessor(gltf, primitive.attributes.COLOR_0)[0],
+                                  ex._srgb_to_linear(colors).astype(np.float32))
+    np.testing.assert_array_equal(_accessor(gltf, primitive.indices)[0].ravel(), mesh.triangles.ravel())
+    (read,) = trimesh.load(tmp_path / "t.glb", process=False).geometry.values()  # an independent reader
+    assert read.vertices.shape == mesh.world_pos.shape and len(read.faces) == len(mesh.triangles)
+
+    ex.write_obj(tmp_path / "t.obj", grid, grid.materials, ex.grid_texture(grid))
+    lines = (tmp_path / "t.obj").read_text().splitlines()
+    v = np.array([[float(x) for x in s.split()[1:]] for s in lines if s.startswith("v ")])
+    vn = np.array([[float(x) for x in s.split()[1:]] for s in lines if s.startswith("vn ")])
+    np.testing.assert_allclose(v, mesh.world_pos, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(vn, mesh.normals, atol=1e-6)
+    # faces: grouped by the band of each cell's first vertex, in row order within a group
+    groups, faces = [], {}
+    for s in lines:
+        if s.startswith("usemtl "):
+            groups.append(int(s.split()[1].split("_")[0]))
+        elif s.startswith("f "):
+            faces.setdefault(groups[-1], []).append([int(c.split("/")[0]) - 1 for c in s.split()[1:]])
+    q = quads(mesh.rows, mesh.cols)
+    cell_band = mesh.band[q[:, 0]]
+    assert groups == sorted(set(cell_band.tolist()))
+    for b in groups:
+        np.testing.assert_array_equal(np.array(faces[b]), q[cell_band == b])
+    texture = np.asarray(Image.open(tmp_path / "t_colors.png"))
+    np.testing.assert_array_equal(texture.reshape(-1, 3), np.clip(np.rint(colors), 0, 255))
+
+
+def test_a_glb_past_4_gib_is_refused_before_anything_is_written(tmp_path):
+    import relief.engine.commands.export as ex
+    from relief.engine.errors import ReliefError
+
+    n = 120_000_000  # 36 bytes a vertex: 4.3 GB before the triangles
+
+    def blocks():
+        raise AssertionError("nothing may be built")
+
+    with pytest.raises(ReliefError, match="at most 4 GiB.*--max-error"):
+        ex._write_glb(tmp_path / "big.glb", n, 3 * n, [0.0] * 3, [1.0] * 3, blocks)
+    assert list(tmp_path.iterdir()) == []
