@@ -13,7 +13,9 @@ first frame, the benchmarks) and only when numba's threads are exactly the CPUs 
 may use (one a CPU; with fewer threads than CPUs, pinning would keep a thread off an idle
 core). ``RELIEF_SPREAD_THREADS=0`` turns it off.
 Processes started while it holds would inherit the pinned thread's CPU, so such a process is
-given the whole set back (:meth:`ThreadPlacement.free`).
+given the whole set back (:meth:`ThreadPlacement.free`). Its one small kernel compiles when the
+placement is first used, after the window's first frame (not in the first launch's helper,
+whose time every command's first frame waits for).
 """
 
 from __future__ import annotations
@@ -54,15 +56,6 @@ def _spreadable() -> tuple[int, ...] | None:
     cpus = tuple(sorted(os.sched_getaffinity(0)))
     n = numba.get_num_threads()
     return cpus if 2 <= n == len(cpus) else None
-
-
-def compile_placement() -> None:
-    """Compile (or load) the kernel that finds the threads, as the first launch's helper does
-    (where threads can be pinned: Linux)."""
-    if not hasattr(os, "sched_setaffinity"):
-        return
-    n = numba.config.NUMBA_NUM_THREADS
-    _thread_ids_kernel(np.full(n, -1, np.int64), np.zeros(n, np.float64), np.int64(1))
 
 
 class ThreadPlacement:

@@ -48,10 +48,6 @@ def compile_raster_stage() -> None:
     zenith = np.full(3, 100.0, np.float32)
     sky_kernel(np.zeros((2, 2, 3), np.uint8), np.full((2, 2), np.inf, np.float32), np.eye(3), np.ones(2),
                sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True)
-    # the window's thread placement, done after the first frame (relief.engine.threads)
-    from relief.engine.threads import compile_placement
-
-    compile_placement()
 
 
 class Helper:
