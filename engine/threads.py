@@ -81,8 +81,8 @@ class ThreadPlacement:
         """Pin numba thread k to the k-th allowed CPU; True when the threads are now spread."""
         if self.spread_now:
             return True
-        cpus = self.cpus if self.cpus is not None else _spreadable()
-        if cpus is None or numba.get_num_threads() != len(cpus):
+        cpus = _spreadable()  # unpinned now, so this thread's mask is the whole set
+        if cpus is None:
             return False
         self.cpus = cpus
         if not self.tids or not all(os.path.exists(f"/proc/self/task/{t}") for t in self.tids):

@@ -33,6 +33,7 @@ from relief.engine.errors import ReliefError
 from relief.engine.files import atomic_write, check_writable
 from relief.engine.heightmaps import SUFFIXES, save_heightmap
 from relief.engine.preset import height_scale
+from relief.systems.generation import mesh_settings
 from relief.systems.generation.mesh import CHUNK, assign_bands, build_mesh, grid_triangles, surface_normals
 
 MESH_SUFFIXES = (".obj", ".glb")
@@ -62,7 +63,7 @@ class GridPart:
     world_pos: np.ndarray
     normals: np.ndarray
     band: np.ndarray
-    colors: np.ndarray | None  # (N, 3) sRGB values as the renderer mixes them; None: the bands'
+    colors: np.ndarray | None  # (N, 3) sRGB values as the renderer colours them (None unless asked for)
     triangles: np.ndarray
 
 
@@ -75,17 +76,13 @@ class Grid:
 
     def __init__(self, world) -> None:
         terrain = world.resource("scene").terrain
-        table = world.table("terrain_shape")
-        shape = table.data[table.row(terrain)]
+        settings = mesh_settings(world, terrain)  # what the mesh system builds the whole grid with
         self.world = world
         self.heightmap = world.get(terrain, "heightmap")
         self.materials = world.get(terrain, "materials")
-        self.up_to = np.asarray(self.materials["up_to"], np.float32)
-        self.detail = int(shape["detail"])
-        self.spacing = float(shape["cell_size"]) * self.detail
-        self.max_height = float(shape["max_height"])
-        water = float(shape["water_level"])
-        self.water = None if water < 0 else water
+        self.up_to, self.detail, self.max_height, self.water = (settings.up_to, settings.detail, settings.max_height,
+                                                                settings.water)
+        self.spacing = settings.cell_size * self.detail
         h, w = self.heightmap.shape
         self.rows, self.cols = (h - 1) // self.detail + 1, (w - 1) // self.detail + 1
         if self.rows < 2 or self.cols < 2:
@@ -123,7 +120,11 @@ class Grid:
         cols = self.cols
         local.world_pos[:, 2] = np.repeat(np.arange(m0, m1, dtype=np.float64) * self.spacing, cols).astype(np.float32)
         keep = slice((v0 - m0) * cols, (v1 - m0) * cols)
-        rgb = _vertex_colors(self.world, local, self.materials) if colors else None
+        rgb = None
+        if colors:  # the drape or the mixed bands, else each vertex's band colour
+            rgb = _vertex_colors(self.world, local, self.materials)
+            if rgb is None:
+                rgb = np.asarray(self.materials["color"], np.float64)[local.band]
         c1 = min(v1, self.rows - 1)  # the band's cells end at the next band's first row
         if c1 > v0:
             n = c1 - v0 + 1
@@ -140,8 +141,6 @@ class Grid:
             yield self.part(v0, min(v0 + GRID_BAND_ROWS, self.rows), colors)
 
     # what write_obj reads
-    kind = "quads"
-
     def describe(self) -> str:
         return f"{self.rows} x {self.cols} vertices, {(self.rows - 1) * (self.cols - 1)} quads"
 
@@ -160,8 +159,6 @@ class Grid:
 
 class MeshFaces:
     """An in-memory mesh (the adaptive export's) as :func:`write_obj` reads it: one block."""
-
-    kind = "triangles"
 
     def __init__(self, mesh) -> None:
         self.mesh = mesh
@@ -251,10 +248,8 @@ def grid_texture(grid: Grid) -> tuple:
     :func:`write_obj`'s texture: one sRGB pixel a vertex, image row r = grid row r (built a band
     at a time: 3 bytes a vertex is all it holds)."""
     image = np.empty((grid.rows, grid.cols, 3), np.uint8)
-    palette = np.asarray(grid.materials["color"], np.float64)
     for part in grid.parts(colors=True):
-        colors = palette[part.band] if part.colors is None else part.colors
-        image[part.v0:part.v1] = np.clip(np.rint(np.asarray(colors, np.float64)), 0, 255).astype(np.uint8).reshape(
+        image[part.v0:part.v1] = np.clip(np.rint(np.asarray(part.colors, np.float64)), 0, 255).astype(np.uint8).reshape(
             part.v1 - part.v0, grid.cols, 3)
     spacing = float(np.float32(grid.spacing))  # the vertices' spacing, as their float32 x has it
     return image, 1.0 / spacing, 1.0 / spacing
@@ -350,13 +345,11 @@ def write_grid_glb(path: str | Path, grid: Grid) -> Path:
     """Write the full grid as a binary glTF 2.0 file a band of rows at a time, with the
     renderer's vertex colours (the drape, or the bands mixed by height and slope)."""
     path = check_writable(path)
-    palette = np.asarray(grid.materials["color"], np.float64)
     lo, hi = grid.bounds()
 
     def blocks():
         for part in grid.parts(colors=True):
-            rgb = palette[part.band] if part.colors is None else part.colors
-            yield part.world_pos, part.normals, _srgb_to_linear(rgb), part.triangles.ravel()
+            yield part.world_pos, part.normals, _srgb_to_linear(part.colors), part.triangles.ravel()
 
     return _write_glb(path, grid.n_vertices, 3 * grid.n_triangles, lo, hi, blocks)
 

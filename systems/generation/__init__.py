@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from relief.engine.components import FRACTALS, GENERATORS
@@ -98,6 +100,25 @@ def generate(row) -> np.ndarray:
     )
 
 
+class MeshSettings(NamedTuple):
+    """What :func:`build_mesh` takes besides the heightmap, in its order."""
+
+    detail: int
+    cell_size: float
+    max_height: float
+    up_to: np.ndarray  # (B,) float32
+    water: float | None  # normalised; None: no water plane
+
+
+def mesh_settings(world: World, terrain: int) -> MeshSettings:
+    """The terrain's mesh settings, from its shape and its bands (the mesh system's, and the
+    export's that builds the same grid a band at a time)."""
+    shape = world.table("terrain_shape").data[world.table("terrain_shape").row(terrain)]
+    water = float(shape["water_level"])
+    return MeshSettings(int(shape["detail"]), float(shape["cell_size"]), float(shape["max_height"]),
+                        np.asarray(world.get(terrain, "materials")["up_to"], np.float32), None if water < 0 else water)
+
+
 def mesh_system(world: World) -> None:
     """Rebuild the mesh when the heightmap, its shape settings or the material bands changed
     (with ``render.lod`` on, the LOD plugin builds each frame's mesh instead)."""
@@ -109,13 +130,7 @@ def mesh_system(world: World) -> None:
         return
     if not world.has(terrain, "heightmap"):
         return
-    shape = world.table("terrain_shape").data[world.table("terrain_shape").row(terrain)]
-    bands = world.get(terrain, "materials")
-    water = float(shape["water_level"])
-    mesh = build_mesh(
-        world.get(terrain, "heightmap"), int(shape["detail"]), float(shape["cell_size"]),
-        float(shape["max_height"]), np.asarray(bands["up_to"], np.float32), None if water < 0 else water,
-    )
+    mesh = build_mesh(world.get(terrain, "heightmap"), *mesh_settings(world, terrain))
     world.put(terrain, "mesh", mesh)
 
 
