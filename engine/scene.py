@@ -200,4 +200,5 @@ def check_detail(h: np.ndarray, detail: int) -> None:
         need = int(np.ceil(np.sqrt(vertices / MAX_TERRAIN_SIZE**2) * detail))
         raise ReliefError(f"terrain.detail: a {h.shape[1]}x{h.shape[0]} heightmap at detail {detail} makes "
                           f"{vertices:,} vertices ({terrain_memory(vertices)}); the limit is {MAX_TERRAIN_SIZE}² — "
-                          f"use terrain.detail: {need} or more")
+                          f"use terrain.detail: {need} or more, or draw it whole with the level of detail "
+                          "(render.lod.max_error_px: 1)")

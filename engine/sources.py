@@ -9,7 +9,7 @@ from typing import Any
 
 from .errors import ReliefError
 from .heightmaps import heightmap_elevation, heightmap_size, is_heightmap
-from .preset import MAX_TERRAIN_SIZE, apply_overrides, defaults, load_preset_file, parse_yaml, validate
+from .preset import BIG_MAP_MAX_ERROR_PX, MAX_TERRAIN_SIZE, apply_overrides, defaults, load_preset_file, parse_yaml, validate
 from .preset.schema import LAND_MATERIALS
 from .worldstore import is_world
 
@@ -67,8 +67,9 @@ def heightmap_preset(path: Path) -> dict[str, Any]:
     if w * h > MAX_TERRAIN_SIZE**2:
         # Too big for the full mesh: drawn by the level of detail at full resolution, and the
         # preset says so (`relief preset show`).
-        doc["render"] = {"lod": {"max_error_px": 1.0}}
-        doc["description"] = (f"{path.name} ({w}x{h}), drawn with the level of detail (render.lod.max_error_px 1): "
+        doc["render"] = {"lod": {"max_error_px": BIG_MAP_MAX_ERROR_PX}}
+        doc["description"] = (f"{path.name} ({w}x{h}), drawn with the level of detail (render.lod.max_error_px "
+                              f"{BIG_MAP_MAX_ERROR_PX:g}): "
                               f"larger than the full mesh's limit of {MAX_TERRAIN_SIZE}x{MAX_TERRAIN_SIZE} vertices")
     return validate(doc, str(path))
 
@@ -102,7 +103,7 @@ def world_preset(path: Path) -> dict[str, Any]:
     if rows * cols > MAX_TERRAIN_SIZE**2:
         render = dict(doc.get("render", {}))
         lod = dict(render.get("lod", {}))
-        lod["max_error_px"] = lod.get("max_error_px") or 1.0
+        lod["max_error_px"] = lod.get("max_error_px") or BIG_MAP_MAX_ERROR_PX
         render["lod"] = lod
         doc["render"] = render
     doc["description"] = f"{path.name}: a {cols}x{rows} world of {attrs['tiling']['tiles_x']}x{attrs['tiling']['tiles_y']} tiles"

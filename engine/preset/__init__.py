@@ -20,6 +20,7 @@ import yaml
 
 from relief.engine.errors import PresetError, ReliefError
 from relief.engine.preset.schema import (  # noqa: F401 (the schema's public names, re-exported)
+    BIG_MAP_MAX_ERROR_PX,
     MATERIAL_FIELDS,
     MAX_IMAGE_SIZE,
     MAX_LOD_TERRAIN_SIZE,
@@ -165,6 +166,7 @@ def validate(doc: Any, source: str, base_dir: Path | None = None) -> dict[str, A
 
 
 def _cross_checks(p: dict[str, Any], source: str) -> None:
+    """Checks across keys; and a generated map too big for the full mesh gets the level of detail."""
     cam = p["camera"]
     if cam["far"] <= cam["near"]:
         raise PresetError(source, "camera.far", f"a number > camera.near ({cam['near']})", cam["far"])
@@ -182,9 +184,9 @@ def _cross_checks(p: dict[str, Any], source: str) -> None:
         raise PresetError(source, "terrain.tileable", "false with the diamond_square and hills generators (only perlin tiles)",
                           t["tileable"])
     if t["heightmap"] is None and t["size"] > MAX_TERRAIN_SIZE and p["render"]["lod"]["max_error_px"] == 0:
-        raise PresetError(source, "terrain.size", f"an integer in [2, {MAX_TERRAIN_SIZE}] without the level of detail "
-                          f"(set render.lod.max_error_px, e.g. 1, for up to {MAX_LOD_TERRAIN_SIZE}; the full mesh of a "
-                          f"{t['size']}² map would need {terrain_memory(t['size'] ** 2)})", t["size"])
+        # Too big for the full mesh: drawn by the level of detail at full resolution, as a heightmap
+        # file that big is (engine.sources), and the effective preset says so (`relief preset show`).
+        p["render"]["lod"]["max_error_px"] = BIG_MAP_MAX_ERROR_PX
     if t["heightmap"] is None and t["detail"] >= t["size"]:
         raise PresetError(source, "terrain.detail", f"a step smaller than terrain.size ({t['size']})", t["detail"])
 

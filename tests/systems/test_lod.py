@@ -179,13 +179,18 @@ def test_lod_stays_close_to_the_full_mesh_and_draws_fewer_triangles():
     assert world.resource("frame_stats").counters["triangles_considered"] < full_tris
 
 
-def test_big_generated_maps_need_the_level_of_detail_and_are_framed_whole():
-    from relief.engine.errors import PresetError
+def test_big_generated_maps_get_the_level_of_detail_and_are_framed_whole(tmp_path):
+    """A generated map bigger than the full mesh's limit is drawn with the level of detail at
+    1 px unless the preset sets a bound, from --set and from a preset file alike; up to the
+    limit the full mesh stays."""
+    from relief.engine.preset import load_preset_file
 
-    with pytest.raises(PresetError, match=r"terrain.size: expected an integer in \[2, 4097\] without the level of detail"):
-        resolve(None, ["terrain.size=4099"])
-    preset = resolve(None, ["terrain.size=4099", "render.lod.max_error_px=1", "terrain.max_height=640",
-                            "render.shadows=false"], (160, 90))
+    assert resolve(None, ["terrain.size=4097"])["render"]["lod"]["max_error_px"] == 0
+    assert resolve(None, ["terrain.size=4099"])["render"]["lod"]["max_error_px"] == 1.0
+    assert resolve(None, ["terrain.size=4099", "render.lod.max_error_px=3"])["render"]["lod"]["max_error_px"] == 3.0
+    (tmp_path / "big.yaml").write_text("terrain: {size: 8193}\n")
+    assert load_preset_file(tmp_path / "big.yaml")["render"]["lod"]["max_error_px"] == 1.0
+    preset = resolve(None, ["terrain.size=4099", "terrain.max_height=640", "render.shadows=false"], (160, 90))
     world = build_world(preset)
     core_schedule().run(world)
     cam = world.row("camera")
