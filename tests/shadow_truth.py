@@ -183,11 +183,18 @@ def _frame(preset: dict):
     return world
 
 
+# Where compare() looks for a true shadow around a speck the reference lights: rings of these
+# radii (in cells) and directions.
+NEAR_RADII = (0.125, 0.25, 0.5, 0.75, 1.0)
+NEAR_DIRECTIONS = 16
+
+
 def compare(preset: dict, sample: int | None = None, seed: int = 0) -> dict:
     """Render ``preset`` (a directional light, hard shadows wanted) and compare its shadows
     with the ray-cast reference: shaded percentages of the pixels that can show a shadow, the
-    fraction that disagree, the isolated shadowed specks amid lit pixels, and how many of those
-    the reference lights (acne).
+    fraction that disagree, the isolated shadowed specks amid lit pixels, and of those the
+    reference lights at the point, how many lie within a cell of a true shadow
+    (``edge_specks``) and how many have none that near (``acne``).
     ``sample`` compares a random subset of that many pixels (the speck count uses all)."""
     on = _frame(preset)
     fb_on = on.resource("framebuffer").astype(np.int16)
@@ -230,12 +237,26 @@ def compare(preset: dict, sample: int | None = None, seed: int = 0) -> dict:
                 nb = (slice(1 + dj, 1 + dj + shadowed.shape[0]), slice(1 + di, 1 + di + shadowed.shape[1]))
                 lit_around &= pad_v[nb] & ~pad_s[nb]
     specks = np.flatnonzero(shadowed & lit_around)
-    acne = int((~hidden_at(on_surface(pts[specks], eye, y, cell))).sum())
+    at = on_surface(pts[specks], eye, y, cell)
+    wrong = at[~hidden_at(at)]
+    # Of those, acne proper: no shadow within a cell of the point either. A speck a fraction of
+    # a cell from a true shadow is that shadow's edge drawn at the samples' resolution (a thin
+    # shadow between samples), not a lit surface shadowing itself.
+    near = np.zeros(len(wrong), bool)
+    for radius in NEAR_RADII:
+        for a in np.linspace(0.0, 2.0 * np.pi, NEAR_DIRECTIONS, endpoint=False):
+            q = wrong.copy()
+            q[:, 0] += radius * cell * np.cos(a)
+            q[:, 2] += radius * cell * np.sin(a)
+            q[:, 1] = surface_at(y, cell, q[:, 0], q[:, 2])
+            todo = np.flatnonzero(~near)
+            near[todo] |= hidden_at(q[todo])
     return {
         "pixels": int(len(idx)),
         "shaded_pct": 100.0 * float(ours.mean()) if len(idx) else 0.0,
         "truth_pct": 100.0 * float(truth.mean()) if len(idx) else 0.0,
         "disagree_pct": 100.0 * float((ours != truth).mean()) if len(idx) else 0.0,
         "specks": int(len(specks)),
-        "acne": acne,
+        "edge_specks": int(near.sum()),
+        "acne": int((~near).sum()),
     }

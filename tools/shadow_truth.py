@@ -7,7 +7,9 @@ Renders each SOURCE (default: usgs-real1 and default) at each size with hard sha
 ``render.shadow_method: heightfield`` and once with ``map``, and compares each picture's shadow
 test with a slow numpy ray caster over the same surface (``tests/shadow_truth.py``): the share
 of the pixels that can show a shadow which it shades, against the reference's; the share that
-disagree; and acne — isolated shadowed pixels amid lit ones where the reference sees the light.
+disagree; and isolated shadowed pixels amid lit ones where the reference sees the light: "edge"
+when a true shadow lies within a cell of the point (a thin shadow between samples, drawn at
+their resolution), "acne" when none does.
 ``--sample`` compares that many random pixels (acne is counted over all of them).
 """
 
@@ -34,7 +36,7 @@ def main() -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     args = parser.parse_args()
     print(f"{'source':12} {'size':>10} {'method':12} {'shaded %':>9} {'truth %':>8} {'off (pp)':>9} "
-          f"{'disagree %':>10} {'acne':>6} {'seconds':>8}")
+          f"{'disagree %':>10} {'edge':>5} {'acne':>5} {'seconds':>8}")
     for source in args.sources:
         for size in args.sizes.split(","):
             width, height = (int(v) for v in size.split("x"))
@@ -45,7 +47,7 @@ def main() -> None:
                 start = time.perf_counter()
                 r = compare(preset, sample=args.sample)
                 print(f"{source:12} {size:>10} {method:12} {r['shaded_pct']:9.2f} {r['truth_pct']:8.2f} "
-                      f"{r['shaded_pct'] - r['truth_pct']:+9.2f} {r['disagree_pct']:10.2f} {r['acne']:6d} "
+                      f"{r['shaded_pct'] - r['truth_pct']:+9.2f} {r['disagree_pct']:10.2f} {r['edge_specks']:5d} {r['acne']:5d} "
                       f"{time.perf_counter() - start:8.1f}", flush=True)
 
 

@@ -105,13 +105,26 @@ def test_renders_shade_what_a_ray_caster_shades_without_acne(source):
                                                "render.width=400", "render.height=300"], "test")
     r = compare(preset)
     assert abs(r["shaded_pct"] - r["truth_pct"]) < 1.0, r
-    assert r["disagree_pct"] < 4.0, r
-    # Acne: isolated shadowed pixels amid lit ones where the reference sees the light. The one
-    # or two left are on shadows' edges, a cell or less from a hidden sample.
-    assert r["acne"] <= 0.0005 * r["pixels"], r
+    assert r["disagree_pct"] < 4.0, r  # 1.9 and 2.6 %, on shadows' edges
+    # Acne: isolated shadowed pixels amid lit ones with no true shadow within a cell. The one or
+    # two specks the reference lights are a fraction of a cell from a true shadow.
+    assert r["acne"] == 0 and r["edge_specks"] <= 0.0005 * r["pixels"], r
     # The shadow map, on the same scene, is what the heightfield replaced: it fares worse.
     m = compare(apply_overrides(preset, ["render.shadow_method=map"], "test"))
-    assert m["disagree_pct"] > r["disagree_pct"] and m["acne"] > r["acne"]
+    assert m["disagree_pct"] > r["disagree_pct"] and m["acne"] > 0
+
+
+@pytest.mark.slow
+def test_no_acne_at_3840x2160():
+    """At 4K a cell of the USGS map spans several pixels. The few isolated shadowed pixels the ray
+    caster lights (22 of 8.3 M) all lie within a cell of a true shadow: thin shadows between
+    samples, drawn at the samples' resolution. None is acne on lit ground (the shadow map
+    leaves ~190 such specks here)."""
+    preset = apply_overrides(resolve("usgs-real1"), ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]",
+                                                     "render.width=3840", "render.height=2160"], "test")
+    r = compare(preset, sample=100_000)
+    assert r["acne"] == 0 and r["edge_specks"] <= 5e-6 * 3840 * 2160, r
+    assert abs(r["shaded_pct"] - r["truth_pct"]) < 1.0 and r["disagree_pct"] < 4.0, r
 
 
 @pytest.mark.parametrize("light", [[], ["light.type=point", "light.position=[100, 90, 300]"]],
@@ -121,7 +134,7 @@ def test_the_level_of_detail_is_shaded_at_the_true_surface(light):
     # judged) at the true surface where they are, so the coarse mesh shadows no more.
     lod = compare(_scene("terrain.size=513", "render.lod.max_error_px=1", *light, size=(400, 300)))
     assert abs(lod["shaded_pct"] - lod["truth_pct"]) < 1.0, lod
-    assert lod["acne"] <= 0.0005 * lod["pixels"], lod
+    assert lod["acne"] == 0 and lod["edge_specks"] <= 0.0005 * lod["pixels"], lod
 
 
 def _world(*overrides):
@@ -207,7 +220,7 @@ def test_a_point_light_shades_what_a_ray_caster_shades_without_acne(source, posi
     assert r["pixels"] > 10000 and r["truth_pct"] > 5.0, r
     assert abs(r["shaded_pct"] - r["truth_pct"]) < 1.0, r
     assert r["disagree_pct"] < 4.0, r
-    assert r["acne"] <= 0.0005 * r["pixels"], r
+    assert r["acne"] == 0 and r["edge_specks"] <= 0.0005 * r["pixels"], r
     # the shadow map (shadow_method map) has no acne either, but leaks
     m = compare(apply_overrides(preset, ["render.shadow_method=map"], "test"))
     assert m["acne"] <= 0.0005 * m["pixels"], m
