@@ -125,7 +125,8 @@ MATERIAL_FIELDS: dict[str, Field] = {
 SCHEMA: dict[str, dict[str, Field]] = {
     "terrain": {
         "size": Field("int", 257, f"samples per side of a generated map (above {MAX_TERRAIN_SIZE} it is drawn "
-                      f"with the level of detail: render.lod.max_error_px {BIG_MAP_MAX_ERROR_PX:g} unless set)", 2, MAX_LOD_TERRAIN_SIZE,
+                      f"with the level of detail: render.lod.max_error_px {BIG_MAP_MAX_ERROR_PX:g} unless set)",
+                      2, MAX_LOD_TERRAIN_SIZE,
                       explain=lambda n: f"a {int(n)}² heightmap alone needs {int(n) ** 2 * 4 / 2**30:.1f} GB"),
         "seed": Field("int", 1, "noise seed; the same seed gives the same terrain", 0, 2**31 - 1),
         "generator": Field("enum", "perlin", "heightmap generator: Perlin noise (the settings below), "
@@ -221,8 +222,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "lod": {
             "max_error_px": Field("float", 0.0, "level of detail: how far, in pixels on screen, the drawn surface may "
                                   "stand from the full-resolution one, its vertices at most 4x that apart (0: draw "
-                                  f"the full mesh, up to {MAX_TERRAIN_SIZE}² vertices, bigger terrain getting "
-                                  f"{BIG_MAP_MAX_ERROR_PX:g}; 1 draws big maps at a cost set by the screen, not the map; "
+                                  f"the full mesh, for terrain up to {MAX_TERRAIN_SIZE}² vertices, bigger terrain "
+                                  f"taking {BIG_MAP_MAX_ERROR_PX:g}; 1 draws big maps at a cost set by the screen, not the map; "
                                   "terrain.detail is then unused)", 0.0, 64.0),
             "cache_mb": Field("int", 256, "level of detail: memory for a streamed world's decoded samples (a .zarr "
                               "SOURCE reads the blocks in view, each level's own, and keeps the latest this many "
