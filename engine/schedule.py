@@ -29,7 +29,8 @@ class FrameStats:
     """Milliseconds each system took in the last frame, and the whole frame's time."""
 
     frame: int = 0
-    frame_ms: float = 0.0
+    frame_ms: float = 0.0  # the last whole frame's (set when its run ends)
+    started: float = 0.0  # time.perf_counter() when this frame's run began
     systems_ms: dict[str, float] = field(default_factory=dict)
     counters: dict[str, int] = field(default_factory=dict)  # what systems report (triangles …)
 
@@ -56,7 +57,7 @@ class Schedule:
     def run(self, world: World) -> FrameStats:
         """Run every stage once, in order (one tick of the app)."""
         stats: FrameStats = world.resource("frame_stats")
-        start = time.perf_counter()
+        start = stats.started = time.perf_counter()
         for system in self.systems:
             world.tick += 1
             world.last_run = self._last_run.get(system, 0)

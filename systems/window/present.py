@@ -58,7 +58,15 @@ def _hud_text(window: Window, world: World) -> str:
     controls = world.resource("controls")
     mode = ("walk" if controls.walk else "fly") if controls.fly else "orbit"
     nodes = f" ({stats.counters['lod_nodes']:,} LOD nodes)" if world.resource("settings").lod_max_error_px > 0 else ""
-    return f"{window.fps:5.1f} fps   {window.work_ms:5.1f} ms   {tris:,} triangles{nodes}   {mode}   H: help"
+    return f"{hud_figures(window)}   {tris:,} triangles{nodes}   {mode}   H: help"
+
+
+def hud_figures(window: Window) -> str:
+    """The HUD's fps and mean frame time, or dashes until the first half second is measured (a
+    big map's first frames would show 0.0 fps and 0.0 ms)."""
+    if window.fps == 0.0:
+        return "  --- fps     --- ms"
+    return f"{window.fps:5.1f} fps   {window.work_ms:5.1f} ms"
 
 
 def _systems_lines(world: World, width_px: int) -> list[str]:
@@ -105,9 +113,7 @@ def present_system(world: World) -> None:
         window.frame_array = framebuffer
     screen = pygame.display.get_surface()
     screen.blit(window.frame_surface, (0, 0))
-    now = time.perf_counter()
-    hud_tick(window, now, world.resource("frame_stats").frame_ms)
-    if window.hud_surface is None or window.hud_frames == 0:
+    if window.hud_surface is None or window.hud_frames == 0:  # new figures since the last frame
         if window.font is None:
             window.font = pygame.font.Font(None, 22)
         texts = [_hud_text(window, world), readout(world), *_systems_lines(world, screen.get_width())]
@@ -142,6 +148,10 @@ def present_system(world: World) -> None:
         if panel.visible:
             panel.manager.draw_ui(screen)
     pygame.display.flip()
+    # This frame's own work, flip included. (frame_ms is the previous frame's: it put the first
+    # frame's seconds of set-up into the first half second's mean, 59 fps beside 62 ms.)
+    now = time.perf_counter()
+    hud_tick(window, now, (now - world.resource("frame_stats").started) * 1e3)
 
 
 def _draw_error(window: Window, world: World, screen: pygame.Surface) -> None:

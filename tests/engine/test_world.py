@@ -103,6 +103,29 @@ def test_schedule_runs_stages_in_order_and_times_each_system():
         s.add("nonsense", input_system)
 
 
+def test_a_system_sees_when_its_own_frame_began():
+    """frame_ms is the last whole frame's; ``started`` lets the present time the frame it is in
+    (the HUD's mean frame time took the previous frame's, so a slow first frame skewed it)."""
+    import time
+
+    w = make_world()
+    seen = []
+
+    def setup_system(world):
+        if world.resource("frame_stats").frame == 0:
+            time.sleep(0.2)  # a first frame that generates and compiles
+
+    def present_system(world):
+        stats = world.resource("frame_stats")
+        seen.append(((time.perf_counter() - stats.started) * 1e3, stats.frame_ms))
+
+    s = Schedule().add("update", setup_system).add("present", present_system)
+    s.run(w)
+    s.run(w)
+    assert seen[0][0] >= 200.0 and seen[1][0] < 100.0  # each frame's own time
+    assert seen[1][1] >= 200.0  # while frame_ms still holds the first frame's
+
+
 def test_mark_changed_and_resources():
     w = make_world()
     w.insert_resource("fb", np.zeros(3))

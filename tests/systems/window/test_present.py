@@ -53,11 +53,12 @@ def test_the_pacer_keeps_the_cap_and_does_not_hurry_after_a_stall():
 
 
 def test_the_hud_fps_and_ms_cover_the_same_frames():
-    from relief.systems.window.present import HUD_REFRESH_S, Window, hud_tick
+    from relief.systems.window.present import HUD_REFRESH_S, Window, hud_figures, hud_tick
 
     window = Window()
     t = 10.0
     hud_tick(window, t, 0.0)  # the first frame starts the count
+    assert hud_figures(window) == "  --- fps     --- ms"  # nothing measured yet: no 0.0 fps
     frame_ms = [2.0] * 20 + [50.0] * 5  # a drag: slow frames at the end of the half second
     step = HUD_REFRESH_S * 1.001 / len(frame_ms)  # the 25th frame ends just past the half second
     for ms in frame_ms:
@@ -66,6 +67,7 @@ def test_the_hud_fps_and_ms_cover_the_same_frames():
     assert window.fps == pytest.approx(len(frame_ms) / HUD_REFRESH_S, rel=0.01)
     assert window.work_ms == pytest.approx(sum(frame_ms) / len(frame_ms))  # not the last frame's 50
     assert window.hud_frames == 0
+    assert hud_figures(window) == f"{window.fps:5.1f} fps   {window.work_ms:5.1f} ms"
 
 
 def test_sdl_is_pointed_at_the_display_there_is_or_refused_before_it_starts():
