@@ -122,7 +122,7 @@ def test_no_acne_at_3840x2160():
     leaves ~190 such specks here)."""
     preset = apply_overrides(resolve("usgs-real1"), ["render.shadow_filter=none", "light.direction=[1.0, -0.4, -0.2]",
                                                      "render.width=3840", "render.height=2160"], "test")
-    r = compare(preset, sample=100_000)
+    r = compare(preset, sample=20_000)  # the specks are counted over every pixel
     assert r["acne"] == 0 and r["edge_specks"] <= 5e-6 * 3840 * 2160, r
     assert abs(r["shaded_pct"] - r["truth_pct"]) < 1.0 and r["disagree_pct"] < 4.0, r
 
