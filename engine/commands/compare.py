@@ -36,7 +36,7 @@ def generation_ms(preset: dict[str, Any], runs: int = 5) -> float:
     from relief.systems.generation import generate
 
     world = build_world(preset)
-    row = world.table("terrain_noise").data[world.table("terrain_noise").row(world.resource("scene").terrain)]
+    row = world.row("terrain_noise", world.resource("scene").terrain)
     generate(row)
     times = []
     for _ in range(runs):

@@ -25,7 +25,7 @@ def heightmap_system(world: World) -> None:
     if not world.changed("terrain_noise", "erosion"):
         return
     terrain = world.single("terrain_shape")
-    row = world.table("terrain_noise").data[world.table("terrain_noise").row(terrain)]
+    row = world.row("terrain_noise", terrain)
     if row["generated"]:
         h = generate(row)
     else:
@@ -113,7 +113,7 @@ class MeshSettings(NamedTuple):
 def mesh_settings(world: World, terrain: int) -> MeshSettings:
     """The terrain's mesh settings, from its shape and its bands (the mesh system's, and the
     export's that builds the same grid a band at a time)."""
-    shape = world.table("terrain_shape").data[world.table("terrain_shape").row(terrain)]
+    shape = world.row("terrain_shape", terrain)
     water = float(shape["water_level"])
     return MeshSettings(int(shape["detail"]), float(shape["cell_size"]), float(shape["max_height"]),
                         np.asarray(world.get(terrain, "materials")["up_to"], np.float32), None if water < 0 else water)
