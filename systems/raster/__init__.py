@@ -105,20 +105,34 @@ class RasterBuffers:
         ``shadow`` is the light's ShadowMap or ShadowField, or None for no shadows. With
         ``deferred`` the pixels get no colour but their triangle, weights and lit fraction in
         :attr:`gbuffer` (sized by :meth:`fit_gbuffer` first), for per-pixel shading."""
+        self.prepare(ranges, lit, ambient, flat, shadow, deferred)
+        raster_kernel(*self.raster_args(triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow, radius,
+                                        far, background, color, depth, deferred))
+
+    def prepare(self, ranges, lit, ambient, flat: bool, shadow, deferred: bool) -> None:
+        """The fill's two small passes: the varyings premultiplied by 1/w, the rows split into
+        bands (:meth:`draw`'s arguments)."""
+        light_tex = shadow.receiver_tex if shadow is not None else self.no_shadow[1]
+        varyings_kernel(ranges, self.inv_w, self.outcode, lit, ambient, light_tex, not (flat or deferred),
+                        shadow is not None, self.vary)
+        band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
+                          self.bounds)
+
+    def raster_args(self, triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
+                    far: float, background, color, depth, deferred: bool) -> tuple:
+        """:func:`raster_kernel`'s arguments, grouped as it takes them (:meth:`draw`'s arguments;
+        the first-launch helper calls the kernel with them too)."""
         shadows = shadow is not None
         heightfield = shadows and shadow.field
         shadow_map, light_tex, block = (shadow.depth, shadow.receiver_tex, shadow.block) if shadows else self.no_shadow
         soft = heightfield and shadow.disk_degrees > 0
         affine = shadow.affine if shadows else True
-        varyings_kernel(ranges, self.inv_w, self.outcode, lit, ambient, light_tex, not (flat or deferred), shadows, self.vary)
         tri_id, bary, shade = self.gbuffer if deferred else self.no_gbuffer
-        band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
-                          self.bounds)
-        raster_kernel((triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds),
-                      (self.clip, self.screen, self.inv_w, self.outcode, self.vary), (lit, ambient, light_tex),
-                      (tri_lit, tri_amb, flat), (shadows, affine, shadow_map, block, radius, heightfield, soft),
-                      (far, color, depth, deferred, tri_id, bary, shade),
-                      (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary))
+        return ((triangles, chunk_start, self.visible, self.n_visible, self.cum, self.chunk_rows, self.bounds),
+                (self.clip, self.screen, self.inv_w, self.outcode, self.vary), (lit, ambient, light_tex),
+                (tri_lit, tri_amb, flat), (shadows, affine, shadow_map, block, radius, heightfield, soft),
+                (far, color, depth, deferred, tri_id, bary, shade),
+                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary))
 
 
 def ensure_targets(world: World) -> None:
