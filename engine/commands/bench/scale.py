@@ -53,7 +53,9 @@ def scale_bench(source: str | None, overrides: list[str], sizes: list[int], fram
         args = ([source] if source else []) + [f"--set={o}" for o in (*overrides, *scale_overrides(n, max_error_px))]
         report = _run_child([*args, "--frames", str(frames), "--size", size_px])
         rows.append({"size": n, "frame_ms": report["frame_ms"], "frame_ms_min": report["frame_ms_min"],
-                     "triangles": report["triangles"], "lod_nodes": report.get("lod_nodes", 0),
+                     # drawn (in view, the map framed whole), not the frame mesh's slots, which
+                     # keep room for half again as many
+                     "triangles": report["triangles_considered"], "lod_nodes": report.get("lod_nodes", 0),
                      "peak_mb": report["peak_rss_mb"], "systems": report["systems"]})
     base = rows[0]["frame_ms"]
     for r in rows:
@@ -64,9 +66,9 @@ def scale_bench(source: str | None, overrides: list[str], sizes: list[int], fram
 def print_scale(r: dict) -> None:
     print(f"frame cost by map size ({r['frame_size']}, render.lod.max_error_px={r['max_error_px']:g}, shadows, "
           f"camera changing every frame, {r['frames']} frames each, each size in its own process)")
-    print(f"  {'map':>7} {'frame ms':>9} {'x smallest':>10} {'triangles':>10} {'nodes':>6} {'peak MB':>8}")
+    print(f"  {'map':>7} {'frame ms':>9} {'x smallest':>10} {'triangles drawn':>15} {'nodes':>6} {'peak MB':>8}")
     for row in r["sizes"]:
-        print(f"  {row['size']:>6}² {row['frame_ms']:9.2f} {row['vs_smallest']:10.2f} {row['triangles']:>10,} "
+        print(f"  {row['size']:>6}² {row['frame_ms']:9.2f} {row['vs_smallest']:10.2f} {row['triangles']:>15,} "
               f"{row['lod_nodes']:>6} {row['peak_mb']:8.0f}")
 
 

@@ -200,11 +200,16 @@ def test_a_closed_pipe_is_no_traceback():
 def test_bench_scale_and_flight(tmp_path, capsys):
     import json
 
+    from relief.systems.lod.kernels import NODE_TRIANGLES
+
     assert main(["bench", "--scale", "--sizes", "65,129", "--frames", "2", "--size", "96x64", "--json",
                  "--set", "render.shadow_map=128", "-o", str(tmp_path)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert [r["size"] for r in report["sizes"]] == [65, 129] and report["sizes"][0]["vs_smallest"] == 1.0
     assert all(r["lod_nodes"] > 0 and r["peak_mb"] > 50 and r["frame_ms"] > 0 for r in report["sizes"])
+    # the triangles drawn: every node in view (framed whole) with its grid and skirts, not the
+    # frame mesh's slots (which keep room for more)
+    assert all(r["triangles"] == NODE_TRIANGLES * r["lod_nodes"] for r in report["sizes"])
     assert (tmp_path / "scale.png").stat().st_size > 1000
     assert main(["bench", "--flight", "--frames", "12", "--size", "96x64", "--json", "--set", "terrain.size=129",
                  "--set", "render.lod.max_error_px=1", "--set", "render.shadow_map=128"]) == 0
