@@ -94,8 +94,11 @@ def peak_rss_mb() -> float:
 def print_bench(r: dict) -> None:
     light = "moving light" if r["moving_light"] else "still light"
     shadows = f"shadows, {light}" if r["shadows"] else "no shadows"
-    print(f"{r['source']}: {r['width']}x{r['height']}, {r['triangles']:,} triangles "
-          f"({r['triangles_considered']:,} in view), {shadows}, {r['threads']} threads, {r['frames']} frames")
+    if r["lod_nodes"]:  # the LOD's frame mesh keeps spare slots: only what it draws counts
+        mesh = f"{r['triangles_considered']:,} triangles in view ({r['lod_nodes']:,} LOD nodes)"
+    else:
+        mesh = f"{r['triangles']:,} triangles ({r['triangles_considered']:,} in view)"
+    print(f"{r['source']}: {r['width']}x{r['height']}, {mesh}, {shadows}, {r['threads']} threads, {r['frames']} frames")
     width = max(len("frame"), *(len(name) for name in r["systems"]))
     print(f"  {'frame':<{width}} {r['frame_ms']:8.2f} ms median  (min {r['frame_ms_min']:.2f})")
     for name, ms in r["systems"].items():
