@@ -39,14 +39,7 @@ def _tiny_mesh():
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1], [1, 0, 1]], np.float32)
     tris = np.array([[0, 3, 1], [0, 2, 3]], np.int32)
     clip_from_world = perspective(60.0, 1.0, 0.1, 100.0) @ look_at((0.5, 2.0, 3.0), (0.5, 0.0, 0.5), (0.0, 1.0, 0.0))
-    buffers = RasterBuffers()
-    buffers.fit_mesh(len(pos), 1)
-    buffers.fit_frame(8, 1)
-    buffers.visible[0] = 0
-    buffers.n_visible = 1
-    buffers.cum[:] = (0, len(tris))
-    buffers.chunk_rows[0] = (np.iinfo(np.int64).min // 2, np.iinfo(np.int64).max // 2)  # one chunk, every row
-    return pos, tris, clip_from_world, buffers
+    return pos, tris, clip_from_world, RasterBuffers.one_chunk(len(pos), len(tris), 8, 1)
 
 
 def compile_raster_kernel() -> None:

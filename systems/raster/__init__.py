@@ -62,6 +62,19 @@ class RasterBuffers:
     no_gbuffer: tuple = field(default_factory=lambda: (np.zeros((1, 1), np.int32), np.zeros((1, 1, 2), np.float32),
                                                        np.zeros((1, 1), np.float32)))
 
+    @classmethod
+    def one_chunk(cls, n_vertices: int, n_triangles: int, height: int, parts: int) -> RasterBuffers:
+        """Buffers for a mesh drawn as one visible chunk that reaches every row (no culling):
+        :func:`draw_triangles`, and the first-launch helper's tiny frame."""
+        buffers = cls()
+        buffers.fit_mesh(n_vertices, 1)
+        buffers.fit_frame(height, parts)
+        buffers.visible[0] = 0
+        buffers.n_visible = 1 if n_triangles else 0
+        buffers.cum[:] = (0, n_triangles)
+        buffers.chunk_rows[0] = (np.iinfo(np.int64).min // 2, np.iinfo(np.int64).max // 2)
+        return buffers
+
     def fit_mesh(self, n_vertices: int, n_chunks: int) -> None:
         if n_vertices != self.n_vertices:
             self.clip = np.empty((n_vertices, 4), np.float32)
@@ -228,16 +241,10 @@ def draw_triangles(world_pos: np.ndarray, triangles: np.ndarray, colors: np.ndar
     triangles = np.ascontiguousarray(triangles, np.int32).reshape(-1, 3)
     colors = np.ascontiguousarray(colors, np.float32)
     n, t = len(world_pos), len(triangles)
-    buffers = RasterBuffers()
-    buffers.fit_mesh(n, 1)
-    buffers.fit_frame(height, parts)
+    buffers = RasterBuffers.one_chunk(n, t, height, parts)
     ranges = spans(n)
     vertex_kernel(ranges, world_pos, np.asarray(clip_from_world, np.float64), width, height,
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
-    buffers.visible[0] = 0
-    buffers.n_visible = 1 if t else 0
-    buffers.cum[:] = (0, t)
-    buffers.chunk_rows[0] = (np.iinfo(np.int64).min // 2, np.iinfo(np.int64).max // 2)  # one chunk, every row
     none = buffers.no_colors
     color = np.empty((height, width, 3), np.uint8)
     depth = np.full((height, width), np.inf, np.float32)

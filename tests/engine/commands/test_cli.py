@@ -52,16 +52,19 @@ def test_presets_lists_builtins(capsys):
 
 
 def test_bench_says_the_triangles_a_level_of_detail_draws(capsys):
+    from relief.engine.commands.bench import print_bench
+
     code, out, _ = run(["bench", *SMALL, "--frames", "1"], capsys)
     assert code == 0 and f"{2 * 32 * 32:,} triangles ({2 * 32 * 32:,} in view)" in out.splitlines()[0]
     code, out, _ = run(["bench", *SMALL, "--set", "terrain.size=65", "--set", "render.lod.max_error_px=1", "--frames", "1",
                         "--json"], capsys)
+    assert code == 0
     report = json.loads(out)
-    code, out, _ = run(["bench", *SMALL, "--set", "terrain.size=65", "--set", "render.lod.max_error_px=1", "--frames", "1"],
-                       capsys)
     # the frame mesh's spare slots are not triangles drawn
     assert report["triangles"] > report["triangles_considered"] > 0
-    assert f"{report['triangles_considered']:,} triangles in view ({report['lod_nodes']} LOD nodes)" in out.splitlines()[0]
+    print_bench(report)  # what the same run prints without --json
+    line = capsys.readouterr().out.splitlines()[0]
+    assert f"{report['triangles_considered']:,} triangles in view ({report['lod_nodes']} LOD nodes)" in line
 
 
 def test_bench_json_has_the_contract_keys(capsys):
