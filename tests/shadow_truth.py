@@ -245,12 +245,12 @@ def compare(preset: dict, sample: int | None = None, seed: int = 0) -> dict:
     near = np.zeros(len(wrong), bool)
     for radius in NEAR_RADII:
         for a in np.linspace(0.0, 2.0 * np.pi, NEAR_DIRECTIONS, endpoint=False):
-            q = wrong.copy()
+            todo = np.flatnonzero(~near)  # only the specks not yet found near a shadow
+            q = wrong[todo]
             q[:, 0] += radius * cell * np.cos(a)
             q[:, 2] += radius * cell * np.sin(a)
             q[:, 1] = surface_at(y, cell, q[:, 0], q[:, 2])
-            todo = np.flatnonzero(~near)
-            near[todo] |= hidden_at(q[todo])
+            near[todo] |= hidden_at(q)
     return {
         "pixels": int(len(idx)),
         "shaded_pct": 100.0 * float(ours.mean()) if len(idx) else 0.0,
