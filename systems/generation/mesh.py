@@ -100,6 +100,12 @@ class Mesh:
         return int(self.triangles.shape[0])
 
     @property
+    def n_live_triangles(self) -> int:
+        """The triangles the chunks hold: all of them, but for a frame mesh's emptied and spare
+        slots."""
+        return int((self.chunk_end.astype(np.int64) - self.chunk_start).sum())
+
+    @property
     def n_chunks(self) -> int:
         return int(self.chunk_start.shape[0])
 

@@ -69,7 +69,7 @@ def bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
         "frame_ms": statistics.median(frame_ms),
         "frame_ms_min": min(frame_ms),
         "systems": {k: statistics.median(v) for k, v in per_system.items()},
-        "triangles": mesh.n_triangles,
+        "triangles": mesh.n_live_triangles,  # a frame mesh's spare slots are not triangles
         "triangles_considered": stats.counters.get("triangles_considered", 0),
         "covered_pixels": int(np.isfinite(world.resource("depth")).sum()),
         "width": settings.width,

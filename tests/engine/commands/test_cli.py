@@ -60,8 +60,10 @@ def test_bench_says_the_triangles_a_level_of_detail_draws(capsys):
                         "--json"], capsys)
     assert code == 0
     report = json.loads(out)
-    # the frame mesh's spare slots are not triangles drawn
-    assert report["triangles"] > report["triangles_considered"] > 0
+    # the frame mesh's triangles are its nodes', not its spare slots too
+    from relief.systems.lod.kernels import NODE_TRIANGLES
+
+    assert report["triangles"] == NODE_TRIANGLES * report["lod_nodes"] >= report["triangles_considered"] > 0
     print_bench(report)  # what the same run prints without --json
     line = capsys.readouterr().out.splitlines()[0]
     assert f"{report['triangles_considered']:,} triangles in view ({report['lod_nodes']} LOD nodes)" in line

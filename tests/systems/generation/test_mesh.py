@@ -47,7 +47,7 @@ def test_chunks_partition_the_triangles_and_bound_them():
     mesh = build_mesh(h, 1, 1.0, 10.0, np.array([1.0]))
     assert mesh.chunk_start[0] == 0 and mesh.chunk_end[-1] == mesh.n_triangles
     assert (mesh.chunk_start[1:] == mesh.chunk_end[:-1]).all()
-    assert mesh.n_chunks == 3 * 2
+    assert mesh.n_chunks == 3 * 2 and mesh.n_live_triangles == mesh.n_triangles
     for k in range(mesh.n_chunks):
         pts = mesh.world_pos[mesh.triangles[mesh.chunk_start[k]:mesh.chunk_end[k]].ravel()]
         assert (pts >= mesh.chunk_min[k] - 1e-6).all() and (pts <= mesh.chunk_max[k] + 1e-6).all()
