@@ -31,15 +31,16 @@ from relief.engine.world import World
 
 
 def _tiny_mesh():
-    """Two triangles over an 8 x 8 target, the raster stage's buffers sized for them, and a
-    camera: arrays of the types a real frame's are."""
+    """Two grey triangles over an 8 x 8 target, the raster stage's buffers sized for them, and
+    a camera: arrays of the types a real frame's are."""
     from relief.engine.transform import look_at, perspective
     from relief.systems.raster import RasterBuffers
 
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1], [1, 0, 1]], np.float32)
     tris = np.array([[0, 3, 1], [0, 2, 3]], np.int32)
     clip_from_world = perspective(60.0, 1.0, 0.1, 100.0) @ look_at((0.5, 2.0, 3.0), (0.5, 0.0, 0.5), (0.0, 1.0, 0.0))
-    return pos, tris, clip_from_world, RasterBuffers.one_chunk(len(pos), len(tris), 8, 1)
+    colors = np.full((len(pos), 3), 100.0, np.float32)
+    return pos, tris, colors, clip_from_world, RasterBuffers.one_chunk(len(pos), len(tris), 8, 1)
 
 
 def compile_raster_kernel() -> None:
@@ -48,13 +49,12 @@ def compile_raster_kernel() -> None:
     from relief.systems.raster.kernels import raster_kernel
     from relief.systems.raster.primitives import SUBPIXEL
 
-    pos, tris, _, buffers = _tiny_mesh()
+    pos, tris, colors, _, buffers = _tiny_mesh()
     buffers.clip[:] = 1.0
     buffers.screen[:] = np.array([[1, 1], [6, 1], [1, 6], [6, 6]], np.int64) * SUBPIXEL
     buffers.inv_w[:] = 1.0
     buffers.outcode[:] = 0
     buffers.bounds[:] = (0, 8)
-    colors = np.full((len(pos), 3), 100.0, np.float32)
     none = buffers.no_colors
     color, depth = np.empty((8, 8, 3), np.uint8), np.full((8, 8), np.inf, np.float32)
     raster_kernel(*buffers.raster_args(tris, np.zeros(1, np.int32), colors, none, none, none, False, None, 0,
@@ -71,11 +71,11 @@ def compile_stage_rest() -> None:
     from relief.systems.raster.kernels import cull_chunks_kernel, vertex_kernel
     from relief.systems.raster.primitives import chunk_rows_kernel
 
-    pos, tris, clip_from_world, buffers = _tiny_mesh()
+    pos, tris, colors, clip_from_world, buffers = _tiny_mesh()
     ranges = spans(len(pos))
     vertex_kernel(ranges, pos, np.asarray(clip_from_world, np.float64), 8, 8, buffers.clip, buffers.screen,
                   buffers.inv_w, buffers.outcode)
-    buffers.prepare(ranges, np.full((len(pos), 3), 100.0, np.float32), buffers.no_colors, False, None, False)
+    buffers.prepare(ranges, colors, buffers.no_colors, False, None, False)
     lo, hi = pos.min(axis=0)[None, :], pos.max(axis=0)[None, :]
     start, end = np.zeros(1, np.int32), np.full(1, len(tris), np.int32)
     cull_chunks_kernel(lo, hi, start, end, frustum_planes(clip_from_world), np.empty(1, np.int32), np.zeros(2, np.int64))
