@@ -69,6 +69,15 @@ def file_mode(path: Path) -> int:
         return 0o666 & ~umask
 
 
+def remove_leftover_temporaries(path: str | Path) -> None:
+    """Remove the temporary files that :func:`atomic_write` calls for ``path`` left when their
+    process was killed before the rename (nothing reads them; only a writer of ``path`` that
+    knows none is running, such as a build it resumes, should call this)."""
+    path = Path(path)
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        _remove_quietly(str(tmp))
+
+
 def _remove_quietly(path: str) -> None:
     try:
         os.unlink(path)

@@ -6,7 +6,7 @@ import pytest
 from PIL import Image
 
 from relief.engine.errors import ReliefError
-from relief.engine.files import atomic_write, save_rgb_png
+from relief.engine.files import atomic_write, remove_leftover_temporaries, save_rgb_png
 from relief.engine.heightmaps import load_heightmap, save_heightmap
 
 
@@ -158,6 +158,17 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
         atomic_write(target, explode)
     assert target.read_bytes() == b"previous"
     assert os.listdir(tmp_path) == ["frame.png"]  # no temporary file left behind
+
+
+def test_a_killed_writers_temporaries_are_removed_and_nothing_else(tmp_path):
+    target = tmp_path / "manifest.json"
+    atomic_write(target, lambda f: f.write(b"kept"))
+    (tmp_path / ".manifest.json.x1y2z3.tmp").write_bytes(b"half")  # a writer killed before its rename
+    others = [".other.json.a.tmp", "manifest.json.tmp", ".manifest.json.a.tmp.keep"]
+    for name in others:
+        (tmp_path / name).write_bytes(b"not ours")
+    remove_leftover_temporaries(target)
+    assert sorted(os.listdir(tmp_path)) == sorted([*others, "manifest.json"]) and target.read_bytes() == b"kept"
 
 
 def test_output_path_errors(tmp_path):

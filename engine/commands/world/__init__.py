@@ -19,11 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from relief.engine.errors import ReliefError
+from relief.engine.files import remove_leftover_temporaries
 from relief.engine.preset import erodes, height_scale
 from relief.engine.progress import Progress, format_seconds
 from relief.engine.worldstore import (
     CHUNK,
     FORMAT,
+    MANIFEST,
     VERSION,
     Tiling,
     open_world,
@@ -157,7 +159,7 @@ def _prepare(path: Path, attrs: dict, tiling: Tiling, resume: bool) -> dict:
             diff = sorted(k for k in set(old) | set(attrs) if old.get(k) != attrs.get(k))
             raise ReliefError(f"{path}: --resume: the world there was built with other settings ({', '.join(diff)} "
                               "differ); use the same SOURCE, --set, --tiles and --tile-size, or another -o")
-        _remove_partial_chunks(path)
+        _remove_leftovers(path)
         manifest = read_manifest(path)
         if "eroded" in manifest and not (path / SCRATCH).exists():
             _create_scratch(path, tiling, attrs)
@@ -176,11 +178,13 @@ def _prepare(path: Path, attrs: dict, tiling: Tiling, resume: bool) -> dict:
     return manifest
 
 
-def _remove_partial_chunks(path: Path) -> None:
-    """Chunk files a killed writer left half-written (zarr writes FILE.UUID.partial, then renames
-    it): never read, but not part of a finished store either."""
+def _remove_leftovers(path: Path) -> None:
+    """Files a killed build left half-written — chunks (zarr writes FILE.UUID.partial, then
+    renames it) and the manifest's temporary copy: never read, but not part of a finished store
+    either."""
     for partial in path.rglob("*.partial"):
         partial.unlink(missing_ok=True)
+    remove_leftover_temporaries(path / MANIFEST)
 
 
 def connect(scheduler: str | None, workers: int | None, threads: int = 1):
@@ -316,7 +320,7 @@ def _build(client, preset: dict, path: Path, tiling: Tiling, attrs: dict, resume
             raise ReliefError(f"{path}: the build stopped: {type(exc).__name__}: {exc}; what is done is kept: "
                               "rerun with --resume") from None
         raise
-    _remove_partial_chunks(path)  # from workers killed mid-write (their tasks ran again elsewhere)
+    _remove_leftovers(path)  # from workers killed mid-write (their tasks ran again elsewhere)
     if eroding:
         shutil.rmtree(path / "scratch", ignore_errors=True)
         manifest.pop("eroded", None)

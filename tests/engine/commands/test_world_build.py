@@ -142,6 +142,7 @@ def test_an_interrupted_build_resumes_to_the_same_bytes(tmp_path, cluster, monke
     assert not manifest.get("complete") and 0 < len(manifest["eroded"]) < 9
     (cut / "height" / "0" / "c" / "0").mkdir(parents=True, exist_ok=True)
     (cut / "height" / "0" / "c" / "0" / "0.0123abcd.partial").write_bytes(b"half a chunk")  # a write cut short
+    (cut / f".{MANIFEST}.k1ll3d.tmp").write_bytes(b'{"tiles": [')  # a manifest write killed before its rename
     with pytest.raises(ReliefError, match="not finished"):
         resolve(str(cut))
     build(tmp_path, cluster, "3x3", 65, ERODED, name="cut.zarr", resume=True)
