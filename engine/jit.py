@@ -23,6 +23,12 @@ memory no other iteration writes."""
 inline_kernel = numba.njit(cache=True, nogil=True, inline="always")
 """Decorator for small helpers that must be inlined into their caller (triangle setup)."""
 
+uncounted_kernel = numba.njit(cache=True, nogil=True, _nrt=False)
+"""Decorator for a serial kernel that allocates nothing, compiled without numba's reference
+counting. A serial kernel counts every array it passes into an inlined helper, atomically, at
+each call; a parallel loop's body does not. The raster's band kernel, compiled plainly, spent
+half its time there (topdown-300 on one thread: 113 ms a frame against 41 ms without)."""
+
 
 # numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which
 # make a kernel uncacheable) with the very types its parallel-loop lowering declares them with,

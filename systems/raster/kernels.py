@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, uncounted_kernel
 
 from .primitives import (
     GUARD,
@@ -509,8 +509,21 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP) float64, (P, MAX_POLY, 2) int64,
         (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
     """
-    # Unpacked here, outside the parallel loop: tuples captured by the loop body cost ~9 % of the
-    # raster (measured; the arrays' aliasing is then unknown to the compiler).
+    # Each band is drawn by a serial kernel (compiled once, without reference counts): numba's
+    # passes over a parallel loop's body cost as much again as compiling the body itself, and a
+    # first launch waits for this kernel.
+    bounds = work[6]  # the bands' first rows, then the row count
+    n_bands = bounds.shape[0] - 1
+    old = chunk_size(1)  # pieces go to whichever thread is free
+    for p in prange(n_bands):
+        _draw_band(np.int64(p), work, vertices, colors, faces, shadow, target, frame, scratch)
+    chunk_size(old)
+
+
+@uncounted_kernel
+def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch):
+    """Band ``p`` of :func:`raster_kernel`: clear its rows and draw every triangle that reaches
+    them, clipped to them."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
@@ -519,51 +532,46 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary = scratch
-    height = depth.shape[0]
-    n_bands = bounds.shape[0] - 1
-    width = depth.shape[1]
+    height, width = depth.shape
     bg0 = np.uint8(background[0])
     bg1 = np.uint8(background[1])
     bg2 = np.uint8(background[2])
-    old = chunk_size(1)  # pieces go to whichever thread is free
-    for p in prange(n_bands):
-        lo = bounds[p]
-        hi = bounds[p + 1]
-        if lo >= hi:
+    lo = bounds[p]
+    hi = bounds[p + 1]
+    if lo >= hi:
+        return
+    clear_rows(depth, lo, hi, row_pixels)
+    for j in range(lo, hi):
+        for i in range(width):
+            color[j, i, 0] = bg0
+            color[j, i, 1] = bg1
+            color[j, i, 2] = bg2
+    fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
+    fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
+    for n in range(n_visible):
+        k = visible[n]
+        if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
             continue
-        clear_rows(depth, lo, hi, row_pixels)
-        for j in range(lo, hi):
-            for i in range(width):
-                color[j, i, 0] = bg0
-                color[j, i, 1] = bg1
-                color[j, i, 2] = bg2
-        fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
-        fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
-        for n in range(n_visible):
-            k = visible[n]
-            if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
+        for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
+            i0 = triangles[t, 0]
+            i1 = triangles[t, 1]
+            i2 = triangles[t, 2]
+            o0 = outcode[i0]
+            o1 = outcode[i1]
+            o2 = outcode[i2]
+            if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
                 continue
-            for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
-                i0 = triangles[t, 0]
-                i1 = triangles[t, 1]
-                i2 = triangles[t, 2]
-                o0 = outcode[i0]
-                o1 = outcode[i1]
-                o2 = outcode[i2]
-                if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
-                    continue
-                if ((o0 | o1 | o2) & NEEDS_CLIP) == 0:
-                    y0 = screen[i0, 1]
-                    y1 = screen[i1, 1]
-                    y2 = screen[i2, 1]
-                    if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
-                        continue  # misses this band
-                    _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                                   shadow_map, block, radius, field, soft, far, color, depth, deferred, False,
-                                   tri_id, bary, shade, lo, hi)
-                else:
-                    _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
-                                   flat, shadows, affine, shadow_map, block, radius, field, soft, far,
-                                   width, height, color, depth, deferred, tri_id, bary, shade, lo, hi,
-                                   poly[p], p_screen[p], p_inv_w[p], p_vary[p])
-    chunk_size(old)
+            if ((o0 | o1 | o2) & NEEDS_CLIP) == 0:
+                y0 = screen[i0, 1]
+                y1 = screen[i1, 1]
+                y2 = screen[i2, 1]
+                if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
+                    continue  # misses this band
+                _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                               shadow_map, block, radius, field, soft, far, color, depth, deferred, False,
+                               tri_id, bary, shade, lo, hi)
+            else:
+                _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
+                               flat, shadows, affine, shadow_map, block, radius, field, soft, far,
+                               width, height, color, depth, deferred, tri_id, bary, shade, lo, hi,
+                               poly[p], p_screen[p], p_inv_w[p], p_vary[p])

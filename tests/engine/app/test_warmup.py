@@ -18,7 +18,7 @@ from relief.systems.raster import kernels as rk, primitives as rp
 from relief.systems.shading import gouraud_kernel
 from relief.systems.atmosphere import sky_kernel
 kernels = (rk.vertex_kernel, rk.cull_chunks_kernel, rp.chunk_rows_kernel, rk.varyings_kernel, rp.band_split_kernel,
-           rk.raster_kernel, sky_kernel, gouraud_kernel)
+           rk.raster_kernel, rk._draw_band, sky_kernel, gouraud_kernel)
 warmup.compile_stage_rest()  # what the launching process compiles while the helper runs
 before = {k.py_func.__name__: sum(k.stats.cache_misses.values()) for k in kernels}
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
@@ -39,6 +39,7 @@ def test_the_helper_compiles_what_the_frame_needs(tmp_path):
     assert stats.pop("gouraud_kernel")[:2] == [0, 1]  # the cache was cold for what neither compiled ahead
     # The raster kernel loaded from what the helper wrote, and compiled nothing more.
     assert stats.pop("raster_kernel") == [1, 0, 1]
+    assert stats.pop("_draw_band")[1] == 0  # the band kernel it calls came with it
     for name, (hits, misses, signatures) in stats.items():
         # compile_stage_rest compiled each small kernel (the helper did not) in the variant
         # the frame then called: the frame compiled none of them again.
