@@ -27,7 +27,7 @@ uncounted_kernel = numba.njit(cache=True, nogil=True, _nrt=False)
 """Decorator for a serial kernel that allocates nothing, compiled without numba's reference
 counting. A serial kernel counts every array it passes into an inlined helper, atomically, at
 each call; a parallel loop's body does not. The raster's band kernel, compiled plainly, spent
-half its time there (topdown-300 on one thread: 113 ms a frame against 41 ms without)."""
+half its time there (topdown-300's raster on one thread: 113 ms against 41 ms without)."""
 
 
 # numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which
