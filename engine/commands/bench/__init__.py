@@ -94,7 +94,7 @@ def peak_rss_mb() -> float:
 def print_bench(r: dict) -> None:
     light = "moving light" if r["moving_light"] else "still light"
     shadows = f"shadows, {light}" if r["shadows"] else "no shadows"
-    if r["lod_nodes"]:  # the LOD's frame mesh keeps spare slots: only what it draws counts
+    if r["lod_nodes"]:  # a LOD scene's mesh is its nodes in view: say those and how many nodes
         mesh = f"{r['triangles_considered']:,} triangles in view ({r['lod_nodes']:,} LOD nodes)"
     else:
         mesh = f"{r['triangles']:,} triangles ({r['triangles_considered']:,} in view)"

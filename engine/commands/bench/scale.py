@@ -53,8 +53,7 @@ def scale_bench(source: str | None, overrides: list[str], sizes: list[int], fram
         args = ([source] if source else []) + [f"--set={o}" for o in (*overrides, *scale_overrides(n, max_error_px))]
         report = _run_child([*args, "--frames", str(frames), "--size", size_px])
         rows.append({"size": n, "frame_ms": report["frame_ms"], "frame_ms_min": report["frame_ms_min"],
-                     # drawn (in view, the map framed whole), not the frame mesh's slots, which
-                     # keep room for half again as many
+                     # drawn: in the chunks the view keeps (the map framed whole)
                      "triangles": report["triangles_considered"], "lod_nodes": report.get("lod_nodes", 0),
                      "peak_mb": report["peak_rss_mb"], "systems": report["systems"]})
     base = rows[0]["frame_ms"]
