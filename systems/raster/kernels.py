@@ -260,7 +260,7 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     perspective-correct barycentric weights of the triangle's first two vertices and its lit
     fraction go to ``tri_id`` (H, W) int32, ``bary`` (H, W, 2) float32 and ``shade`` (H, W) float32
     for the shading to resolve. A ``clipped`` piece of a triangle carries those weights in its
-    lit-colour varyings (:func:`_clip_and_fill`); a whole one has them from its corners' 1/w.
+    lit-colour varyings (:func:`_clip_polygon`); a whole one has them from its corners' 1/w.
 
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
@@ -382,12 +382,6 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
         e2_row += e2_dy
 
 
-# The clipper's sub-triangles (rare: only triangles crossing the near plane or the guard band)
-# call a compiled copy of the fill rather than a second inlined one, which would double the
-# raster's compile time on a first launch.
-_fill_clipped = kernel(_fill_triangle.py_func)
-
-
 @inline_kernel
 def _plane_distance(v, plane):
     # Clip-space planes, inside where >= 0: 0 near (z + w), 1..4 the guard band.
@@ -406,14 +400,14 @@ def _plane_distance(v, plane):
 
 
 @kernel
-def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, field, soft, far, width, height, color, depth, deferred, tri_id, bary, shade,
-                   row_lo, row_hi, poly, p_screen, p_inv_w, p_vary):
+def _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height, deferred,
+                  poly, p_screen, p_inv_w, p_vary):
     """Slow path for triangles crossing the near plane or the guard band: clip the polygon in
-    clip space (Sutherland–Hodgman) with its raw varyings, project it into the scratch vertex
-    rows ``p_*``, and fan it into triangles. With ``deferred`` the lit-colour varyings carry the
-    triangle's barycentric weights instead (corner k: 1 in channel k), so that every piece
-    reports them for the whole triangle."""
+    clip space (Sutherland–Hodgman) with its raw varyings and project it into the scratch vertex
+    rows ``p_*``; returns its vertex count (below 3: nothing left), for the band to fan into
+    triangles. With ``deferred`` the lit-colour varyings carry the triangle's barycentric weights
+    instead (corner k: 1 in channel k), so that every piece reports them for the whole
+    triangle."""
     src = poly[0]
     dst = poly[1]
     for row, v in enumerate((i0, i1, i2)):
@@ -448,22 +442,19 @@ def _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_am
                 m += 1
         n = m
         if n < 3:
-            return
+            return 0
         src, dst = dst, src
     # Project; the near plane keeps w >= near > 0 and the guard band keeps |x|, |y| <= GUARD w.
     for a in range(n):
         w = src[a, 3]
         if not (w > 0.0):
-            return
+            return 0
         iw = 1.0 / w
         p_screen[a, 0], p_screen[a, 1] = viewport(src[a, 0], src[a, 1], iw, width, height)
         p_inv_w[a] = iw
         for k in range(N_VARY):
             p_vary[a, k] = src[a, 4 + k] * iw
-    for a in range(1, n - 1):
-        _fill_clipped(p_screen, p_inv_w, p_vary, 0, a, a + 1, t, tri_lit, tri_amb, flat, shadows, affine,
-                      shadow_map, block, radius, field, soft, far, color, depth, deferred, True, tri_id, bary, shade,
-                      row_lo, row_hi)
+    return n
 
 
 @parallel_kernel
@@ -561,17 +552,26 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
             o2 = outcode[i2]
             if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
                 continue
-            if ((o0 | o1 | o2) & NEEDS_CLIP) == 0:
+            # One call site of the (inlined) fill for whole triangles and clipped pieces alike:
+            # a second would compile the fill twice, and a first launch waits for this kernel.
+            rows, row_inv_w, row_vary = screen, inv_w, vary
+            clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
+            pieces = 1
+            if not clipped:
                 y0 = screen[i0, 1]
                 y1 = screen[i1, 1]
                 y2 = screen[i2, 1]
                 if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
                     continue  # misses this band
-                _fill_triangle(screen, inv_w, vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                               shadow_map, block, radius, field, soft, far, color, depth, deferred, False,
-                               tri_id, bary, shade, lo, hi)
             else:
-                _clip_and_fill(clip, lit, ambient, light_tex, i0, i1, i2, t, tri_lit, tri_amb,
-                               flat, shadows, affine, shadow_map, block, radius, field, soft, far,
-                               width, height, color, depth, deferred, tri_id, bary, shade, lo, hi,
-                               poly[p], p_screen[p], p_inv_w[p], p_vary[p])
+                rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
+                pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
+                                       deferred, poly[p], rows, row_inv_w, row_vary) - 2
+                i0 = 0
+            for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
+                if clipped:
+                    i1 = piece + 1
+                    i2 = piece + 2
+                _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                               shadow_map, block, radius, field, soft, far, color, depth, deferred, clipped,
+                               tri_id, bary, shade, lo, hi)
