@@ -1,29 +1,32 @@
 """Halving the first launch: compile the raster kernel in a helper process.
 
 numba compiles a kernel the first time it is called and caches the machine code on disk, so
-only the very first launch pays — about 15–20 s on two cores, one kernel after another, since
-compiling is single-threaded. The raster kernel alone (the triangle fill, with its clipping
-path) is the longest of them: about as long as everything else a first frame compiles
-(generation, shading, shadows and the raster stage's small kernels) together. When its cache is
-cold, :func:`start` runs this module as a helper process that compiles just that kernel while
-the launching process compiles the rest on the way to its first frame; :meth:`Helper.system`,
-scheduled just before the raster stage, compiles the stage's small kernels
-(:func:`compile_stage_rest`) and then waits for the helper, so that the raster kernel loads
-from the cache it wrote instead of compiling a second time.
+only the very first launch pays, one kernel after another, since compiling is single-threaded.
+The raster kernel alone (the triangle fill, with its clipping path) is the longest of them.
+When its cache is cold, :func:`start` runs this module as a helper process that compiles it
+while the launching process compiles the rest on the way to its first frame. The raster
+stage's small kernels (:data:`STAGE_REST`) go to whichever process has time: the helper takes
+them from the end once the raster kernel is done, and :meth:`Helper.system`, scheduled just
+before the raster stage, from the start, each process claiming a kernel (a file in a directory
+the two share) before compiling it; then the launch waits for the helper, so that what the
+helper compiled loads from the cache it wrote instead of compiling a second time.
 
-The helper calls the kernel with tiny arrays of the same types as the real frame's, which
-compiles exactly the variant the frame needs (``tests/engine/app/test_warmup.py`` checks that
+The helper calls the kernels with tiny arrays of the same types as the real frame's, which
+compiles exactly the variants the frame needs (``tests/engine/app/test_warmup.py`` checks that
 the frame then compiles none of what the two processes compiled). If the helper fails, the
-frame compiles the kernel itself.
+frame compiles what it left itself.
 
-    python -m relief.engine.app.warmup        # what the helper runs (compiles the raster kernel, exits)
+    python -m relief.engine.app.warmup [CLAIMS]   # what the helper runs (compiles, exits)
 """
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 
@@ -61,46 +64,107 @@ def compile_raster_kernel() -> None:
                                        float(np.inf), np.zeros(3, np.int64), color, depth, False))
 
 
-def compile_stage_rest() -> None:
-    """Call the raster stage's other kernels (vertex stage, culling, varyings, band split, and
-    the sky painted after the fill) once with the frame's argument types: what the launching
-    process compiles while the helper compiles the raster kernel (or loads, when cached)."""
-    from relief.engine.transform import frustum_planes
-    from relief.systems.atmosphere import sky_gradient, sky_kernel
+def _tiny_stage():
+    """The tiny frame's mesh, camera and raster buffers, and its vertex ranges."""
     from relief.systems.generation.mesh import spans
-    from relief.systems.raster.kernels import cull_chunks_kernel, vertex_kernel
-    from relief.systems.raster.primitives import chunk_rows_kernel
 
     pos, tris, colors, clip_from_world, buffers = _tiny_mesh()
-    ranges = spans(len(pos))
-    vertex_kernel(ranges, pos, np.asarray(clip_from_world, np.float64), 8, 8, buffers.clip, buffers.screen,
-                  buffers.inv_w, buffers.outcode)
+    return pos, colors, np.asarray(clip_from_world, np.float64), buffers, spans(len(pos))
+
+
+def _vertex_stage() -> None:
+    from relief.systems.raster.kernels import vertex_kernel
+
+    pos, _, clip_from_world, buffers, ranges = _tiny_stage()
+    vertex_kernel(ranges, pos, clip_from_world, 8, 8, buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
+
+
+def _varyings_and_bands() -> None:
+    _, colors, _, buffers, ranges = _tiny_stage()
+    buffers.inv_w[:] = 1.0
+    buffers.outcode[:] = 0
     buffers.prepare(ranges, colors, buffers.no_colors, False, None, False)
+
+
+def _chunk_culling() -> None:
+    from relief.engine.transform import frustum_planes
+    from relief.systems.raster.kernels import cull_chunks_kernel
+
+    pos, _, clip_from_world, _, _ = _tiny_stage()
     lo, hi = pos.min(axis=0)[None, :], pos.max(axis=0)[None, :]
-    start, end = np.zeros(1, np.int32), np.full(1, len(tris), np.int32)
+    start, end = np.zeros(1, np.int32), np.full(1, 2, np.int32)
     cull_chunks_kernel(lo, hi, start, end, frustum_planes(clip_from_world), np.empty(1, np.int32), np.zeros(2, np.int64))
-    chunk_rows_kernel(lo, hi, clip_from_world, 8, np.empty((1, 2), np.int64))
+
+
+def _chunk_rows() -> None:
+    from relief.systems.raster.primitives import chunk_rows_kernel
+
+    pos, _, clip_from_world, _, _ = _tiny_stage()
+    chunk_rows_kernel(pos.min(axis=0)[None, :], pos.max(axis=0)[None, :], clip_from_world, 8,
+                      np.empty((1, 2), np.int64))
+
+
+def _sky() -> None:
+    from relief.systems.atmosphere import sky_gradient, sky_kernel
+
     zenith = np.full(3, 100.0, np.float32)
     sky_kernel(np.zeros((2, 2, 3), np.uint8), np.full((2, 2), np.inf, np.float32), np.eye(3), np.ones(2),
                sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True)
 
 
+STAGE_REST = (("vertex", _vertex_stage), ("varyings", _varyings_and_bands), ("culling", _chunk_culling),
+              ("chunk_rows", _chunk_rows), ("sky", _sky))
+"""The raster stage's other kernels (vertex stage, varyings and band split, culling, the
+chunks' rows, and the sky painted after the fill), each compiled by one call with the frame's
+argument types. The helper takes them from the end after the raster kernel, the launching
+process from the start once it reaches the raster stage, each claiming one before compiling it
+(:func:`compile_stage_rest`), so that whichever has time left does the rest."""
+
+
+def _claim(claims: str | None, name: str) -> bool:
+    """Whether this process is the first to claim step ``name`` in the directory ``claims``
+    (always, without one)."""
+    if claims is None:
+        return True
+    try:
+        os.close(os.open(os.path.join(claims, name), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    except OSError:
+        return True  # the directory is gone: compile it here rather than not at all
+    return True
+
+
+def compile_stage_rest(claims: str | None = None, reverse: bool = False) -> list[str]:
+    """Compile the :data:`STAGE_REST` kernels not yet claimed in ``claims`` (all of them
+    without), from the end with ``reverse``; returns the names of the steps this process took."""
+    taken = []
+    for name, step in reversed(STAGE_REST) if reverse else STAGE_REST:
+        if _claim(claims, name):
+            step()
+            taken.append(name)
+    return taken
+
+
 class Helper:
     """The helper process; :meth:`system` (a system for the schedule) compiles the raster
-    stage's small kernels in this process, then waits for the helper, once."""
+    stage's small kernels the helper has not claimed, in this process, then waits for the
+    helper, once."""
 
-    def __init__(self, process: subprocess.Popen) -> None:
+    def __init__(self, process: subprocess.Popen, claims: str) -> None:
         self.process = process
+        self.claims = claims
         self.done = False
 
     def wait(self) -> None:
         if not self.done:
             self.process.wait()
+            shutil.rmtree(self.claims, ignore_errors=True)
             self.done = True
 
     def system(self, world: World) -> None:
         if not self.done:
-            compile_stage_rest()  # while the helper compiles the raster kernel
+            compile_stage_rest(self.claims)  # while the helper compiles the raster kernel, or the rest from the end
         self.wait()
 
 
@@ -119,12 +183,19 @@ def start() -> Helper | None:
     if os.environ.get("RELIEF_NO_COMPILE_HELPER") or cache_warm() is not False:
         return None
     try:
-        process = subprocess.Popen([sys.executable, "-m", "relief.engine.app.warmup"], stdin=subprocess.DEVNULL,
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        claims = tempfile.mkdtemp(prefix="relief-warmup-")
     except OSError:
         return None  # no helper: this process compiles everything, as it would anyway
-    return Helper(process)
+    atexit.register(shutil.rmtree, claims, True)  # also when the launch ends before its first frame
+    try:
+        process = subprocess.Popen([sys.executable, "-m", "relief.engine.app.warmup", claims],
+                                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        shutil.rmtree(claims, ignore_errors=True)
+        return None
+    return Helper(process, claims)
 
 
 if __name__ == "__main__":
     compile_raster_kernel()
+    compile_stage_rest(sys.argv[1] if len(sys.argv) > 1 else None, reverse=True)

@@ -1,5 +1,6 @@
-"""The first-launch helper compiles exactly the raster kernel a frame then loads, and the
-launching process's share of the raster stage exactly the small kernels the frame then uses."""
+"""The first-launch helper compiles exactly the raster kernel a frame then loads, and the helper
+and the launching process between them, each its claimed share, exactly the raster stage's small
+kernels the frame then uses."""
 
 import json
 import os
@@ -9,7 +10,7 @@ import sys
 import pytest
 
 FRAME = """
-import json, os
+import json, os, sys
 os.environ["RELIEF_NO_COMPILE_HELPER"] = "1"
 from relief.engine.app import render_frame, warmup
 from relief.engine.preset import apply_overrides
@@ -19,31 +20,67 @@ from relief.systems.shading import gouraud_kernel
 from relief.systems.atmosphere import sky_kernel
 kernels = (rk.vertex_kernel, rk.cull_chunks_kernel, rp.chunk_rows_kernel, rk.varyings_kernel, rp.band_split_kernel,
            rk.raster_kernel, rk._draw_band, sky_kernel, gouraud_kernel)
-warmup.compile_stage_rest()  # what the launching process compiles while the helper runs
+taken = warmup.compile_stage_rest(sys.argv[1])  # the launching process's share, while the helper runs
 before = {k.py_func.__name__: sum(k.stats.cache_misses.values()) for k in kernels}
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
 stats = {k.py_func.__name__: (sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()),
                                len(k.signatures)) for k in kernels}
-print(json.dumps({"before": before, "after": stats}))
+print(json.dumps({"taken": taken, "before": before, "after": stats}))
 """
+
+# The raster stage's small kernels by the step of warmup.STAGE_REST that compiles them.
+STEP_KERNELS = {"vertex": ["vertex_kernel"], "varyings": ["varyings_kernel", "band_split_kernel"],
+                "culling": ["cull_chunks_kernel"], "chunk_rows": ["chunk_rows_kernel"], "sky": ["sky_kernel"]}
+
+
+def _claims(path, names):
+    path.mkdir()
+    for name in names:
+        (path / name).touch()
+    return str(path)
 
 
 @pytest.mark.slow
-def test_the_helper_compiles_what_the_frame_needs(tmp_path):
+def test_the_helper_and_the_launch_compile_what_the_frame_needs(tmp_path):
+    from relief.engine.app.warmup import STAGE_REST
+
+    assert sorted(name for name, _ in STAGE_REST) == sorted(STEP_KERNELS)
+    launch_steps, helper_steps = ["vertex", "varyings"], ["culling", "chunk_rows", "sky"]
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
-    subprocess.run([sys.executable, "-m", "relief.engine.app.warmup"], env=env, check=True, timeout=900)
-    out = subprocess.run([sys.executable, "-c", FRAME], env=env, check=True, capture_output=True, text=True,
-                         timeout=900)
+    # The helper, finding the launch's claims, compiles the raster kernel and the other steps;
+    # the launch, finding the helper's, compiles its own: each the variant the frame calls.
+    subprocess.run([sys.executable, "-m", "relief.engine.app.warmup", _claims(tmp_path / "h", launch_steps)],
+                   env=env, check=True, timeout=900)
+    out = subprocess.run([sys.executable, "-c", FRAME, _claims(tmp_path / "l", helper_steps)], env=env, check=True,
+                         capture_output=True, text=True, timeout=900)
     report = json.loads(out.stdout.splitlines()[-1])
     before, stats = report["before"], report["after"]
+    assert report["taken"] == launch_steps
     assert stats.pop("gouraud_kernel")[:2] == [0, 1]  # the cache was cold for what neither compiled ahead
     # The raster kernel loaded from what the helper wrote, and compiled nothing more.
     assert stats.pop("raster_kernel") == [1, 0, 1]
     assert stats.pop("_draw_band")[1] == 0  # the band kernel it calls came with it
-    for name, (hits, misses, signatures) in stats.items():
-        # compile_stage_rest compiled each small kernel (the helper did not) in the variant
-        # the frame then called: the frame compiled none of them again.
-        assert before[name] == 1 and (hits, misses, signatures) == (0, 1, 1), name
+    for step in launch_steps:
+        for name in STEP_KERNELS[step]:  # compiled once by the launch, not again by the frame
+            assert before[name] == 1 and stats.pop(name) == [0, 1, 1], name
+    for step in helper_steps:
+        for name in STEP_KERNELS[step]:  # loaded from the helper's cache: this process compiled none
+            assert before[name] == 0 and stats.pop(name) == [1, 0, 1], name
+    assert not stats
+
+
+def test_the_two_processes_split_the_steps_by_their_claims(tmp_path, monkeypatch):
+    from relief.engine.app import warmup
+
+    ran = []
+    steps = tuple((name, lambda name=name: ran.append(name)) for name in "abcde")
+    monkeypatch.setattr(warmup, "STAGE_REST", steps)
+    claims = _claims(tmp_path / "claims", ["e", "d"])  # the helper got this far first
+    assert warmup.compile_stage_rest(claims) == ["a", "b", "c"]  # the launch takes what is left
+    assert warmup.compile_stage_rest(claims, reverse=True) == []  # and nothing runs twice
+    assert ran == ["a", "b", "c"]
+    assert warmup.compile_stage_rest(None) == list("abcde")  # no claims: everything
+    assert warmup.compile_stage_rest(str(tmp_path / "gone")) == list("abcde")  # a lost directory: everything here
 
 
 def test_no_helper_when_the_cache_is_warm(monkeypatch):
@@ -74,9 +111,13 @@ def test_a_cold_cache_starts_the_helper_and_the_frame_waits_for_it(monkeypatch):
     monkeypatch.setattr(warmup.subprocess, "Popen", FakeProcess)
     monkeypatch.delenv("RELIEF_NO_COMPILE_HELPER", raising=False)
     helper = warmup.start()
-    assert started == [[sys.executable, "-m", "relief.engine.app.warmup"]]
+    claims = started[0][-1]
+    assert started == [[sys.executable, "-m", "relief.engine.app.warmup", claims]] and os.path.isdir(claims)
+    for name, _ in warmup.STAGE_REST:  # the helper has taken the raster stage's small kernels
+        open(os.path.join(claims, name), "w").close()
     helper.system(None)
     helper.system(None)  # later frames do not wait again
     assert FakeProcess.waits == 1
+    assert not os.path.exists(claims)  # the claims go with the helper
     monkeypatch.setenv("RELIEF_NO_COMPILE_HELPER", "1")
     assert warmup.start() is None
