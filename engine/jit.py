@@ -27,7 +27,13 @@ uncounted_kernel = numba.njit(cache=True, nogil=True, _nrt=False)
 """Decorator for a serial kernel that allocates nothing, compiled without numba's reference
 counting. A serial kernel counts every array it passes into an inlined helper, atomically, at
 each call; a parallel loop's body does not. The raster's band kernel, compiled plainly, spent
-half its time there (topdown-300's raster on one thread: 113 ms against 41 ms without)."""
+half its time there (topdown-300's raster on one thread: 113 ms against 41 ms without).
+
+The house pattern for a parallel kernel with a big loop body: the ``prange`` loop calls one of
+these per piece (a band, a span of vertices, a row). numba's passes over a parallel loop's body
+cost about as much again as compiling the body, and a first launch waits for every kernel it
+calls: measured from an empty cache, the raster kernel 50–54 s → 36–37 s, the noise 9.3 →
+6.7 s, the shading's and the haze's kernels 0.4–0.9 s each, the frame as fast as before."""
 
 
 # numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which

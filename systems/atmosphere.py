@@ -28,7 +28,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
 
@@ -130,19 +130,27 @@ def haze_kernel(ranges, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_t
     """Fade colours (N, 3) float32 ``lit`` and ``ambient`` of points (N, 3) float32, those in
     ``ranges`` ((M, 2) int64 [start, end)), towards the sky at the horizon in their direction from ``eye`` (with the sun's glow when ``glow``), by
     1 - exp(-(distance * inv_vis)²) (read from ``haze_table``, HAZE)."""
+    old = chunk_size(1)  # pieces go to whichever thread is free
+    for s in prange(ranges.shape[0]):
+        _haze_span(ranges[s, 0], ranges[s, 1], points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit,
+                   ambient)
+    chunk_size(old)
+
+
+@uncounted_kernel
+def _haze_span(start, end, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
+    """Points ``start`` to ``end - 1`` of :func:`haze_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
     iv = np.float32(inv_vis * HAZE_STEPS)
     top = np.float32(255.0)
-    old = chunk_size(1)  # pieces go to whichever thread is free
-    for s in prange(ranges.shape[0]):
-        for p in range(ranges[s, 0], ranges[s, 1]):
-            haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
-            for ch in range(3):
-                target = min(horizon[ch] + g * sun[ch], top)
-                lit[p, ch] += haze * (target - lit[p, ch])
-                ambient[p, ch] += haze * (target - ambient[p, ch])
-    chunk_size(old)
+    for p in range(start, end):
+        haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
+        for ch in range(3):
+            target = min(horizon[ch] + g * sun[ch], top)
+            lit[p, ch] += haze * (target - lit[p, ch])
+            ambient[p, ch] += haze * (target - ambient[p, ch])
 
 
 @parallel_kernel

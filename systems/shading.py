@@ -24,7 +24,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
@@ -105,16 +105,25 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
     ambient : float
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
     """
+    old = chunk_size(1)  # pieces go to whichever thread is free
+    for s in prange(ranges.shape[0]):
+        _gouraud_span(ranges[s, 0], ranges[s, 1], world_pos, normals, band, band_color, band_kd, band_ks,
+                      band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, out, out_ambient)
+    chunk_size(old)
+
+
+@uncounted_kernel
+def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
+                  light_kind, light, light_color, eye, ambient, out, out_ambient):
+    """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
-    old = chunk_size(1)  # pieces go to whichever thread is free
-    for s in prange(ranges.shape[0]):
-        for i in range(ranges[s, 0], ranges[s, 1]):
-            _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
-                   band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
-                   light_color, ex, ey, ez, amb, out, out_ambient, i)
-    chunk_size(old)
+    for i in range(start, end):
+        _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
+               band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
+               light_color, ex, ey, ez, amb, out, out_ambient, i)
 
 
 @parallel_kernel
@@ -518,15 +527,22 @@ def band_weights_kernel(ranges, heights, up_ny, up_to, blend, max_slope, success
     its own limit allows and passes on the rest (:func:`slope_successors`); the end of a chain
     keeps everything.
     """
+    for span in prange(ranges.shape[0]):
+        _weights_span(ranges[span, 0], ranges[span, 1], heights, up_ny, up_to, blend, max_slope, successor, weights)
+
+
+@uncounted_kernel
+def _weights_span(start, end, heights, up_ny, up_to, blend, max_slope, successor, weights):
+    """Points ``start`` to ``end - 1`` of :func:`band_weights_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
     n_bands = up_to.shape[0]
     zero = np.float32(0.0)
     one = np.float32(1.0)
     half = np.float32(0.5)
     to_degrees = np.float32(180.0 / np.pi)
-    for span in prange(ranges.shape[0]):
-        for p in range(ranges[span, 0], ranges[span, 1]):
-            _point_weights(p, heights, up_ny, up_to, blend, max_slope, successor, weights, n_bands, zero, one,
-                           half, to_degrees)
+    for p in range(start, end):
+        _point_weights(p, heights, up_ny, up_to, blend, max_slope, successor, weights, n_bands, zero, one,
+                       half, to_degrees)
 
 
 @inline_kernel
@@ -572,9 +588,18 @@ def _mix_kernel(ranges, weights, heights, band_color, band_kd, band_ks, band_shi
     none), is the bed's (``bed`` (3,) float32) fading into the band's as the depth reaches its
     ``clear_depth``."""
     for span in prange(ranges.shape[0]):
-        for i in range(ranges[span, 0], ranges[span, 1]):
-            _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth,
-                        bed, level, colors, kd, ks, shininess)
+        _mix_span(ranges[span, 0], ranges[span, 1], weights, heights, band_color, band_kd, band_ks, band_shininess,
+                  is_water, clear_depth, bed, level, colors, kd, ks, shininess)
+
+
+@uncounted_kernel
+def _mix_span(start, end, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed,
+              level, colors, kd, ks, shininess):
+    """Vertices ``start`` to ``end - 1`` of :func:`_mix_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
+    for i in range(start, end):
+        _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed,
+                    level, colors, kd, ks, shininess)
 
 
 @inline_kernel

@@ -15,7 +15,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import BILLOW, FBM, FRACTALS
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
 
 N_GRADIENTS = 16
 _ANGLES = 2.0 * np.pi * np.arange(N_GRADIENTS) / N_GRADIENTS
@@ -134,52 +134,59 @@ def _fbm_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, p
     :func:`_perlin_periodic` and each sample adds its octaves in order 0, 1, ..., so the map is
     bit-identical to evaluating the formula sample by sample.
     """
-    n_oct = freqs.shape[0]
-    inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
     old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         noise = np.empty(cols, np.float64)
-        for c in range(cols):
-            out[r, c] = 0.0
-        for o in range(n_oct):
-            period = periods[o]
-            seed = seeds[o]
-            f = freqs[o] * scale
-            off = offx[o]
-            y = (row0 + r) * f + offy[o]
-            y0 = np.floor(y)
-            fy = y - y0
-            iy = np.int64(y0)
-            v = _fade(fy)
-            # Columns are counted on the whole map here (col0 .. col0 + cols - 1).
-            start = col0
-            stop = col0 + cols
-            last_ix = np.int64(-1) << 62
-            g10x = g10y = g11x = g11y = 0.0
-            while start < stop:
-                x0 = np.floor(start * f + off)
-                ix = np.int64(x0)
-                # The run: samples start..end-1, all in cell ix (x grows with c). The estimate
-                # from the division may be one off by rounding; the two loops settle it exactly.
-                end = min(stop, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
-                while end > start + 1 and np.floor((end - 1) * f + off) > x0:
-                    end -= 1
-                while end < stop and np.floor(end * f + off) == x0:
-                    end += 1
-                if ix == last_ix + 1:  # the previous cell's right gradients are this one's left
-                    g00x, g00y, g01x, g01y = g10x, g10y, g11x, g11y
-                else:
-                    g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
-                    g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
-                g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
-                g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
-                last_ix = ix
-                for c in range(start, end):
-                    x = c * f + off
-                    noise[c - col0] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
-                start = end
-            _accumulate(out, r, noise, amps[o], mode, inv_bound)
+        _fbm_row(np.int64(r), noise, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, periods, mode, gx, gy, out)
     chunk_size(old)
+
+
+@uncounted_kernel
+def _fbm_row(r, noise, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, periods, mode, gx, gy, out):
+    """Row ``r`` of :func:`_fbm_kernel` (``noise``: (cols,) float64 scratch), a kernel of its
+    own (:data:`relief.engine.jit.uncounted_kernel`)."""
+    n_oct = freqs.shape[0]
+    inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
+    for c in range(cols):
+        out[r, c] = 0.0
+    for o in range(n_oct):
+        period = periods[o]
+        seed = seeds[o]
+        f = freqs[o] * scale
+        off = offx[o]
+        y = (row0 + r) * f + offy[o]
+        y0 = np.floor(y)
+        fy = y - y0
+        iy = np.int64(y0)
+        v = _fade(fy)
+        # Columns are counted on the whole map here (col0 .. col0 + cols - 1).
+        start = col0
+        stop = col0 + cols
+        last_ix = np.int64(-1) << 62
+        g10x = g10y = g11x = g11y = 0.0
+        while start < stop:
+            x0 = np.floor(start * f + off)
+            ix = np.int64(x0)
+            # The run: samples start..end-1, all in cell ix (x grows with c). The estimate
+            # from the division may be one off by rounding; the two loops settle it exactly.
+            end = min(stop, max(start + 1, np.int64(np.ceil((x0 + 1.0 - off) / f))))
+            while end > start + 1 and np.floor((end - 1) * f + off) > x0:
+                end -= 1
+            while end < stop and np.floor(end * f + off) == x0:
+                end += 1
+            if ix == last_ix + 1:  # the previous cell's right gradients are this one's left
+                g00x, g00y, g01x, g01y = g10x, g10y, g11x, g11y
+            else:
+                g00x, g00y = _lattice_gradient(ix, iy, seed, period, gx, gy)
+                g01x, g01y = _lattice_gradient(ix, iy + 1, seed, period, gx, gy)
+            g10x, g10y = _lattice_gradient(ix + 1, iy, seed, period, gx, gy)
+            g11x, g11y = _lattice_gradient(ix + 1, iy + 1, seed, period, gx, gy)
+            last_ix = ix
+            for c in range(start, end):
+                x = c * f + off
+                noise[c - col0] = _lerp_noise(x - x0, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v)
+            start = end
+        _accumulate(out, r, noise, amps[o], mode, inv_bound)
 
 
 @parallel_kernel
