@@ -33,7 +33,8 @@ The house pattern for a parallel kernel with a big loop body: the ``prange`` loo
 these per piece (a band, a span of vertices, a row). numba's passes over a parallel loop's body
 cost about as much again as compiling the body, and a first launch waits for every kernel it
 calls: measured from an empty cache, the raster kernel 50–54 s → 36–37 s, the noise 9.3 →
-6.7 s, the shading's and the haze's kernels 0.4–0.9 s each, the frame as fast as before."""
+6.7 s, the shading's, the haze's, the sky's and the vertex stage's kernels 0.4–0.9 s each,
+the frame as fast as before."""
 
 
 # numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which

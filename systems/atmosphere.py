@@ -67,44 +67,51 @@ def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, 
         (:func:`sky_gradient`); to_sun : (3,) float64 unit vector; sun : (3,) float32 glow
         colour; glow : bool, draw it (a directional light)
     """
+    m = world_from_view.astype(np.float32)
+    old = chunk_size(row_chunk(depth.shape[0]))  # rows go to whichever thread is free
+    for j in prange(depth.shape[0]):
+        _sky_row(np.int64(j), color, depth, m, ndc_scale, gradient, to_sun, sun, glow)
+    chunk_size(old)
+
+
+@uncounted_kernel
+def _sky_row(j, color, depth, m, ndc_scale, gradient, to_sun, sun, glow):
+    """Row ``j`` of :func:`sky_kernel` (``m``: its rotation as float32), a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
     height, width = depth.shape
     sx, sy, sz = np.float32(to_sun[0]), np.float32(to_sun[1]), np.float32(to_sun[2])
-    m = world_from_view.astype(np.float32)
     s0, s1, s2 = sun[0], sun[1], sun[2]
     half = np.float32(0.5)
     top = np.float32(255.0)
     one = np.float32(1.0)
     scale = np.float32(0.5 * (gradient.shape[0] - 1))
     step = np.float32(2.0 * ndc_scale[0] / width)
-    old = chunk_size(row_chunk(height))  # rows go to whichever thread is free
-    for j in prange(height):
-        vy = np.float32((1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1])
-        vy2 = vy * vy + one
-        # the view ray (vx, vy, -1) in world space is a + vx * b; its elevation's sine and its
-        # cosine to the sun are linear in vx, over the ray's length
-        ay = m[1, 1] * vy - m[1, 2]
-        cs = sx * (m[0, 1] * vy - m[0, 2]) + sy * ay + sz * (m[2, 1] * vy - m[2, 2])
-        cb = sx * m[0, 0] + sy * m[1, 0] + sz * m[2, 0]
-        x0 = np.float32(-ndc_scale[0]) + half * step
-        for i in range(width):
-            if depth[j, i] < np.inf:
-                continue
-            vx = x0 + np.float32(i) * step
-            inv = one / np.sqrt(vx * vx + vy2)
-            k = np.int64(((ay + m[1, 0] * vx) * inv + one) * scale + half)
-            r = gradient[k, 0]
-            g = gradient[k, 1]
-            b = gradient[k, 2]
-            if glow:
-                w = _glow((cs + cb * vx) * inv)
-                if w > np.float32(0.0):
-                    r = min(r + w * s0, top)
-                    g = min(g + w * s1, top)
-                    b = min(b + w * s2, top)
-            color[j, i, 0] = np.uint8(r + half)
-            color[j, i, 1] = np.uint8(g + half)
-            color[j, i, 2] = np.uint8(b + half)
-    chunk_size(old)
+    vy = np.float32((1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1])
+    vy2 = vy * vy + one
+    # the view ray (vx, vy, -1) in world space is a + vx * b; its elevation's sine and its
+    # cosine to the sun are linear in vx, over the ray's length
+    ay = m[1, 1] * vy - m[1, 2]
+    cs = sx * (m[0, 1] * vy - m[0, 2]) + sy * ay + sz * (m[2, 1] * vy - m[2, 2])
+    cb = sx * m[0, 0] + sy * m[1, 0] + sz * m[2, 0]
+    x0 = np.float32(-ndc_scale[0]) + half * step
+    for i in range(width):
+        if depth[j, i] < np.inf:
+            continue
+        vx = x0 + np.float32(i) * step
+        inv = one / np.sqrt(vx * vx + vy2)
+        k = np.int64(((ay + m[1, 0] * vx) * inv + one) * scale + half)
+        r = gradient[k, 0]
+        g = gradient[k, 1]
+        b = gradient[k, 2]
+        if glow:
+            w = _glow((cs + cb * vx) * inv)
+            if w > np.float32(0.0):
+                r = min(r + w * s0, top)
+                g = min(g + w * s1, top)
+                b = min(b + w * s2, top)
+        color[j, i, 0] = np.uint8(r + half)
+        color[j, i, 1] = np.uint8(g + half)
+        color[j, i, 2] = np.uint8(b + half)
 
 
 @inline_kernel

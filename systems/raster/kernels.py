@@ -82,38 +82,46 @@ def vertex_kernel(ranges, world_pos, clip_from_world, width, height, clip, scree
     """
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
-        for i in range(ranges[s, 0], ranges[s, 1]):
-            cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
-            clip[i, 0] = cx
-            clip[i, 1] = cy
-            clip[i, 2] = cz
-            clip[i, 3] = cw
-            code = 0
-            if cx < -cw:
-                code |= OUT_LEFT
-            if cx > cw:
-                code |= OUT_RIGHT
-            if cy < -cw:
-                code |= OUT_BOTTOM
-            if cy > cw:
-                code |= OUT_TOP
-            if cz < -cw or not (cw > 0.0):
-                code |= OUT_NEAR
-            if cz > cw:
-                code |= OUT_FAR
-            g = GUARD * cw
-            if not (abs(cx) <= g and abs(cy) <= g):
-                code |= OUT_GUARD
-            outcode[i] = code
-            if (code & NEEDS_CLIP) == 0:
-                iw = 1.0 / cw
-                screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, width, height)
-                inv_w[i] = iw
-            else:
-                screen[i, 0] = 0
-                screen[i, 1] = 0
-                inv_w[i] = 0.0
+        _vertex_span(ranges[s, 0], ranges[s, 1], world_pos, clip_from_world, width, height, clip, screen, inv_w,
+                     outcode)
     chunk_size(old)
+
+
+@uncounted_kernel
+def _vertex_span(start, end, world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
+    """Vertices ``start`` to ``end - 1`` of :func:`vertex_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
+    for i in range(start, end):
+        cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
+        clip[i, 0] = cx
+        clip[i, 1] = cy
+        clip[i, 2] = cz
+        clip[i, 3] = cw
+        code = 0
+        if cx < -cw:
+            code |= OUT_LEFT
+        if cx > cw:
+            code |= OUT_RIGHT
+        if cy < -cw:
+            code |= OUT_BOTTOM
+        if cy > cw:
+            code |= OUT_TOP
+        if cz < -cw or not (cw > 0.0):
+            code |= OUT_NEAR
+        if cz > cw:
+            code |= OUT_FAR
+        g = GUARD * cw
+        if not (abs(cx) <= g and abs(cy) <= g):
+            code |= OUT_GUARD
+        outcode[i] = code
+        if (code & NEEDS_CLIP) == 0:
+            iw = 1.0 / cw
+            screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, width, height)
+            inv_w[i] = iw
+        else:
+            screen[i, 0] = 0
+            screen[i, 1] = 0
+            inv_w[i] = 0.0
 
 
 @kernel
@@ -151,19 +159,27 @@ def varyings_kernel(ranges, inv_w, outcode, lit, ambient, light_tex, use_colors,
     clipping are skipped: the clipper interpolates the raw values)."""
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
-        for i in range(ranges[s, 0], ranges[s, 1]):
-            if (outcode[i] & NEEDS_CLIP) != 0:
-                continue
-            iw = inv_w[i]
-            if use_colors:
-                for k in range(3):
-                    vary[i, V_LIT + k] = lit[i, k] * iw
-                    if use_shadows:
-                        vary[i, V_AMB + k] = ambient[i, k] * iw
-            if use_shadows:
-                for k in range(4):
-                    vary[i, V_LIGHT + k] = light_tex[i, k] * iw
+        _varyings_span(ranges[s, 0], ranges[s, 1], inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows,
+                       vary)
     chunk_size(old)
+
+
+@uncounted_kernel
+def _varyings_span(start, end, inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
+    """Vertices ``start`` to ``end - 1`` of :func:`varyings_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
+    for i in range(start, end):
+        if (outcode[i] & NEEDS_CLIP) != 0:
+            continue
+        iw = inv_w[i]
+        if use_colors:
+            for k in range(3):
+                vary[i, V_LIT + k] = lit[i, k] * iw
+                if use_shadows:
+                    vary[i, V_AMB + k] = ambient[i, k] * iw
+        if use_shadows:
+            for k in range(4):
+                vary[i, V_LIGHT + k] = light_tex[i, k] * iw
 
 
 @inline_kernel
