@@ -90,9 +90,9 @@ def _chunk_culling() -> None:
     from relief.engine.transform import frustum_planes
     from relief.systems.raster.kernels import cull_chunks_kernel
 
-    pos, _, clip_from_world, _, _ = _tiny_stage()
+    pos, tris, _, clip_from_world, _ = _tiny_mesh()
     lo, hi = pos.min(axis=0)[None, :], pos.max(axis=0)[None, :]
-    start, end = np.zeros(1, np.int32), np.full(1, 2, np.int32)
+    start, end = np.zeros(1, np.int32), np.full(1, len(tris), np.int32)
     cull_chunks_kernel(lo, hi, start, end, frustum_planes(clip_from_world), np.empty(1, np.int32), np.zeros(2, np.int64))
 
 
