@@ -66,6 +66,8 @@ class Mesh:
     live : (M, 2) int64 or None, the vertex ranges [start, end) the triangles use, in pieces of
         at most SPAN (a frame mesh's built slots; None: every vertex): what the per-vertex
         passes (vertex stage, shading, haze, shadow receivers) compute, see :func:`work_spans`
+    vertex_group : int, when each chunk k owns the vertices [k g, (k + 1) g), that g (a frame
+        mesh's slots, one node each); 0 when chunks share vertices
     """
 
     rows: int
@@ -83,6 +85,7 @@ class Mesh:
     rewritten: np.ndarray | None = None
     lineage: int = -1  # the same for a frame mesh and the bigger copies it grows into (-1: none)
     live: np.ndarray | None = None
+    vertex_group: int = 0
 
     @property
     def n_vertices(self) -> int:

@@ -360,7 +360,8 @@ class FrameMesh:
                          triangles=np.zeros((nt, 3), np.int32),
                          chunk_start=(np.arange(capacity, dtype=np.int32) * NODE_TRIANGLES),
                          chunk_end=(np.arange(capacity, dtype=np.int32) * NODE_TRIANGLES),
-                         chunk_min=np.zeros((capacity, 3), np.float32), chunk_max=np.zeros((capacity, 3), np.float32))
+                         chunk_min=np.zeros((capacity, 3), np.float32), chunk_max=np.zeros((capacity, 3), np.float32),
+                         vertex_group=NODE_VERTICES)
         self.capacity = capacity
         self.keys = np.full(capacity, -1, np.int64)
         self.mesh.lineage = next(_LINEAGES)

@@ -210,25 +210,38 @@ def _field_pass(world: World, terrain: int, lt: int, light_row, settings, receiv
     field = world.get(lt, "shadow") if world.has(lt, "shadow") else None
     h = world.get(terrain, "heightmap")
     point = int(light_row["kind"]) == LIGHT_POINT
+    pyramid = settings.lod_max_error_px > 0  # nodes far away read coarser levels
     fresh = (not isinstance(field, ShadowField) or field.source is not h or field.point != point
-             or world.changed("heightmap", "terrain_shape"))
+             or field.pyramid != pyramid or world.changed("heightmap", "terrain_shape"))
     if fresh:
         shape = world.row("terrain_shape", terrain)
         water = float(shape["water_level"])
         field = ShadowField.of_heightmap(h, float(shape["cell_size"]), float(shape["max_height"]),
-                                         None if water < 0 else water, point)
+                                         None if water < 0 else water, point, pyramid)
         world.put(lt, "shadow", field)
-    if fresh or world.changed("light", "settings"):
+    swept = fresh or world.changed("light", "settings")
+    if swept:
         if point:
             field.light_point(np.asarray(light_row["position"], np.float64), settings.pcf_radius)
         else:
             direction = np.asarray(light_row["direction"], np.float64)
             field.light(-direction / np.linalg.norm(direction), settings.pcf_radius)
         world.resource("frame_stats").counters["shadow_passes"] = field.passes
-    elif not world.changed("mesh"):
+    levels = _node_levels(world, field, receivers)
+    if not swept and not world.changed("mesh") and (levels is None or np.array_equal(levels, field.placed_levels)):
         return
-    field.place(receivers.world_pos, receivers.work_spans())
+    field.place(receivers.world_pos, receivers.work_spans(), receivers.vertex_group, levels)
     world.mark_changed("shadow")
+
+
+def _node_levels(world: World, field: ShadowField, mesh) -> np.ndarray | None:
+    """The field level each node of a frame mesh reads (None: all read level 0): the camera's
+    distance to the node sets it, so it follows the camera even while the nodes stay."""
+    if field.levels == 1 or not mesh.vertex_group:
+        return None
+    cam = world.row("camera")
+    pixel = 2.0 * math.tan(math.radians(float(cam["fov_y"])) / 2.0) / world.resource("settings").height
+    return field.node_levels(mesh.chunk_min, mesh.chunk_max, cam["position"], pixel)
 
 
 def _place_receivers(shadow: ShadowMap, receivers) -> None:

@@ -44,6 +44,14 @@ from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel
 from relief.engine.transform import clamped_grid_cell
 
 FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps take every k-th
+# With the level of detail a field keeps coarser levels too (an atlas, see field_atlas), down to
+# LEVEL_MIN_SAMPLES on the shorter side, and each node of the frame reads the coarsest level
+# whose samples stand at most LEVEL_TEXEL_PX pixels apart at the node's nearest point: the frame
+# reads what the screen shows, not the whole map (an 8193² map's 4097² field is 268 MB, and
+# reading it row after row was most of its frame's shadow cost). Two pixels read less again but
+# shadow what the ray caster lights (tests/systems/test_heightfield_shadows.py).
+LEVEL_MIN_SAMPLES = 64
+LEVEL_TEXEL_PX = 1.0
 BIG = np.float32(1e30)  # the clearance where nothing lies upstream (finite, so it interpolates)
 # The light's angular radius in degrees for render.shadow_filter none, pcf3 and pcf5 (the sun's
 # own is 0.27°; a wider disk stands for haze and scattered light).
@@ -239,45 +247,129 @@ def surface_kernel(h, divisor, water, max_height, out):
     chunk_size(old)
 
 
+@inline_kernel
+def _faces(y00, y01, y10, y11, r, c, spacing, inv, lx, ly, lz, point):
+    """Whether cell (r, c)'s upper and lower triangle (corner heights y00 … y11, float64,
+    samples ``spacing`` apart, ``inv`` = 1 / spacing) face the light (1.0) or not (0.0); see
+    :func:`facing_kernel`."""
+    third = 1.0 / 3.0
+    ax, ay, az = lx, ly, lz
+    bx, by, bz = lx, ly, lz
+    if point:
+        ax = lx - (c + 2.0 * third) * spacing
+        ay = ly - (y00 + y01 + y11) * third
+        az = lz - (r + third) * spacing
+        bx = lx - (c + third) * spacing
+        by = ly - (y00 + y10 + y11) * third
+        bz = lz - (r + 2.0 * third) * spacing
+    # N ∝ (-gx, 1, -gz)
+    gx = (y01 - y00) * inv
+    gz = (y11 - y01) * inv
+    up = np.float32(1.0) if ay - gx * ax - gz * az > 0.0 else np.float32(0.0)
+    gz = (y10 - y00) * inv
+    gx = (y11 - y10) * inv
+    lo = np.float32(1.0) if by - gx * bx - gz * bz > 0.0 else np.float32(0.0)
+    return up, lo
+
+
 @parallel_kernel
 def facing_kernel(y, spacing, lx, ly, lz, point, cells):
     """Whether each cell's upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1)
     triangle faces the light (1) or not (0: N·L <= 0), into ``cells[..., 1]`` and
-    ``cells[..., 2]`` ((R, C, 4) float32), for the main pass's hard edges: a light towards
-    ``(lx, ly, lz)``, or with ``point`` a light at world position ``(lx, ly, lz)`` (L from each
-    triangle's centroid)."""
+    ``cells[..., 2]`` ((R, C, 4) float32, or a bigger atlas whose top left it fills), for the
+    main pass's hard edges: a light towards ``(lx, ly, lz)``, or with ``point`` a light at world
+    position ``(lx, ly, lz)`` (L from each triangle's centroid)."""
     rows, cols = y.shape
     inv = 1.0 / spacing
-    third = 1.0 / 3.0
     old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         for c in range(cols):
             up = np.float32(1.0)
             lo = np.float32(1.0)
             if r + 1 < rows and c + 1 < cols:
-                y00 = np.float64(y[r, c])
-                y01 = np.float64(y[r, c + 1])
-                y10 = np.float64(y[r + 1, c])
-                y11 = np.float64(y[r + 1, c + 1])
-                ax, ay, az = lx, ly, lz
-                bx, by, bz = lx, ly, lz
-                if point:
-                    ax = lx - (c + 2.0 * third) * spacing
-                    ay = ly - (y00 + y01 + y11) * third
-                    az = lz - (r + third) * spacing
-                    bx = lx - (c + third) * spacing
-                    by = ly - (y00 + y10 + y11) * third
-                    bz = lz - (r + 2.0 * third) * spacing
-                # N ∝ (-gx, 1, -gz)
-                gx = (y01 - y00) * inv
-                gz = (y11 - y01) * inv
-                up = np.float32(1.0) if ay - gx * ax - gz * az > 0.0 else np.float32(0.0)
-                gz = (y10 - y00) * inv
-                gx = (y11 - y10) * inv
-                lo = np.float32(1.0) if by - gx * bx - gz * bz > 0.0 else np.float32(0.0)
+                up, lo = _faces(np.float64(y[r, c]), np.float64(y[r, c + 1]), np.float64(y[r + 1, c]),
+                                np.float64(y[r + 1, c + 1]), r, c, spacing, inv, lx, ly, lz, point)
             cells[r, c, 1] = up
             cells[r, c, 2] = lo
     chunk_size(old)
+
+
+@parallel_kernel
+def levels_kernel(cells, rects, hard):
+    """Fill the coarse levels of a field's atlas ``cells`` from its level 0 (see
+    :func:`field_atlas`): level L's sample (i, j) is level 0's (i 2^L, j 2^L), its clearances
+    copied (exact there: the sweep saw every sample between). With ``hard`` edges a coarse
+    cell's triangles face away from the light (0) only where all four cells under it, one level
+    finer, face away on both triangles: a point of a coarse cell lies on finer faces turned
+    towards the light as often as not, and hiding it would be acne. Then every level's border
+    of one sample, repeating its edge, so a point on a level's last row or column reads no
+    other level's samples."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    for level in range(1, rects.shape[0]):
+        r0, c0, n_r, n_c = rects[level, 0], rects[level, 1], rects[level, 2], rects[level, 3]
+        f_r0, f_c0, f_r, f_c = rects[level - 1, 0], rects[level - 1, 1], rects[level - 1, 2], rects[level - 1, 3]
+        step = 1 << level
+        old = chunk_size(row_chunk(n_r))
+        for i in prange(n_r):
+            for j in range(n_c):
+                cells[r0 + i, c0 + j, 0] = cells[i * step, j * step, 0]
+                cells[r0 + i, c0 + j, 3] = cells[i * step, j * step, 3]
+                faces = one
+                if hard and i + 1 < n_r and j + 1 < n_c:
+                    faces = zero
+                    for a in range(2):
+                        for b in range(2):
+                            fi = 2 * i + a
+                            fj = 2 * j + b
+                            if fi + 1 < f_r and fj + 1 < f_c:
+                                if cells[f_r0 + fi, f_c0 + fj, 1] > zero or cells[f_r0 + fi, f_c0 + fj, 2] > zero:
+                                    faces = one
+                cells[r0 + i, c0 + j, 1] = faces
+                cells[r0 + i, c0 + j, 2] = faces
+        chunk_size(old)
+    for level in range(rects.shape[0]):
+        r0, c0, n_r, n_c = rects[level, 0], rects[level, 1], rects[level, 2], rects[level, 3]
+        last_r = r0 + n_r - 1
+        last_c = c0 + n_c - 1
+        for j in range(c0 - 1 if c0 > 0 else c0, last_c + 2):
+            src = min(max(j, c0), last_c)
+            for ch in range(4):
+                if r0 > 0:
+                    cells[r0 - 1, j, ch] = cells[r0, src, ch]
+                cells[last_r + 1, j, ch] = cells[last_r, src, ch]
+        for i in range(r0, last_r + 1):
+            for ch in range(4):
+                if c0 > 0:
+                    cells[i, c0 - 1, ch] = cells[i, c0, ch]
+                cells[i, last_c + 1, ch] = cells[i, last_c, ch]
+
+
+def field_levels(shape: tuple[int, int]) -> int:
+    """How many levels a field's atlas holds: level 0 and halvings while the shorter side keeps
+    at least LEVEL_MIN_SAMPLES samples."""
+    n = 1
+    while (min(shape) - 1) >> n >= LEVEL_MIN_SAMPLES:
+        n += 1
+    return n
+
+
+def field_atlas(shape: tuple[int, int], levels: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """Where each level of a field lies in its atlas, (levels, 4) int64 rows of (first row,
+    first column, rows, columns), and the atlas's (rows, columns). Level 0 is at the top left
+    exactly as a single field (one level) is; the coarser ones, level L's sample (i, j) at level
+    0's (i 2^L, j 2^L), stand in a column to its right, each with a border of one sample."""
+    rows, cols = shape
+    rects = np.zeros((levels, 4), np.int64)
+    rects[0] = (0, 0, rows, cols)
+    if levels == 1:
+        return rects, (rows, cols)
+    r = 1
+    for level in range(1, levels):
+        n_r, n_c = ((rows - 1) >> level) + 1, ((cols - 1) >> level) + 1
+        rects[level] = (r, cols + 2, n_r, n_c)
+        r += n_r + 2
+    return rects, (max(rows + 1, r - 1), cols + 2 + int(rects[1, 3]) + 1)
 
 
 def field_step(shape: tuple[int, int], limit: int = FIELD_LIMIT) -> int:
@@ -367,7 +459,9 @@ class ShadowField:
     float32: the clearance (under the light's disk's bottom edge), each cell's two triangles'
     facing (hard edges only), and the clearance under the disk's top edge (soft edges only)
     (:func:`~relief.systems.raster.kernels.field_factor`); ``receiver_tex`` each drawn vertex's
-    (column, row, 0, 1) on the grid.
+    (column, row, 0, 1) on the grid. With ``levels`` > 1 (the level of detail) ``block`` is an
+    atlas of the field and its coarser levels (:func:`field_atlas`, ``rects``), and
+    :meth:`place` puts each group of vertices (a node) on the level it is given.
     """
 
     step: int  # the swept grid takes every step-th sample
@@ -385,14 +479,19 @@ class ShadowField:
     _scratch: np.ndarray | None = None
     _top: np.ndarray | None = None  # a point light's sweep scratch (see point_sweep_kernel)
     _clear: np.ndarray | None = None  # and its clearances, (L, R, C)
+    pyramid: bool = False  # asked for the coarser levels (the level of detail)
+    levels: int = 1  # the atlas's levels (1: ``block`` is the field alone)
+    placed_levels: np.ndarray | None = None  # the group levels of the last place()
+    rects: np.ndarray | None = None  # (levels, 4) int64, see field_atlas
 
     @classmethod
     def of_heightmap(cls, h, cell_size: float, max_height: float, water: float | None,
-                     point: bool = False) -> ShadowField:
+                     point: bool = False, pyramid: bool = False) -> ShadowField:
         """The swept surface of heightmap ``h`` (an array, a memory-mapped or a streamed map:
         anything that slices ``h[::k, ::k]``), water flattened as the mesh draws it; for a point
         light (``point``) at most POINT_LIMIT samples a side, since its sweep runs whenever the
-        light moves."""
+        light moves. With ``pyramid`` (the level of detail) the field keeps its coarser levels
+        too."""
         step = field_step(h.shape, POINT_LIMIT if point else FIELD_LIMIT)
         if hasattr(h, "raw"):  # a memory-mapped file: its own samples, divided in the kernel
             samples, divisor = np.ascontiguousarray(h.raw[::step, ::step]), float(h.divisor)
@@ -400,9 +499,18 @@ class ShadowField:
             samples, divisor = np.ascontiguousarray(h[::step, ::step], np.float32), 1.0
         surface = np.empty(samples.shape, np.float32)
         surface_kernel(samples, divisor, -1.0 if water is None else float(water), float(max_height), surface)
+        levels = field_levels(samples.shape) if pyramid else 1
+        rects, atlas = field_atlas(samples.shape, levels)
         return cls(step, cell_size * step, surface, np.empty(samples.shape, np.float32),
-                   block=np.empty((*samples.shape, 4), np.float32), source=h, point=point,
-                   _scratch=np.empty((2, max(samples.shape)), np.float64))
+                   block=np.empty((*atlas, 4), np.float32), source=h, point=point,
+                   _scratch=np.empty((2, max(samples.shape)), np.float64), pyramid=pyramid, levels=levels,
+                   rects=rects)
+
+    @property
+    def cells(self) -> np.ndarray:
+        """The field itself (level 0), (R, C, 4): a view of ``block``."""
+        rows, cols = self.surface.shape
+        return self.block[:rows, :cols]
 
     def light(self, to_light: np.ndarray, soft: int) -> None:
         """Sweep for a light towards ``to_light``; ``soft`` (the PCF radius 0, 1, 2) picks the
@@ -410,17 +518,22 @@ class ShadowField:
         edge then fill ``block[..., 0]`` and ``block[..., 3]``; hard edges fill ``block[..., 0]``
         and the faces' facing."""
         radius = SOFT_DEGREES[soft]
+        lx, ly, lz = (float(v) for v in to_light)
         if radius == 0.0:
             clearance(self.surface, self.spacing, to_light, self.depth, self._scratch)
-            self.block[..., 0] = self.depth
-            lx, ly, lz = (float(v) for v in to_light)
+            self.cells[..., 0] = self.depth
             facing_kernel(self.surface, float(self.spacing), lx, ly, lz, False, self.block)
         else:
             for channel, degrees in ((0, -radius), (3, radius)):
                 clearance(self.surface, self.spacing, tilted(to_light, degrees), self.depth, self._scratch)
-                self.block[..., channel] = self.depth
+                self.cells[..., channel] = self.depth
         self.disk_degrees = radius
+        self._fill_levels()
         self.passes += 1
+
+    def _fill_levels(self) -> None:
+        if self.levels > 1:
+            levels_kernel(self.block, self.rects, self.disk_degrees == 0.0)
 
     def light_point(self, position: np.ndarray, soft: int) -> None:
         """Sweep for a point light at world ``position``: each sample stepping towards it, in
@@ -441,23 +554,42 @@ class ShadowField:
             self._top = np.empty((len(lights), rows, cols), np.float64)
             self._clear = np.empty((len(lights), rows, cols), np.float32)
         point_sweep_kernel(self.surface, pu, pv, lights, self._top, self._clear)
-        self.block[..., 0] = self._clear[0]
+        self.cells[..., 0] = self._clear[0]
         if radius == 0.0:
             facing_kernel(self.surface, float(self.spacing), float(position[0]), py, float(position[2]), True,
                           self.block)
         else:
-            self.block[..., 3] = self._clear[1]
+            self.cells[..., 3] = self._clear[1]
         self.disk_degrees = radius
+        self._fill_levels()
         self.passes += 1
 
-    def place(self, world_pos: np.ndarray, ranges: np.ndarray) -> None:
+    def place(self, world_pos: np.ndarray, ranges: np.ndarray, group: int = 0,
+              group_level: np.ndarray | None = None) -> None:
         """The position on the swept grid (column, row) of each vertex in ``ranges`` (the drawn
-        ones), for the per-pixel test."""
+        ones), for the per-pixel test; with ``group_level``, vertex i's on the atlas's level
+        ``group_level[i // group]`` (a node's vertices all on one level)."""
         n = len(world_pos)
         if self.receiver_tex is None or len(self.receiver_tex) != n:
             self.receiver_tex = np.zeros((n, 4), np.float32)
             self.receiver_tex[:, 3] = 1.0
-        place_kernel(ranges, world_pos, np.float32(1.0 / self.spacing), self.receiver_tex)
+        self.placed_levels = None if group_level is None else group_level.copy()
+        if group_level is None or self.levels == 1:
+            place_kernel(ranges, world_pos, np.float32(1.0 / self.spacing), self.receiver_tex)
+        else:
+            place_levels_kernel(ranges, world_pos, np.float32(1.0 / self.spacing), group,
+                                np.ascontiguousarray(group_level, np.int64), self.rects, self.receiver_tex)
+
+    def node_levels(self, lo: np.ndarray, hi: np.ndarray, eye: np.ndarray, pixel: float) -> np.ndarray:
+        """The level each box (``lo``, ``hi``: (K, 3) corners) reads: the coarsest whose samples
+        stand at most LEVEL_TEXEL_PX pixels apart at the box's nearest point, ``pixel`` being a
+        pixel's size per unit of distance (level 0 for a box the eye is in)."""
+        eye = np.asarray(eye, np.float64)
+        gap = np.maximum(np.maximum(lo - eye, 0.0), eye - hi)
+        reach = np.sqrt((gap * gap).sum(axis=1)) * (pixel * LEVEL_TEXEL_PX) / self.spacing  # in level-0 samples
+        with np.errstate(divide="ignore"):
+            level = np.floor(np.log2(np.maximum(reach, 1.0)))
+        return np.clip(level, 0, self.levels - 1).astype(np.int64)
 
 
 @parallel_kernel
@@ -467,6 +599,25 @@ def place_kernel(ranges, world_pos, inv_spacing, out):
         for i in range(ranges[s, 0], ranges[s, 1]):
             out[i, 0] = world_pos[i, 0] * inv_spacing
             out[i, 1] = world_pos[i, 2] * inv_spacing
+    chunk_size(old)
+
+
+@parallel_kernel
+def place_levels_kernel(ranges, world_pos, inv_spacing, group, group_level, rects, out):
+    """:func:`place_kernel` on an atlas: vertex i on level ``group_level[i // group]`` (clamped
+    to the level's last sample, which for a side not 2^k + 1 samples long stops short of the
+    map's edge)."""
+    old = chunk_size(1)  # pieces go to whichever thread is free
+    for s in prange(ranges.shape[0]):
+        for i in range(ranges[s, 0], ranges[s, 1]):
+            level = group_level[i // group]
+            if level == 0:
+                out[i, 0] = world_pos[i, 0] * inv_spacing
+                out[i, 1] = world_pos[i, 2] * inv_spacing
+            else:
+                scale = inv_spacing / np.float32(1 << level)
+                out[i, 0] = min(world_pos[i, 0] * scale, np.float32(rects[level, 3] - 1)) + np.float32(rects[level, 1])
+                out[i, 1] = min(world_pos[i, 2] * scale, np.float32(rects[level, 2] - 1)) + np.float32(rects[level, 0])
     chunk_size(old)
 
 

@@ -9,7 +9,15 @@ import pytest
 from relief.engine.app import build_world, core_schedule
 from relief.engine.preset import apply_overrides
 from relief.engine.sources import resolve
-from relief.systems.shadow.heightfield import BIG, ShadowField, clearance, field_step
+from relief.systems.shadow.heightfield import (
+    BIG,
+    LEVEL_TEXEL_PX,
+    ShadowField,
+    clearance,
+    field_atlas,
+    field_levels,
+    field_step,
+)
 
 from ..shadow_truth import compare, ray_cast_hidden
 
@@ -259,3 +267,135 @@ def test_the_point_light_reference_is_the_directional_one_for_a_far_light():
     to_light = np.array([-1.0, 0.4, 0.2]) / np.linalg.norm([-1.0, 0.4, 0.2])
     far = ray_cast_hidden_point(y, cell, points, np.array([128.0, 0.0, 128.0]) + 1e6 * to_light)
     assert 0.1 < far.mean() < 0.9 and np.array_equal(far, ray_cast_hidden(y, cell, points, to_light))
+
+
+# -- the coarser levels a field keeps for the level of detail ------------------------------------
+@pytest.fixture(scope="module")
+def wide_ground():
+    """300 x 271 samples of the shared USGS map (normalised): three levels of a field."""
+    from relief.engine.app import scene_heightmap
+
+    return np.ascontiguousarray(scene_heightmap(resolve("usgs-real1"))[150:450, 100:371], np.float32)
+
+
+def _field(h, soft, point=False, pyramid=True, light=(0.7, 0.45, -0.3)):
+    f = ShadowField.of_heightmap(h, 1.5, 30.0, None, point=point, pyramid=pyramid)
+    if point:
+        f.light_point(np.array([40.0, 80.0, 150.0]), soft)
+    else:
+        to_light = np.asarray(light, np.float64)
+        f.light(to_light / np.linalg.norm(to_light), soft)
+    return f
+
+
+@pytest.mark.parametrize("shape", [(257, 257), (300, 200)])
+def test_the_atlas_keeps_level_zero_as_it_was_and_each_level_apart(shape):
+    levels = field_levels(shape)
+    assert levels == (3 if shape == (257, 257) else 2)  # down to LEVEL_MIN_SAMPLES on the shorter side
+    assert field_atlas(shape, 1)[1] == shape  # one level: the field alone, as without the level of detail
+    rects, (rows, cols) = field_atlas(shape, levels)
+    assert tuple(rects[0]) == (0, 0, *shape)
+    taken = np.zeros((rows, cols), np.int64)
+    for level, (r0, c0, n_r, n_c) in enumerate(rects):
+        assert (n_r, n_c) == ((shape[0] - 1) // 2 ** level + 1, (shape[1] - 1) // 2 ** level + 1)
+        # with its border of one sample (none above or left of level 0), inside the atlas
+        top, left = max(r0 - 1, 0), max(c0 - 1, 0)
+        assert r0 + n_r + 1 <= rows and c0 + n_c + 1 <= cols
+        taken[top:r0 + n_r + 1, left:c0 + n_c + 1] += 1
+    assert taken.max() == 1  # no two levels (nor their borders) overlap
+
+
+@pytest.mark.parametrize("soft, point", [(0, False), (1, False), (0, True), (2, True)])
+def test_a_coarse_level_is_the_field_at_its_stride_facing_away_only_where_all_below_does(wide_ground, soft, point):
+    h = wide_ground
+    light = (0.9, 0.2, -0.3)  # low: some cells of level 1 face away whole
+    f = _field(h, soft, point, light=light)
+    assert f.levels == 3
+    flat = _field(h, soft, point, pyramid=False, light=light)
+    np.testing.assert_array_equal(f.cells[..., 0], flat.block[..., 0])  # level 0 unchanged
+    channels = [0, 3] if soft else [0, 1, 2]
+    np.testing.assert_array_equal(f.cells[..., channels], flat.block[..., channels])
+    for level in range(1, f.levels):
+        r0, c0, n_r, n_c = f.rects[level]
+        s = 2 ** level
+        got = f.block[r0:r0 + n_r, c0:c0 + n_c]
+        want = flat.block[::s, ::s]
+        clear = [0, 3] if soft else [0]
+        np.testing.assert_array_equal(got[..., clear], want[..., clear])
+        if not soft:  # a coarse cell faces away only where the four finer cells under it all do
+            fr0, fc0, f_r, f_c = f.rects[level - 1]
+            finer = f.block[fr0:fr0 + f_r, fc0:fc0 + f_c, 1:3].max(axis=-1)
+            for i, j in np.ndindex(n_r - 1, n_c - 1):
+                under = finer[2 * i:min(2 * i + 2, f_r - 1), 2 * j:min(2 * j + 2, f_c - 1)]
+                assert got[i, j, 1] == got[i, j, 2] == under.max(), (level, i, j)
+            if level == 1:
+                assert (got[:, :, 1:3] == 0).any() and (got[:, :, 1:3] == 1).any()
+        # the border repeats the level's edge
+        np.testing.assert_array_equal(f.block[r0 - 1, c0:c0 + n_c], got[0])
+        np.testing.assert_array_equal(f.block[r0 + n_r, c0:c0 + n_c], got[-1])
+        np.testing.assert_array_equal(f.block[r0:r0 + n_r, c0 - 1], got[:, 0])
+        np.testing.assert_array_equal(f.block[r0:r0 + n_r, c0 + n_c], got[:, -1])
+
+
+def test_placed_on_a_level_a_point_reads_what_that_level_alone_gives(wide_ground):
+    """A node's vertices placed on level L of the atlas: every point of its triangles is lit as a
+    field of level L's samples alone lights it (and level 0 as the field itself)."""
+    from relief.systems.raster.kernels import field_factor
+
+    h = wide_ground
+    for soft in (0, 1):
+        f = _field(h, soft)
+        rows, cols = f.surface.shape
+        rng = np.random.default_rng(soft)
+        # four groups of 3 vertices, each group a triangle somewhere on the map, on levels 0, 1, 0, 1
+        pos = np.zeros((12, 3), np.float32)
+        pos[:, 0] = rng.uniform(0, (cols - 1) * f.spacing, 12)
+        pos[:, 2] = rng.uniform(0, (rows - 1) * f.spacing, 12)
+        pos[-1, 0], pos[-1, 2] = (cols - 1) * f.spacing, (rows - 1) * f.spacing  # the far corner
+        group_level = np.array([0, 1, 0, 1], np.int64)
+        f.place(pos, np.array([[0, 12]], np.int64), 3, group_level)
+        for g, level in enumerate(group_level):
+            s = 2 ** level
+            r0, c0, n_r, n_c = f.rects[level]
+            alone = np.ascontiguousarray(f.block[r0:r0 + n_r, c0:c0 + n_c])
+            for w in rng.dirichlet(np.ones(3), 20).astype(np.float32):
+                tex = w @ f.receiver_tex[3 * g:3 * g + 3, :2]
+                # the vertices on level L's grid (a side not 2^k + 1 long stops short of the map's edge)
+                u = np.float32(w @ np.minimum(pos[3 * g:3 * g + 3, 0] / (f.spacing * s), n_c - 1))
+                v = np.float32(w @ np.minimum(pos[3 * g:3 * g + 3, 2] / (f.spacing * s), n_r - 1))
+                want = field_factor(u, v, alone, bool(soft))
+                got = field_factor(np.float32(tex[0]), np.float32(tex[1]), f.block, bool(soft))
+                assert got == pytest.approx(want, abs=2e-3), (soft, g, level)
+
+
+def test_nodes_read_coarser_levels_the_farther_they_are():
+    f = _field(np.random.default_rng(4).random((513, 513)).astype(np.float32), 1)
+    assert f.levels == 4
+    pixel = 2.0 * math.tan(math.radians(30.0)) / 720  # a pixel per unit of distance (60° over 720 rows)
+    near = f.spacing * LEVEL_TEXEL_PX / pixel  # where a level-0 sample stands LEVEL_TEXEL_PX pixels wide
+    eye = np.zeros(3)
+    lo = np.array([[-1.0, 0, 0], [0.5, 0, 0], [1.99, 0, 0], [2.01, 0, 0], [4.01, 0, 0], [1e9, 0, 0]]) * [near, 1, 1]
+    levels = f.node_levels(lo, lo + [near, 1, 1], eye, pixel)
+    # level L once its samples, 2^L apart, stand within LEVEL_TEXEL_PX pixels at the box's
+    # nearest point; the eye inside a box: level 0; beyond the last level: the last
+    assert levels.tolist() == [0, 0, 0, 1, 2, 3]
+
+
+def test_the_level_of_detail_keeps_the_field_s_levels_and_the_full_mesh_does_not():
+    world, schedule = _world("terrain.size=513", "render.lod.max_error_px=1", "render.width=400", "render.height=300")
+    field = world.get(world.resource("scene").light, "shadow")
+    assert field.levels == field_levels(field.surface.shape) > 1
+    levels = field.placed_levels
+    assert levels is not None and levels.min() == 0 and levels.max() >= 1  # near nodes fine, far ones coarse
+    cam = world.resource("scene").camera
+    target = world.get(cam, "camera", "target").copy()
+    pos = world.get(cam, "camera", "position").copy()
+    world.set(cam, "camera", "position", target + (pos - target) * 3.0)  # back away: coarser
+    schedule.run(world)
+    farther = world.get(world.resource("scene").light, "shadow").placed_levels
+    assert world.get(world.resource("scene").light, "shadow").passes == field.passes  # no new sweep
+    live = world.get(world.resource("scene").terrain, "mesh").chunk_end > 0
+    assert farther[live].mean() > levels[live].mean()
+    world, _ = _world()
+    field = world.get(world.resource("scene").light, "shadow")
+    assert field.levels == 1 and field.block.shape[:2] == field.surface.shape and field.placed_levels is None
