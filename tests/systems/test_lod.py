@@ -21,6 +21,14 @@ def rough(n, seed=0):
     return h.astype(np.float32)
 
 
+def smooth(n, seed=0):
+    """Rolling hills: most of the map's nodes draw coarse within a pixel."""
+    rng = np.random.default_rng(seed)
+    r, c = np.mgrid[0:n, 0:n].astype(np.float64)
+    y = 0.5 + 0.2 * np.sin(c / 23 + rng.uniform(0, 6)) * np.cos(r / 17) + 0.04 * np.sin(c / 5.3 + r / 7.1)
+    return y.astype(np.float32)
+
+
 def drawn_error(h, level, i, j, max_height):
     """Slow reference: the largest |sample - node surface| under node (level, i, j)."""
     rows, cols = h.shape
@@ -60,7 +68,7 @@ def test_node_errors_match_a_slow_reference_and_grow_with_the_level():
                     assert err[i, j] == pytest.approx(max(exact, *children), abs=1e-4)  # ... and no more
 
 
-def reference_select(lod, eye, planes, k_factor, tau):
+def reference_select(lod, eye, planes, k_factor, tau, spacing=math.inf):
     """Slow reference: the same rule, recursively in Python."""
     rows, cols = lod.shape
     out = []
@@ -78,7 +86,8 @@ def reference_select(lod, eye, planes, k_factor, tau):
         if ((corner * planes[:, :3]).sum(1) + planes[:, 3] < 0).any():
             return
         d = float(np.linalg.norm(np.maximum(np.maximum(box_lo - eye, 0.0), eye - box_hi)))
-        if level == 0 or (d > 0 and k_factor * lod.err[k] <= tau * d):
+        if level == 0 or (d > 0 and k_factor * lod.err[k] <= tau * d
+                          and k_factor * lod.cell_size * 2 ** level <= spacing * d):
             out.append((level, i, j))
             return
         for a in (0, 1):
@@ -92,7 +101,8 @@ def reference_select(lod, eye, planes, k_factor, tau):
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_selection_matches_a_brute_force_reference(seed):
+@pytest.mark.parametrize("spacing", [math.inf, 4.0])
+def test_selection_matches_a_brute_force_reference(seed, spacing):
     rng = np.random.default_rng(seed)
     h = rough(257, seed)
     lod = build_lod(h, 1.0, 60.0, 1.0, None, np.array([0.5, 1.0], np.float32))
@@ -100,9 +110,71 @@ def test_selection_matches_a_brute_force_reference(seed):
     target = np.array([rng.uniform(0, 256), 20.0, rng.uniform(0, 256)])
     clip_from_world = perspective(60.0, 4 / 3, 0.5, 5000.0) @ look_at(eye, target, (0, 1, 0))
     tau = rng.choice([0.5, 1.0, 4.0])
-    nodes = select(lod, eye, clip_from_world, 60.0, 600, tau)
+    nodes = select(lod, eye, clip_from_world, 60.0, 600, tau, spacing * tau)
     k_factor = 600 / (2 * math.tan(math.radians(30)))
-    assert sorted(map(tuple, nodes.tolist())) == reference_select(lod, eye, frustum_planes(clip_from_world), k_factor, tau)
+    want = reference_select(lod, eye, frustum_planes(clip_from_world), k_factor, tau, spacing * tau)
+    assert sorted(map(tuple, nodes.tolist())) == want
+
+
+def _drawn_heights(lod, level, i, j):
+    """The node's drawn surface (normalised heights) and the true samples under it, at every
+    full-resolution sample it covers: its grid of stride 2^level, the full mesh's diagonal."""
+    rows, cols = lod.shape
+    s = 1 << level
+    r0, c0 = i * NODE * s, j * NODE * s
+    r = np.arange(r0, min(r0 + NODE * s, rows - 1) + 1)
+    c = np.arange(c0, min(c0 + NODE * s, cols - 1) + 1)
+    rr, cc = np.meshgrid(r, c, indexing="ij")
+
+    def vertex(a, b):  # the node's vertex (clamped to the map's last row and column)
+        return lod.samples[np.minimum(a, rows - 1), np.minimum(b, cols - 1)].astype(np.float64)
+
+    gr, gc = (rr - r0) // s, (cc - c0) // s
+    gr, gc = np.minimum(gr, NODE - 1), np.minimum(gc, NODE - 1)
+    ar, ac = r0 + gr * s, c0 + gc * s
+    br, bc = np.minimum(ar + s, rows - 1), np.minimum(ac + s, cols - 1)
+    fv = np.where(br > ar, (rr - ar) / np.maximum(br - ar, 1), 0.0)
+    fu = np.where(bc > ac, (cc - ac) / np.maximum(bc - ac, 1), 0.0)
+    y00, y01, y10, y11 = vertex(ar, ac), vertex(ar, bc), vertex(br, ac), vertex(br, bc)
+    upper = (1 - fu) * y00 + (fu - fv) * y01 + fv * y11
+    lower = (1 - fv) * y00 + (fv - fu) * y10 + fu * y11
+    drawn = np.where(fu >= fv, upper, lower)
+    return rr, cc, drawn, lod.samples[rr, cc].astype(np.float64)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_drawn_surface_stands_within_the_bound_on_screen(seed):
+    """Every full-resolution sample of every selected node, projected with its drawn height and
+    its true one: the two points at most about ``tau`` pixels apart on screen. The bound is
+    K e / d at the view's axis; off the axis a point's depth is shorter than its distance, by up
+    to the cosine of half the view's diagonal (1.39x here), and the test allows that."""
+    rng = np.random.default_rng(seed)
+    max_height = 50.0
+    lod = build_lod(smooth(513, seed), 1.0, max_height, 1.0, None, np.array([0.5, 1.0], np.float32))
+    width, height, fov = 800, 600, 60.0
+    eye = np.array([rng.uniform(0, 256), rng.uniform(40, 160), rng.uniform(-80, 0)])
+    target = np.array([rng.uniform(64, 192), 10.0, rng.uniform(96, 224)])
+    clip_from_world = perspective(fov, width / height, 0.5, 5000.0) @ look_at(eye, target, (0, 1, 0))
+    tau = 1.0
+    nodes = select(lod, eye, clip_from_world, fov, height, tau)  # the error alone (no spacing bound)
+    coarse = nodes[nodes[:, 0] > 0]
+    assert len(coarse) > 40
+    worst = 0.0
+    for level, i, j in coarse:
+        rr, cc, drawn, true = _drawn_heights(lod, int(level), int(i), int(j))
+        pts = []
+        for y in (drawn, true):
+            p = np.stack([cc.ravel() * lod.cell_size, y.ravel() * max_height, rr.ravel() * lod.cell_size,
+                          np.ones(rr.size)], 1) @ clip_from_world.T
+            pts.append(p)
+        w = np.minimum(pts[0][:, 3], pts[1][:, 3])
+        seen = w > 0.5
+        if not seen.any():
+            continue
+        screen = [np.stack([p[seen, 0] / p[seen, 3] * width / 2, p[seen, 1] / p[seen, 3] * height / 2], 1) for p in pts]
+        worst = max(worst, float(np.linalg.norm(screen[0] - screen[1], axis=1).max()))
+    half_diagonal = math.atan(math.tan(math.radians(fov / 2)) * math.hypot(1.0, width / height))
+    assert 0.2 * tau < worst <= tau / math.cos(half_diagonal), worst
 
 
 def test_flat_ground_stays_coarse_and_rough_ground_refines():
