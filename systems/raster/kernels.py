@@ -222,10 +222,12 @@ def shadow_factor(u, v, d, shadow_map, block, radius):
 def field_factor(u, v, cells, soft):
     """Lit fraction of a point at (u, v) on a heightfield shadow's grid (column, row).
 
-    ``cells[r, c]`` holds the sample's clearance below the light (world units, >= 0 lit),
-    whether the upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1) triangles of
-    its cell face the light (1) or not (0), as the mesh splits the cell, and, with ``soft``, the
-    clearance below the top edge of the light's disk (channel 0 is then below its bottom edge).
+    ``cells[r, c, 0]`` holds the sample's clearance below the light (world units, >= 0 lit),
+    ``cells[r, c, 1]`` with ``soft`` the clearance below the top edge of the light's disk
+    (channel 0 is then below its bottom edge), with hard edges which of its cell's triangles,
+    as the mesh splits the cell, face the light: 1 for the upper (r, c)(r, c+1)(r+1, c+1), plus
+    2 for the lower (r, c)(r+1, c)(r+1, c+1) (two channels, not four: a big map's field is read
+    from memory every frame, and half the bytes cost half the time).
     The clearances, interpolated over the point's triangle, give 1 (lit) or 0 (hidden), or with
     ``soft`` the share of the disk above the horizon, as the clearance goes from the top edge's
     to the bottom's. Hard edges hide a point on a face turned away outright (the face shadows
@@ -240,7 +242,8 @@ def field_factor(u, v, cells, soft):
     fu = min(max(u - np.float32(c), np.float32(0.0)), np.float32(1.0))
     fv = min(max(v - np.float32(r), np.float32(0.0)), np.float32(1.0))
     if fu >= fv:
-        if cells[r, c, 1] == np.float32(0.0) and not soft:
+        faces = cells[r, c, 1]
+        if not soft and faces != np.float32(1.0) and faces != np.float32(3.0):
             return np.float32(0.0)
         w00, w01, w11 = np.float32(1.0) - fu, fu - fv, fv  # (r, c), (r, c+1), (r+1, c+1)
         lo = w00 * cells[r, c, 0] + w01 * cells[r, c + 1, 0] + w11 * cells[r + 1, c + 1, 0]
@@ -248,9 +251,9 @@ def field_factor(u, v, cells, soft):
             return np.float32(1.0)
         if not soft:
             return np.float32(0.0)
-        hi = w00 * cells[r, c, 3] + w01 * cells[r, c + 1, 3] + w11 * cells[r + 1, c + 1, 3]
+        hi = w00 * cells[r, c, 1] + w01 * cells[r, c + 1, 1] + w11 * cells[r + 1, c + 1, 1]
     else:
-        if cells[r, c, 2] == np.float32(0.0) and not soft:
+        if not soft and cells[r, c, 1] < np.float32(2.0):
             return np.float32(0.0)
         w00, w10, w11 = np.float32(1.0) - fv, fv - fu, fu  # (r, c), (r+1, c), (r+1, c+1)
         lo = w00 * cells[r, c, 0] + w10 * cells[r + 1, c, 0] + w11 * cells[r + 1, c + 1, 0]
@@ -258,7 +261,7 @@ def field_factor(u, v, cells, soft):
             return np.float32(1.0)
         if not soft:
             return np.float32(0.0)
-        hi = w00 * cells[r, c, 3] + w10 * cells[r + 1, c, 3] + w11 * cells[r + 1, c + 1, 3]
+        hi = w00 * cells[r, c, 1] + w10 * cells[r + 1, c, 1] + w11 * cells[r + 1, c + 1, 1]
     if hi <= np.float32(0.0):
         return np.float32(0.0)
     return hi / (hi - lo)
@@ -503,7 +506,7 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     shadow = (shadows, affine, shadow_map, block, radius, field, soft)
         bool; bool, W = 1 for every vertex (directional light); (S, S) float32; (S, S, 2)
         float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard);
-        bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 4) and
+        bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 2) and
         ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft
     target = (far, color, depth, deferred, tri, bary, shade)
         fragments further than ``far`` are dropped; color (H, W, 3) uint8 and depth (H, W)

@@ -275,8 +275,8 @@ def _faces(y00, y01, y10, y11, r, c, spacing, inv, lx, ly, lz, point):
 @parallel_kernel
 def facing_kernel(y, spacing, lx, ly, lz, point, cells):
     """Whether each cell's upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1)
-    triangle faces the light (1) or not (0: N·L <= 0), into ``cells[..., 1]`` and
-    ``cells[..., 2]`` ((R, C, 4) float32, or a bigger atlas whose top left it fills), for the
+    triangle faces the light or not (N·L <= 0), into ``cells[..., 1]`` (1 for the upper, plus 2
+    for the lower; (R, C, 2) float32, or a bigger atlas whose top left it fills), for the
     main pass's hard edges: a light towards ``(lx, ly, lz)``, or with ``point`` a light at world
     position ``(lx, ly, lz)`` (L from each triangle's centroid)."""
     rows, cols = y.shape
@@ -289,8 +289,7 @@ def facing_kernel(y, spacing, lx, ly, lz, point, cells):
             if r + 1 < rows and c + 1 < cols:
                 up, lo = _faces(np.float64(y[r, c]), np.float64(y[r, c + 1]), np.float64(y[r + 1, c]),
                                 np.float64(y[r + 1, c + 1]), r, c, spacing, inv, lx, ly, lz, point)
-            cells[r, c, 1] = up
-            cells[r, c, 2] = lo
+            cells[r, c, 1] = up + np.float32(2.0) * lo
     chunk_size(old)
 
 
@@ -304,7 +303,7 @@ def levels_kernel(cells, rects, hard):
     towards the light as often as not, and hiding it would be acne. Then every level's border
     of one sample, repeating its edge, so a point on a level's last row or column reads no
     other level's samples."""
-    one = np.float32(1.0)
+    both = np.float32(3.0)  # both triangles face the light (see facing_kernel)
     zero = np.float32(0.0)
     for level in range(1, rects.shape[0]):
         r0, c0, n_r, n_c = rects[level, 0], rects[level, 1], rects[level, 2], rects[level, 3]
@@ -314,19 +313,19 @@ def levels_kernel(cells, rects, hard):
         for i in prange(n_r):
             for j in range(n_c):
                 cells[r0 + i, c0 + j, 0] = cells[i * step, j * step, 0]
-                cells[r0 + i, c0 + j, 3] = cells[i * step, j * step, 3]
-                faces = one
-                if hard and i + 1 < n_r and j + 1 < n_c:
+                if not hard:
+                    cells[r0 + i, c0 + j, 1] = cells[i * step, j * step, 1]
+                    continue
+                faces = both
+                if i + 1 < n_r and j + 1 < n_c:
                     faces = zero
                     for a in range(2):
                         for b in range(2):
                             fi = 2 * i + a
                             fj = 2 * j + b
-                            if fi + 1 < f_r and fj + 1 < f_c:
-                                if cells[f_r0 + fi, f_c0 + fj, 1] > zero or cells[f_r0 + fi, f_c0 + fj, 2] > zero:
-                                    faces = one
+                            if fi + 1 < f_r and fj + 1 < f_c and cells[f_r0 + fi, f_c0 + fj, 1] > zero:
+                                faces = both
                 cells[r0 + i, c0 + j, 1] = faces
-                cells[r0 + i, c0 + j, 2] = faces
         chunk_size(old)
     for level in range(rects.shape[0]):
         r0, c0, n_r, n_c = rects[level, 0], rects[level, 1], rects[level, 2], rects[level, 3]
@@ -334,12 +333,12 @@ def levels_kernel(cells, rects, hard):
         last_c = c0 + n_c - 1
         for j in range(c0 - 1 if c0 > 0 else c0, last_c + 2):
             src = min(max(j, c0), last_c)
-            for ch in range(4):
+            for ch in range(2):
                 if r0 > 0:
                     cells[r0 - 1, j, ch] = cells[r0, src, ch]
                 cells[last_r + 1, j, ch] = cells[last_r, src, ch]
         for i in range(r0, last_r + 1):
-            for ch in range(4):
+            for ch in range(2):
                 if c0 > 0:
                     cells[i, c0 - 1, ch] = cells[i, c0, ch]
                 cells[i, last_c + 1, ch] = cells[i, last_c, ch]
@@ -455,9 +454,9 @@ class ShadowField:
     ``render.shadow_method`` is heightfield, directional or point): what the main pass tests
     against.
 
-    ``depth`` is scratch for a sweep's clearance; ``block`` what the raster tests, (R, C, 4)
-    float32: the clearance (under the light's disk's bottom edge), each cell's two triangles'
-    facing (hard edges only), and the clearance under the disk's top edge (soft edges only)
+    ``depth`` is scratch for a sweep's clearance; ``block`` what the raster tests, (R, C, 2)
+    float32: the clearance (under the light's disk's bottom edge), and the clearance under the
+    disk's top edge (soft edges) or which of each cell's two triangles face the light (hard)
     (:func:`~relief.systems.raster.kernels.field_factor`); ``receiver_tex`` each drawn vertex's
     (column, row, 0, 1) on the grid. With ``levels`` > 1 (the level of detail) ``block`` is an
     atlas of the field and its coarser levels (:func:`field_atlas`, ``rects``), and
@@ -502,20 +501,20 @@ class ShadowField:
         levels = field_levels(samples.shape) if pyramid else 1
         rects, atlas = field_atlas(samples.shape, levels)
         return cls(step, cell_size * step, surface, np.empty(samples.shape, np.float32),
-                   block=np.empty((*atlas, 4), np.float32), source=h, point=point,
+                   block=np.empty((*atlas, 2), np.float32), source=h, point=point,
                    _scratch=np.empty((2, max(samples.shape)), np.float64), pyramid=pyramid, levels=levels,
                    rects=rects)
 
     @property
     def cells(self) -> np.ndarray:
-        """The field itself (level 0), (R, C, 4): a view of ``block``."""
+        """The field itself (level 0), (R, C, 2): a view of ``block``."""
         rows, cols = self.surface.shape
         return self.block[:rows, :cols]
 
     def light(self, to_light: np.ndarray, soft: int) -> None:
         """Sweep for a light towards ``to_light``; ``soft`` (the PCF radius 0, 1, 2) picks the
         light's angular radius from SOFT_DEGREES: the clearances under the disk's bottom and top
-        edge then fill ``block[..., 0]`` and ``block[..., 3]``; hard edges fill ``block[..., 0]``
+        edge then fill ``block[..., 0]`` and ``block[..., 1]``; hard edges fill ``block[..., 0]``
         and the faces' facing."""
         radius = SOFT_DEGREES[soft]
         lx, ly, lz = (float(v) for v in to_light)
@@ -524,7 +523,7 @@ class ShadowField:
             self.cells[..., 0] = self.depth
             facing_kernel(self.surface, float(self.spacing), lx, ly, lz, False, self.block)
         else:
-            for channel, degrees in ((0, -radius), (3, radius)):
+            for channel, degrees in ((0, -radius), (1, radius)):
                 clearance(self.surface, self.spacing, tilted(to_light, degrees), self.depth, self._scratch)
                 self.cells[..., channel] = self.depth
         self.disk_degrees = radius
@@ -540,7 +539,7 @@ class ShadowField:
         order of its axis distance to it (:func:`point_sweep_kernel`). Soft edges (``soft`` as in
         :meth:`light`) take the light as a ball whose radius subtends SOFT_DEGREES from the
         map's middle: the clearances below it lowered and raised by that radius fill
-        ``block[..., 0]`` and ``block[..., 3]``."""
+        ``block[..., 0]`` and ``block[..., 1]``."""
         rows, cols = self.surface.shape
         pu, pv, py = float(position[0]) / self.spacing, float(position[2]) / self.spacing, float(position[1])
         radius = SOFT_DEGREES[soft]
@@ -559,7 +558,7 @@ class ShadowField:
             facing_kernel(self.surface, float(self.spacing), float(position[0]), py, float(position[2]), True,
                           self.block)
         else:
-            self.cells[..., 3] = self._clear[1]
+            self.cells[..., 1] = self._clear[1]
         self.disk_degrees = radius
         self._fill_levels()
         self.passes += 1

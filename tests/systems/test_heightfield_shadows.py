@@ -196,7 +196,7 @@ def test_soft_edges_widen_with_the_distance_to_what_casts_them():
         y[5, :] = wall  # a wall across the map; the light at 20° towards -z
         field = ShadowField(1, 1.0, y, np.empty_like(y), block=np.empty((*y.shape, 4), np.float32))
         field.light(_to_light(270.0, 20.0), 2)
-        bottom, top = field.block[:, 2, 0], field.block[:, 2, 3]  # under the disk's lower and upper edge
+        bottom, top = field.block[:, 2, 0], field.block[:, 2, 1]  # under the disk's lower and upper edge
         assert (bottom <= top).all()
         return np.flatnonzero((bottom < 0) & (top >= 0))  # part of the disk seen
 
@@ -312,24 +312,24 @@ def test_a_coarse_level_is_the_field_at_its_stride_facing_away_only_where_all_be
     f = _field(h, soft, point, light=light)
     assert f.levels == 3
     flat = _field(h, soft, point, pyramid=False, light=light)
-    np.testing.assert_array_equal(f.cells[..., 0], flat.block[..., 0])  # level 0 unchanged
-    channels = [0, 3] if soft else [0, 1, 2]
-    np.testing.assert_array_equal(f.cells[..., channels], flat.block[..., channels])
+    np.testing.assert_array_equal(f.cells, flat.block)  # level 0 as the field alone has it
     for level in range(1, f.levels):
         r0, c0, n_r, n_c = f.rects[level]
         s = 2 ** level
         got = f.block[r0:r0 + n_r, c0:c0 + n_c]
         want = flat.block[::s, ::s]
-        clear = [0, 3] if soft else [0]
+        clear = [0, 1] if soft else [0]  # soft: the clearances under the disk's bottom and top edge
         np.testing.assert_array_equal(got[..., clear], want[..., clear])
-        if not soft:  # a coarse cell faces away only where the four finer cells under it all do
+        if not soft:
+            # hard: channel 1 says which of a cell's triangles face the light (1 upper, + 2 lower);
+            # a coarse cell faces away only where the four finer cells under it all do
             fr0, fc0, f_r, f_c = f.rects[level - 1]
-            finer = f.block[fr0:fr0 + f_r, fc0:fc0 + f_c, 1:3].max(axis=-1)
+            finer = f.block[fr0:fr0 + f_r, fc0:fc0 + f_c, 1]
             for i, j in np.ndindex(n_r - 1, n_c - 1):
                 under = finer[2 * i:min(2 * i + 2, f_r - 1), 2 * j:min(2 * j + 2, f_c - 1)]
-                assert got[i, j, 1] == got[i, j, 2] == under.max(), (level, i, j)
+                assert got[i, j, 1] == (3.0 if under.max() > 0 else 0.0), (level, i, j)
             if level == 1:
-                assert (got[:, :, 1:3] == 0).any() and (got[:, :, 1:3] == 1).any()
+                assert (got[:, :, 1] == 0).any() and (got[:, :, 1] == 3).any()
         # the border repeats the level's edge
         np.testing.assert_array_equal(f.block[r0 - 1, c0:c0 + n_c], got[0])
         np.testing.assert_array_equal(f.block[r0 + n_r, c0:c0 + n_c], got[-1])
