@@ -403,6 +403,8 @@ def _run(args: argparse.Namespace) -> int:
 
             sizes = _sizes(args.sizes) if args.sizes else list(DEFAULT_SIZES)
             max_error = _scene(args)["render"]["lod"]["max_error_px"] or 1.0
+            if args.output and not Path(args.output).is_dir():  # before minutes of runs, not after
+                raise ReliefError(f"{args.output}: no such folder (bench --scale -o takes a folder for scale.png)")
             report = scale_bench(args.source, args.overrides, sizes, args.frames or 20, args.size or "1280x720", max_error)
             _report(report, args.json, print_scale)
             if args.output:

@@ -240,6 +240,15 @@ def test_bench_scale_refuses_bad_sizes(capsys):
     assert "--sizes: expected map sizes from 17 to 16385" in capsys.readouterr().err
 
 
+def test_bench_scale_refuses_a_missing_plot_folder_before_it_runs(tmp_path, capsys, monkeypatch):
+    import relief.engine.commands.bench.scale as scale
+
+    monkeypatch.setattr(scale, "scale_bench", lambda *a, **k: pytest.fail("ran the sizes first"))
+    assert main(["bench", "--scale", "--sizes", "65", "-o", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere: no such folder" in err and "Traceback" not in err
+
+
 def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
     from relief.engine.app import warmup
 
