@@ -247,31 +247,6 @@ def surface_kernel(h, divisor, water, max_height, out):
     chunk_size(old)
 
 
-@inline_kernel
-def _faces(y00, y01, y10, y11, r, c, spacing, inv, lx, ly, lz, point):
-    """Whether cell (r, c)'s upper and lower triangle (corner heights y00 … y11, float64,
-    samples ``spacing`` apart, ``inv`` = 1 / spacing) face the light (1.0) or not (0.0); see
-    :func:`facing_kernel`."""
-    third = 1.0 / 3.0
-    ax, ay, az = lx, ly, lz
-    bx, by, bz = lx, ly, lz
-    if point:
-        ax = lx - (c + 2.0 * third) * spacing
-        ay = ly - (y00 + y01 + y11) * third
-        az = lz - (r + third) * spacing
-        bx = lx - (c + third) * spacing
-        by = ly - (y00 + y10 + y11) * third
-        bz = lz - (r + 2.0 * third) * spacing
-    # N ∝ (-gx, 1, -gz)
-    gx = (y01 - y00) * inv
-    gz = (y11 - y01) * inv
-    up = np.float32(1.0) if ay - gx * ax - gz * az > 0.0 else np.float32(0.0)
-    gz = (y10 - y00) * inv
-    gx = (y11 - y10) * inv
-    lo = np.float32(1.0) if by - gx * bx - gz * bz > 0.0 else np.float32(0.0)
-    return up, lo
-
-
 @parallel_kernel
 def facing_kernel(y, spacing, lx, ly, lz, point, cells):
     """Whether each cell's upper (r, c)(r, c+1)(r+1, c+1) and lower (r, c)(r+1, c)(r+1, c+1)
@@ -281,14 +256,33 @@ def facing_kernel(y, spacing, lx, ly, lz, point, cells):
     position ``(lx, ly, lz)`` (L from each triangle's centroid)."""
     rows, cols = y.shape
     inv = 1.0 / spacing
+    third = 1.0 / 3.0
     old = chunk_size(row_chunk(rows))  # rows go to whichever thread is free
     for r in prange(rows):
         for c in range(cols):
             up = np.float32(1.0)
             lo = np.float32(1.0)
             if r + 1 < rows and c + 1 < cols:
-                up, lo = _faces(np.float64(y[r, c]), np.float64(y[r, c + 1]), np.float64(y[r + 1, c]),
-                                np.float64(y[r + 1, c + 1]), r, c, spacing, inv, lx, ly, lz, point)
+                y00 = np.float64(y[r, c])
+                y01 = np.float64(y[r, c + 1])
+                y10 = np.float64(y[r + 1, c])
+                y11 = np.float64(y[r + 1, c + 1])
+                ax, ay, az = lx, ly, lz
+                bx, by, bz = lx, ly, lz
+                if point:
+                    ax = lx - (c + 2.0 * third) * spacing
+                    ay = ly - (y00 + y01 + y11) * third
+                    az = lz - (r + third) * spacing
+                    bx = lx - (c + third) * spacing
+                    by = ly - (y00 + y10 + y11) * third
+                    bz = lz - (r + 2.0 * third) * spacing
+                # N ∝ (-gx, 1, -gz)
+                gx = (y01 - y00) * inv
+                gz = (y11 - y01) * inv
+                up = np.float32(1.0) if ay - gx * ax - gz * az > 0.0 else np.float32(0.0)
+                gz = (y10 - y00) * inv
+                gx = (y11 - y10) * inv
+                lo = np.float32(1.0) if by - gx * bx - gz * bz > 0.0 else np.float32(0.0)
             cells[r, c, 1] = up + np.float32(2.0) * lo
     chunk_size(old)
 
