@@ -225,6 +225,11 @@ def _lod(samples, divisor: float, pyramid, max_height: float, cell_size: float, 
     offsets = np.concatenate([[0], np.cumsum(dims[:, 0] * dims[:, 1])]).astype(np.int64)
     scale = np.float32(max_height)
     err, lo, hi = err * scale, lo * scale, hi * scale
+    if water is not None:
+        # the mesh draws the water plane over what lies below it: a node's box must hold the
+        # surface drawn, or one under water is culled while its water is in view
+        level = np.float32(water * max_height)
+        lo, hi = np.maximum(lo, level), np.maximum(hi, level)
     # A node's skirt closes the gap to a coarser neighbour: the gap along a shared edge is at
     # most the coarser node's error, and the errors grow with the level, so a skirt as deep as
     # the largest error two levels up covers neighbours up to two levels coarser; the top

@@ -242,6 +242,18 @@ def test_no_crack_pixel_from_random_cameras():
         assert world.resource("frame_stats").counters["lod_nodes"] > 0
 
 
+def test_no_hole_where_the_water_plane_covers_nodes_under_it():
+    """The mesh draws the water plane over what lies below it: a node wholly under water is drawn
+    at the water's height, and its box must say so, or the view's lower edge culls it while its
+    water is in view (5640 background pixels in the lake below this camera, before)."""
+    water = 0.7 * 40.0  # terrain.water_level times the default max_height
+    for position, target in [([128, water + 2, 128], [250, water + 1, 128]), ([128, water + 3, 10], [128, water + 1, 200])]:
+        _, full_depth, _ = _render(["terrain.water_level=0.7"], position, target)
+        _, depth, _ = _render(["terrain.water_level=0.7", "render.lod.max_error_px=1"], position, target)
+        assert np.isfinite(full_depth).mean() > 0.4
+        assert (np.isfinite(full_depth) & ~np.isfinite(depth)).sum() == 0, (position, target)
+
+
 def test_lod_stays_close_to_the_full_mesh_and_draws_fewer_triangles():
     position, target = [128.0, 140.0, -90.0], [128.0, 0.0, 128.0]
     full, _, world_full = _render(["render.shadows=true"], position, target, (400, 300))
