@@ -86,6 +86,8 @@ class TerrainLOD:
     drawn: np.ndarray | None = None  # the nodes the terrain's mesh holds now
     frame: FrameMesh = field(default_factory=lambda: FrameMesh())
     stream: WorldHeights | None = None  # a streamed world (then ``samples`` is it too)
+    pyramid: tuple = ()  # the normalised (err, lo, hi, dims) the above were scaled from
+    source: object = None  # the heightmap component it was built over
 
     @property
     def top(self) -> int:
@@ -239,7 +241,7 @@ def _lod(samples, divisor: float, pyramid, max_height: float, cell_size: float, 
                       for level in range(levels)])
     return TerrainLOD(samples=samples, divisor=float(divisor), max_height=float(max_height), cell_size=float(cell_size),
                       water=-1.0 if water is None else float(water), up_to=np.asarray(up_to, np.float32),
-                      err=err, lo=lo, hi=hi, offsets=offsets, dims=dims, skirt=skirt)
+                      err=err, lo=lo, hi=hi, offsets=offsets, dims=dims, skirt=skirt, pyramid=tuple(pyramid))
 
 
 def world_pyramid(h: WorldHeights):
@@ -491,13 +493,29 @@ def caster_nodes(lod: TerrainLOD, direction: np.ndarray, shadow_map: int) -> np.
                    CASTER_SPACING_TEXELS, CASTER_BUDGET).copy()
 
 
-def lod_of_heightmap(h, max_height: float, cell_size: float, water: float | None, up_to: np.ndarray) -> TerrainLOD:
+def lod_of_heightmap(h, max_height: float, cell_size: float, water: float | None, up_to: np.ndarray,
+                     previous: TerrainLOD | None = None) -> TerrainLOD:
     """:func:`build_lod` over a heightmap as the scene holds it: an array, or a
-    :class:`~engine.heightmaps.MappedHeights` whose own samples are read in place."""
+    :class:`~engine.heightmaps.MappedHeights` whose own samples are read in place. With
+    ``previous``, the level of detail of the same heightmap under other shape settings (height,
+    cell size, water, bands), its node pyramid is reused: it is of the samples alone, and
+    building it again is a pass over the map per level (seconds on a big generated map, each
+    time a panel slider moved)."""
+    reuse = previous is not None and previous.source is h and bool(previous.pyramid)
     if isinstance(h, WorldHeights):
-        return build_streamed_lod(h, max_height, cell_size, water, up_to)
-    samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
-    return build_lod(samples, divisor, max_height, cell_size, water, up_to)
+        if reuse:
+            lod = _lod(h, 1.0, previous.pyramid, max_height, cell_size, water, up_to)
+            lod.stream = h
+        else:
+            lod = build_streamed_lod(h, max_height, cell_size, water, up_to)
+    else:
+        samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
+        if reuse:
+            lod = _lod(samples, divisor, previous.pyramid, max_height, cell_size, water, up_to)
+        else:
+            lod = build_lod(samples, divisor, max_height, cell_size, water, up_to)
+    lod.source = h
+    return lod
 
 
 def lod_enabled(world: World) -> bool:
@@ -518,9 +536,12 @@ def lod_build_system(world: World) -> None:
     h = world.get(terrain, "heightmap")
     if isinstance(h, WorldHeights):
         h.cache.limit = int(world.resource("settings").lod_cache_mb) << 20
+    # the same samples under other shape settings or bands: the node pyramid is still theirs
+    previous = world.get(terrain, "lod") if world.has(terrain, "lod") and not world.changed("heightmap") else None
     world.put(terrain, "lod", lod_of_heightmap(h, float(shape["max_height"]),
                                                float(shape["cell_size"]), None if water < 0 else water,
-                                               np.asarray(world.get(terrain, "materials")["up_to"], np.float32)))
+                                               np.asarray(world.get(terrain, "materials")["up_to"], np.float32),
+                                               previous))
 
 
 def lod_select_system(world: World) -> None:

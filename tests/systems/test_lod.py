@@ -254,6 +254,42 @@ def test_no_hole_where_the_water_plane_covers_nodes_under_it():
         assert (np.isfinite(full_depth) & ~np.isfinite(depth)).sum() == 0, (position, target)
 
 
+def test_shape_and_band_edits_reuse_the_node_pyramid_and_draw_what_a_fresh_build_draws(monkeypatch):
+    """The water level, the height and the bands change how the samples are drawn, not the
+    samples: the node pyramid (a pass over the map per level) is kept; a new map builds its own."""
+    import relief.systems.lod as lod_module
+    from relief.engine.scene import apply_preset
+
+    position, target = [128.0, 90.0, -60.0], [128.0, 0.0, 128.0]
+    base = ["terrain.size=257", "render.lod.max_error_px=1", "render.shadows=true", f"camera.position={position}",
+            f"camera.target={target}"]
+    world = build_world(resolve(None, base, (160, 120)))
+    schedule = core_schedule()
+    schedule.run(world)
+    builds = []
+    real = lod_module.node_pyramid
+    monkeypatch.setattr(lod_module, "node_pyramid", lambda s, d: builds.append(1) or real(s, d))
+    previous = resolve(None, base, (160, 120))
+    for edit in (["terrain.water_level=0.45"], ["terrain.water_level=0.45", "terrain.max_height=55"],
+                 ["terrain.water_level=0.45", "terrain.max_height=55", "materials.1.up_to=0.6"]):
+        preset = resolve(None, base + edit, (160, 120))
+        apply_preset(world, preset, previous)
+        previous = preset
+        schedule.run(world)
+        assert builds == []  # the pyramid kept
+        fresh = build_world(preset)
+        core_schedule().run(fresh)  # (built anew: counted, then dropped)
+        builds.clear()
+        lod, want = world.get(world.single("terrain_shape"), "lod"), fresh.get(fresh.single("terrain_shape"), "lod")
+        for name in ("err", "lo", "hi", "skirt"):
+            np.testing.assert_array_equal(getattr(lod, name), getattr(want, name))
+        np.testing.assert_array_equal(world.resource("framebuffer"), fresh.resource("framebuffer"))
+    preset = resolve(None, base + ["terrain.seed=99"], (160, 120))
+    apply_preset(world, preset, previous)
+    schedule.run(world)
+    assert builds == [1]  # another map: its own pyramid
+
+
 def test_lod_stays_close_to_the_full_mesh_and_draws_fewer_triangles():
     position, target = [128.0, 140.0, -90.0], [128.0, 0.0, 128.0]
     full, _, world_full = _render(["render.shadows=true"], position, target, (400, 300))
