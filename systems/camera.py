@@ -31,6 +31,12 @@ def terrain_bounds(world: World) -> tuple[np.ndarray, np.ndarray] | None:
 FRAME_MARGIN = 0.92  # the framed box reaches 92 % of the way to the frame's edges
 
 
+def pixel_footprint(world: World) -> float:
+    """A pixel's size on screen per unit of view distance, for the camera and the frame height."""
+    cam = world.row("camera")
+    return 2.0 * math.tan(math.radians(float(cam["fov_y"])) / 2.0) / world.resource("settings").height
+
+
 def framing(lo: np.ndarray, hi: np.ndarray, fov_y_deg: float, aspect: float, median_y: float) -> tuple[np.ndarray, np.ndarray]:
     """A three-quarter view as close as it can be while the whole box ``lo``–``hi`` stays in
     frame: (position, target)."""

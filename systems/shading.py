@@ -16,7 +16,6 @@ shadow test.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -28,6 +27,7 @@ from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_ch
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
+from relief.systems.camera import pixel_footprint
 from relief.systems.generation.mesh import spans
 
 
@@ -339,10 +339,8 @@ def _normal_field(world: World, terrain: int) -> tuple:
     samples = np.asarray(lod.samples)
     if samples.dtype not in (np.float32, np.uint16) or samples.ndim != 2 or min(samples.shape) < 2:
         return NO_FIELD
-    cam = world.row("camera")
-    footprint = 2.0 * math.tan(math.radians(float(cam["fov_y"])) / 2.0) / world.resource("settings").height
     water = lod.water * lod.max_height if lod.water >= 0 else -np.inf
-    return (True, samples, lod.max_height / lod.divisor, water, lod.cell_size, footprint)
+    return (True, samples, lod.max_height / lod.divisor, water, lod.cell_size, pixel_footprint(world))
 
 
 def light_vector(kind: int, direction: np.ndarray, position: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from relief.engine.components import LIGHT_POINT
 from relief.engine.jit import bands
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
-from relief.systems.camera import terrain_bounds
+from relief.systems.camera import pixel_footprint, terrain_bounds
 from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel
 
 from .heightfield import ShadowField
@@ -227,6 +227,8 @@ def _field_pass(world: World, terrain: int, lt: int, light_row, settings, receiv
             direction = np.asarray(light_row["direction"], np.float64)
             field.light(-direction / np.linalg.norm(direction), settings.pcf_radius)
         world.resource("frame_stats").counters["shadow_passes"] = field.passes
+    if not swept and not world.changed("mesh", "camera"):
+        return  # the receivers' grid positions and their levels stand
     levels = _node_levels(world, field, receivers)
     if not swept and not world.changed("mesh") and (levels is None or np.array_equal(levels, field.placed_levels)):
         return
@@ -239,9 +241,7 @@ def _node_levels(world: World, field: ShadowField, mesh) -> np.ndarray | None:
     distance to the node sets it, so it follows the camera even while the nodes stay."""
     if field.levels == 1 or not mesh.vertex_group:
         return None
-    cam = world.row("camera")
-    pixel = 2.0 * math.tan(math.radians(float(cam["fov_y"])) / 2.0) / world.resource("settings").height
-    return field.node_levels(mesh.chunk_min, mesh.chunk_max, cam["position"], pixel)
+    return field.node_levels(mesh.chunk_min, mesh.chunk_max, world.row("camera")["position"], pixel_footprint(world))
 
 
 def _place_receivers(shadow: ShadowMap, receivers) -> None:

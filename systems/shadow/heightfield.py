@@ -580,8 +580,7 @@ class ShadowField:
         eye = np.asarray(eye, np.float64)
         gap = np.maximum(np.maximum(lo - eye, 0.0), eye - hi)
         reach = np.sqrt((gap * gap).sum(axis=1)) * (pixel * LEVEL_TEXEL_PX) / self.spacing  # in level-0 samples
-        with np.errstate(divide="ignore"):
-            level = np.floor(np.log2(np.maximum(reach, 1.0)))
+        level = np.floor(np.log2(np.maximum(reach, 1.0)))
         return np.clip(level, 0, self.levels - 1).astype(np.int64)
 
 
