@@ -35,6 +35,7 @@ from relief.systems.generation.mesh import Mesh, runs_spans
 from relief.systems.shadow import uses_field
 
 from .kernels import (
+    ALL_SIDES,
     NODE,
     NODE_TRIANGLES,
     NODE_VERTICES,
@@ -42,6 +43,7 @@ from .kernels import (
     level_error_kernel,
     monotone_kernel,
     select_kernel,
+    skirt_kernel,
     window_mesh_kernel,
 )
 
@@ -342,6 +344,28 @@ def node_keys(nodes: np.ndarray) -> np.ndarray:
     return (nodes[:, 0] << 42) | (nodes[:, 1] << 21) | nodes[:, 2]
 
 
+def skirt_sides(keys: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """For the drawn nodes ``keys`` (:func:`node_keys`), the sides (bit masks, bit s for side s:
+    top, right, bottom, left) along which a node needs its skirt: all but those on the map's
+    border (no neighbour, no gap) and those shared with a drawn node of the same level, whose
+    edge vertices are the same samples (no gap either). A side facing a finer or coarser node,
+    or one not drawn, keeps its skirt: there the two surfaces' edges part."""
+    rows, cols = shape
+    field_bits = (1 << 21) - 1
+    level, i, j = keys >> 42, (keys >> 21) & field_bits, keys & field_bits
+    span = np.int64(NODE) << level
+    sides = np.full(len(keys), ALL_SIDES, np.int64)
+    drawn = np.sort(keys)
+    for bit, (di, dj) in enumerate(((-1, 0), (0, 1), (1, 0), (0, -1))):
+        ni, nj = i + di, j + dj
+        border = (ni < 0) | (nj < 0) | (ni * span >= rows - 1) | (nj * span >= cols - 1)
+        neighbour = (level << 42) | (np.maximum(ni, 0) << 21) | np.maximum(nj, 0)
+        at = np.minimum(np.searchsorted(drawn, neighbour), max(len(drawn) - 1, 0))
+        same = (drawn[at] == neighbour) if len(drawn) else np.zeros(len(keys), bool)
+        sides[border | same] &= ~(1 << bit)
+    return sides
+
+
 _LINEAGES = itertools.count()
 
 
@@ -354,6 +378,7 @@ class FrameMesh:
     def __init__(self) -> None:
         self.capacity = 0
         self.keys = np.zeros(0, np.int64)  # the node in each slot, -1 for a free one
+        self.sides = np.zeros(0, np.int64)  # the sides each slot's node hangs a skirt on (skirt_sides)
         self.mesh: Mesh | None = None
         # a streamed world's node windows (see window_mesh_kernel), kept to be refilled
         self.win = np.zeros(0, np.float32)
@@ -371,12 +396,13 @@ class FrameMesh:
                          vertex_group=NODE_VERTICES)
         self.capacity = capacity
         self.keys = np.full(capacity, -1, np.int64)
+        self.sides = np.zeros(capacity, np.int64)
         self.mesh.lineage = next(_LINEAGES)
 
     def _grow(self, capacity: int) -> None:
         """More slots, the built ones copied over (their triangles' vertex numbers stay valid:
         slot k's vertices and triangles start at the same offsets in the bigger buffers)."""
-        old, keys = self.mesh, self.keys
+        old, keys, sides = self.mesh, self.keys, self.sides
         self._allocate(capacity)
         new, n = self.mesh, len(keys)
         new.lineage, new.revision = old.lineage, old.revision
@@ -387,6 +413,7 @@ class FrameMesh:
         for name in ("chunk_start", "chunk_end", "chunk_min", "chunk_max"):
             getattr(new, name)[:n] = getattr(old, name)
         self.keys[:n] = keys
+        self.sides[:n] = sides
 
     def update(self, lod: TerrainLOD, nodes: np.ndarray) -> tuple[Mesh, int]:
         """Make the mesh hold exactly ``nodes``; returns it and how many nodes were built."""
@@ -421,12 +448,25 @@ class FrameMesh:
             frame_mesh_kernel(lod.samples, lod.divisor, lod.max_height, lod.cell_size, lod.water, lod.up_to, built,
                               slots.astype(np.int64), len(built), lod.skirt, m.world_pos, m.normals, m.heights,
                               m.band, m.triangles, m.chunk_start, m.chunk_end, m.chunk_min, m.chunk_max)
+        self.sides[slots] = ALL_SIDES  # as the mesh kernels build a node
+        self._trim_skirts(lod.shape)
         start = slots.astype(np.int64) * NODE_VERTICES
         m.rewritten = np.stack([start, start + NODE_VERTICES], axis=1)
         m.revision += 1
         used = np.flatnonzero(self.keys >= 0).astype(np.int64) * NODE_VERTICES
         m.live = runs_spans(used, used + NODE_VERTICES)
         return m, len(built)
+
+    def _trim_skirts(self, shape: tuple[int, int]) -> None:
+        """Keep each node's skirts only where they can close a gap (:func:`skirt_sides`),
+        rewriting the nodes whose sides changed (a neighbour came or went)."""
+        live = np.flatnonzero(self.keys >= 0)
+        sides = skirt_sides(self.keys[live], shape)
+        changed = sides != self.sides[live]
+        if changed.any():
+            slots = np.ascontiguousarray(live[changed], np.int64)
+            skirt_kernel(slots, np.ascontiguousarray(sides[changed]), self.mesh.triangles, self.mesh.chunk_end)
+            self.sides[slots] = sides[changed]
 
     def _fill_windows(self, h: WorldHeights, nodes: np.ndarray) -> None:
         """Each node's window: the samples under it of the level it reads (the full resolution

@@ -11,9 +11,12 @@ The selection splits a node while its projected error ``K * error / distance`` e
 bound in pixels (``K = height_px / (2 tan(fov_y / 2))``, the distance from the eye to the node's
 box), so flat ground stays coarse whatever its distance and rough ground refines.
 
-Neighbouring nodes of different levels do not share their edge vertices: each node hangs a
-skirt (a vertical strip below its border, shaded as the border) deep enough to close the gap
-against any coarser neighbour, so no background shows through.
+Neighbouring nodes of different levels do not share their edge vertices: a node hangs a skirt
+(a vertical strip below its border, shaded as the border) deep enough to close the gap against
+any coarser neighbour, so no background shows through. It hangs one only where a gap can open:
+not along the map's border, nor along a side shared with a drawn node of its own level, whose
+edge vertices are the same samples (``skirt_sides`` in the package; a fifth of a node's
+triangles are its skirts').
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from relief.engine.jit import inline_kernel, kernel, parallel_kernel
 NODE = 16  # cells per node side: (NODE + 1)² vertices, 2 NODE² triangles, 4 NODE skirt quads
 NODE_VERTICES = (NODE + 1) * (NODE + 1) + 4 * NODE
 NODE_TRIANGLES = 2 * NODE * NODE + 8 * NODE
+ALL_SIDES = 15  # a skirt on each side (bits of _border's sides: 1 top, 2 right, 4 bottom, 8 left)
 
 
 @inline_kernel
@@ -212,6 +216,45 @@ def _put_vertex(world_pos, normals, heights, band, v, x, water, dydx, dydz, r, c
 
 
 @inline_kernel
+def _skirt_triangles(slot, sides, triangles):
+    """The skirt quads of the node in ``slot`` along the sides whose bits are set in ``sides``
+    (bit s for side s of :func:`_border`), written after its grid's triangles; returns the
+    triangle after the last."""
+    g = NODE + 1
+    v0 = slot * NODE_VERTICES
+    s0 = v0 + g * g
+    t = slot * NODE_TRIANGLES + 2 * NODE * NODE
+    for e in range(4 * NODE):
+        if (sides >> (e // NODE)) & 1 == 0:
+            continue
+        f = e + 1 if e + 1 < 4 * NODE else 0
+        a, b, _ = _border(e)
+        fa, fb, _ = _border(f)
+        top0 = v0 + a * g + b
+        top1 = v0 + fa * g + fb
+        low0 = s0 + e
+        low1 = s0 + f
+        # the border runs clockwise seen from outside the node's top, so (top0, low0, top1)
+        # faces outwards
+        triangles[t, 0] = top0
+        triangles[t, 1] = top1
+        triangles[t, 2] = low0
+        triangles[t + 1, 0] = top1
+        triangles[t + 1, 1] = low1
+        triangles[t + 1, 2] = low0
+        t += 2
+    return t
+
+
+@kernel
+def skirt_kernel(slots, sides, triangles, chunk_end):
+    """Redraw the skirts of the nodes in ``slots`` (int64) along the sides ``sides`` (int64
+    bit masks, :func:`_skirt_triangles`) only: a node's chunk then ends after them."""
+    for n in range(slots.shape[0]):
+        chunk_end[slots[n]] = _skirt_triangles(slots[n], sides[n], triangles)
+
+
+@inline_kernel
 def _finish_node(slot, r_lo, c_lo, stride, rows, cols, depth, world_pos, normals, heights, band, triangles,
                  chunk_start, chunk_end, chunk_min, chunk_max):
     """A node whose grid vertices are in place: its skirts, its triangles and its chunk."""
@@ -248,24 +291,7 @@ def _finish_node(slot, r_lo, c_lo, stride, rows, cols, depth, world_pos, normals
             triangles[t + 1, 1] = p + g
             triangles[t + 1, 2] = p + g + 1
             t += 2
-    for e in range(4 * NODE):
-        f = e + 1 if e + 1 < 4 * NODE else 0
-        a, b, _ = _border(e)
-        fa, fb, _ = _border(f)
-        top0 = v0 + a * g + b
-        top1 = v0 + fa * g + fb
-        low0 = s0 + e
-        low1 = s0 + f
-        # the border runs clockwise seen from outside the node's top, so (top0, low0, top1)
-        # faces outwards
-        triangles[t, 0] = top0
-        triangles[t, 1] = top1
-        triangles[t, 2] = low0
-        triangles[t + 1, 0] = top1
-        triangles[t + 1, 1] = low1
-        triangles[t + 1, 2] = low0
-        t += 2
-    chunk_end[slot] = t
+    chunk_end[slot] = _skirt_triangles(slot, ALL_SIDES, triangles)
     for axis in range(3):
         m_lo = np.inf
         m_hi = -np.inf

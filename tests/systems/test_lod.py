@@ -209,7 +209,9 @@ def test_the_frame_mesh_takes_samples_normals_and_bands_from_the_full_heightmap(
         expected_band = np.searchsorted(up_to, h[np.ix_(rr, cc)], side="left").clip(0, 2)
         assert np.array_equal(mesh.band[grid].reshape(g, g), expected_band)
     # every chunk is one node, whose box holds its vertices
-    assert mesh.n_chunks == 2 and (mesh.chunk_end - mesh.chunk_start == NODE_TRIANGLES).all()
+    # (the first node sits in the map's top right corner: no skirts along those two borders)
+    body, side = 2 * NODE * NODE, 2 * NODE
+    assert mesh.n_chunks == 2 and (mesh.chunk_end - mesh.chunk_start).tolist() == [body + 2 * side, body + 4 * side]
     for n in range(2):
         v = mesh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES]
         assert (v >= mesh.chunk_min[n]).all() and (v <= mesh.chunk_max[n]).all()
@@ -364,15 +366,20 @@ def test_the_frame_mesh_builds_only_the_nodes_that_come_into_view():
     mesh, built = frame.update(lod, second)
     assert built == 3  # (1, 0, 1) and (0, 4, 4) stay where they are
     fresh = frame_mesh(lod, second)
+    keys = node_keys(second)
     drawn = {}
     for slot, key in enumerate(frame.keys):
-        tris = mesh.chunk_end[slot] - mesh.chunk_start[slot]
+        tris = mesh.triangles[mesh.chunk_start[slot]:mesh.chunk_end[slot]]
         if key < 0:
-            assert tris == 0  # a slot that was left draws nothing
+            assert len(tris) == 0  # a slot that was left draws nothing
             continue
-        assert tris == NODE_TRIANGLES
+        # the same triangles, skirts included, as a fresh mesh's node: (1, 0, 1) kept its slot
+        # but lost its neighbour (1, 0, 0), so it hangs a skirt on that side again
+        n = int(np.flatnonzero(keys == key)[0])
+        mine = tris - slot * NODE_VERTICES
+        theirs = fresh.triangles[fresh.chunk_start[n]:fresh.chunk_end[n]] - n * NODE_VERTICES
+        np.testing.assert_array_equal(mine, theirs)
         drawn[int(key)] = mesh.world_pos[slot * NODE_VERTICES:(slot + 1) * NODE_VERTICES]
-    keys = node_keys(second)
     assert sorted(drawn) == sorted(keys.tolist())
     # the per-vertex passes compute exactly the built slots' vertices
     computed = np.zeros(mesh.n_vertices, bool)
@@ -634,3 +641,4 @@ def test_export_max_error_writes_an_adaptive_glb(tmp_path, capsys):
     assert "written as .glb or .obj" in capsys.readouterr().err
     assert main(["export", "-o", str(tmp_path / "n.glb"), "--max-error", "-1"]) == 2
     assert "expected a distance" in capsys.readouterr().err
+

@@ -60,10 +60,12 @@ def test_bench_says_the_triangles_a_level_of_detail_draws(capsys):
                         "--json"], capsys)
     assert code == 0
     report = json.loads(out)
-    # the frame mesh's triangles are its nodes', not its spare slots too
-    from relief.systems.lod.kernels import NODE_TRIANGLES
+    # the frame mesh's triangles are its nodes' (grids, and skirts where levels meet), not its
+    # spare slots too: here 16 nodes of one level, no skirts
+    from relief.systems.lod.kernels import NODE
 
-    assert report["triangles"] == NODE_TRIANGLES * report["lod_nodes"] >= report["triangles_considered"] > 0
+    assert report["lod_nodes"] == 16
+    assert report["triangles"] == 2 * NODE * NODE * 16 >= report["triangles_considered"] > 0
     print_bench(report)  # what the same run prints without --json
     line = capsys.readouterr().out.splitlines()[0]
     assert f"{report['triangles_considered']:,} triangles in view ({report['lod_nodes']} LOD nodes)" in line
@@ -218,16 +220,17 @@ def test_a_closed_pipe_is_no_traceback():
 def test_bench_scale_and_flight(tmp_path, capsys):
     import json
 
-    from relief.systems.lod.kernels import NODE_TRIANGLES
+    from relief.systems.lod.kernels import NODE, NODE_TRIANGLES
 
     assert main(["bench", "--scale", "--sizes", "65,129", "--frames", "2", "--size", "96x64", "--json",
                  "--set", "render.shadow_map=128", "-o", str(tmp_path)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert [r["size"] for r in report["sizes"]] == [65, 129] and report["sizes"][0]["vs_smallest"] == 1.0
     assert all(r["lod_nodes"] > 0 and r["peak_mb"] > 50 and r["frame_ms"] > 0 for r in report["sizes"])
-    # the triangles drawn: every node in view (framed whole) with its grid and skirts, not the
-    # frame mesh's slots (which keep room for more)
-    assert all(r["triangles"] == NODE_TRIANGLES * r["lod_nodes"] for r in report["sizes"])
+    # the triangles drawn: every node in view (framed whole) with its grid and skirts where
+    # levels meet, not the frame mesh's slots (which keep room for more)
+    assert all(2 * NODE * NODE * r["lod_nodes"] <= r["triangles"] <= NODE_TRIANGLES * r["lod_nodes"]
+               for r in report["sizes"])
     assert (tmp_path / "scale.png").stat().st_size > 1000
     assert main(["bench", "--flight", "--frames", "12", "--size", "96x64", "--json", "--set", "terrain.size=129",
                  "--set", "render.lod.max_error_px=1", "--set", "render.shadow_map=128"]) == 0
