@@ -153,6 +153,37 @@ def cull_chunks_kernel(chunk_min, chunk_max, chunk_start, chunk_end, planes, vis
     return n
 
 
+@kernel
+def near_first_kernel(chunk_min, chunk_max, chunk_start, chunk_end, eye, visible, n_visible, dist, keys, cum):
+    """Reorder the first ``n_visible`` chunk ids of ``visible`` nearest first, by the distance
+    from ``eye`` to each chunk's box (ties by id, so the order is the same on every run), and
+    rewrite ``cum`` to match (:func:`cull_chunks_kernel`).
+
+    Drawn nearest first, a pixel's nearest surface comes early and the fragments behind it fail
+    the depth test before they are shaded and shadowed; ``dist`` (K,) float32 and ``keys`` (K,)
+    int64 are scratch. Chunk ids must be below 2**20.
+    """
+    ex = np.float32(eye[0])
+    ey = np.float32(eye[1])
+    ez = np.float32(eye[2])
+    far = np.float32(0.0)
+    for n in range(n_visible):
+        k = visible[n]
+        dx = min(max(ex, chunk_min[k, 0]), chunk_max[k, 0]) - ex
+        dy = min(max(ey, chunk_min[k, 1]), chunk_max[k, 1]) - ey
+        dz = min(max(ez, chunk_min[k, 2]), chunk_max[k, 2]) - ez
+        dist[n] = np.sqrt(dx * dx + dy * dy + dz * dz)
+        far = max(far, dist[n])
+    scale = np.float32(2.0**30) / far if far > np.float32(0.0) else np.float32(0.0)
+    for n in range(n_visible):
+        keys[n] = (np.int64(dist[n] * scale) << 20) | np.int64(visible[n])
+    keys[:n_visible].sort()
+    for n in range(n_visible):
+        k = np.int32(keys[n] & ((1 << 20) - 1))
+        visible[n] = k
+        cum[n + 1] = cum[n] + (chunk_end[k] - chunk_start[k])
+
+
 @parallel_kernel
 def varyings_kernel(ranges, inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
     """Premultiply the varyings of each vertex in ``ranges`` by its 1/w (vertices that need

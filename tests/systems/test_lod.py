@@ -642,3 +642,34 @@ def test_export_max_error_writes_an_adaptive_glb(tmp_path, capsys):
     assert main(["export", "-o", str(tmp_path / "n.glb"), "--max-error", "-1"]) == 2
     assert "expected a distance" in capsys.readouterr().err
 
+
+def test_a_frame_mesh_is_drawn_nearest_node_first_with_the_same_picture(monkeypatch):
+    """The visible nodes are drawn in order of their boxes' distance from the eye, every one
+    with its own triangles, and the picture is the one the mesh's own order draws."""
+    import relief.systems.raster as raster
+
+    overrides = ["terrain.size=513", "render.lod.max_error_px=1", "render.width=320", "render.height=240",
+                 "camera.position=[30, 60, 40]", "camera.target=[300, 0, 350]"]
+
+    def frame(world):
+        world.mark_changed("camera")
+        core_schedule().run(world)
+        return world.resource("framebuffer").copy()
+
+    world = build_world(_preset(overrides))
+    near_first = frame(world)
+    mesh = world.get(world.single("terrain_shape"), "mesh")
+    buffers = world.resource("raster_buffers")
+    n = buffers.n_visible
+    visible = buffers.visible[:n].copy()
+    eye = np.asarray(world.row("camera", world.single("camera"))["position"], np.float64)
+    near = np.clip(eye, mesh.chunk_min[visible], mesh.chunk_max[visible])
+    distance = np.linalg.norm(near - eye, axis=1)
+    assert n > 50 and (np.diff(distance) >= -1e-3 * distance.max()).all()
+    counts = mesh.chunk_end[visible].astype(np.int64) - mesh.chunk_start[visible]
+    np.testing.assert_array_equal(buffers.cum[1:n + 1], np.cumsum(counts))
+    monkeypatch.setattr(raster, "near_first_kernel", lambda *args: None)  # the mesh's own order
+    as_built = frame(world)
+    assert sorted(buffers.visible[:n].tolist()) == sorted(visible.tolist())
+    assert not np.array_equal(buffers.visible[:n], visible)
+    np.testing.assert_array_equal(near_first, as_built)
