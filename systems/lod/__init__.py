@@ -43,6 +43,7 @@ from .kernels import (
     level_error_kernel,
     monotone_kernel,
     select_kernel,
+    shore_error_kernel,
     skirt_kernel,
     window_mesh_kernel,
 )
@@ -89,6 +90,7 @@ class TerrainLOD:
     frame: FrameMesh = field(default_factory=lambda: FrameMesh())
     stream: WorldHeights | None = None  # a streamed world (then ``samples`` is it too)
     pyramid: tuple = ()  # the normalised (err, lo, hi, dims) the above were scaled from
+    flat_err: np.ndarray | None = None  # the normalised errors under this water (shore_errors), None: raw
     source: object = None  # the heightmap component it was built over
 
     @property
@@ -222,11 +224,50 @@ def build_streamed_lod(h: WorldHeights, max_height: float, cell_size: float, wat
     return lod
 
 
+# Up to this level the nodes across the water plane measure their flattened error exactly
+# (over all their samples: a band along the shores, wider each level); above it, the raw error
+# raised at the shore cells only (a bound, and a pass over a fraction of the map, not all of it).
+SHORE_EXACT_LEVELS = 4
+
+
+def shore_errors(samples, divisor: float, pyramid, water: float) -> np.ndarray:
+    """The pyramid's node errors (normalised) for the surface the mesh draws, flattened under
+    the water plane ``water``, against the flattened samples: a node wholly under the plane is
+    drawn as it, exactly (0); one across it measures its error again
+    (:func:`~.kernels.shore_error_kernel`); then monotone again. The raw pyramid stays what the
+    cache keeps, and what the next water edit starts from."""
+    err, lo, hi, dims = pyramid
+    err = np.array(err, np.float32)
+    offsets = np.concatenate([[0], np.cumsum(dims[:, 0] * dims[:, 1])]).astype(np.int64)
+    below = None
+    for level in range(len(dims)):
+        k = slice(offsets[level], offsets[level + 1])
+        shape = (int(dims[level][0]), int(dims[level][1]))
+        here = err[k].reshape(shape)
+        if level > 0:  # full resolution draws every sample as the flattened truth has it
+            node_lo, node_hi = np.asarray(lo[k]).reshape(shape), np.asarray(hi[k]).reshape(shape)
+            here[node_hi <= water] = 0.0
+            shore_error_kernel(samples, float(divisor), float(water), level, level <= SHORE_EXACT_LEVELS,
+                               node_lo, node_hi, here)
+            monotone_kernel(below, here)
+        below = here
+    return err
+
+
 def _lod(samples, divisor: float, pyramid, max_height: float, cell_size: float, water: float | None,
-         up_to: np.ndarray) -> TerrainLOD:
+         up_to: np.ndarray, flat_err: np.ndarray | None = None) -> TerrainLOD:
+    """The level of detail from a node pyramid (``flat_err``: its errors under this water,
+    :func:`shore_errors`, when already known). A streamed world's errors stay the raw
+    samples': correcting them at the shores would read the whole world."""
     err, lo, hi, dims = pyramid
     levels = len(dims)
     offsets = np.concatenate([[0], np.cumsum(dims[:, 0] * dims[:, 1])]).astype(np.int64)
+    if water is not None and not isinstance(samples, WorldHeights):
+        if flat_err is None:
+            flat_err = shore_errors(samples, divisor, pyramid, water)
+        err = flat_err
+    else:
+        flat_err = None
     scale = np.float32(max_height)
     err, lo, hi = err * scale, lo * scale, hi * scale
     if water is not None:
@@ -243,7 +284,8 @@ def _lod(samples, divisor: float, pyramid, max_height: float, cell_size: float, 
                       for level in range(levels)])
     return TerrainLOD(samples=samples, divisor=float(divisor), max_height=float(max_height), cell_size=float(cell_size),
                       water=-1.0 if water is None else float(water), up_to=np.asarray(up_to, np.float32),
-                      err=err, lo=lo, hi=hi, offsets=offsets, dims=dims, skirt=skirt, pyramid=tuple(pyramid))
+                      err=err, lo=lo, hi=hi, offsets=offsets, dims=dims, skirt=skirt, pyramid=tuple(pyramid),
+                      flat_err=flat_err)
 
 
 def world_pyramid(h: WorldHeights):
@@ -551,7 +593,9 @@ def lod_of_heightmap(h, max_height: float, cell_size: float, water: float | None
     else:
         samples, divisor = (h.raw, h.divisor) if hasattr(h, "raw") else (np.ascontiguousarray(h, np.float32), 1.0)
         if reuse:
-            lod = _lod(samples, divisor, previous.pyramid, max_height, cell_size, water, up_to)
+            same_water = water is not None and previous.water == water  # a height or band edit
+            lod = _lod(samples, divisor, previous.pyramid, max_height, cell_size, water, up_to,
+                       previous.flat_err if same_water else None)
         else:
             lod = build_lod(samples, divisor, max_height, cell_size, water, up_to)
     lod.source = h

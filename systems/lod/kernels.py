@@ -84,6 +84,64 @@ def level_error_kernel(h, divisor, max_height, level, err, lo, hi):
         hi[i, j] = np.float32(y_hi * max_height)
 
 
+@parallel_kernel
+def shore_error_kernel(h, divisor, water, level, exact, lo, hi, err):
+    """The errors ``err`` of the nodes of ``level`` (normalised heights, in place; ``lo`` and
+    ``hi`` their lowest and highest samples) for the surface the mesh draws with the water plane
+    ``water`` (normalised): every height, vertex and sample taken as max(height, water), for
+    the nodes reaching across the plane (the others' errors are left as they are).
+
+    With ``exact`` a node's own error is measured over all its samples (the caller makes it
+    monotone). Without, cheaper on big nodes, the raw error is raised where needed: only a
+    cell whose corners lie on both sides of the plane can stand further from the flattened
+    samples than the raw surface stands from the raw ones (all corners above it, the cell is
+    drawn as it was and a sample below the plane moves towards it; all below, the cell is the
+    plane, and a sample above it stands no higher over it than over the raw cell, which lies
+    under the plane), so only such shore cells' samples are measured.
+    """
+    rows, cols = h.shape
+    stride = np.int64(1) << level
+    span = NODE * stride
+    ny, nx = err.shape
+    for n in prange(ny * nx):
+        i = np.int64(n // nx)
+        j = np.int64(n % nx)
+        if not (lo[i, j] < water < hi[i, j]):
+            continue
+        r_lo = i * span
+        c_lo = j * span
+        r_end = min(r_lo + span, rows - 1)
+        c_end = min(c_lo + span, cols - 1)
+        worst = 0.0 if exact else np.float64(err[i, j])
+        for ra in range(r_lo, r_end, stride):
+            rb = min(ra + stride, rows - 1)
+            for ca in range(c_lo, c_end, stride):
+                cb = min(ca + stride, cols - 1)
+                h00 = _sample(h, divisor, ra, ca)
+                h01 = _sample(h, divisor, ra, cb)
+                h10 = _sample(h, divisor, rb, ca)
+                h11 = _sample(h, divisor, rb, cb)
+                if not exact and (min(min(h00, h01), min(h10, h11)) >= water
+                                  or max(max(h00, h01), max(h10, h11)) <= water):
+                    continue
+                h00 = max(h00, water)
+                h01 = max(h01, water)
+                h10 = max(h10, water)
+                h11 = max(h11, water)
+                for r in range(ra, rb + 1):
+                    v = (r - ra) / (rb - ra)
+                    for c in range(ca, cb + 1):
+                        u = (c - ca) / (cb - ca)
+                        if u >= v:
+                            s = h00 + u * (h01 - h00) + v * (h11 - h01)
+                        else:
+                            s = h00 + v * (h10 - h00) + u * (h11 - h10)
+                        d = abs(max(_sample(h, divisor, r, c), water) - s)
+                        if d > worst:
+                            worst = d
+        err[i, j] = np.float32(worst)
+
+
 @kernel
 def monotone_kernel(fine, coarse):
     """``coarse[i, j] = max(coarse[i, j], its four children in fine)``."""

@@ -68,6 +68,43 @@ def test_node_errors_match_a_slow_reference_and_grow_with_the_level():
                     assert err[i, j] == pytest.approx(max(exact, *children), abs=1e-4)  # ... and no more
 
 
+@pytest.mark.parametrize("exact_levels", [None, 0])
+@pytest.mark.parametrize("water", [0.4, 0.5, 0.6])
+def test_node_errors_bound_the_surface_drawn_under_water(water, exact_levels, monkeypatch):
+    """The mesh draws max(height, water) at every vertex: a node's error must bound its drawn,
+    flattened surface against the flattened samples, which near a shore can stand further
+    apart than the raw ones (a vertex lifted to the plane drags the cell up over a sample on
+    the shore)."""
+    import relief.systems.lod as lod_module
+
+    if exact_levels is not None:  # every level through the cheaper bound (shore cells only)
+        monkeypatch.setattr(lod_module, "SHORE_EXACT_LEVELS", exact_levels)
+    exact_up_to = lod_module.SHORE_EXACT_LEVELS
+    h = smooth(129, 3)
+    raw = build_lod(h, 1.0, 10.0, 1.0, None, np.array([1.0], np.float32))
+    lod = build_lod(h, 1.0, 10.0, 1.0, water, np.array([1.0], np.float32))
+    flat = np.maximum(h, np.float32(water))
+    raised = 0
+    for level in range(1, lod.top + 1):
+        ny, nx = lod.dims[level]
+        k = slice(lod.offsets[level], lod.offsets[level + 1])
+        err, raw_err = lod.err[k].reshape(ny, nx), raw.err[k].reshape(ny, nx)
+        under = (raw.hi[k] <= water * 10.0).reshape(ny, nx)
+        assert (err[under] == 0).all()  # drawn as the plane, as the truth is there
+        for i in range(ny):
+            for j in range(nx):
+                exact = drawn_error(flat, level, i, j, 10.0)
+                assert err[i, j] >= exact - 1e-4, (level, i, j)
+                if level <= exact_up_to:  # ... and exactly, as the raw ones are (monotone)
+                    children = [] if level == 0 else [
+                        lod.err[lod.offsets[level - 1] + y * lod.dims[level - 1][1] + x]
+                        for y in (2 * i, 2 * i + 1) for x in (2 * j, 2 * j + 1)
+                        if y < lod.dims[level - 1][0] and x < lod.dims[level - 1][1]]
+                    assert err[i, j] == pytest.approx(max(exact, *children), abs=1e-4), (level, i, j)
+                raised += err[i, j] > raw_err[i, j]
+    assert raised > 0  # the raw errors alone fall short here: the test sees the shores
+
+
 def reference_select(lod, eye, planes, k_factor, tau, spacing=math.inf):
     """Slow reference: the same rule, recursively in Python."""
     rows, cols = lod.shape
@@ -226,6 +263,17 @@ def _render(overrides, position, target, size=(240, 180)):
     return world.resource("framebuffer").copy(), world.resource("depth").copy(), world
 
 
+def _holes(full_depth, depth):
+    """Background pixels of the LOD's picture where the full mesh has terrain all around (the
+    3x3 pixels about them): cracks or missing nodes, not a silhouette moved within the bound."""
+    covered = np.isfinite(full_depth)
+    inside = covered.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            inside &= np.roll(np.roll(covered, dy, 0), dx, 1)
+    return int((inside & ~np.isfinite(depth)).sum())
+
+
 def test_no_crack_pixel_from_random_cameras():
     """Background pixels where the full mesh has terrain all around are cracks."""
     rng = np.random.default_rng(7)
@@ -234,13 +282,7 @@ def test_no_crack_pixel_from_random_cameras():
         position = [target[0] + rng.uniform(-150, 150), rng.uniform(15, 120), target[2] + rng.uniform(-150, 150)]
         _, full_depth, _ = _render([], position, target)
         color, depth, world = _render(["render.lod.max_error_px=1"], position, target)
-        covered = np.isfinite(full_depth)
-        inside = covered.copy()
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                inside &= np.roll(np.roll(covered, dy, 0), dx, 1)
-        holes = inside & ~np.isfinite(depth)
-        assert holes.sum() == 0, (position, target)
+        assert _holes(full_depth, depth) == 0, (position, target)
         assert world.resource("frame_stats").counters["lod_nodes"] > 0
 
 
@@ -253,7 +295,7 @@ def test_no_hole_where_the_water_plane_covers_nodes_under_it():
         _, full_depth, _ = _render(["terrain.water_level=0.7"], position, target)
         _, depth, _ = _render(["terrain.water_level=0.7", "render.lod.max_error_px=1"], position, target)
         assert np.isfinite(full_depth).mean() > 0.4
-        assert (np.isfinite(full_depth) & ~np.isfinite(depth)).sum() == 0, (position, target)
+        assert _holes(full_depth, depth) == 0, (position, target)
 
 
 def test_shape_and_band_edits_reuse_the_node_pyramid_and_draw_what_a_fresh_build_draws(monkeypatch):
@@ -271,20 +313,27 @@ def test_shape_and_band_edits_reuse_the_node_pyramid_and_draw_what_a_fresh_build
     builds = []
     real = lod_module.node_pyramid
     monkeypatch.setattr(lod_module, "node_pyramid", lambda s, d: builds.append(1) or real(s, d))
+    shores = []  # the errors under the water: again after a water edit only
+    real_shores = lod_module.shore_errors
+    monkeypatch.setattr(lod_module, "shore_errors", lambda *a: shores.append(1) or real_shores(*a))
     previous = resolve(None, base, (160, 120))
-    for edit in (["terrain.water_level=0.45"], ["terrain.water_level=0.45", "terrain.max_height=55"],
-                 ["terrain.water_level=0.45", "terrain.max_height=55", "materials.1.up_to=0.6"]):
+    for edit, water_changed in ((["terrain.water_level=0.45"], True),
+                                (["terrain.water_level=0.45", "terrain.max_height=55"], False),
+                                (["terrain.water_level=0.45", "terrain.max_height=55", "materials.1.up_to=0.6"], False)):
         preset = resolve(None, base + edit, (160, 120))
         apply_preset(world, preset, previous)
         previous = preset
+        shores.clear()
         schedule.run(world)
         assert builds == []  # the pyramid kept
+        assert shores == ([1] if water_changed else [])
         fresh = build_world(preset)
         core_schedule().run(fresh)  # (built anew: counted, then dropped)
         builds.clear()
         lod, want = world.get(world.single("terrain_shape"), "lod"), fresh.get(fresh.single("terrain_shape"), "lod")
         for name in ("err", "lo", "hi", "skirt"):
             np.testing.assert_array_equal(getattr(lod, name), getattr(want, name))
+        assert lod.flat_err is not None  # the errors under this water, for the next edit
         np.testing.assert_array_equal(world.resource("framebuffer"), fresh.resource("framebuffer"))
     preset = resolve(None, base + ["terrain.seed=99"], (160, 120))
     apply_preset(world, preset, previous)
