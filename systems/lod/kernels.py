@@ -37,6 +37,15 @@ def _sample(h, divisor, r, c):
     return np.float64(h[r, c]) / divisor
 
 
+@inline_kernel
+def _cell_surface(h00, h01, h10, h11, u, v):
+    """The drawn surface's height at (u, v) in [0, 1]² of a cell with corner heights h00 (its
+    first row and column), h01, h10, h11, split as the full mesh splits it."""
+    if u >= v:  # triangle (a, e, b): above the diagonal
+        return h00 + u * (h01 - h00) + v * (h11 - h01)
+    return h00 + v * (h10 - h00) + u * (h11 - h10)  # triangle (a, d, e)
+
+
 @parallel_kernel
 def level_error_kernel(h, divisor, max_height, level, err, lo, hi):
     """For every node of ``level``: the largest |full-resolution sample - drawn surface| under
@@ -66,11 +75,7 @@ def level_error_kernel(h, divisor, max_height, level, err, lo, hi):
                 for r in range(ra, rb + 1):
                     v = (r - ra) / (rb - ra)
                     for c in range(ca, cb + 1):
-                        u = (c - ca) / (cb - ca)
-                        if u >= v:  # triangle (a, e, b): above the diagonal
-                            s = h00 + u * (h01 - h00) + v * (h11 - h01)
-                        else:  # triangle (a, d, e)
-                            s = h00 + v * (h10 - h00) + u * (h11 - h10)
+                        s = _cell_surface(h00, h01, h10, h11, (c - ca) / (cb - ca), v)
                         x = _sample(h, divisor, r, c)
                         d = abs(x - s)
                         if d > worst:
@@ -131,11 +136,7 @@ def shore_error_kernel(h, divisor, water, level, exact, lo, hi, err):
                 for r in range(ra, rb + 1):
                     v = (r - ra) / (rb - ra)
                     for c in range(ca, cb + 1):
-                        u = (c - ca) / (cb - ca)
-                        if u >= v:
-                            s = h00 + u * (h01 - h00) + v * (h11 - h01)
-                        else:
-                            s = h00 + v * (h10 - h00) + u * (h11 - h10)
+                        s = _cell_surface(h00, h01, h10, h11, (c - ca) / (cb - ca), v)
                         d = abs(max(_sample(h, divisor, r, c), water) - s)
                         if d > worst:
                             worst = d
