@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import inline_kernel, kernel, parallel_kernel
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, uncounted_kernel
 
 NODE = 16  # cells per node side: (NODE + 1)² vertices, 2 NODE² triangles, 4 NODE skirt quads
 NODE_VERTICES = (NODE + 1) * (NODE + 1) + 4 * NODE
@@ -104,43 +104,50 @@ def shore_error_kernel(h, divisor, water, level, exact, lo, hi, err):
     plane, and a sample above it stands no higher over it than over the raw cell, which lies
     under the plane), so only such shore cells' samples are measured.
     """
+    ny, nx = err.shape
+    old = chunk_size(1)  # nodes to whichever thread is free: most have nothing to do
+    for n in prange(ny * nx):
+        _shore_node(h, divisor, water, level, exact, lo, hi, err, np.int64(n // nx), np.int64(n % nx))
+    chunk_size(old)
+
+
+@uncounted_kernel
+def _shore_node(h, divisor, water, level, exact, lo, hi, err, i, j):
+    """Node (i, j) of :func:`shore_error_kernel`, a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
+    if not (lo[i, j] < water < hi[i, j]):
+        return
     rows, cols = h.shape
     stride = np.int64(1) << level
     span = NODE * stride
-    ny, nx = err.shape
-    for n in prange(ny * nx):
-        i = np.int64(n // nx)
-        j = np.int64(n % nx)
-        if not (lo[i, j] < water < hi[i, j]):
-            continue
-        r_lo = i * span
-        c_lo = j * span
-        r_end = min(r_lo + span, rows - 1)
-        c_end = min(c_lo + span, cols - 1)
-        worst = 0.0 if exact else np.float64(err[i, j])
-        for ra in range(r_lo, r_end, stride):
-            rb = min(ra + stride, rows - 1)
-            for ca in range(c_lo, c_end, stride):
-                cb = min(ca + stride, cols - 1)
-                h00 = _sample(h, divisor, ra, ca)
-                h01 = _sample(h, divisor, ra, cb)
-                h10 = _sample(h, divisor, rb, ca)
-                h11 = _sample(h, divisor, rb, cb)
-                if not exact and (min(min(h00, h01), min(h10, h11)) >= water
-                                  or max(max(h00, h01), max(h10, h11)) <= water):
-                    continue
-                h00 = max(h00, water)
-                h01 = max(h01, water)
-                h10 = max(h10, water)
-                h11 = max(h11, water)
-                for r in range(ra, rb + 1):
-                    v = (r - ra) / (rb - ra)
-                    for c in range(ca, cb + 1):
-                        s = _cell_surface(h00, h01, h10, h11, (c - ca) / (cb - ca), v)
-                        d = abs(max(_sample(h, divisor, r, c), water) - s)
-                        if d > worst:
-                            worst = d
-        err[i, j] = np.float32(worst)
+    r_lo = i * span
+    c_lo = j * span
+    r_end = min(r_lo + span, rows - 1)
+    c_end = min(c_lo + span, cols - 1)
+    worst = 0.0 if exact else np.float64(err[i, j])
+    for ra in range(r_lo, r_end, stride):
+        rb = min(ra + stride, rows - 1)
+        for ca in range(c_lo, c_end, stride):
+            cb = min(ca + stride, cols - 1)
+            h00 = _sample(h, divisor, ra, ca)
+            h01 = _sample(h, divisor, ra, cb)
+            h10 = _sample(h, divisor, rb, ca)
+            h11 = _sample(h, divisor, rb, cb)
+            if not exact and (min(min(h00, h01), min(h10, h11)) >= water
+                              or max(max(h00, h01), max(h10, h11)) <= water):
+                continue
+            h00 = max(h00, water)
+            h01 = max(h01, water)
+            h10 = max(h10, water)
+            h11 = max(h11, water)
+            for r in range(ra, rb + 1):
+                v = (r - ra) / (rb - ra)
+                for c in range(ca, cb + 1):
+                    s = _cell_surface(h00, h01, h10, h11, (c - ca) / (cb - ca), v)
+                    d = abs(max(_sample(h, divisor, r, c), water) - s)
+                    if d > worst:
+                        worst = d
+    err[i, j] = np.float32(worst)
 
 
 @kernel

@@ -19,6 +19,7 @@ from .kernels import (
     MAX_POLY,
     N_CLIP,
     N_VARY,
+    NEAR_BUCKETS,
     cull_chunks_kernel,
     near_first_kernel,
     raster_kernel,
@@ -42,7 +43,9 @@ class RasterBuffers:
     visible: np.ndarray | None = None
     cum: np.ndarray | None = None
     order_dist: np.ndarray | None = None  # near_first_kernel's scratch
-    order_keys: np.ndarray | None = None
+    order_bucket: np.ndarray | None = None
+    order_ids: np.ndarray | None = None
+    order_counts: np.ndarray = field(default_factory=lambda: np.zeros(NEAR_BUCKETS + 1, np.int64))
     n_visible: int = 0
     chunk_rows: np.ndarray | None = None
     bounds: np.ndarray | None = None
@@ -91,7 +94,8 @@ class RasterBuffers:
             self.cum = np.zeros(n_chunks + 1, np.int64)
             self.chunk_rows = np.empty((n_chunks, 2), np.int64)
             self.order_dist = np.empty(n_chunks, np.float32)
-            self.order_keys = np.empty(n_chunks, np.int64)
+            self.order_bucket = np.empty(n_chunks, np.int32)
+            self.order_ids = np.empty(n_chunks, np.int32)
             self.n_chunks = n_chunks
 
     def fit_frame(self, height: int, parts: int) -> None:
@@ -180,14 +184,15 @@ def vertex_system(world: World) -> None:
                   buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
     buffers.n_visible = cull_chunks_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
                                            frustum_planes(clip_from_world), buffers.visible, buffers.cum)
-    if mesh.vertex_group and mesh.n_chunks < 1 << 20:
+    if mesh.vertex_group:
         # Chunks with vertices of their own (a frame mesh's nodes) are drawn nearest first: in a
         # low view over a big map most pixels are covered several times over, and a fragment
         # behind one already drawn is rejected before its shading and shadow lookups. (A grid
         # mesh keeps its order: its chunks share rows of vertices, read in memory order.)
         near_first_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
                           np.asarray(cam_row["position"], np.float64), buffers.visible, buffers.n_visible,
-                          buffers.order_dist, buffers.order_keys, buffers.cum)
+                          buffers.order_dist, buffers.order_bucket, buffers.order_ids, buffers.order_counts,
+                          buffers.cum)
     chunk_rows_kernel(mesh.chunk_min, mesh.chunk_max, clip_from_world, settings.height, buffers.chunk_rows)
     stats = world.resource("frame_stats")
     stats.counters["chunks_visible"] = int(buffers.n_visible)

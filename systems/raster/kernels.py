@@ -153,15 +153,21 @@ def cull_chunks_kernel(chunk_min, chunk_max, chunk_start, chunk_end, planes, vis
     return n
 
 
+NEAR_BUCKETS = 1024  # distance classes of near_first_kernel's order
+
+
 @kernel
-def near_first_kernel(chunk_min, chunk_max, chunk_start, chunk_end, eye, visible, n_visible, dist, keys, cum):
+def near_first_kernel(chunk_min, chunk_max, chunk_start, chunk_end, eye, visible, n_visible, dist, bucket, ids,
+                      counts, cum):
     """Reorder the first ``n_visible`` chunk ids of ``visible`` nearest first, by the distance
-    from ``eye`` to each chunk's box (ties by id, so the order is the same on every run), and
-    rewrite ``cum`` to match (:func:`cull_chunks_kernel`).
+    from ``eye`` to each chunk's box in NEAR_BUCKETS classes up to the farthest (within a class
+    in the order they came, so the order is the same on every run), and rewrite ``cum`` to
+    match (:func:`cull_chunks_kernel`).
 
     Drawn nearest first, a pixel's nearest surface comes early and the fragments behind it fail
-    the depth test before they are shaded and shadowed; ``dist`` (K,) float32 and ``keys`` (K,)
-    int64 are scratch. Chunk ids must be below 2**20.
+    the depth test before they are shaded and shadowed. A counting sort: no library sort to
+    compile on a first launch (numba's took 2 s). Scratch: ``dist`` (K,) float32, ``bucket`` and
+    ``ids`` (K,) int32, ``counts`` (NEAR_BUCKETS + 1,) int64.
     """
     ex = np.float32(eye[0])
     ey = np.float32(eye[1])
@@ -174,12 +180,19 @@ def near_first_kernel(chunk_min, chunk_max, chunk_start, chunk_end, eye, visible
         dz = min(max(ez, chunk_min[k, 2]), chunk_max[k, 2]) - ez
         dist[n] = np.sqrt(dx * dx + dy * dy + dz * dz)
         far = max(far, dist[n])
-    scale = np.float32(2.0**30) / far if far > np.float32(0.0) else np.float32(0.0)
+    scale = np.float32(NEAR_BUCKETS) / far if far > np.float32(0.0) else np.float32(0.0)
+    for b in range(NEAR_BUCKETS + 1):
+        counts[b] = 0
     for n in range(n_visible):
-        keys[n] = (np.int64(dist[n] * scale) << 20) | np.int64(visible[n])
-    keys[:n_visible].sort()
+        bucket[n] = np.int32(min(dist[n] * scale, np.float32(NEAR_BUCKETS - 1)))
+        counts[bucket[n] + 1] += 1
+    for b in range(NEAR_BUCKETS):
+        counts[b + 1] += counts[b]  # where each class starts
     for n in range(n_visible):
-        k = np.int32(keys[n] & ((1 << 20) - 1))
+        ids[counts[bucket[n]]] = visible[n]
+        counts[bucket[n]] += 1
+    for n in range(n_visible):
+        k = ids[n]
         visible[n] = k
         cum[n + 1] = cum[n] + (chunk_end[k] - chunk_start[k])
 

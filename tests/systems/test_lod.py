@@ -714,7 +714,10 @@ def test_a_frame_mesh_is_drawn_nearest_node_first_with_the_same_picture(monkeypa
     eye = np.asarray(world.row("camera", world.single("camera"))["position"], np.float64)
     near = np.clip(eye, mesh.chunk_min[visible], mesh.chunk_max[visible])
     distance = np.linalg.norm(near - eye, axis=1)
-    assert n > 50 and (np.diff(distance) >= -1e-3 * distance.max()).all()
+    from relief.systems.raster.kernels import NEAR_BUCKETS
+
+    # nearest first, to within a distance class (NEAR_BUCKETS of them up to the farthest)
+    assert n > 50 and (np.diff(distance) >= -1.001 * distance.max() / NEAR_BUCKETS).all()
     counts = mesh.chunk_end[visible].astype(np.int64) - mesh.chunk_start[visible]
     np.testing.assert_array_equal(buffers.cum[1:n + 1], np.cumsum(counts))
     monkeypatch.setattr(raster, "near_first_kernel", lambda *args: None)  # the mesh's own order
