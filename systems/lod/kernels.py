@@ -38,6 +38,13 @@ def _sample(h, divisor, r, c):
 
 
 @inline_kernel
+def _corners(h, divisor, ra, rb, ca, cb):
+    """A cell's corner heights (normalised): rows ra, rb and columns ca, cb."""
+    return (_sample(h, divisor, ra, ca), _sample(h, divisor, ra, cb), _sample(h, divisor, rb, ca),
+            _sample(h, divisor, rb, cb))
+
+
+@inline_kernel
 def _cell_surface(h00, h01, h10, h11, u, v):
     """The drawn surface's height at (u, v) in [0, 1]² of a cell with corner heights h00 (its
     first row and column), h01, h10, h11, split as the full mesh splits it."""
@@ -68,10 +75,7 @@ def level_error_kernel(h, divisor, max_height, level, err, lo, hi):
             rb = min(ra + stride, rows - 1)
             for ca in range(c_lo, c_end, stride):
                 cb = min(ca + stride, cols - 1)
-                h00 = _sample(h, divisor, ra, ca)
-                h01 = _sample(h, divisor, ra, cb)
-                h10 = _sample(h, divisor, rb, ca)
-                h11 = _sample(h, divisor, rb, cb)
+                h00, h01, h10, h11 = _corners(h, divisor, ra, rb, ca, cb)
                 for r in range(ra, rb + 1):
                     v = (r - ra) / (rb - ra)
                     for c in range(ca, cb + 1):
@@ -129,10 +133,7 @@ def _shore_node(h, divisor, water, level, exact, lo, hi, err, i, j):
         rb = min(ra + stride, rows - 1)
         for ca in range(c_lo, c_end, stride):
             cb = min(ca + stride, cols - 1)
-            h00 = _sample(h, divisor, ra, ca)
-            h01 = _sample(h, divisor, ra, cb)
-            h10 = _sample(h, divisor, rb, ca)
-            h11 = _sample(h, divisor, rb, cb)
+            h00, h01, h10, h11 = _corners(h, divisor, ra, rb, ca, cb)
             if not exact and (min(min(h00, h01), min(h10, h11)) >= water
                               or max(max(h00, h01), max(h10, h11)) <= water):
                 continue
