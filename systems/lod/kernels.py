@@ -25,6 +25,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, uncounted_kernel
+from relief.systems.raster.primitives import box_distance
 
 NODE = 16  # cells per node side: (NODE + 1)² vertices, 2 NODE² triangles, 4 NODE skirt quads
 NODE_VERTICES = (NODE + 1) * (NODE + 1) + 4 * NODE
@@ -169,14 +170,6 @@ def monotone_kernel(fine, coarse):
 
 
 @inline_kernel
-def _box_distance(eye, x0, x1, y0, y1, z0, z1):
-    dx = max(x0 - eye[0], 0.0, eye[0] - x1)
-    dy = max(y0 - eye[1], 0.0, eye[1] - y1)
-    dz = max(z0 - eye[2], 0.0, eye[2] - z1)
-    return np.sqrt(dx * dx + dy * dy + dz * dz)
-
-
-@inline_kernel
 def _outside(planes, x0, x1, y0, y1, z0, z1):
     for p in range(planes.shape[0]):
         a = planes[p, 0]
@@ -226,7 +219,7 @@ def select_kernel(err, lo, hi, offsets, dims, top, cells, skirt, eye, planes, k_
         y1 = hi[k]
         if _outside(planes, x0, x1, y0, y1, z0, z1):
             continue
-        d = _box_distance(eye, x0, x1, y0, y1, z0, z1)
+        d = box_distance(eye, x0, x1, y0, y1, z0, z1)
         if level == 0 or (d > 0.0 and k_factor * err[k] <= tau * d and k_factor * cells * (1 << level) <= spacing_px * d):
             if n_out >= out.shape[0]:
                 return -1

@@ -35,6 +35,7 @@ from .primitives import (
     GUARD,
     HALF_PIXEL,
     SUBPIXEL,
+    box_distance,
     clear_rows,
     edge_setup,
     edge_steps,
@@ -169,16 +170,11 @@ def near_first_kernel(chunk_min, chunk_max, chunk_start, chunk_end, eye, visible
     compile on a first launch (numba's took 2 s). Scratch: ``dist`` (K,) float32, ``bucket`` and
     ``ids`` (K,) int32, ``counts`` (NEAR_BUCKETS + 1,) int64.
     """
-    ex = np.float32(eye[0])
-    ey = np.float32(eye[1])
-    ez = np.float32(eye[2])
     far = np.float32(0.0)
     for n in range(n_visible):
         k = visible[n]
-        dx = min(max(ex, chunk_min[k, 0]), chunk_max[k, 0]) - ex
-        dy = min(max(ey, chunk_min[k, 1]), chunk_max[k, 1]) - ey
-        dz = min(max(ez, chunk_min[k, 2]), chunk_max[k, 2]) - ez
-        dist[n] = np.sqrt(dx * dx + dy * dy + dz * dz)
+        dist[n] = box_distance(eye, chunk_min[k, 0], chunk_max[k, 0], chunk_min[k, 1], chunk_max[k, 1],
+                               chunk_min[k, 2], chunk_max[k, 2])
         far = max(far, dist[n])
     scale = np.float32(NEAR_BUCKETS) / far if far > np.float32(0.0) else np.float32(0.0)
     for b in range(NEAR_BUCKETS + 1):

@@ -23,6 +23,15 @@ GUARD = 4.0
 
 
 @inline_kernel
+def box_distance(eye, x0, x1, y0, y1, z0, z1):
+    """The distance from ``eye`` (3,) to the nearest point of the box [x0, x1] x [y0, y1] x
+    [z0, z1] (0 inside it): a level-of-detail node's, or a chunk's."""
+    dx = max(x0 - eye[0], 0.0, eye[0] - x1)
+    dy = max(y0 - eye[1], 0.0, eye[1] - y1)
+    dz = max(z0 - eye[2], 0.0, eye[2] - z1)
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+@inline_kernel
 def transform_point(m, world_pos, i):
     """``m @ (x, y, z, 1)`` for row i of a (N, 3) float32 array, in float64."""
     x = np.float64(world_pos[i, 0])
