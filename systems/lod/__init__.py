@@ -397,14 +397,11 @@ def skirt_sides(keys: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     level, i, j = keys >> 42, (keys >> 21) & field_bits, keys & field_bits
     span = np.int64(NODE) << level
     sides = np.full(len(keys), ALL_SIDES, np.int64)
-    drawn = np.sort(keys)
     for bit, (di, dj) in enumerate(((-1, 0), (0, 1), (1, 0), (0, -1))):
         ni, nj = i + di, j + dj
         border = (ni < 0) | (nj < 0) | (ni * span >= rows - 1) | (nj * span >= cols - 1)
         neighbour = (level << 42) | (np.maximum(ni, 0) << 21) | np.maximum(nj, 0)
-        at = np.minimum(np.searchsorted(drawn, neighbour), max(len(drawn) - 1, 0))
-        same = (drawn[at] == neighbour) if len(drawn) else np.zeros(len(keys), bool)
-        sides[border | same] &= ~(1 << bit)
+        sides[border | np.isin(neighbour, keys)] &= ~(1 << bit)
     return sides
 
 
