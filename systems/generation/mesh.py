@@ -31,14 +31,17 @@ def spans(n: int, start: int = 0) -> np.ndarray:
 
 def runs_spans(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     """Ranges [starts[k], ends[k]) (sorted, disjoint) with touching ones merged, as pieces of at
-    most SPAN points, (M, 2) int64."""
+    most SPAN points, (M, 2) int64 (vectorised: a frame mesh has a range per node, hundreds,
+    every time its selection changes)."""
     starts, ends = np.asarray(starts, np.int64), np.asarray(ends, np.int64)
     if len(starts) == 0:
         return np.zeros((0, 2), np.int64)
     new_run = np.ones(len(starts), bool)
     new_run[1:] = starts[1:] != ends[:-1]
     lo, hi = starts[new_run], ends[np.append(new_run[1:], True)]
-    return np.concatenate([spans(int(b), int(a)) for a, b in zip(lo, hi, strict=True)])
+    pieces = (hi - lo + SPAN - 1) // SPAN
+    first = np.repeat(lo, pieces) + SPAN * (np.arange(int(pieces.sum())) - np.repeat(np.cumsum(pieces) - pieces, pieces))
+    return np.stack([first, np.minimum(first + SPAN, np.repeat(hi, pieces))], axis=1)
 
 
 @dataclass

@@ -39,6 +39,7 @@ from .kernels import (
     NODE,
     NODE_TRIANGLES,
     NODE_VERTICES,
+    USED_VERTICES,
     frame_mesh_kernel,
     level_error_kernel,
     monotone_kernel,
@@ -492,8 +493,8 @@ class FrameMesh:
         start = slots.astype(np.int64) * NODE_VERTICES
         m.rewritten = np.stack([start, start + NODE_VERTICES], axis=1)
         m.revision += 1
-        used = np.flatnonzero(self.keys >= 0).astype(np.int64) * NODE_VERTICES
-        m.live = runs_spans(used, used + NODE_VERTICES)
+        used = np.flatnonzero(self.keys >= 0).astype(np.int64)
+        m.live = runs_spans(used * NODE_VERTICES, used * NODE_VERTICES + USED_VERTICES[self.sides[used]])
         return m, len(built)
 
     def _trim_skirts(self, shape: tuple[int, int]) -> None:

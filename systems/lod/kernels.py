@@ -31,6 +31,12 @@ NODE = 16  # cells per node side: (NODE + 1)² vertices, 2 NODE² triangles, 4 N
 NODE_VERTICES = (NODE + 1) * (NODE + 1) + 4 * NODE
 NODE_TRIANGLES = 2 * NODE * NODE + 8 * NODE
 ALL_SIDES = 15  # a skirt on each side (bits of _border's sides: 1 top, 2 right, 4 bottom, 8 left)
+# The vertices a node's triangles use, from its slot's first, by its skirt sides (bit mask): the
+# grid's, then the skirt vertices up to the last side's (side s's quads join skirt vertices
+# NODE s to NODE (s + 1), the last side's wrapping round to 0): what the per-vertex passes
+# compute (most nodes hang no skirt at all: their 4 NODE skirt vertices are left out).
+USED_VERTICES = np.array([(NODE + 1) ** 2 + (0 if m == 0 else min(NODE * m.bit_length() + 1, 4 * NODE))
+                          for m in range(ALL_SIDES + 1)], np.int64)
 
 
 @inline_kernel

@@ -430,12 +430,18 @@ def test_the_frame_mesh_builds_only_the_nodes_that_come_into_view():
         np.testing.assert_array_equal(mine, theirs)
         drawn[int(key)] = mesh.world_pos[slot * NODE_VERTICES:(slot + 1) * NODE_VERTICES]
     assert sorted(drawn) == sorted(keys.tolist())
-    # the per-vertex passes compute exactly the built slots' vertices
+    # the per-vertex passes compute the built slots' vertices up to the last their triangles
+    # use: the skirt vertices of the sides without a skirt are left out at the slot's end
     computed = np.zeros(mesh.n_vertices, bool)
     for start, end in mesh.work_spans():
         assert not computed[start:end].any()
         computed[start:end] = True
-    np.testing.assert_array_equal(computed, np.repeat(frame.keys >= 0, NODE_VERTICES))
+    want = np.zeros(mesh.n_vertices, bool)
+    for slot in np.flatnonzero(frame.keys >= 0):
+        used = mesh.triangles[mesh.chunk_start[slot]:mesh.chunk_end[slot]]
+        want[slot * NODE_VERTICES:used.max() + 1] = True
+    np.testing.assert_array_equal(computed, want)
+    assert computed.sum() < (frame.keys >= 0).sum() * NODE_VERTICES  # some skirts were left out
     for n, key in enumerate(keys):
         np.testing.assert_array_equal(drawn[int(key)], fresh.world_pos[n * NODE_VERTICES:(n + 1) * NODE_VERTICES])
 
