@@ -151,13 +151,20 @@ def _haze_span(start, end, points, eye, inv_vis, horizon, to_sun, sun, glow, haz
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
     iv = np.float32(inv_vis * HAZE_STEPS)
-    top = np.float32(255.0)
     for p in range(start, end):
-        haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
-        for ch in range(3):
-            target = min(horizon[ch] + g * sun[ch], top)
-            lit[p, ch] += haze * (target - lit[p, ch])
-            ambient[p, ch] += haze * (target - ambient[p, ch])
+        haze_point(p, points, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, lit, ambient)
+
+
+@inline_kernel
+def haze_point(p, points, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, lit, ambient):
+    """Fade the colours ``lit[p]`` and ``ambient[p]`` of point ``p`` seen from the eye (ex, ey,
+    ez) into the haze (:func:`haze_at`'s arguments, float32)."""
+    top = np.float32(255.0)
+    haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
+    for ch in range(3):
+        target = min(horizon[ch] + g * sun[ch], top)
+        lit[p, ch] += haze * (target - lit[p, ch])
+        ambient[p, ch] += haze * (target - ambient[p, ch])
 
 
 @parallel_kernel
@@ -213,6 +220,17 @@ def air(world: World) -> Air:
     glow = bool(settings.sky) and int(light_row["kind"]) != LIGHT_POINT and to_sun[1] > -0.2
     return Air(zenith, horizon, to_sun, np.asarray(light_row["color"], np.float32), glow,
                1.0 / (settings.fog * extent) if settings.fog > 0 else 0.0)
+
+
+def haze_args(world: World) -> tuple:
+    """The haze as the shading kernels take it (their ``air``): (inv_vis, horizon, to_sun, sun,
+    glow, HAZE), ``inv_vis`` 0 when ``render.fog`` is 0."""
+    a = air(world)
+    return a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE
+
+
+NO_HAZE = (0.0, np.zeros(3, np.float32), np.array([0.0, 1.0, 0.0]), np.zeros(3, np.float32), False, HAZE)
+"""The ``air`` of a shading kernel that fades nothing."""
 
 
 def haze(world: World, ranges: np.ndarray, points: np.ndarray, lit: np.ndarray, ambient: np.ndarray) -> None:

@@ -26,7 +26,7 @@ from relief.engine.components import LIGHT_POINT
 from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
-from relief.systems.atmosphere import HAZE, HAZE_STEPS, air, centroids_kernel, haze, haze_at
+from relief.systems.atmosphere import HAZE_STEPS, centroids_kernel, haze, haze_args, haze_at, haze_point
 from relief.systems.camera import pixel_footprint
 from relief.systems.generation.mesh import spans
 
@@ -88,8 +88,8 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
 
 @parallel_kernel
 def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
-                   light_kind, light, light_color, eye, ambient, out, out_ambient):
-    """Lit colour of the vertices in ``ranges``.
+                   light_kind, light, light_color, eye, ambient, air, out, out_ambient):
+    """Lit colour of the vertices in ``ranges``, faded into the haze.
 
     Parameters
     ----------
@@ -103,27 +103,40 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
     light_color : (3,) float32, light colour over 255
     eye : (3,) float64, camera position
     ambient : float
+    air = (inv_vis, horizon, to_sun, sun, glow, haze_table)
+        the haze (:func:`relief.systems.atmosphere.haze_args`; ``inv_vis`` 0, as
+        ``NO_HAZE``: none), applied in the same pass as the light: a second pass over the
+        vertices cost a tenth of a flight's frame in memory traffic
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
     """
+    inv_vis, horizon, to_sun, sun, glow, haze_table = air
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         _gouraud_span(ranges[s, 0], ranges[s, 1], world_pos, normals, band, band_color, band_kd, band_ks,
-                      band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, out, out_ambient)
+                      band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, inv_vis, horizon,
+                      to_sun, sun, glow, haze_table, out, out_ambient)
     chunk_size(old)
 
 
 @uncounted_kernel
 def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
-                  light_kind, light, light_color, eye, ambient, out, out_ambient):
+                  light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, haze_table, out,
+                  out_ambient):
     """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
     (:data:`relief.engine.jit.uncounted_kernel`)."""
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
+    hazy = inv_vis > 0.0
+    iv = np.float32(inv_vis * HAZE_STEPS)
+    sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
     for i in range(start, end):
         _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
                band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
                light_color, ex, ey, ez, amb, out, out_ambient, i)
+    if hazy:  # a loop of its own: one loop doing both measured 11 % slower
+        for i in range(start, end):
+            haze_point(i, world_pos, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, out, out_ambient)
 
 
 @parallel_kernel
@@ -317,9 +330,8 @@ def phong_system(world: World) -> None:
         return
     mesh = world.get(terrain, "mesh")
     buffers = world.resource("raster_buffers")
-    a = air(world)
     phong_kernel((world.resource("depth"), *buffers.gbuffer), (mesh.triangles, mesh.world_pos, mesh.normals),
-                 pixels.materials, pixels.lighting, (a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE),
+                 pixels.materials, pixels.lighting, haze_args(world),
                  world.resource("framebuffer"), _normal_field(world, terrain))
 
 
@@ -397,8 +409,7 @@ def shading_system(world: World) -> None:
         names = ("vertex_colors", "vertex_ambient")
         out = _buffers(world, terrain, names, mesh.n_vertices)
         live = mesh.work_spans()
-        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, *out)
-        haze(world, live, mesh.world_pos, *out)
+        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out)
     for name in names:
         world.mark_changed(name)
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from relief.engine.components import LIGHT_DIRECTIONAL, LIGHT_POINT
+from relief.systems.atmosphere import HAZE, NO_HAZE, haze_kernel
 from relief.systems.generation.mesh import spans
 from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector
 
@@ -49,7 +50,7 @@ def test_gouraud_matches_the_formula(scene, kind):
     light = light_vector(kind, np.array([-0.6, -0.5, -0.4]), np.array([10.0, 50.0, 5.0]))
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, out, out_ambient)
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, NO_HAZE, out, out_ambient)
     p = pos.astype(np.float64)
     to_light = np.broadcast_to(light, p.shape) if kind == LIGHT_DIRECTIONAL else unit(light - p)
     want = ref_shade(p, nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band], to_light, eye, 0.15)
@@ -61,6 +62,30 @@ def test_gouraud_matches_the_formula(scene, kind):
     np.testing.assert_allclose(out_ambient, np.clip(color[band] * 0.15, 0, 255), atol=1e-3)
 
 
+@pytest.mark.parametrize("glow", [False, True])
+def test_gouraud_fades_into_the_haze_as_the_haze_pass_does(scene, glow):
+    # the haze is applied in the lighting's own pass: exactly what lighting, then the haze's
+    # pass over the same vertices, gives (and only in the ranges asked for)
+    pos, nrm, band, color, kd, ks, shin = scene
+    eye = np.array([3.0, 40.0, -25.0])
+    light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
+    air = (1.0 / 30.0, np.array([200.0, 210.0, 220.0], np.float32), np.array([0.6, 0.5, 0.4]) / np.sqrt(0.77),
+           np.array([255.0, 240.0, 200.0], np.float32), glow, HAZE)
+    ranges = np.array([[0, len(pos) // 2]], np.int64)
+    want, want_ambient = np.zeros((len(pos), 3), np.float32), np.zeros((len(pos), 3), np.float32)
+    gouraud_kernel(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE,
+                   want, want_ambient)
+    before = want.copy()
+    haze_kernel(ranges, pos, eye, *air[:5], HAZE, want, want_ambient)
+    assert np.abs(want - before)[: len(pos) // 2].max() > 1.0  # the haze moved them
+    got, got_ambient = np.zeros_like(want), np.zeros_like(want)
+    gouraud_kernel(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, air,
+                   got, got_ambient)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_ambient, want_ambient)
+    assert not got[len(pos) // 2:].any()  # outside the ranges: untouched
+
+
 def test_the_ambient_scale_of_a_band_scales_its_ambient_term_only(scene):
     # the ambient occlusion reaches the formula as a per-band (per-vertex) scale of the ambient
     pos, nrm, band, color, kd, ks, shin = scene
@@ -68,11 +93,11 @@ def test_the_ambient_scale_of_a_band_scales_its_ambient_term_only(scene):
     light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
     scale = np.array([1.0, 0.5, 0.25], np.float32)
     out, out_ambient = np.empty((len(pos), 3), np.float32), np.empty((len(pos), 3), np.float32)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, out,
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE, out,
                    out_ambient)
     np.testing.assert_allclose(out_ambient, color[band] * 0.15 * scale[band][:, None], atol=1e-3)
     full = np.empty_like(out)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, full,
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE, full,
                    np.empty_like(out))
     lit = full < 255  # where nothing clamps, only the ambient part moved
     np.testing.assert_allclose((full - out)[lit], (color[band] * 0.15 * (1 - scale[band])[:, None])[lit], atol=1e-3)
@@ -85,7 +110,7 @@ def test_light_colour_scales_diffuse_and_specular_only(scene):
     warm = np.array([1.0, 0.6, 0.3], np.float32)
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, out,
+    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, NO_HAZE, out,
                    out_ambient)
     want = ref_shade(pos.astype(np.float64), nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band],
                      np.broadcast_to(light, pos.shape), eye, 0.15, warm)
