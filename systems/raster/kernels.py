@@ -309,11 +309,12 @@ def field_factor(u, v, cells, soft):
 
 @inline_kernel
 def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shadows, affine,
-                   shadow_map, block, radius, field, soft, far, color, depth, deferred, clipped, tri_id, bary, shade,
-                   row_lo, row_hi):
+                   shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred, clipped, tri_id, bary,
+                   shade, row_lo, row_hi):
     """Fill triangle (a, b, c) — rows of ``screen`` (fixed point), ``inv_w`` and ``vary`` —
     into rows ``row_lo`` to ``row_hi - 1`` of color/depth. ``t`` indexes ``tri_lit``/``tri_amb``
-    when ``flat``. With ``field`` the shadow test is a heightfield's (:func:`field_factor`).
+    when ``flat``. With ``field`` the shadow test is a heightfield's (:func:`field_factor`);
+    ``fixed`` >= 0 is every pixel's lit fraction, known for the whole chunk (no test), < 0 none.
 
     With ``deferred`` (per-pixel shading) no colour is written: the pixel's triangle ``t``, its
     perspective-correct barycentric weights of the triangle's first two vertices and its lit
@@ -393,7 +394,9 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
                 if z < depth[j, i] and z <= far32:
                     depth[j, i] = z
                     lit = one
-                    if shadows:
+                    if shadows and fixed >= zero:
+                        lit = fixed
+                    elif shadows:
                         # Homogeneous texel position; with `affine` (directional light) W is 1.
                         q = z
                         if not affine:
@@ -543,11 +546,13 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         (U, V, D, W) (N, 4) float32, for clipping
     faces = (tri_lit, tri_amb, flat)
         (T, 3) float32 triangle colours, used when ``flat``
-    shadow = (shadows, affine, shadow_map, block, radius, field, soft)
+    shadow = (shadows, affine, shadow_map, block, radius, field, soft, chunk_light)
         bool; bool, W = 1 for every vertex (directional light); (S, S) float32; (S, S, 2)
         float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard);
         bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 2) and
-        ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft
+        ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft;
+        (K,) float32, each chunk's lit fraction where the whole chunk has one (1 lit, 0
+        hidden: its pixels skip the test), negative where its pixels test one by one
     target = (far, color, depth, deferred, tri, bary, shade)
         fragments further than ``far`` are dropped; color (H, W, 3) uint8 and depth (H, W)
         float32 (view distance, +inf where empty), out; with ``deferred`` (per-pixel shading)
@@ -578,7 +583,7 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
-    shadows, affine, shadow_map, block, radius, field, soft = shadow
+    shadows, affine, shadow_map, block, radius, field, soft, chunk_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary = scratch
@@ -602,6 +607,7 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
         k = visible[n]
         if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
             continue
+        fixed = chunk_light[k] if shadows else np.float32(-1.0)
         for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
             i0 = triangles[t, 0]
             i1 = triangles[t, 1]
@@ -632,5 +638,5 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
                     i1 = piece + 1
                     i2 = piece + 2
                 _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                               shadow_map, block, radius, field, soft, far, color, depth, deferred, clipped,
-                               tri_id, bary, shade, lo, hi)
+                               shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
+                               clipped, tri_id, bary, shade, lo, hi)

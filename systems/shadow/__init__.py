@@ -233,6 +233,7 @@ def _field_pass(world: World, terrain: int, lt: int, light_row, settings, receiv
     if not swept and not world.changed("mesh") and (levels is None or np.array_equal(levels, field.placed_levels)):
         return
     field.place(receivers.world_pos, receivers.work_spans(), receivers.vertex_group, levels)
+    field.classify(receivers, levels)
     world.mark_changed("shadow")
 
 

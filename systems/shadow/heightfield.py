@@ -52,6 +52,11 @@ FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps tak
 # shadow what the ray caster lights (tests/systems/test_heightfield_shadows.py).
 LEVEL_MIN_SAMPLES = 64
 LEVEL_TEXEL_PX = 1.0
+# The field's summary (ShadowField.summary): the min and max of each channel over tiles of this
+# many cells a side, from which a whole chunk of the mesh is found lit or hidden throughout
+# (ShadowField.classify) and drawn without a lookup per pixel.
+SUMMARY_TILE = 8
+MIXED = np.float32(-1.0)  # a chunk whose pixels look their light up one by one
 BIG = np.float32(1e30)  # the clearance where nothing lies upstream (finite, so it interpolates)
 # The light's angular radius in degrees for render.shadow_filter none, pcf3 and pcf5 (the sun's
 # own is 0.27°; a wider disk stands for haze and scattered light).
@@ -476,6 +481,9 @@ class ShadowField:
     levels: int = 1  # the atlas's levels (1: ``block`` is the field alone)
     placed_levels: np.ndarray | None = None  # the group levels of the last place()
     rects: np.ndarray | None = None  # (levels, 4) int64, see field_atlas
+    summary: np.ndarray | None = None  # (TR, TC, 4) float32, see summary_kernel
+    chunk_light: np.ndarray | None = None  # (K,) float32 per chunk of the mesh last placed, see classify
+    _classified: tuple = ()  # that mesh and revision
 
     @classmethod
     def of_heightmap(cls, h, cell_size: float, max_height: float, water: float | None,
@@ -495,7 +503,7 @@ class ShadowField:
         levels = field_levels(samples.shape) if pyramid else 1
         rects, atlas = field_atlas(samples.shape, levels)
         return cls(step, cell_size * step, surface, np.empty(samples.shape, np.float32),
-                   block=np.empty((*atlas, 2), np.float32), source=h, point=point,
+                   block=np.zeros((*atlas, 2), np.float32), source=h, point=point,
                    _scratch=np.empty((2, max(samples.shape)), np.float64), pyramid=pyramid, levels=levels,
                    rects=rects)
 
@@ -527,6 +535,12 @@ class ShadowField:
     def _fill_levels(self) -> None:
         if self.levels > 1:
             levels_kernel(self.block, self.rects, self.disk_degrees == 0.0)
+        rows, cols = self.block.shape[:2]
+        shape = (-(-rows // SUMMARY_TILE), -(-cols // SUMMARY_TILE), 4)
+        if self.summary is None or self.summary.shape != shape:
+            self.summary = np.empty(shape, np.float32)
+        summary_kernel(self.block, SUMMARY_TILE, self.summary)
+        self._classified = ()  # the chunks' light is the last sweep's no more
 
     def light_point(self, position: np.ndarray, soft: int) -> None:
         """Sweep for a point light at world ``position``: each sample stepping towards it, in
@@ -583,6 +597,31 @@ class ShadowField:
         level = np.floor(np.log2(np.maximum(reach, 1.0)))
         return np.clip(level, 0, self.levels - 1).astype(np.int64)
 
+    def classify(self, mesh, group_level: np.ndarray | None = None) -> None:
+        """Each chunk of ``mesh`` lit throughout (1), hidden throughout (0) or neither (MIXED),
+        as its vertices were last placed (:meth:`place`, with the same ``group_level``): the
+        raster draws the first two without a lookup per pixel (the lookups into a big map's
+        field, scattered over hundreds of megabytes, were a fifth of an 8193² flight's frame).
+        Found from the :attr:`summary` tiles under the chunk's box, one cell wider on every side
+        than any pixel of it can read: a chunk is lit only where every lookup would return 1,
+        and hidden only where every one would return 0 (:func:`field_factor`)."""
+        n = len(mesh.chunk_start)
+        if self.chunk_light is None or len(self.chunk_light) != n:
+            self.chunk_light = np.empty(n, np.float32)
+        levels = np.zeros(n, np.int64) if group_level is None or self.levels == 1 else group_level
+        chunk_light_kernel(mesh.chunk_min, mesh.chunk_max, mesh.chunk_start, mesh.chunk_end,
+                           np.ascontiguousarray(levels, np.int64), np.float32(1.0 / self.spacing), self.rects,
+                           self.summary, SUMMARY_TILE, self.disk_degrees == 0.0, self.block.shape[0],
+                           self.block.shape[1], self.chunk_light)
+        self._classified = (mesh, mesh.revision)
+
+    def chunk_light_for(self, mesh) -> np.ndarray | None:
+        """:attr:`chunk_light` if it was found for ``mesh`` as it is now and since the last
+        sweep, else None (every pixel looks its light up)."""
+        if self._classified and self._classified[0] is mesh and self._classified[1] == mesh.revision:
+            return self.chunk_light
+        return None
+
 
 @parallel_kernel
 def place_kernel(ranges, world_pos, inv_spacing, out):
@@ -611,6 +650,92 @@ def place_levels_kernel(ranges, world_pos, inv_spacing, group, group_level, rect
                 out[i, 0] = min(world_pos[i, 0] * scale, np.float32(rects[level, 3] - 1)) + np.float32(rects[level, 1])
                 out[i, 1] = min(world_pos[i, 2] * scale, np.float32(rects[level, 2] - 1)) + np.float32(rects[level, 0])
     chunk_size(old)
+
+
+@parallel_kernel
+def summary_kernel(block, tile, out):
+    """Over each tile of ``tile`` x ``tile`` cells of ``block`` (R, C, 2) float32, and the
+    samples one row and one column past it that its cells read too: the min and max of channel
+    0, then of channel 1, into ``out`` (ceil(R / tile), ceil(C / tile), 4) float32."""
+    rows = block.shape[0]
+    cols = block.shape[1]
+    old = chunk_size(row_chunk(out.shape[0]))  # rows of tiles go to whichever thread is free
+    for a in prange(out.shape[0]):
+        r_lo = a * tile
+        r_hi = min(r_lo + tile, rows - 1)
+        for b in range(out.shape[1]):
+            c_lo = b * tile
+            c_hi = min(c_lo + tile, cols - 1)
+            lo0 = block[r_lo, c_lo, 0]
+            hi0 = lo0
+            lo1 = block[r_lo, c_lo, 1]
+            hi1 = lo1
+            for r in range(r_lo, r_hi + 1):
+                for c in range(c_lo, c_hi + 1):
+                    x = block[r, c, 0]
+                    y = block[r, c, 1]
+                    lo0 = min(lo0, x)
+                    hi0 = max(hi0, x)
+                    lo1 = min(lo1, y)
+                    hi1 = max(hi1, y)
+            out[a, b, 0] = lo0
+            out[a, b, 1] = hi0
+            out[a, b, 2] = lo1
+            out[a, b, 3] = hi1
+    chunk_size(old)
+
+
+@kernel
+def chunk_light_kernel(chunk_min, chunk_max, chunk_start, chunk_end, group_level, inv_spacing, rects, summary, tile,
+                       hard, rows, cols, out):
+    """Each chunk's light (see ShadowField.classify) into ``out`` (K,) float32: 1 lit, 0 hidden,
+    MIXED. The chunk's (x, z) box goes onto its level as :func:`place_levels_kernel` puts its
+    vertices, widened by a cell each way and clamped as :func:`field_factor` clamps; with
+    ``hard`` edges a lit chunk needs every cell's two triangles facing the light (channel 1: 3)."""
+    both = np.float32(3.0)
+    zero = np.float32(0.0)
+    for k in range(chunk_min.shape[0]):
+        out[k] = MIXED
+        if chunk_end[k] <= chunk_start[k]:
+            continue
+        level = group_level[k]
+        scale = inv_spacing / np.float32(1 << level)
+        u0 = chunk_min[k, 0] * scale
+        u1 = chunk_max[k, 0] * scale
+        v0 = chunk_min[k, 2] * scale
+        v1 = chunk_max[k, 2] * scale
+        if level > 0:
+            last_c = np.float32(rects[level, 3] - 1)
+            last_r = np.float32(rects[level, 2] - 1)
+            u0 = min(u0, last_c) + np.float32(rects[level, 1])
+            u1 = min(u1, last_c) + np.float32(rects[level, 1])
+            v0 = min(v0, last_r) + np.float32(rects[level, 0])
+            v1 = min(v1, last_r) + np.float32(rects[level, 0])
+        if not (u0 > -1e9 and u1 < 1e9 and v0 > -1e9 and v1 < 1e9):
+            continue  # not a box (a slot never built): leave it to the pixels
+        c0 = min(max(np.int64(np.floor(u0)) - 1, 0), cols - 2)
+        c1 = min(max(np.int64(np.floor(u1)) + 1, 0), cols - 2)
+        r0 = min(max(np.int64(np.floor(v0)) - 1, 0), rows - 2)
+        r1 = min(max(np.int64(np.floor(v1)) + 1, 0), rows - 2)
+        lo0 = summary[r0 // tile, c0 // tile, 0]
+        hi0 = summary[r0 // tile, c0 // tile, 1]
+        lo1 = summary[r0 // tile, c0 // tile, 2]
+        hi1 = summary[r0 // tile, c0 // tile, 3]
+        for a in range(r0 // tile, r1 // tile + 1):
+            for b in range(c0 // tile, c1 // tile + 1):
+                lo0 = min(lo0, summary[a, b, 0])
+                hi0 = max(hi0, summary[a, b, 1])
+                lo1 = min(lo1, summary[a, b, 2])
+                hi1 = max(hi1, summary[a, b, 3])
+        if hard:
+            if lo0 >= zero and lo1 >= both:
+                out[k] = np.float32(1.0)
+            elif hi0 < zero:
+                out[k] = zero
+        elif lo0 >= zero:
+            out[k] = np.float32(1.0)
+        elif hi0 < zero and hi1 <= zero:
+            out[k] = zero
 
 
 # The sky a point sees, for ambient occlusion: elevation bands of the hemisphere (degrees) with

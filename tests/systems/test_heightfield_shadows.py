@@ -399,3 +399,61 @@ def test_the_level_of_detail_keeps_the_field_s_levels_and_the_full_mesh_does_not
     world, _ = _world()
     field = world.get(world.resource("scene").light, "shadow")
     assert field.levels == 1 and field.block.shape[:2] == field.surface.shape and field.placed_levels is None
+
+
+HIGH_SUN, LOW_SUN = "light.direction=[1.0, -0.6, -0.2]", "light.direction=[1.0, -0.1, -0.2]"
+NEAR = ["camera.position=[256, 90, 560]", "camera.target=[256, 10, 300]"]  # small nodes, many of them
+
+
+@pytest.mark.parametrize("overrides, found", [
+    (["render.shadow_filter=none", HIGH_SUN, *NEAR], 1.0),
+    (["render.shadow_filter=pcf3", LOW_SUN, *NEAR], 0.0),
+    (["render.shadow_filter=none", LOW_SUN, "render.lod.max_error_px=0"], 0.0),
+    (["render.shadow_filter=pcf3", HIGH_SUN, "render.lod.max_error_px=0"], 1.0),
+    (["light.type=point", "light.position=[100, 100, 300]", "render.lod.max_error_px=0"], 1.0)],
+    ids=["lod-hard", "lod-soft-low-sun", "full-mesh-hard-low-sun", "full-mesh-soft", "point-soft"])
+def test_chunks_found_lit_or_hidden_are_what_each_of_their_pixels_would_find(overrides, found):
+    """A chunk classified lit (hidden) throughout is drawn without a test per pixel: every point
+    of it must test lit (hidden), and the picture must be the one every pixel testing gives."""
+    from relief.systems.raster.kernels import field_factor
+
+    world, schedule = _world("terrain.size=513", "render.lod.max_error_px=1", "render.width=320",
+                             "render.height=240", *overrides)
+    field = world.get(world.resource("scene").light, "shadow")
+    mesh = world.get(world.resource("scene").terrain, "mesh")
+    light = field.chunk_light_for(mesh)
+    assert light is not None
+    live = mesh.chunk_end > mesh.chunk_start
+    assert (light[live] == found).any() and (light[live] < 0).any()
+    soft = field.disk_degrees > 0
+    levels = field.placed_levels if field.placed_levels is not None else np.zeros(len(light), np.int64)
+    rng = np.random.default_rng(7)
+    checked = 0
+    for k in np.flatnonzero(live & (light >= 0)):
+        s = 2 ** int(levels[k])
+        r0, c0, n_r, n_c = field.rects[levels[k]]
+        for x, z in rng.uniform(mesh.chunk_min[k, [0, 2]], mesh.chunk_max[k, [0, 2]], (40, 2)):
+            u = np.float32(min(np.float32(x) / np.float32(field.spacing * s), n_c - 1) + c0)
+            v = np.float32(min(np.float32(z) / np.float32(field.spacing * s), n_r - 1) + r0)
+            assert field_factor(u, v, field.block, soft) == light[k], (k, x, z)
+            checked += 1
+    assert checked >= 40
+    picture = world.resource("framebuffer").copy()
+    # the same frame with every pixel testing its light
+    field._classified = ()
+    world.mark_changed("shadow")
+    schedule.run(world)
+    assert field.chunk_light_for(mesh) is None
+    np.testing.assert_array_equal(world.resource("framebuffer"), picture)
+
+
+def test_a_new_sweep_finds_the_chunks_light_again():
+    world, schedule = _world("terrain.size=513", "render.lod.max_error_px=0", "render.width=320", "render.height=240",
+                             HIGH_SUN)
+    field = world.get(world.resource("scene").light, "shadow")
+    mesh = world.get(world.resource("scene").terrain, "mesh")
+    before = field.chunk_light_for(mesh).copy()
+    world.set(world.resource("scene").light, "light", "direction", [1.0, -0.1, -0.2])  # low: more hidden
+    schedule.run(world)
+    after = field.chunk_light_for(world.get(world.resource("scene").terrain, "mesh"))
+    assert after is not None and (after == 0).sum() > (before == 0).sum() and (after == 1).sum() < (before == 1).sum()
