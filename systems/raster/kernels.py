@@ -281,27 +281,25 @@ def field_factor(u, v, cells, soft):
     r = min(max(np.int64(np.floor(v)), 0), rows - 2)
     fu = min(max(u - np.float32(c), np.float32(0.0)), np.float32(1.0))
     fv = min(max(v - np.float32(r), np.float32(0.0)), np.float32(1.0))
-    if fu >= fv:
-        faces = cells[r, c, 1]
-        if not soft and faces != np.float32(1.0) and faces != np.float32(3.0):
-            return np.float32(0.0)
-        w00, w01, w11 = np.float32(1.0) - fu, fu - fv, fv  # (r, c), (r, c+1), (r+1, c+1)
-        lo = w00 * cells[r, c, 0] + w01 * cells[r, c + 1, 0] + w11 * cells[r + 1, c + 1, 0]
-        if lo >= np.float32(0.0):
-            return np.float32(1.0)
-        if not soft:
-            return np.float32(0.0)
-        hi = w00 * cells[r, c, 1] + w01 * cells[r, c + 1, 1] + w11 * cells[r + 1, c + 1, 1]
-    else:
-        if not soft and cells[r, c, 1] < np.float32(2.0):
-            return np.float32(0.0)
-        w00, w10, w11 = np.float32(1.0) - fv, fv - fu, fu  # (r, c), (r+1, c), (r+1, c+1)
-        lo = w00 * cells[r, c, 0] + w10 * cells[r + 1, c, 0] + w11 * cells[r + 1, c + 1, 0]
-        if lo >= np.float32(0.0):
-            return np.float32(1.0)
-        if not soft:
-            return np.float32(0.0)
-        hi = w00 * cells[r, c, 1] + w10 * cells[r + 1, c, 1] + w11 * cells[r + 1, c + 1, 1]
+    # The two triangles in one formula, the middle corner and the facing bit picked without a
+    # branch (which of them a pixel falls in is a coin toss: a branch on it mispredicted half
+    # the time): above the diagonal (fu >= fv) the corners (r, c), (r, c+1), (r+1, c+1) with
+    # weights 1 - fu, fu - fv, fv; below, (r, c), (r+1, c), (r+1, c+1) with 1 - fv, fv - fu, fu.
+    upper = fu >= fv
+    big = max(fu, fv)
+    small = min(fu, fv)
+    mr = r + np.int64(1 - upper)
+    mc = c + np.int64(upper)
+    if not soft and (np.int64(cells[r, c, 1]) & (2 - np.int64(upper))) == 0:
+        return np.float32(0.0)
+    w00 = np.float32(1.0) - big
+    wm = big - small
+    lo = w00 * cells[r, c, 0] + wm * cells[mr, mc, 0] + small * cells[r + 1, c + 1, 0]
+    if lo >= np.float32(0.0):
+        return np.float32(1.0)
+    if not soft:
+        return np.float32(0.0)
+    hi = w00 * cells[r, c, 1] + wm * cells[mr, mc, 1] + small * cells[r + 1, c + 1, 1]
     if hi <= np.float32(0.0):
         return np.float32(0.0)
     return hi / (hi - lo)
