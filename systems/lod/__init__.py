@@ -387,6 +387,15 @@ def node_keys(nodes: np.ndarray) -> np.ndarray:
     return (nodes[:, 0] << 42) | (nodes[:, 1] << 21) | nodes[:, 2]
 
 
+def members(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """Which ``queries`` are among the sorted int64 ``keys`` (``np.isin``, by binary search: the
+    selection asks six times a frame of about a thousand keys, and ``np.isin`` sorted both
+    sides each time, a millisecond a frame in all)."""
+    if len(keys) == 0:
+        return np.zeros(len(queries), bool)
+    return keys[np.minimum(np.searchsorted(keys, queries), len(keys) - 1)] == queries
+
+
 def skirt_sides(keys: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """For the drawn nodes ``keys`` (:func:`node_keys`), the sides (bit masks, bit s for side s:
     top, right, bottom, left) along which a node needs its skirt: all but those on the map's
@@ -398,11 +407,12 @@ def skirt_sides(keys: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     level, i, j = keys >> 42, (keys >> 21) & field_bits, keys & field_bits
     span = np.int64(NODE) << level
     sides = np.full(len(keys), ALL_SIDES, np.int64)
+    drawn = np.sort(keys)
     for bit, (di, dj) in enumerate(((-1, 0), (0, 1), (1, 0), (0, -1))):
         ni, nj = i + di, j + dj
         border = (ni < 0) | (nj < 0) | (ni * span >= rows - 1) | (nj * span >= cols - 1)
         neighbour = (level << 42) | (np.maximum(ni, 0) << 21) | np.maximum(nj, 0)
-        sides[border | np.isin(neighbour, keys)] &= ~(1 << bit)
+        sides[border | members(drawn, neighbour)] &= ~(1 << bit)
     return sides
 
 
@@ -465,11 +475,11 @@ class FrameMesh:
         if self.mesh is None:
             self._allocate(capacity)
         live = self.keys >= 0
-        leaving = live & ~np.isin(self.keys, keys)
+        leaving = live & ~members(np.sort(keys), self.keys)
         self.keys[leaving] = -1
         m = self.mesh
         m.chunk_end[leaving] = m.chunk_start[leaving]  # an emptied slot draws nothing
-        entering = ~np.isin(keys, self.keys[self.keys >= 0])
+        entering = ~members(np.sort(self.keys[self.keys >= 0]), keys)
         slots = np.flatnonzero(self.keys < 0)[: int(entering.sum())]
         if len(slots) < int(entering.sum()):  # more came than left: grow, keeping what is built
             self._grow(capacity)
