@@ -652,15 +652,15 @@ def place_levels_kernel(ranges, world_pos, inv_spacing, group, group_level, rect
     chunk_size(old)
 
 
-@parallel_kernel
+@kernel
 def summary_kernel(block, tile, out):
     """Over each tile of ``tile`` x ``tile`` cells of ``block`` (R, C, 2) float32, and the
     samples one row and one column past it that its cells read too: the min and max of channel
-    0, then of channel 1, into ``out`` (ceil(R / tile), ceil(C / tile), 4) float32."""
+    0, then of channel 1, into ``out`` (ceil(R / tile), ceil(C / tile), 4) float32. Serial, as
+    the sweep before it is (a twentieth of its time)."""
     rows = block.shape[0]
     cols = block.shape[1]
-    old = chunk_size(row_chunk(out.shape[0]))  # rows of tiles go to whichever thread is free
-    for a in prange(out.shape[0]):
+    for a in range(out.shape[0]):
         r_lo = a * tile
         r_hi = min(r_lo + tile, rows - 1)
         for b in range(out.shape[1]):
@@ -682,7 +682,6 @@ def summary_kernel(block, tile, out):
             out[a, b, 1] = hi0
             out[a, b, 2] = lo1
             out[a, b, 3] = hi1
-    chunk_size(old)
 
 
 @kernel
@@ -690,52 +689,38 @@ def chunk_light_kernel(chunk_min, chunk_max, chunk_start, chunk_end, group_level
                        hard, rows, cols, out):
     """Each chunk's light (see ShadowField.classify) into ``out`` (K,) float32: 1 lit, 0 hidden,
     MIXED. The chunk's (x, z) box goes onto its level as :func:`place_levels_kernel` puts its
-    vertices, widened by a cell each way and clamped as :func:`field_factor` clamps; with
-    ``hard`` edges a lit chunk needs every cell's two triangles facing the light (channel 1: 3)."""
-    both = np.float32(3.0)
-    zero = np.float32(0.0)
+    vertices (level 0 clamped too: within the margin), widened by a cell each way and clamped
+    as :func:`field_factor` clamps; with ``hard`` edges a lit chunk needs every cell's two
+    triangles facing the light (channel 1: 3)."""
     for k in range(chunk_min.shape[0]):
         out[k] = MIXED
-        if chunk_end[k] <= chunk_start[k]:
-            continue
         level = group_level[k]
         scale = inv_spacing / np.float32(1 << level)
-        u0 = chunk_min[k, 0] * scale
-        u1 = chunk_max[k, 0] * scale
-        v0 = chunk_min[k, 2] * scale
-        v1 = chunk_max[k, 2] * scale
-        if level > 0:
-            last_c = np.float32(rects[level, 3] - 1)
-            last_r = np.float32(rects[level, 2] - 1)
-            u0 = min(u0, last_c) + np.float32(rects[level, 1])
-            u1 = min(u1, last_c) + np.float32(rects[level, 1])
-            v0 = min(v0, last_r) + np.float32(rects[level, 0])
-            v1 = min(v1, last_r) + np.float32(rects[level, 0])
-        if not (u0 > -1e9 and u1 < 1e9 and v0 > -1e9 and v1 < 1e9):
-            continue  # not a box (a slot never built): leave it to the pixels
-        c0 = min(max(np.int64(np.floor(u0)) - 1, 0), cols - 2)
-        c1 = min(max(np.int64(np.floor(u1)) + 1, 0), cols - 2)
-        r0 = min(max(np.int64(np.floor(v0)) - 1, 0), rows - 2)
-        r1 = min(max(np.int64(np.floor(v1)) + 1, 0), rows - 2)
-        lo0 = summary[r0 // tile, c0 // tile, 0]
-        hi0 = summary[r0 // tile, c0 // tile, 1]
-        lo1 = summary[r0 // tile, c0 // tile, 2]
-        hi1 = summary[r0 // tile, c0 // tile, 3]
-        for a in range(r0 // tile, r1 // tile + 1):
-            for b in range(c0 // tile, c1 // tile + 1):
+        last_r = np.float32(rects[level, 2] - 1)
+        last_c = np.float32(rects[level, 3] - 1)
+        u0 = min(chunk_min[k, 0] * scale, last_c)
+        u1 = min(chunk_max[k, 0] * scale, last_c)
+        v0 = min(chunk_min[k, 2] * scale, last_r)
+        v1 = min(chunk_max[k, 2] * scale, last_r)
+        if chunk_end[k] <= chunk_start[k] or not (u0 > -1e9 and v0 > -1e9 and u1 >= u0 and v1 >= v0):
+            continue  # nothing drawn, or not a box (a slot never built): leave it to the pixels
+        # a cell's margin (truncation is the floor here: below 0 the clamp takes over)
+        c0 = min(max(np.int64(u0) - 1 + rects[level, 1], 0), cols - 2) // tile
+        c1 = min(np.int64(u1) + 1 + rects[level, 1], cols - 2) // tile
+        r0 = min(max(np.int64(v0) - 1 + rects[level, 0], 0), rows - 2) // tile
+        r1 = min(np.int64(v1) + 1 + rects[level, 0], rows - 2) // tile
+        lo0 = lo1 = np.float32(np.inf)
+        hi0 = hi1 = np.float32(-np.inf)
+        for a in range(r0, r1 + 1):
+            for b in range(c0, c1 + 1):
                 lo0 = min(lo0, summary[a, b, 0])
                 hi0 = max(hi0, summary[a, b, 1])
                 lo1 = min(lo1, summary[a, b, 2])
                 hi1 = max(hi1, summary[a, b, 3])
-        if hard:
-            if lo0 >= zero and lo1 >= both:
-                out[k] = np.float32(1.0)
-            elif hi0 < zero:
-                out[k] = zero
-        elif lo0 >= zero:
-            out[k] = np.float32(1.0)
-        elif hi0 < zero and hi1 <= zero:
-            out[k] = zero
+        if lo0 >= 0 and (lo1 >= 3 or not hard):
+            out[k] = 1  # every lookup lit (hard: on faces turned to the light)
+        elif hi0 < 0 and (hi1 <= 0 or hard):
+            out[k] = 0  # every lookup hidden (soft: under the disk's top edge too)
 
 
 # The sky a point sees, for ambient occlusion: elevation bands of the hemisphere (degrees) with
