@@ -26,15 +26,10 @@ SINGLE_OCTAVE_BOUND = float(np.sqrt(0.5))
 _MASK = 0xFFFFFFFF
 
 
-def hash_u32(a: int, b: int, c: int) -> int:
-    """The lattice hash, for Python callers (octave seeds and offsets)."""
-    return int(_hash3(np.int64(a), np.int64(b), np.int64(c)))
-
-
-@inline_kernel
-def _hash3(a, b, c):
+def _avalanche(a, b, c):
     # A small avalanche hash on 32-bit lanes held in int64 (numba ints wrap at 64 bits; the
-    # mask keeps every step in 32 bits so results do not depend on overflow behaviour).
+    # mask keeps every step in 32 bits so results do not depend on overflow behaviour: Python's
+    # unbounded ints give the same bits).
     h = (a * 0x27D4EB2F + b * 0x165667B1 + c * 0x9E3779B1 + 0x3C6EF372) & _MASK
     h ^= h >> 15
     h = (h * 0x85EBCA77) & _MASK
@@ -42,6 +37,15 @@ def _hash3(a, b, c):
     h = (h * 0xC2B2AE3D) & _MASK
     h ^= h >> 16
     return h
+
+
+_hash3 = inline_kernel(_avalanche)  # the kernels' lattice hash
+
+
+def hash_u32(a: int, b: int, c: int) -> int:
+    """The lattice hash, for Python callers (octave seeds and offsets): the kernels' own
+    function run as Python, so a first launch does not compile it on its own (half a second)."""
+    return _avalanche(int(a), int(b), int(c))
 
 
 @inline_kernel
@@ -342,19 +346,31 @@ def _scale_kernel(raw, lo, span, out):
     chunk_size(old)
 
 
-def normalise(raw: np.ndarray) -> np.ndarray:
-    """Scale a 2-D map to [0, 1] (min → 0, max → 1) as float32; a flat map becomes all zeros.
-    (Two parallel passes; the same values as ``((raw - lo) / (hi - lo)).astype(np.float32)``.)"""
+# Maps up to this many samples are normalised by numpy (tens of milliseconds at most), bigger
+# ones by two parallel passes: a first launch's map then compiles no kernel for it (1.1 s).
+NUMPY_NORMALISE = 1 << 22
+
+
+def normalise(raw: np.ndarray, kernels: bool | None = None) -> np.ndarray:
+    """Scale a 2-D map to [0, 1] (min → 0, max → 1) as float32; a flat map becomes all zeros:
+    ``((raw - lo) / (hi - lo)).astype(np.float32)``, by numpy up to NUMPY_NORMALISE samples and
+    by two parallel passes above (the same values; ``kernels`` forces either)."""
     raw = np.ascontiguousarray(raw, np.float64)
     if raw.ndim != 2 or raw.size == 0:
         raise ValueError(f"expected a non-empty 2-D map, got shape {raw.shape}")
-    lo_rows = np.empty(raw.shape[0], np.float64)
-    hi_rows = np.empty(raw.shape[0], np.float64)
-    _row_range_kernel(raw, lo_rows, hi_rows)
-    lo = float(lo_rows.min())
-    hi = float(hi_rows.max())
+    if kernels is None:
+        kernels = raw.size > NUMPY_NORMALISE
+    if kernels:
+        lo_rows = np.empty(raw.shape[0], np.float64)
+        hi_rows = np.empty(raw.shape[0], np.float64)
+        _row_range_kernel(raw, lo_rows, hi_rows)
+        lo, hi = float(lo_rows.min()), float(hi_rows.max())
+    else:
+        lo, hi = float(raw.min()), float(raw.max())
     if hi <= lo:
         return np.zeros(raw.shape, np.float32)
+    if not kernels:
+        return ((raw - lo) / (hi - lo)).astype(np.float32)
     out = np.empty(raw.shape, np.float32)
     _scale_kernel(raw, lo, hi - lo, out)
     return out

@@ -238,18 +238,19 @@ def point_sweep_kernel(y, pu, pv, lights, top, out):
                 c_hi += 1
 
 
-@parallel_kernel
-def surface_kernel(h, divisor, water, max_height, out):
-    """World heights of the drawn surface: ``h / divisor``, not below ``water`` (< 0: none),
-    times ``max_height``; (R, C) float32 out."""
-    old = chunk_size(row_chunk(h.shape[0]))  # rows go to whichever thread is free
-    for r in prange(h.shape[0]):
-        for c in range(h.shape[1]):
-            x = np.float32(h[r, c] / divisor)
-            if water >= 0.0:
-                x = max(x, np.float32(water))
-            out[r, c] = x * np.float32(max_height)
-    chunk_size(old)
+def drawn_surface(h: np.ndarray, divisor: float, water: float, max_height: float) -> np.ndarray:
+    """World heights of the drawn surface: ``h / divisor`` (in float64, then float32), not below
+    ``water`` (< 0: none), times ``max_height``; (R, C) float32. By numpy, in blocks of rows
+    (a swept grid is at most FIELD_LIMIT a side: under 0.1 s, and a first launch compiles no
+    kernel for it)."""
+    out = np.empty(h.shape, np.float32)
+    rows = max(1, (1 << 20) // max(h.shape[1], 1))
+    for r in range(0, h.shape[0], rows):
+        x = (np.asarray(h[r:r + rows], np.float64) / divisor).astype(np.float32)
+        if water >= 0.0:
+            np.maximum(x, np.float32(water), out=x)
+        np.multiply(x, np.float32(max_height), out=out[r:r + rows])
+    return out
 
 
 @parallel_kernel
@@ -498,8 +499,7 @@ class ShadowField:
             samples, divisor = np.ascontiguousarray(h.raw[::step, ::step]), float(h.divisor)
         else:
             samples, divisor = np.ascontiguousarray(h[::step, ::step], np.float32), 1.0
-        surface = np.empty(samples.shape, np.float32)
-        surface_kernel(samples, divisor, -1.0 if water is None else float(water), float(max_height), surface)
+        surface = drawn_surface(samples, divisor, -1.0 if water is None else float(water), float(max_height))
         levels = field_levels(samples.shape) if pyramid else 1
         rects, atlas = field_atlas(samples.shape, levels)
         return cls(step, cell_size * step, surface, np.empty(samples.shape, np.float32),

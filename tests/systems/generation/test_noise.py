@@ -39,8 +39,13 @@ def ref_perlin(x, y, seed):
 
 
 def test_hash_matches_reference_including_negative_cells():
-    for a, b, c in [(0, 0, 0), (1, 2, 3), (-5, 7, 2**31), (2**40, -(2**33), 12345)]:
-        assert hash_u32(a, b, c) == ref_hash(a, b, c)
+    from numba import njit
+
+    from relief.systems.generation.noise import _hash3
+
+    in_kernel = njit(lambda a, b, c: _hash3(a, b, c))  # the kernels' int64 lanes, wrapping at 64 bits
+    for a, b, c in [(0, 0, 0), (1, 2, 3), (-5, 7, 2**31), (2**40, -(2**33), 12345), (2**32 - 1, 2**32 - 1, 2**32 - 1)]:
+        assert hash_u32(a, b, c) == ref_hash(a, b, c) == int(in_kernel(np.int64(a), np.int64(b), np.int64(c)))
 
 
 def test_kernel_matches_reference_perlin():
@@ -104,6 +109,18 @@ def test_heightmap_is_deterministic_and_normalised(seed, grid, octaves):
     assert a.dtype == np.float32 and a.shape == (33, 33)
     assert a.tobytes() == b.tobytes()  # bit-identical
     assert a.min() == 0.0 and a.max() == 1.0
+
+
+@pytest.mark.parametrize("shape", [(33, 33), (300, 7), (1, 5)])
+def test_normalise_gives_the_same_values_by_numpy_and_by_its_kernels(shape):
+    from relief.systems.generation.noise import normalise
+
+    raw = np.random.default_rng(shape[0]).normal(3.0, 40.0, shape)
+    want = ((raw - raw.min()) / (raw.max() - raw.min())).astype(np.float32)
+    for kernels in (False, True):
+        got = normalise(raw, kernels=kernels)
+        assert got.dtype == np.float32 and got.tobytes() == want.tobytes()
+        assert not normalise(np.full(shape, 2.5), kernels=kernels).any()  # flat: all zeros
 
 
 def test_seeds_and_settings_change_the_terrain():
