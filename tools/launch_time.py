@@ -1,7 +1,8 @@
 """Time from launch to the first frame, with a cold and a warm numba cache.
 
 Runs ``relief render SOURCE`` as a fresh process (with ``--window``: ``relief explore SOURCE
---frames 1``, the window's first frame, on SDL's dummy video driver unless one is set): first
+--frames 1``, the window's first frame, on SDL's dummy video driver unless one is set, timed to
+the line a cold launch prints once that frame is drawn): first
 with an empty NUMBA_CACHE_DIR (what a first launch after install pays: JIT compilation), then
 again with that cache (every later launch). Prints the medians of ``--runs`` runs of each, in
 seconds, wall clock for the whole process (interpreter start, imports, generation, first frame,
@@ -18,8 +19,13 @@ import sys
 import tempfile
 import time
 
+FIRST_FRAME = "relief: first frame after"  # what a cold window launch says once it has drawn
+
 
 def launch(source: str, cache: str, out: str, window: bool = False) -> float:
+    """Seconds from starting the process to its exit (``relief render``) or, for the window on a
+    cold cache, to the line saying its first frame is drawn (what follows it, the threads' small
+    placement kernel and the close, the user does not wait for); a warm window to its exit."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
     command = ["render", source, "-o", out]
     if window:
@@ -27,9 +33,15 @@ def launch(source: str, cache: str, out: str, window: bool = False) -> float:
         env.setdefault("SDL_AUDIODRIVER", "dummy")
         command = ["explore", source, "--frames", "1"]
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "relief.engine.commands.cli", *command], env=env, check=True,
-                   stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    child = subprocess.Popen([sys.executable, "-m", "relief.engine.commands.cli", *command], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first = None
+    for line in child.stderr:
+        if first is None and line.startswith(FIRST_FRAME):
+            first = time.perf_counter() - t0
+    if child.wait() != 0:
+        raise SystemExit(f"relief {' '.join(command)} failed (status {child.returncode})")
+    return first if first is not None else time.perf_counter() - t0
 
 
 def main() -> None:

@@ -10,6 +10,8 @@ schedules over one world, and ``scene_heightmap`` runs a generation-only one.
 
 from __future__ import annotations
 
+import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -114,6 +116,7 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
     from relief.engine.app import warmup
     from relief.systems.window import loop
 
+    started = time.perf_counter()
     world = build_world(preset)
     settings = world.resource("settings")
     try:
@@ -130,7 +133,15 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
 
             world.insert_resource("preset_watch", watch)
             schedule.add("input", preset_reload_system)
-        loop.run(world, schedule, max_frames, on_frame)
+
+        def frame_hook(w: World, n: int) -> None:
+            if n == 1 and helper is not None:  # a first launch: say the wait is over, and that it was once
+                print(f"relief: first frame after {time.perf_counter() - started:.1f} s (compiled once: later "
+                      "launches load the renderer from the cache)", file=sys.stderr, flush=True)
+            if on_frame is not None:
+                on_frame(w, n)
+
+        loop.run(world, schedule, max_frames, frame_hook)
     finally:
         loop.close()
     return world

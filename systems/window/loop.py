@@ -118,10 +118,10 @@ def run(world: World, schedule, max_frames: int | None = None,
             last = now
             schedule.run(world)
             frames += 1
-            if frames == 1:  # after the first frame, whose kernels (and the helper's) have compiled
-                placement.spread()  # numba's threads one CPU each: see relief.engine.threads
             if on_frame is not None:
                 on_frame(world, frames)
+            if frames == 1:  # after the first frame, whose kernels (and the helper's) have compiled
+                placement.spread()  # numba's threads one CPU each: see relief.engine.threads
             if world.resource("input").quit or (max_frames is not None and frames >= max_frames):
                 break
             pacer.tick()  # sleep off what is left of the frame: no busy loop when idle

@@ -122,3 +122,22 @@ def test_the_window_can_tell_a_first_launch_from_a_later_one():
     perlin(np.zeros(2), np.zeros(2))  # compiled (or loaded) and cached now
     assert cache_is_warm(_perlin_points_kernel) is True
     assert cache_is_warm(object()) is None
+
+
+def test_a_first_launch_says_when_its_first_frame_is_drawn(monkeypatch, capsys):
+    from relief.engine.app import warmup
+
+    class Finished:  # a helper that has compiled its share already
+        def system(self, world):
+            pass
+
+    seen = []
+    monkeypatch.setattr(warmup, "start", lambda: Finished())
+    run_window(small(), max_frames=2, on_frame=lambda world, n: seen.append((n, capsys.readouterr().err)))
+    # said once, as the first frame is up (before the caller's hook for it runs)
+    assert seen[0][0] == 1 and seen[0][1].startswith("relief: first frame after ")
+    assert "compiled once: later launches load the renderer from the cache" in seen[0][1]
+    assert seen[1] == (2, "")
+    monkeypatch.setattr(warmup, "start", lambda: None)  # a warm cache: no helper, nothing to say
+    run_window(small(), max_frames=1)
+    assert "first frame" not in capsys.readouterr().err
