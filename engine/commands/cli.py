@@ -118,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 257,1025,4097,8193), framed whole, with render.lod.max_error_px (default 1), each in "
                         "its own process; with -o DIR also a plot, DIR/scale.png")
     p.add_argument("--sizes", metavar="N,N,...", help="with --scale: the map sizes")
+    p.add_argument("--rounds", type=int, default=1, metavar="N",
+                   help="with --scale: run the sizes N times round robin and report medians (and each round's ratio)")
     p.add_argument("--flight", action="store_true",
                    help="instead: a scripted flight low across the map, --frames steps (default 600): median and "
                         "worst frame")
@@ -405,7 +407,10 @@ def _run(args: argparse.Namespace) -> int:
             max_error = _scene(args)["render"]["lod"]["max_error_px"] or 1.0
             if args.output and not Path(args.output).is_dir():  # before minutes of runs, not after
                 raise ReliefError(f"{args.output}: no such folder (bench --scale -o takes a folder for scale.png)")
-            report = scale_bench(args.source, args.overrides, sizes, args.frames or 20, args.size or "1280x720", max_error)
+            if args.rounds < 1:
+                raise ReliefError(f"--rounds: expected at least 1, got {args.rounds}")
+            report = scale_bench(args.source, args.overrides, sizes, args.frames or 20, args.size or "1280x720", max_error,
+                                 args.rounds)
             _report(report, args.json, print_scale)
             if args.output:
                 print(f"wrote {plot_scale(report, args.output)}", file=sys.stderr if args.json else sys.stdout)

@@ -47,28 +47,40 @@ def _run_child(args: list[str]) -> dict:
 
 
 def scale_bench(source: str | None, overrides: list[str], sizes: list[int], frames: int, size_px: str,
-                max_error_px: float) -> dict:
+                max_error_px: float, rounds: int = 1) -> dict:
+    """Each size in its own process (its peak memory its own), ``rounds`` times round robin: a
+    size's frame is the median over the rounds, its ratio to the smallest the median of the
+    rounds' ratios (each from runs minutes apart at most, on a machine whose speed drifts)."""
+    runs: dict[int, list[dict]] = {n: [] for n in sizes}
+    for _ in range(rounds):
+        for n in sizes:
+            args = ([source] if source else []) + [f"--set={o}" for o in (*overrides, *scale_overrides(n, max_error_px))]
+            runs[n].append(_run_child([*args, "--frames", str(frames), "--size", size_px]))
     rows = []
     for n in sizes:
-        args = ([source] if source else []) + [f"--set={o}" for o in (*overrides, *scale_overrides(n, max_error_px))]
-        report = _run_child([*args, "--frames", str(frames), "--size", size_px])
-        rows.append({"size": n, "frame_ms": report["frame_ms"], "frame_ms_min": report["frame_ms_min"],
+        report = runs[n][-1]
+        ratios = [r["frame_ms"] / b["frame_ms"] for r, b in zip(runs[n], runs[sizes[0]], strict=True)]
+        rows.append({"size": n, "frame_ms": statistics.median(r["frame_ms"] for r in runs[n]),
+                     "frame_ms_min": min(r["frame_ms_min"] for r in runs[n]),
+                     "frame_ms_rounds": [r["frame_ms"] for r in runs[n]],
+                     "vs_smallest": statistics.median(ratios), "vs_smallest_rounds": ratios,
                      # drawn: in the chunks the view keeps (the map framed whole)
                      "triangles": report["triangles_considered"], "lod_nodes": report.get("lod_nodes", 0),
-                     "peak_mb": report["peak_rss_mb"], "systems": report["systems"]})
-    base = rows[0]["frame_ms"]
-    for r in rows:
-        r["vs_smallest"] = r["frame_ms"] / base
-    return {"sizes": rows, "frames": frames, "frame_size": size_px, "max_error_px": max_error_px}
+                     "peak_mb": max(r["peak_rss_mb"] for r in runs[n]), "systems": report["systems"]})
+    return {"sizes": rows, "frames": frames, "frame_size": size_px, "max_error_px": max_error_px, "rounds": rounds}
 
 
 def print_scale(r: dict) -> None:
     print(f"frame cost by map size ({r['frame_size']}, render.lod.max_error_px={r['max_error_px']:g}, shadows, "
-          f"camera changing every frame, {r['frames']} frames each, each size in its own process)")
+          f"camera changing every frame, {r['frames']} frames each, each size in its own process"
+          + (f", {r['rounds']} rounds round robin: medians" if r.get("rounds", 1) > 1 else "") + ")")
     print(f"  {'map':>7} {'frame ms':>9} {'x smallest':>10} {'triangles drawn':>15} {'nodes':>6} {'peak MB':>8}")
     for row in r["sizes"]:
+        spread = ""
+        if len(row.get("vs_smallest_rounds", [])) > 1:
+            spread = f"   (rounds: {', '.join(f'{x:.2f}' for x in row['vs_smallest_rounds'])})"
         print(f"  {row['size']:>6}² {row['frame_ms']:9.2f} {row['vs_smallest']:10.2f} {row['triangles']:>15,} "
-              f"{row['lod_nodes']:>6} {row['peak_mb']:8.0f}")
+              f"{row['lod_nodes']:>6} {row['peak_mb']:8.0f}{spread}")
 
 
 def plot_scale(r: dict, folder: str | Path) -> Path:

@@ -222,10 +222,15 @@ def test_bench_scale_and_flight(tmp_path, capsys):
 
     from relief.systems.lod.kernels import NODE, NODE_TRIANGLES
 
-    assert main(["bench", "--scale", "--sizes", "65,129", "--frames", "2", "--size", "96x64", "--json",
+    assert main(["bench", "--scale", "--sizes", "65,129", "--frames", "2", "--size", "96x64", "--json", "--rounds", "2",
                  "--set", "render.shadow_map=128", "-o", str(tmp_path)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert [r["size"] for r in report["sizes"]] == [65, 129] and report["sizes"][0]["vs_smallest"] == 1.0
+    # two rounds: the ratio is the median of each round's, the frame the median of the rounds'
+    big = report["sizes"][1]
+    assert report["rounds"] == 2 and len(big["vs_smallest_rounds"]) == len(big["frame_ms_rounds"]) == 2
+    assert big["vs_smallest"] == pytest.approx(sum(big["vs_smallest_rounds"]) / 2)
+    assert big["vs_smallest_rounds"][0] == pytest.approx(big["frame_ms_rounds"][0] / report["sizes"][0]["frame_ms_rounds"][0])
     assert all(r["lod_nodes"] > 0 and r["peak_mb"] > 50 and r["frame_ms"] > 0 for r in report["sizes"])
     # the triangles drawn: every node in view (framed whole) with its grid and skirts where
     # levels meet, not the frame mesh's slots (which keep room for more)
@@ -239,6 +244,8 @@ def test_bench_scale_and_flight(tmp_path, capsys):
 
 
 def test_bench_scale_refuses_bad_sizes(capsys):
+    assert main(["bench", "--scale", "--rounds", "0"]) == 2
+    assert "--rounds: expected at least 1, got 0" in capsys.readouterr().err
     assert main(["bench", "--scale", "--sizes", "8,abc"]) == 2
     assert "--sizes: expected map sizes from 17 to 16385" in capsys.readouterr().err
 
