@@ -590,13 +590,17 @@ def _point_weights(p, heights, up_ny, up_to, blend, max_slope, successor, weight
 
 
 @parallel_kernel
-def _mix_kernel(ranges, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed,
-                level, colors, kd, ks, shininess):
-    """Per vertex in ``ranges`` (M, 2) int64: the bands' colours, kd, ks and shininess mixed by
-    its ``weights``; a water band's colour, under the water plane (``level``, normalised; < 0:
-    none), is the bed's (``bed`` (3,) float32) fading into the band's as the depth reaches its
-    ``clear_depth``."""
+def _layer_kernel(ranges, heights, up_ny, up_to, blend, max_slope, successor, weights, mix, colors, kd, ks,
+                  shininess):
+    """Per vertex in ``ranges`` (M, 2) int64: its ``weights`` (:func:`band_weights_kernel`'s
+    arguments), then the bands' colours, kd, ks and shininess mixed by them; ``mix`` = (band_color,
+    band_kd, band_ks, band_shininess, is_water, clear_depth, bed, level): a water band's colour,
+    under the water plane (``level``, normalised; < 0: none), is the bed's (``bed`` (3,)
+    float32) fading into the band's as the depth reaches its ``clear_depth``. One kernel for
+    both, span by span (a first launch compiled a second parallel loop for the mix)."""
+    band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed, level = mix
     for span in prange(ranges.shape[0]):
+        _weights_span(ranges[span, 0], ranges[span, 1], heights, up_ny, up_to, blend, max_slope, successor, weights)
         _mix_span(ranges[span, 0], ranges[span, 1], weights, heights, band_color, band_kd, band_ks, band_shininess,
                   is_water, clear_depth, bed, level, colors, kd, ks, shininess)
 
@@ -604,7 +608,7 @@ def _mix_kernel(ranges, weights, heights, band_color, band_kd, band_ks, band_shi
 @uncounted_kernel
 def _mix_span(start, end, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed,
               level, colors, kd, ks, shininess):
-    """Vertices ``start`` to ``end - 1`` of :func:`_mix_kernel`, a kernel of its own
+    """Vertices ``start`` to ``end - 1`` of :func:`_layer_kernel`'s mix, a kernel of its own
     (:data:`relief.engine.jit.uncounted_kernel`)."""
     for i in range(start, end):
         _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed,
@@ -614,7 +618,7 @@ def _mix_span(start, end, weights, heights, band_color, band_kd, band_ks, band_s
 @inline_kernel
 def _mix_vertex(i, weights, heights, band_color, band_kd, band_ks, band_shininess, is_water, clear_depth, bed, level,
                 colors, kd, ks, shininess):
-    """Vertex i of :func:`_mix_kernel`."""
+    """Vertex i of :func:`_layer_kernel`'s mix."""
     zero = np.float32(0.0)
     r = g = b = d = s = e = zero
     for m in range(weights.shape[1]):
@@ -679,13 +683,13 @@ def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple, ran
     """Fill ``weights`` and the per-vertex ``materials`` (:func:`_vertex_materials`) of the
     vertices of ``mesh`` in ``ranges`` (M, 2); with ``sky`` (:func:`_sky`: grid, spacing,
     strength) their ambient occlusion too (else an ambient scale of 1)."""
-    band_weights_kernel(ranges, mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights)
     land = np.flatnonzero(~bands["water"])
     bed = np.ascontiguousarray(bands["color"][land[0] if len(land) else 0], np.float32)
-    _mix_kernel(ranges, weights, mesh.heights, *(np.ascontiguousarray(bands[f], np.float32)
-                                         for f in ("color", "kd", "ks", "shininess")),
-                np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32),
-                bed, np.float32(level if tints_water(bands, level) else -1.0), *materials[1:5])
+    mix = (*(np.ascontiguousarray(bands[f], np.float32) for f in ("color", "kd", "ks", "shininess")),
+           np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32), bed,
+           np.float32(level if tints_water(bands, level) else -1.0))
+    _layer_kernel(ranges, mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights, mix,
+                  *materials[1:5])
     if sky is None:
         for start, end in ranges:
             materials[5][start:end] = 1.0
