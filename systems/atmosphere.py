@@ -126,9 +126,14 @@ def haze_at(dx, dy, dz, iv, haze_table, glow, sx, sz):
     haze = haze_table[k] + (a - np.float32(k)) * (haze_table[k + 1] - haze_table[k])
     g = np.float32(0.0)
     if glow:
-        flat = np.sqrt(dx * dx + dz * dz)  # the horizon in this direction
-        if flat > np.float32(0.0):
-            g = _glow((dx * sx + dz * sz) / flat)
+        toward = dx * sx + dz * sz
+        flat2 = dx * dx + dz * dz
+        # the glow is 0 below a cosine of 0.5 (_glow): settled without the root and the division
+        # where the cosine is clearly under it (0.24 < 0.25: rounding cannot cross), most points
+        if toward > np.float32(0.0) and toward * toward >= np.float32(0.24) * flat2:
+            flat = np.sqrt(flat2)  # the horizon in this direction
+            if flat > np.float32(0.0):
+                g = _glow(toward / flat)
     return haze, g
 
 
