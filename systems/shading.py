@@ -688,8 +688,9 @@ def _layer(mesh, bands, level: float, weights: np.ndarray, materials: tuple, ran
     mix = (*(np.ascontiguousarray(bands[f], np.float32) for f in ("color", "kd", "ks", "shininess")),
            np.ascontiguousarray(bands["water"]), np.ascontiguousarray(bands["clear_depth"], np.float32), bed,
            np.float32(level if tints_water(bands, level) else -1.0))
-    _layer_kernel(ranges, mesh.heights, np.ascontiguousarray(mesh.normals[:, 1]), *band_arrays(bands), weights, mix,
-                  *materials[1:5])
+    # the normals' up column read in place (a strided view): a contiguous copy was the whole
+    # mesh's column each time, though only the rewritten nodes' rows are read
+    _layer_kernel(ranges, mesh.heights, mesh.normals[:, 1], *band_arrays(bands), weights, mix, *materials[1:5])
     if sky is None:
         for start, end in ranges:
             materials[5][start:end] = 1.0
