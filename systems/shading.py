@@ -105,8 +105,9 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
     ambient : float
     air = (inv_vis, horizon, to_sun, sun, glow, haze_table)
         the haze (:func:`relief.systems.atmosphere.haze_args`; ``inv_vis`` 0, as
-        ``NO_HAZE``: none), applied in the same pass as the light: a second pass over the
-        vertices cost a tenth of a flight's frame in memory traffic
+        ``NO_HAZE``: none), applied span by span in this kernel rather than by a second
+        parallel pass over the vertices (3 % faster over the 8193² flight's meshes, and one
+        kernel less for a first launch to compile)
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
     """
     inv_vis, horizon, to_sun, sun, glow, haze_table = air

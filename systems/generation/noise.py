@@ -360,17 +360,15 @@ def normalise(raw: np.ndarray, kernels: bool | None = None) -> np.ndarray:
         raise ValueError(f"expected a non-empty 2-D map, got shape {raw.shape}")
     if kernels is None:
         kernels = raw.size > NUMPY_NORMALISE
-    if kernels:
-        lo_rows = np.empty(raw.shape[0], np.float64)
-        hi_rows = np.empty(raw.shape[0], np.float64)
-        _row_range_kernel(raw, lo_rows, hi_rows)
-        lo, hi = float(lo_rows.min()), float(hi_rows.max())
-    else:
+    if not kernels:
         lo, hi = float(raw.min()), float(raw.max())
+        return ((raw - lo) / (hi - lo)).astype(np.float32) if hi > lo else np.zeros(raw.shape, np.float32)
+    lo_rows = np.empty(raw.shape[0], np.float64)
+    hi_rows = np.empty(raw.shape[0], np.float64)
+    _row_range_kernel(raw, lo_rows, hi_rows)
+    lo, hi = float(lo_rows.min()), float(hi_rows.max())
     if hi <= lo:
         return np.zeros(raw.shape, np.float32)
-    if not kernels:
-        return ((raw - lo) / (hi - lo)).astype(np.float32)
     out = np.empty(raw.shape, np.float32)
     _scale_kernel(raw, lo, hi - lo, out)
     return out

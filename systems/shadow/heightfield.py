@@ -529,10 +529,12 @@ class ShadowField:
                 clearance(self.surface, self.spacing, tilted(to_light, degrees), self.depth, self._scratch)
                 self.cells[..., channel] = self.depth
         self.disk_degrees = radius
-        self._fill_levels()
+        self._finish_sweep()
         self.passes += 1
 
-    def _fill_levels(self) -> None:
+    def _finish_sweep(self) -> None:
+        """After a sweep: the atlas's coarser levels, the :attr:`summary` of it all, and the
+        chunks' light to be found again."""
         if self.levels > 1:
             levels_kernel(self.block, self.rects, self.disk_degrees == 0.0)
         rows, cols = self.block.shape[:2]
@@ -568,7 +570,7 @@ class ShadowField:
         else:
             self.cells[..., 1] = self._clear[1]
         self.disk_degrees = radius
-        self._fill_levels()
+        self._finish_sweep()
         self.passes += 1
 
     def place(self, world_pos: np.ndarray, ranges: np.ndarray, group: int = 0,
