@@ -259,21 +259,42 @@ COLD_GENERATION_S = "5-10 s"
 COLD_LOD_S = "5-15 s"  # measured 15 s from an empty cache with the machine five times slow
 
 
-def _say_if_compiling(command: str) -> None:
+def _generation_kernel(args: argparse.Namespace):
+    """The kernel generating the scene's heightmap (None: none, numpy's noise for a small map,
+    or a heightmap file)."""
+    from relief.systems.generation import generators, noise
+
+    terrain = _scene(args)["terrain"]
+    if terrain["heightmap"] is not None:
+        return None
+    if terrain["generator"] == "diamond_square":
+        return generators._diamond_square_kernel
+    if terrain["generator"] == "hills":
+        return generators._hills_kernel
+    return noise.fractal_kernel(terrain["size"], terrain["size"], float(terrain["warp"]["strength"]))
+
+
+def _say_if_compiling(args: argparse.Namespace) -> None:
     """On a first launch, say at once (on stderr) that the kernels compile and for how long,
     rather than stay silent until the first frame."""
     from relief.engine.jit import cache_is_warm
 
+    command = args.command
     if command in ("heightmap", "export"):
-        from relief.systems.generation.noise import _fbm_kernel
+        from relief.systems.generation.mesh import _positions_normals_kernel
 
-        cold, what, seconds = cache_is_warm(_fbm_kernel) is False, "the terrain generator", COLD_GENERATION_S
+        parts = [("the terrain generator", _generation_kernel(args))]
+        if command == "export":
+            parts.append(("the mesh builder", _positions_normals_kernel))
+        names = [name for name, k in parts if k is not None and cache_is_warm(k) is False]
+        cold, what, seconds = bool(names), " and ".join(names), COLD_GENERATION_S
+        them = "them" if len(names) > 1 else "it"
     else:
         from relief.engine.app import warmup
 
-        cold, what, seconds = warmup.cache_warm() is False, "the renderer", COLD_RENDER_S
+        cold, what, seconds, them = warmup.cache_warm() is False, "the renderer", COLD_RENDER_S, "it"
     if cold:
-        print(f"relief: compiling {what} (the first launch only: about {seconds}; later launches load it "
+        print(f"relief: compiling {what} (the first launch only: about {seconds}; later launches load {them} "
               "from the cache)", file=sys.stderr, flush=True)
 
 
@@ -292,7 +313,7 @@ def _say_if_compiling_lod(args: argparse.Namespace) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     if args.command in ("explore", "render", "demo", "heightmap", "export", "bench", "compare-generators"):
-        _say_if_compiling(args.command)
+        _say_if_compiling(args)
     if args.command in ("explore", "render", "demo", "bench"):
         _say_if_compiling_lod(args)
     if args.command == "presets":

@@ -242,6 +242,88 @@ def _fbm_warp_kernel(rows, cols, row0, col0, scale, freqs, amps, offx, offy, see
     chunk_size(old)
 
 
+# Maps up to this many samples get their fractal noise (without warp) from numpy, the same
+# values to the bit as the kernel's, in tens of milliseconds: a first launch's map then
+# compiles no noise kernel (3.7 s, the longest the launching process compiled).
+NUMPY_FBM = 1 << 18
+
+
+def fractal_kernel(rows: int, cols: int, warp: float):
+    """The kernel :func:`fractal_samples` calls for a rows x cols map (None: numpy's), so that a
+    command can tell whether a first launch compiles one."""
+    if warp > 0.0:
+        return _fbm_warp_kernel
+    return _fbm_kernel if rows * cols > NUMPY_FBM else None
+
+
+def _gradients_numpy(ix, iy, seed, period):
+    """The lattice gradients (x and y components) at corners (iy[r], ix[c]) of a grid, as
+    :func:`_lattice_gradient` finds them: ``ix`` (C,) and ``iy`` (R,) int64 give (R, C) arrays.
+    The hash's first step is a sum of a column's and a row's term, added on the grid; int64
+    arithmetic wraps as the kernel's does, and the masks keep 32 bits."""
+    if period > 0:
+        ix = ix % period
+        iy = iy % period
+    seed_term = (seed * 0x9E3779B1 + 0x3C6EF372) & _MASK  # only the low 32 bits of each term reach the mask
+    h = (ix * 0x27D4EB2F)[None, :] + (iy * 0x165667B1 + seed_term)[:, None]
+    h &= _MASK
+    h ^= h >> 15
+    h *= 0x85EBCA77
+    h &= _MASK
+    h ^= h >> 13
+    h *= 0xC2B2AE3D
+    h &= _MASK
+    h ^= h >> 16
+    g = h & (N_GRADIENTS - 1)
+    return GRAD_X[g], GRAD_Y[g]
+
+
+def _fade_numpy(t):
+    return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+
+def _fbm_numpy(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, periods, mode):
+    """:func:`_fbm_kernel` by numpy: each sample's octaves by the same float64 operations in
+    the same order (numba contracts none into a fused multiply-add), so the same bits."""
+    out = np.zeros((rows, cols), np.float64)
+    inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
+    c = np.arange(col0, col0 + cols, dtype=np.int64)
+    r = np.arange(row0, row0 + rows, dtype=np.int64)
+    with np.errstate(over="ignore"):
+        for o in range(freqs.shape[0]):
+            f = freqs[o] * scale
+            x = c * f + offx[o]
+            x0 = np.floor(x)
+            fx = (x - x0)[None, :]
+            y = r * f + offy[o]
+            y0 = np.floor(y)
+            fy = (y - y0)[:, None]
+            ix = x0.astype(np.int64)
+            iy = y0.astype(np.int64)
+            seed, period = int(seeds[o]), int(periods[o])
+            g00x, g00y = _gradients_numpy(ix, iy, seed, period)
+            g10x, g10y = _gradients_numpy(ix + 1, iy, seed, period)
+            g01x, g01y = _gradients_numpy(ix, iy + 1, seed, period)
+            g11x, g11y = _gradients_numpy(ix + 1, iy + 1, seed, period)
+            n00 = g00x * fx + g00y * fy
+            n10 = g10x * (fx - 1.0) + g10y * fy
+            n01 = g01x * fx + g01y * (fy - 1.0)
+            n11 = g11x * (fx - 1.0) + g11y * (fy - 1.0)
+            u = _fade_numpy(fx)
+            a = n00 + u * (n10 - n00)
+            b = n01 + u * (n11 - n01)
+            noise = a + _fade_numpy(fy) * (b - a)
+            amp = amps[o]
+            if mode == FBM:
+                out += amp * noise
+            elif mode == BILLOW:
+                out += amp * (2.0 * np.abs(noise) * inv_bound - 1.0)
+            else:
+                ridge = 1.0 - np.abs(noise) * inv_bound
+                out += amp * ridge * ridge
+    return out
+
+
 def perlin(x: np.ndarray, y: np.ndarray, seed: int = 0) -> np.ndarray:
     """Single-octave Perlin noise at points ``(x, y)`` in lattice units.
 
@@ -297,10 +379,12 @@ def fbm(size: int, seed: int, grid: float, octaves: int, persistence: float, lac
 
 def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, octaves: int, persistence: float,
                     lacunarity: float, fractal: str = "fbm", warp: float = 0.0, warp_frequency: float = 2.0,
-                    tileable: bool = False, row0: int = 0, col0: int = 0) -> np.ndarray:
+                    tileable: bool = False, row0: int = 0, col0: int = 0, kernels: bool | None = None) -> np.ndarray:
     """The noise of :func:`fbm` at samples ``step`` map-widths apart (tests use it to look
     one sample past a tileable map's edge), from sample (``row0``, ``col0``) on: a tile of a
-    bigger map, the same values to the bit as the whole map's there (worlds are built so)."""
+    bigger map, the same values to the bit as the whole map's there (worlds are built so).
+    Without warp, up to NUMPY_FBM samples by numpy and above by a kernel (the same values;
+    ``kernels`` forces either)."""
     freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, persistence, lacunarity)
     periods = np.zeros(octaves, np.int64)
     if tileable:
@@ -316,9 +400,11 @@ def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, o
         _fbm_warp_kernel(rows, cols, np.int64(row0), np.int64(col0), float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode,
                          float(warp) * float(grid), float(warp_frequency) / float(grid), warp_seeds, warp_period,
                          GRAD_X, GRAD_Y, out)
-    else:
+    elif (rows * cols > NUMPY_FBM) if kernels is None else kernels:
         _fbm_kernel(rows, cols, np.int64(row0), np.int64(col0), float(grid) * step, freqs, amps, offx, offy, seeds,
                     periods, mode, GRAD_X, GRAD_Y, out)
+    else:
+        out = _fbm_numpy(rows, cols, row0, col0, float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode)
     return out
 
 

@@ -268,7 +268,12 @@ def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.startswith("relief: compiling the renderer (the first launch only: about 15-20 s")
     assert main(["heightmap", "--set", "terrain.size=17", "-o", str(tmp_path / "h.png")]) == 0
-    assert "relief: compiling the terrain generator" in capsys.readouterr().err
+    assert "compiling" not in capsys.readouterr().err  # a small map's noise is numpy's: nothing compiles
+    warped = ["--set", "terrain.size=17", "--set", "terrain.warp.strength=0.3"]
+    assert main(["heightmap", *warped, "-o", str(tmp_path / "w.png")]) == 0
+    assert "relief: compiling the terrain generator (" in capsys.readouterr().err
+    assert main(["export", "--set", "terrain.size=17", "-o", str(tmp_path / "m.obj")]) == 0
+    assert "relief: compiling the mesh builder (" in capsys.readouterr().err
     monkeypatch.setattr(warmup, "cache_warm", lambda: True)
     assert main(["render", "--set", "terrain.size=17", "--size", "16x12", "-o", str(tmp_path / "b.png")]) == 0
     assert "compiling" not in capsys.readouterr().err  # a later launch says nothing

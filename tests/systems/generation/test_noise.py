@@ -3,7 +3,19 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from relief.systems.generation.noise import SINGLE_OCTAVE_BOUND, fbm, hash_u32, octave_tables, perlin, perlin_heightmap
+from relief.systems.generation.noise import (
+    NUMPY_FBM,
+    SINGLE_OCTAVE_BOUND,
+    _fbm_kernel,
+    _fbm_warp_kernel,
+    fbm,
+    fractal_kernel,
+    fractal_samples,
+    hash_u32,
+    octave_tables,
+    perlin,
+    perlin_heightmap,
+)
 
 M = 0xFFFFFFFF
 
@@ -80,12 +92,13 @@ def test_fbm_is_the_weighted_sum_of_octaves():
 
 
 @given(st.integers(2, 70), st.integers(0, 2**31 - 1), st.floats(0.05, 200.0), st.integers(1, 5),
-       st.sampled_from(["fbm", "ridged", "billow"]))
-def test_fbm_is_bit_identical_to_the_formula_sample_by_sample(size, seed, grid, octaves, fractal):
+       st.sampled_from(["fbm", "ridged", "billow"]), st.booleans())
+def test_fbm_is_bit_identical_to_the_formula_sample_by_sample(size, seed, grid, octaves, fractal, kernels):
     # The kernel cuts rows into runs of samples sharing a lattice cell and hashes once per run;
-    # that must change nothing, down to the last bit, from a few samples per cell to several
-    # cells per sample (grid up to 200 cells over 70 samples, times lacunarity**4).
-    got = fbm(size, seed, grid, octaves, 0.5, 2.0, fractal)
+    # numpy (small maps) hashes a grid of cells at once: neither may change anything, down to
+    # the last bit, from a few samples per cell to several cells per sample (grid up to 200
+    # cells over 70 samples, times lacunarity**4).
+    got = fractal_samples(size, size, 1.0 / (size - 1), seed, grid, octaves, 0.5, 2.0, fractal, kernels=kernels)
     freqs, amps, offx, offy, seeds = octave_tables(seed, octaves, 0.5, 2.0)
     scale = float(grid) * (1.0 / (size - 1))
     c, r = np.meshgrid(np.arange(size), np.arange(size))
@@ -100,6 +113,26 @@ def test_fbm_is_bit_identical_to_the_formula_sample_by_sample(size, seed, grid, 
             ridge = 1.0 - np.abs(n) * (1.0 / SINGLE_OCTAVE_BOUND)
             want += a * ridge * ridge
     assert got.tobytes() == want.tobytes()
+
+
+@given(st.integers(1, 40), st.integers(1, 40), st.integers(0, 2**62), st.floats(0.5, 40.0), st.integers(1, 9),
+       st.sampled_from(["fbm", "ridged", "billow"]), st.booleans(), st.integers(0, 10**6), st.integers(0, 10**6))
+def test_small_maps_noise_by_numpy_is_the_kernel_s_to_the_bit(rows, cols, seed, grid, octaves, fractal, tileable,
+                                                                 row0, col0):
+    """Maps up to NUMPY_FBM samples take their noise from numpy (a first launch compiles no
+    noise kernel): the same bits as the kernel's, tiles of a world, wrapping maps and seeds
+    whose hash terms overflow 64 bits included."""
+    args = (rows, cols, 1.0 / 64, seed, grid, octaves, 0.55, 2.1, fractal)
+    tile = dict(tileable=tileable, row0=row0, col0=col0)
+    by_kernel = fractal_samples(*args, **tile, kernels=True)
+    assert fractal_samples(*args, **tile, kernels=False).tobytes() == by_kernel.tobytes()
+
+
+def test_maps_above_the_numpy_limit_or_warped_take_the_kernels():
+    side = int(NUMPY_FBM ** 0.5)
+    assert fractal_kernel(side, side, 0.0) is None
+    assert fractal_kernel(side, side + 1, 0.0) is _fbm_kernel
+    assert fractal_kernel(17, 17, 0.3) is _fbm_warp_kernel
 
 
 @given(st.integers(0, 2**31 - 1), st.integers(1, 8), st.integers(1, 6))
