@@ -58,6 +58,26 @@ def _set_chunks(typingctx, n):
     return types.none(n), codegen
 
 
+@intrinsic
+def fetch_add(typingctx, counts, i, n):
+    """``old = fetch_add(counts, i, n)``: add ``n`` to ``counts[i]`` (a 1-D int64 array) as one
+    atomic step and return what it held, so that threads running one kernel side by side (see
+    :func:`relief.engine.threads.run_on_threads`) can hand out pieces of work among themselves."""
+    if not (isinstance(counts, types.Array) and counts.dtype == types.int64 and counts.ndim == 1
+            and isinstance(i, types.Integer) and isinstance(n, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array = context.make_array(array_type)(context, builder, args[0])
+        index = context.cast(builder, args[1], signature.args[1], types.intp)
+        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [index], wraparound=False)
+        step = context.cast(builder, args[2], signature.args[2], types.int64)
+        return builder.atomic_rmw("add", ptr, step, "seq_cst")
+
+    return types.int64(counts, i, n), codegen
+
+
 @inline_kernel
 def chunk_size(n):
     """``old = chunk_size(n)`` inside a kernel, just before a ``prange`` over pieces of work

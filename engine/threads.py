@@ -1,4 +1,5 @@
-"""Where numba's threads run while frames are drawn: one CPU each.
+"""Where numba's threads run while frames are drawn: one CPU each; and the workers that run
+the raster beside them (:func:`run_on_threads`).
 
 Beside another busy program on a two-core machine, Linux tends to keep both of our threads on
 one core (a woken thread goes to its waker's CPU when none is idle) while the other program
@@ -16,11 +17,18 @@ Processes started while it holds would inherit the pinned thread's CPU, so such 
 given the whole set back (:meth:`ThreadPlacement.free`). Its one small kernel compiles when the
 placement is first used, after the window's first frame (not in the first launch's helper,
 whose time every command's first frame waits for).
+
+The raster's bands are drawn by this process's own threads (:data:`workers`, started on first
+use), not by a numba ``prange``: the parallel loop over a kernel taking some forty arrays took
+3 s to compile on top of the kernel, in the helper a first launch waits for. Worker k is pinned
+with numba's thread k.
 """
 
 from __future__ import annotations
 
 import os
+import queue
+import threading
 from contextlib import contextmanager
 
 import numba
@@ -96,17 +104,28 @@ class ThreadPlacement:
         try:
             for tid, cpu in zip(self.tids, cpus, strict=True):
                 os.sched_setaffinity(tid, {cpu})
+            for k, tid in enumerate(workers.tids, start=1):
+                os.sched_setaffinity(tid, {cpus[k % len(cpus)]})
         except OSError:  # a thread has gone, or the mask is refused: back to where we were
             self.restore(force=True)
             return False
         self.spread_now = True
         return True
 
+    def adopt(self, tid: int, k: int) -> None:
+        """Pin worker ``k`` of :data:`workers` (thread ``tid``), started while the threads are
+        spread, as numba's thread k is."""
+        if self.spread_now and self.cpus:
+            try:
+                os.sched_setaffinity(tid, {self.cpus[k % len(self.cpus)]})
+            except OSError:
+                pass
+
     def restore(self, force: bool = False) -> None:
         """Give every thread pinned by :meth:`spread` the whole set of CPUs again."""
         if not (self.spread_now or force) or self.cpus is None:
             return
-        for tid in self.tids:
+        for tid in (*self.tids, *workers.tids):
             try:
                 os.sched_setaffinity(tid, set(self.cpus))
             except OSError:
@@ -120,6 +139,75 @@ class ThreadPlacement:
                 os.sched_setaffinity(pid, set(self.cpus))
             except OSError:
                 pass  # it has ended already
+
+
+class Workers:
+    """Threads of this process that run a kernel beside the calling thread
+    (:func:`run_on_threads`): started on first use, kept for the process's life, each waiting
+    on its own queue for the next call."""
+
+    def __init__(self) -> None:
+        self.inboxes: list[queue.SimpleQueue] = []
+        self.tids: list[int] = []  # Linux thread ids, for the placement
+        self.lock = threading.Lock()
+
+    def ensure(self, n: int) -> None:
+        """At least ``n`` workers."""
+        with self.lock:
+            while len(self.inboxes) < n:
+                inbox: queue.SimpleQueue = queue.SimpleQueue()
+                started: queue.SimpleQueue = queue.SimpleQueue()
+                thread = threading.Thread(target=_work, args=(inbox, started), daemon=True,
+                                          name=f"relief-worker-{len(self.inboxes) + 1}")
+                thread.start()
+                self.inboxes.append(inbox)
+                self.tids.append(started.get())
+                placement.adopt(self.tids[-1], len(self.tids))
+
+
+def _work(inbox: queue.SimpleQueue, started: queue.SimpleQueue) -> None:
+    started.put(threading.get_native_id())
+    while True:
+        fn, args, done = inbox.get()
+        try:
+            fn(*args)
+            done.put(None)
+        except BaseException as error:  # handed to the caller, which raises it
+            done.put(error)
+
+
+workers = Workers()
+"""The process's workers for :func:`run_on_threads`."""
+
+
+def run_on_threads(fn, args: tuple, n: int | None = None) -> None:
+    """Run ``fn(*args)`` on ``n`` threads at once (default: numba's thread count), this one and
+    ``n - 1`` :data:`workers`, and return when all have; the first error any raised is raised
+    here. ``fn`` is a kernel that releases the GIL (``nogil``) and shares its work out among the
+    threads running it (:func:`relief.engine.jit.fetch_add`).
+
+    The raster's bands are dealt so rather than by a ``prange``: numba's parallel loop over a
+    kernel that takes some forty arrays compiled for 3 s on top of the kernel (a first launch
+    waits for it), where these threads compile nothing."""
+    n = numba.get_num_threads() if n is None else n
+    if n <= 1:
+        fn(*args)
+        return
+    workers.ensure(n - 1)
+    done: queue.SimpleQueue = queue.SimpleQueue()
+    for inbox in workers.inboxes[: n - 1]:
+        inbox.put((fn, args, done))
+    error = None
+    try:
+        fn(*args)
+    except BaseException as e:
+        error = e
+    for _ in range(n - 1):
+        result = done.get()
+        if error is None and result is not None:
+            error = result
+    if error is not None:
+        raise error
 
 
 placement = ThreadPlacement()

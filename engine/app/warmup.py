@@ -172,9 +172,9 @@ def cache_warm() -> bool | None:
     """Whether the raster kernel is in numba's disk cache (this launch loads rather than
     compiles); None when numba does not say."""
     from relief.engine.jit import cache_is_warm
-    from relief.systems.raster.kernels import raster_kernel
+    from relief.systems.raster.kernels import draw_bands
 
-    return cache_is_warm(raster_kernel)
+    return cache_is_warm(draw_bands)
 
 
 def start() -> Helper | None:

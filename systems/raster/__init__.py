@@ -53,6 +53,7 @@ class RasterBuffers:
     row_pixels: np.ndarray | None = None
     row_cost: np.ndarray | None = None
     poly: np.ndarray | None = None
+    claims: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))  # raster_kernel's bands claimed
     p_screen: np.ndarray | None = None
     p_inv_w: np.ndarray | None = None
     p_vary: np.ndarray | None = None
@@ -160,7 +161,7 @@ class RasterBuffers:
                 (shadows, affine, shadow_map, block, radius, heightfield, soft,
                  self.mixed if chunk_light is None else chunk_light),
                 (far, color, depth, deferred, tri_id, bary, shade),
-                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary))
+                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims))
 
 
 def ensure_targets(world: World) -> None:

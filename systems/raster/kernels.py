@@ -29,7 +29,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, uncounted_kernel
+from relief.engine.jit import chunk_size, fetch_add, inline_kernel, kernel, parallel_kernel, uncounted_kernel
+from relief.engine.threads import run_on_threads
 
 from .primitives import (
     GUARD,
@@ -517,10 +518,11 @@ def _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, widt
     return n
 
 
-@parallel_kernel
 def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch):
     """Draw the visible chunks' triangles into ``color`` and ``depth``, a band of rows at a time
-    (several a thread, :func:`relief.engine.jit.bands`, each to whichever thread is free).
+    (several a thread, :func:`relief.engine.jit.bands`, each to whichever thread is free: the
+    threads of :func:`relief.engine.threads.run_on_threads` run :func:`draw_bands` side by
+    side, each claiming the next band until none is left).
 
     Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
     frame covered in each row (``row_pixels``, for the next split), clears the rows to
@@ -558,19 +560,28 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         (:func:`_fill_triangle`), (H, W) int32, (H, W, 2) float32, (H, W) float32, out
     frame = (background, row_pixels)
         (3,) int64; (H,) int64, out: covered pixels per row of the frame these buffers held before
-    scratch = (poly, p_screen, p_inv_w, p_vary)
+    scratch = (poly, p_screen, p_inv_w, p_vary, claims)
         per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP) float64, (P, MAX_POLY, 2) int64,
-        (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32
+        (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32; (1,) int64, the bands claimed
+        so far (set to 0 here)
     """
-    # Each band is drawn by a serial kernel (compiled once, without reference counts): numba's
-    # passes over a parallel loop's body cost as much again as compiling the body itself, and a
-    # first launch waits for this kernel.
+    scratch[4][0] = 0
+    run_on_threads(draw_bands, (work, vertices, colors, faces, shadow, target, frame, scratch))
+
+
+@uncounted_kernel
+def draw_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
+    """One thread's share of :func:`raster_kernel`: the next band not yet claimed
+    (``scratch[4]``), drawn, until every band is. Every band is drawn by one thread, whole; a
+    kernel compiled once, without reference counts, and called by every thread."""
     bounds = work[6]  # the bands' first rows, then the row count
     n_bands = bounds.shape[0] - 1
-    old = chunk_size(1)  # pieces go to whichever thread is free
-    for p in prange(n_bands):
-        _draw_band(np.int64(p), work, vertices, colors, faces, shadow, target, frame, scratch)
-    chunk_size(old)
+    claims = scratch[4]
+    while True:
+        p = fetch_add(claims, 0, 1)
+        if p >= n_bands:
+            break
+        _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
 
 
 @uncounted_kernel
@@ -584,7 +595,7 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    poly, p_screen, p_inv_w, p_vary = scratch
+    poly, p_screen, p_inv_w, p_vary, _ = scratch
     height, width = depth.shape
     bg0 = np.uint8(background[0])
     bg1 = np.uint8(background[1])

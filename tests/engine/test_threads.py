@@ -109,3 +109,66 @@ def test_a_loop_under_chunk_size_hands_its_pieces_to_whichever_thread_is_free():
     pieces(work, who, sink)
     assert (who == who[0]).sum() < 8  # the thread on the long piece did not keep its half
     assert numba.get_parallel_chunksize() == 0
+
+
+def test_threads_running_one_kernel_take_every_piece_exactly_once():
+    """run_on_threads runs a nogil kernel on n threads at once; fetch_add hands each piece of
+    work to exactly one of them (an atomic add: 200 000 pieces, none lost or taken twice)."""
+    import numpy as np
+    from numba import njit
+
+    from relief.engine.jit import fetch_add
+    from relief.engine.threads import run_on_threads
+
+    @njit(nogil=True)
+    def take(counts, hits):
+        while True:
+            k = fetch_add(counts, 0, 1)
+            if k >= hits.shape[0]:
+                break
+            hits[k] += 1
+
+    for n in (1, 2, 3):
+        counts, hits = np.zeros(1, np.int64), np.zeros(200_000, np.int64)
+        run_on_threads(take, (counts, hits), n)
+        assert (hits == 1).all() and counts[0] == hits.shape[0] + n  # each thread's last look found none left
+
+
+def test_run_on_threads_uses_that_many_threads_and_raises_what_one_raised():
+    from relief.engine.threads import run_on_threads, workers
+
+    seen, gate = [], threading.Barrier(3, timeout=30)
+
+    def job(out):
+        gate.wait()  # all three at once, or the barrier times out
+        out.append(threading.get_native_id())
+
+    run_on_threads(job, (seen,), 3)
+    assert len(set(seen)) == 3 and threading.get_native_id() in seen  # this thread and two workers
+    assert len(workers.inboxes) >= 2
+
+    def fails(where):
+        if threading.get_native_id() != where:
+            raise ValueError("a worker failed")
+
+    with pytest.raises(ValueError, match="a worker failed"):
+        run_on_threads(fails, (threading.get_native_id(),), 2)
+    seen.clear()
+    run_on_threads(lambda out: out.append(1), (seen,), 2)  # and the workers still work
+    assert seen == [1, 1]
+
+
+@needs_cpus
+def test_spread_pins_the_workers_as_numba_s_threads():
+    from relief.engine.threads import run_on_threads, workers
+
+    cpus = sorted(os.sched_getaffinity(0))
+    run_on_threads(lambda: None, (), len(cpus))
+    p = ThreadPlacement()
+    assert p.spread()
+    try:
+        pinned = masks(workers.tids[: len(cpus) - 1])
+        assert all(m == {cpus[k % len(cpus)]} for k, m in enumerate(pinned, start=1))
+    finally:
+        p.restore()
+    assert all(m == set(cpus) for m in masks(workers.tids))

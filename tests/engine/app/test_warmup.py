@@ -19,7 +19,7 @@ from relief.systems.raster import kernels as rk, primitives as rp
 from relief.systems.shading import gouraud_kernel
 from relief.systems.atmosphere import sky_kernel
 kernels = (rk.vertex_kernel, rk.cull_chunks_kernel, rp.chunk_rows_kernel, rk.varyings_kernel, rp.band_split_kernel,
-           rk.raster_kernel, rk._draw_band, sky_kernel, gouraud_kernel)
+           rk.draw_bands, sky_kernel, gouraud_kernel)
 taken = warmup.compile_stage_rest(sys.argv[1])  # the launching process's share, while the helper runs
 before = {k.py_func.__name__: sum(k.stats.cache_misses.values()) for k in kernels}
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
@@ -58,8 +58,7 @@ def test_the_helper_and_the_launch_compile_what_the_frame_needs(tmp_path):
     assert report["taken"] == launch_steps
     assert stats.pop("gouraud_kernel")[:2] == [0, 1]  # the cache was cold for what neither compiled ahead
     # The raster kernel loaded from what the helper wrote, and compiled nothing more.
-    assert stats.pop("raster_kernel") == [1, 0, 1]
-    assert stats.pop("_draw_band")[1] == 0  # the band kernel it calls came with it
+    assert stats.pop("draw_bands") == [1, 0, 1]
     for step in launch_steps:
         for name in STEP_KERNELS[step]:  # compiled once by the launch, not again by the frame
             assert before[name] == 1 and stats.pop(name) == [0, 1, 1], name
@@ -85,9 +84,9 @@ def test_the_two_processes_split_the_steps_by_their_claims(tmp_path, monkeypatch
 
 def test_no_helper_when_the_cache_is_warm(monkeypatch):
     from relief.engine.app import warmup
-    from relief.systems.raster.kernels import raster_kernel
+    from relief.systems.raster.kernels import draw_bands
 
-    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is raster_kernel)
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is draw_bands)
     assert warmup.start() is None
     monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: None)  # numba does not say
     assert warmup.start() is None
