@@ -151,6 +151,10 @@ class Workers:
         self.tids: list[int] = []  # Linux thread ids, for the placement
         self.lock = threading.Lock()
 
+    def forget(self) -> None:
+        """A forked child has none of its parent's threads: start afresh there."""
+        self.inboxes, self.tids, self.lock = [], [], threading.Lock()
+
     def ensure(self, n: int) -> None:
         """At least ``n`` workers."""
         with self.lock:
@@ -178,6 +182,7 @@ def _work(inbox: queue.SimpleQueue, started: queue.SimpleQueue) -> None:
 
 workers = Workers()
 """The process's workers for :func:`run_on_threads`."""
+os.register_at_fork(after_in_child=workers.forget)
 
 
 def run_on_threads(fn, args: tuple, n: int | None = None) -> None:
@@ -202,8 +207,14 @@ def run_on_threads(fn, args: tuple, n: int | None = None) -> None:
         fn(*args)
     except BaseException as e:
         error = e
-    for _ in range(n - 1):
-        result = done.get()
+    waiting = n - 1
+    while waiting:  # every worker's end, even through a Ctrl-C: none may still write when this returns
+        try:
+            result = done.get()
+        except BaseException as e:  # KeyboardInterrupt while waiting: raised once all are done
+            error = error or e
+            continue
+        waiting -= 1
         if error is None and result is not None:
             error = result
     if error is not None:

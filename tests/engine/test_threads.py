@@ -172,3 +172,26 @@ def test_spread_pins_the_workers_as_numba_s_threads():
     finally:
         p.restore()
     assert all(m == set(cpus) for m in masks(workers.tids))
+
+
+def test_a_forked_child_starts_its_own_workers():
+    """A child forked after the workers started has none of their threads: run_on_threads
+    there starts new ones instead of waiting on queues nobody reads."""
+    from relief.engine.threads import run_on_threads, workers
+
+    run_on_threads(lambda: None, (), 2)
+    assert workers.inboxes
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report whether two threads ran, then leave at once
+        ok = not workers.inboxes
+        seen = []
+        run_on_threads(lambda out: out.append(threading.get_native_id()), (seen,), 2)
+        os.write(write, b"1" if ok and len(set(seen)) == 2 else b"0")
+        os._exit(0)
+    os.close(write)
+    try:
+        assert os.read(read, 1) == b"1"
+    finally:
+        os.close(read)
+        os.waitpid(pid, 0)
