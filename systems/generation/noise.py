@@ -48,9 +48,12 @@ def hash_u32(a: int, b: int, c: int) -> int:
     return _avalanche(int(a), int(b), int(c))
 
 
-@inline_kernel
-def _fade(t):
+def _fade_formula(t):
+    # Perlin's quintic; Python, so that the numpy path (small maps) runs the kernels' own formula
     return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+
+_fade = inline_kernel(_fade_formula)
 
 
 @inline_kernel
@@ -58,18 +61,26 @@ def _perlin(x, y, seed, gx, gy):
     return _perlin_periodic(x, y, seed, 0, gx, gy)
 
 
-@inline_kernel
-def _lerp_noise(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v):
-    """The interpolation of :func:`_perlin_periodic` from the cell's four gradients (``v`` is
-    ``_fade(fy)``), with the same float64 operations in the same order."""
+def _lerp_formula(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, u, v):
+    # The noise in a cell from its four gradients, u and v the fades of fx and fy; Python, run
+    # by the kernels (_lerp_noise) and by numpy on whole maps (_fbm_numpy) alike.
     n00 = g00x * fx + g00y * fy
     n10 = g10x * (fx - 1.0) + g10y * fy
     n01 = g01x * fx + g01y * (fy - 1.0)
     n11 = g11x * (fx - 1.0) + g11y * (fy - 1.0)
-    u = _fade(fx)
     a = n00 + u * (n10 - n00)
     b = n01 + u * (n11 - n01)
     return a + v * (b - a)
+
+
+_lerp_cell = inline_kernel(_lerp_formula)
+
+
+@inline_kernel
+def _lerp_noise(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, v):
+    """The interpolation of :func:`_perlin_periodic` from the cell's four gradients (``v`` is
+    ``_fade(fy)``), with the same float64 operations in the same order."""
+    return _lerp_cell(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade(fx), v)
 
 
 @inline_kernel
@@ -258,28 +269,16 @@ def fractal_kernel(rows: int, cols: int, warp: float):
 
 def _gradients_numpy(ix, iy, seed, period):
     """The lattice gradients (x and y components) at corners (iy[r], ix[c]) of a grid, as
-    :func:`_lattice_gradient` finds them: ``ix`` (C,) and ``iy`` (R,) int64 give (R, C) arrays.
-    The hash's first step is a sum of a column's and a row's term, added on the grid; int64
-    arithmetic wraps as the kernel's does, and the masks keep 32 bits."""
+    :func:`_lattice_gradient` finds them: ``ix`` (C,) and ``iy`` (R,) int64 give (R, C) arrays,
+    by the kernels' own hash run on int64 arrays, which wrap as the kernels' int64 lanes do (the
+    hash's masks keep 32 bits; the seed enters by its low 32, all that reach the mask)."""
     if period > 0:
         ix = ix % period
         iy = iy % period
-    seed_term = (seed * 0x9E3779B1 + 0x3C6EF372) & _MASK  # only the low 32 bits of each term reach the mask
-    h = (ix * 0x27D4EB2F)[None, :] + (iy * 0x165667B1 + seed_term)[:, None]
-    h &= _MASK
-    h ^= h >> 15
-    h *= 0x85EBCA77
-    h &= _MASK
-    h ^= h >> 13
-    h *= 0xC2B2AE3D
-    h &= _MASK
-    h ^= h >> 16
+    with np.errstate(over="ignore"):
+        h = _avalanche(ix[None, :], iy[:, None], np.int64(seed & _MASK))
     g = h & (N_GRADIENTS - 1)
     return GRAD_X[g], GRAD_Y[g]
-
-
-def _fade_numpy(t):
-    return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
 
 
 def _fbm_numpy(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, periods, mode):
@@ -289,38 +288,31 @@ def _fbm_numpy(rows, cols, row0, col0, scale, freqs, amps, offx, offy, seeds, pe
     inv_bound = 1.0 / SINGLE_OCTAVE_BOUND
     c = np.arange(col0, col0 + cols, dtype=np.int64)
     r = np.arange(row0, row0 + rows, dtype=np.int64)
-    with np.errstate(over="ignore"):
-        for o in range(freqs.shape[0]):
-            f = freqs[o] * scale
-            x = c * f + offx[o]
-            x0 = np.floor(x)
-            fx = (x - x0)[None, :]
-            y = r * f + offy[o]
-            y0 = np.floor(y)
-            fy = (y - y0)[:, None]
-            ix = x0.astype(np.int64)
-            iy = y0.astype(np.int64)
-            seed, period = int(seeds[o]), int(periods[o])
-            g00x, g00y = _gradients_numpy(ix, iy, seed, period)
-            g10x, g10y = _gradients_numpy(ix + 1, iy, seed, period)
-            g01x, g01y = _gradients_numpy(ix, iy + 1, seed, period)
-            g11x, g11y = _gradients_numpy(ix + 1, iy + 1, seed, period)
-            n00 = g00x * fx + g00y * fy
-            n10 = g10x * (fx - 1.0) + g10y * fy
-            n01 = g01x * fx + g01y * (fy - 1.0)
-            n11 = g11x * (fx - 1.0) + g11y * (fy - 1.0)
-            u = _fade_numpy(fx)
-            a = n00 + u * (n10 - n00)
-            b = n01 + u * (n11 - n01)
-            noise = a + _fade_numpy(fy) * (b - a)
-            amp = amps[o]
-            if mode == FBM:
-                out += amp * noise
-            elif mode == BILLOW:
-                out += amp * (2.0 * np.abs(noise) * inv_bound - 1.0)
-            else:
-                ridge = 1.0 - np.abs(noise) * inv_bound
-                out += amp * ridge * ridge
+    for o in range(freqs.shape[0]):
+        f = freqs[o] * scale
+        x = c * f + offx[o]
+        x0 = np.floor(x)
+        fx = (x - x0)[None, :]
+        y = r * f + offy[o]
+        y0 = np.floor(y)
+        fy = (y - y0)[:, None]
+        ix = x0.astype(np.int64)
+        iy = y0.astype(np.int64)
+        seed, period = int(seeds[o]), int(periods[o])
+        g00x, g00y = _gradients_numpy(ix, iy, seed, period)
+        g10x, g10y = _gradients_numpy(ix + 1, iy, seed, period)
+        g01x, g01y = _gradients_numpy(ix, iy + 1, seed, period)
+        g11x, g11y = _gradients_numpy(ix + 1, iy + 1, seed, period)
+        noise = _lerp_formula(fx, fy, g00x, g00y, g10x, g10y, g01x, g01y, g11x, g11y, _fade_formula(fx),
+                              _fade_formula(fy))
+        amp = amps[o]
+        if mode == FBM:
+            out += amp * noise
+        elif mode == BILLOW:
+            out += amp * (2.0 * np.abs(noise) * inv_bound - 1.0)
+        else:
+            ridge = 1.0 - np.abs(noise) * inv_bound
+            out += amp * ridge * ridge
     return out
 
 
