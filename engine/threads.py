@@ -18,10 +18,10 @@ given the whole set back (:meth:`ThreadPlacement.free`). Its one small kernel co
 placement is first used, after the window's first frame (not in the first launch's helper,
 whose time every command's first frame waits for).
 
-The raster's bands are drawn by this process's own threads (:data:`workers`, started on first
-use), not by a numba ``prange``: the parallel loop over a kernel taking some forty arrays took
-3 s to compile on top of the kernel, in the helper a first launch waits for. Worker k is pinned
-with numba's thread k.
+On a first launch the raster's bands are drawn by this process's own threads (:data:`workers`,
+started on first use) rather than by numba's ``prange``: that parallel loop over a kernel taking
+some forty arrays takes 3 s to compile on top of the kernel, in the helper the first frame waits
+for (``relief.systems.raster.kernels.DISPATCH``). Worker k is pinned with numba's thread k.
 """
 
 from __future__ import annotations
@@ -191,9 +191,10 @@ def run_on_threads(fn, args: tuple, n: int | None = None) -> None:
     here. ``fn`` is a kernel that releases the GIL (``nogil``) and shares its work out among the
     threads running it (:func:`relief.engine.jit.fetch_add`).
 
-    The raster's bands are dealt so rather than by a ``prange``: numba's parallel loop over a
-    kernel that takes some forty arrays compiled for 3 s on top of the kernel (a first launch
-    waits for it), where these threads compile nothing."""
+    A first launch deals the raster's bands so rather than by a ``prange``: numba's parallel
+    loop over a kernel that takes some forty arrays compiles for 3 s on top of the kernel, where
+    these threads compile nothing. Later launches use numba's threads, which hold up better
+    beside a busy process (no GIL to take between frames' pieces)."""
     n = numba.get_num_threads() if n is None else n
     if n <= 1:
         fn(*args)

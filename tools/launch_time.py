@@ -4,7 +4,7 @@ Runs ``relief render SOURCE`` as a fresh process (with ``--window``: ``relief ex
 --frames 1``, the window's first frame, on SDL's dummy video driver unless one is set, timed to
 the line a cold launch prints once that frame is drawn): first
 with an empty NUMBA_CACHE_DIR (what a first launch after install pays: JIT compilation), then
-again with that cache (every later launch). Prints the medians of ``--runs`` runs of each, in
+again with that cache, once the first launch's helper is done (every later launch). Prints the medians of ``--runs`` runs of each, in
 seconds, wall clock for the whole process (interpreter start, imports, generation, first frame,
 and the PNG write or the window's close).
 
@@ -44,6 +44,32 @@ def launch(source: str, cache: str, out: str, window: bool = False) -> float:
     return first if first is not None else time.perf_counter() - t0
 
 
+def wait_for_helpers(cache: str, timeout: float = 120.0) -> None:
+    """Wait until no first-launch helper using ``cache`` runs: after the first frame it goes on
+    compiling numba's loop over the raster's bands for the next launch, which a second launch
+    started at once would otherwise race (Linux: read from /proc)."""
+    marker = f"NUMBA_CACHE_DIR={cache}".encode()
+    deadline = time.perf_counter() + timeout
+    while time.perf_counter() < deadline:
+        running = False
+        for pid in os.listdir("/proc"):
+            if not pid.isdigit():
+                continue
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    if b"relief.engine.app.warmup" not in f.read():
+                        continue
+                with open(f"/proc/{pid}/environ", "rb") as f:
+                    running = marker in f.read().split(b"\0")
+            except OSError:
+                continue
+            if running:
+                break
+        if not running:
+            return
+        time.sleep(0.1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("source", nargs="?", default="default")
@@ -56,6 +82,7 @@ def main() -> None:
         for k in range(args.runs):
             cache = os.path.join(tmp, f"cache{k}")
             cold.append(launch(args.source, cache, out, args.window))
+            wait_for_helpers(cache)
             warm.append(launch(args.source, cache, out, args.window))
     what = "relief explore (first frame)" if args.window else "relief render"
     print(f"{args.source}, {what}: first launch (cold cache) {statistics.median(cold):.2f} s, "

@@ -8,15 +8,21 @@ while the launching process compiles the rest on the way to its first frame. The
 stage's small kernels (:data:`STAGE_REST`) go to whichever process has time: the helper takes
 them from the end once the raster kernel is done, and :meth:`Helper.system`, scheduled just
 before the raster stage, from the start, each process claiming a kernel (a file in a directory
-the two share) before compiling it; then the launch waits for the helper, so that what the
-helper compiled loads from the cache it wrote instead of compiling a second time.
+the two share) before compiling it; then the launch waits for the helper to say it is
+:data:`READY`, so that what the helper compiled loads from the cache it wrote instead of
+compiling a second time.
+
+The launch that waits deals the raster's bands to its own threads (``draw_bands`` on
+:func:`relief.engine.threads.run_on_threads`): numba's parallel loop over the band kernel,
+which every later launch uses, takes 3 s more to compile. The helper compiles that loop after
+it is ready, for the next launch, while the first one draws.
 
 The helper calls the kernels with tiny arrays of the same types as the real frame's, which
 compiles exactly the variants the frame needs (``tests/engine/app/test_warmup.py`` checks that
 the frame then compiles none of what the two processes compiled). If the helper fails, the
 frame compiles what it left itself.
 
-    python -m relief.engine.app.warmup [CLAIMS]   # what the helper runs (compiles, exits)
+    python -m relief.engine.app.warmup [CLAIMS]   # what the helper runs (compiles, says ready, compiles the loop, exits)
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 
 import numpy as np
 
@@ -46,10 +54,13 @@ def _tiny_mesh():
     return pos, tris, colors, clip_from_world, RasterBuffers.one_chunk(len(pos), len(tris), 8, 1)
 
 
-def compile_raster_kernel() -> None:
-    """Call the raster kernel once with the frame's argument types (what the helper does).
-    The vertex stage's outputs are written by hand, so that no other kernel compiles here."""
-    from relief.systems.raster.kernels import raster_kernel
+def compile_raster_kernel(parallel_loop: bool = False) -> None:
+    """Call the raster kernel once with the frame's argument types (what the helper does): the
+    band kernel as a first launch's own threads call it (:func:`~relief.systems.raster.kernels.draw_bands`),
+    or with ``parallel_loop`` numba's loop over it that every later launch calls
+    (:func:`~relief.systems.raster.kernels.raster_bands`). The vertex stage's outputs are
+    written by hand, so that no other kernel compiles here."""
+    from relief.systems.raster.kernels import draw_bands, raster_bands
     from relief.systems.raster.primitives import SUBPIXEL
 
     pos, tris, colors, _, buffers = _tiny_mesh()
@@ -60,8 +71,9 @@ def compile_raster_kernel() -> None:
     buffers.bounds[:] = (0, 8)
     none = buffers.no_colors
     color, depth = np.empty((8, 8, 3), np.uint8), np.full((8, 8), np.inf, np.float32)
-    raster_kernel(*buffers.raster_args(tris, np.zeros(1, np.int32), colors, none, none, none, False, None, 0,
-                                       float(np.inf), np.zeros(3, np.int64), color, depth, False))
+    args = buffers.raster_args(tris, np.zeros(1, np.int32), colors, none, none, none, False, None, 0, float(np.inf),
+                               np.zeros(3, np.int64), color, depth, False)
+    (raster_bands if parallel_loop else draw_bands)(*args)
 
 
 def _tiny_stage():
@@ -146,10 +158,16 @@ def compile_stage_rest(claims: str | None = None, reverse: bool = False) -> list
     return taken
 
 
+READY = "ready"  # the file the helper writes once the launch has what its first frame needs
+LOOP_ONLY = "--loop-only"  # the helper's argument when only numba's loop over the bands is missing
+
+
 class Helper:
     """The helper process; :meth:`system` (a system for the schedule) compiles the raster
     stage's small kernels the helper has not claimed, in this process, then waits for the
-    helper, once."""
+    helper, once: until it says it is :data:`READY` (the band kernel and its share of the
+    stage compiled) or has ended. It goes on to compile numba's parallel loop over the bands
+    for the next launch, which nobody waits for."""
 
     def __init__(self, process: subprocess.Popen, claims: str) -> None:
         self.process = process
@@ -158,8 +176,11 @@ class Helper:
 
     def wait(self) -> None:
         if not self.done:
-            self.process.wait()
+            ready = os.path.join(self.claims, READY)
+            while not os.path.exists(ready) and self.process.poll() is None:
+                time.sleep(0.005)
             shutil.rmtree(self.claims, ignore_errors=True)
+            _reap(self.process)
             self.done = True
 
     def system(self, world: World) -> None:
@@ -168,19 +189,38 @@ class Helper:
         self.wait()
 
 
-def cache_warm() -> bool | None:
-    """Whether the raster kernel is in numba's disk cache (this launch loads rather than
-    compiles); None when numba does not say."""
-    from relief.engine.jit import cache_is_warm
-    from relief.systems.raster.kernels import draw_bands
+def _reap(process) -> None:
+    """Wait for a helper nobody waits for any more in a thread of its own, so that it leaves no
+    zombie and no process object is dropped while it runs."""
+    threading.Thread(target=process.wait, daemon=True, name="relief-helper-reaper").start()
 
-    return cache_is_warm(draw_bands)
+
+def cache_warm() -> bool | None:
+    """Whether the raster kernel (numba's loop over the bands) is in numba's disk cache (this
+    launch loads rather than compiles); None when numba does not say."""
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.raster.kernels import raster_bands
+
+    return cache_is_warm(raster_bands)
 
 
 def start() -> Helper | None:
     """Start the helper if the raster kernel is not in numba's disk cache; None if it is
-    (or if ``RELIEF_NO_COMPILE_HELPER`` is set, or numba does not say)."""
+    (or if ``RELIEF_NO_COMPILE_HELPER`` is set, or numba does not say). With the helper, this
+    process deals the raster's bands to its own threads (the raster kernels' ``DISPATCH``), so
+    that its first frame does not wait for numba's parallel loop to compile."""
     if os.environ.get("RELIEF_NO_COMPILE_HELPER") or cache_warm() is not False:
+        return None
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.raster.kernels import DISPATCH, draw_bands
+
+    if cache_is_warm(draw_bands):  # a first launch's band kernel is cached, numba's loop not (yet)
+        DISPATCH["threads"] = True  # draw as that launch did, and have the loop compiled meanwhile
+        try:
+            _reap(subprocess.Popen([sys.executable, "-m", "relief.engine.app.warmup", LOOP_ONLY],
+                                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        except OSError:
+            pass
         return None
     try:
         claims = tempfile.mkdtemp(prefix="relief-warmup-")
@@ -193,9 +233,19 @@ def start() -> Helper | None:
     except OSError:
         shutil.rmtree(claims, ignore_errors=True)
         return None
+    DISPATCH["threads"] = True
     return Helper(process, claims)
 
 
-if __name__ == "__main__":
+if __name__ == "__main__" and sys.argv[1:] == [LOOP_ONLY]:
+    compile_raster_kernel(parallel_loop=True)  # a first launch's helper ended before it got to it
+elif __name__ == "__main__":
+    claims_dir = sys.argv[1] if len(sys.argv) > 1 else None
     compile_raster_kernel()
-    compile_stage_rest(sys.argv[1] if len(sys.argv) > 1 else None, reverse=True)
+    compile_stage_rest(claims_dir, reverse=True)
+    if claims_dir is not None:
+        try:
+            open(os.path.join(claims_dir, READY), "w").close()
+        except OSError:
+            pass  # the launch has gone, or waits for this process to end
+    compile_raster_kernel(parallel_loop=True)  # for the next launch; nobody waits for it

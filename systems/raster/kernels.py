@@ -520,9 +520,11 @@ def _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, widt
 
 def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch):
     """Draw the visible chunks' triangles into ``color`` and ``depth``, a band of rows at a time
-    (several a thread, :func:`relief.engine.jit.bands`, each to whichever thread is free: the
-    threads of :func:`relief.engine.threads.run_on_threads` run :func:`draw_bands` side by
-    side, each claiming the next band until none is left).
+    (several a thread, :func:`relief.engine.jit.bands`, each to whichever thread is free): by
+    numba's threads (:func:`raster_bands`, a ``prange``), or while a first launch waits for
+    that to compile (:data:`DISPATCH`), by the threads of
+    :func:`relief.engine.threads.run_on_threads` running :func:`draw_bands` side by side, each
+    claiming the next band until none is left. The same picture either way.
 
     Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
     frame covered in each row (``row_pixels``, for the next split), clears the rows to
@@ -563,17 +565,43 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     scratch = (poly, p_screen, p_inv_w, p_vary, claims)
         per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP) float64, (P, MAX_POLY, 2) int64,
         (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32; (1,) int64, the bands claimed
-        so far (set to 0 here)
+        so far by :func:`draw_bands` (set to 0 here)
     """
-    scratch[4][0] = 0
-    run_on_threads(draw_bands, (work, vertices, colors, faces, shadow, target, frame, scratch))
+    if DISPATCH["threads"]:
+        scratch[4][0] = 0
+        run_on_threads(draw_bands, (work, vertices, colors, faces, shadow, target, frame, scratch))
+    else:
+        raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch)
+
+
+DISPATCH = {"threads": False}
+"""Whether :func:`raster_kernel` deals its bands to :func:`~relief.engine.threads.run_on_threads`'s
+threads (:func:`draw_bands`) rather than numba's (:func:`raster_bands`). numba's parallel loop
+over a kernel that takes some forty arrays compiles for 3 s on top of the kernel, in the helper
+process a first launch's first frame waits for: such a launch sets this (the helper compiles
+the loop afterwards, for the next launch: ``relief.engine.app.warmup``). Measured beside a busy
+process, numba's threads draw the 8193² flight's bands faster (raster 34.6 against 44.0 ms, in
+one process), so every other launch keeps them."""
+
+
+@parallel_kernel
+def raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
+    """:func:`raster_kernel`'s bands by numba's threads: each band, to whichever thread is free."""
+    # Each band is drawn by a serial kernel (compiled once, without reference counts): numba's
+    # passes over a parallel loop's body cost as much again as compiling the body itself.
+    bounds = work[6]  # the bands' first rows, then the row count
+    n_bands = bounds.shape[0] - 1
+    old = chunk_size(1)  # pieces go to whichever thread is free
+    for p in prange(n_bands):
+        _draw_band(np.int64(p), work, vertices, colors, faces, shadow, target, frame, scratch)
+    chunk_size(old)
 
 
 @uncounted_kernel
 def draw_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
-    """One thread's share of :func:`raster_kernel`: the next band not yet claimed
-    (``scratch[4]``), drawn, until every band is. Every band is drawn by one thread, whole; a
-    kernel compiled once, without reference counts, and called by every thread."""
+    """One thread's share of :func:`raster_kernel` dealt by :func:`run_on_threads`: the next
+    band not yet claimed (``scratch[4]``), drawn, until every band is. Every band is drawn by
+    one thread, whole; a kernel compiled once, without reference counts, called by every thread."""
     bounds = work[6]  # the bands' first rows, then the row count
     n_bands = bounds.shape[0] - 1
     claims = scratch[4]

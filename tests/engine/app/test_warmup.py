@@ -19,7 +19,7 @@ from relief.systems.raster import kernels as rk, primitives as rp
 from relief.systems.shading import gouraud_kernel
 from relief.systems.atmosphere import sky_kernel
 kernels = (rk.vertex_kernel, rk.cull_chunks_kernel, rp.chunk_rows_kernel, rk.varyings_kernel, rp.band_split_kernel,
-           rk.draw_bands, sky_kernel, gouraud_kernel)
+           rk.draw_bands, rk.raster_bands, sky_kernel, gouraud_kernel)
 taken = warmup.compile_stage_rest(sys.argv[1])  # the launching process's share, while the helper runs
 before = {k.py_func.__name__: sum(k.stats.cache_misses.values()) for k in kernels}
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
@@ -57,8 +57,11 @@ def test_the_helper_and_the_launch_compile_what_the_frame_needs(tmp_path):
     before, stats = report["before"], report["after"]
     assert report["taken"] == launch_steps
     assert stats.pop("gouraud_kernel")[:2] == [0, 1]  # the cache was cold for what neither compiled ahead
-    # The raster kernel loaded from what the helper wrote, and compiled nothing more.
-    assert stats.pop("draw_bands") == [1, 0, 1]
+    # The raster kernel (numba's loop over the bands, which the helper compiled once ready)
+    # loaded from what the helper wrote, and compiled nothing more; the first launch's own
+    # dispatch, draw_bands, is not this launch's.
+    assert stats.pop("raster_bands") == [1, 0, 1]
+    assert stats.pop("draw_bands") == [0, 0, 0]
     for step in launch_steps:
         for name in STEP_KERNELS[step]:  # compiled once by the launch, not again by the frame
             assert before[name] == 1 and stats.pop(name) == [0, 1, 1], name
@@ -84,9 +87,9 @@ def test_the_two_processes_split_the_steps_by_their_claims(tmp_path, monkeypatch
 
 def test_no_helper_when_the_cache_is_warm(monkeypatch):
     from relief.engine.app import warmup
-    from relief.systems.raster.kernels import draw_bands
+    from relief.systems.raster.kernels import raster_bands
 
-    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is draw_bands)
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is raster_bands)
     assert warmup.start() is None
     monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: None)  # numba does not say
     assert warmup.start() is None
@@ -98,25 +101,60 @@ def test_a_cold_cache_starts_the_helper_and_the_frame_waits_for_it(monkeypatch):
     started = []
 
     class FakeProcess:
-        waits = 0
+        polls = 0
 
         def __init__(self, args, **kwargs):
             started.append(args)
 
-        def wait(self):
-            FakeProcess.waits += 1
+        def poll(self):  # still running: compiling the parallel loop for the next launch
+            FakeProcess.polls += 1
+            return None
 
+        def wait(self):  # what the reaper thread waits on
+            return 0
+
+    from relief.systems.raster.kernels import DISPATCH
+
+    monkeypatch.setitem(DISPATCH, "threads", False)
     monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: False)
     monkeypatch.setattr(warmup.subprocess, "Popen", FakeProcess)
     monkeypatch.delenv("RELIEF_NO_COMPILE_HELPER", raising=False)
     helper = warmup.start()
     claims = started[0][-1]
     assert started == [[sys.executable, "-m", "relief.engine.app.warmup", claims]] and os.path.isdir(claims)
+    assert DISPATCH["threads"]  # this launch deals the bands to its own threads
     for name, _ in warmup.STAGE_REST:  # the helper has taken the raster stage's small kernels
         open(os.path.join(claims, name), "w").close()
+    open(os.path.join(claims, warmup.READY), "w").close()  # and says the launch has what it needs
     helper.system(None)
+    polls = FakeProcess.polls
     helper.system(None)  # later frames do not wait again
-    assert FakeProcess.waits == 1
-    assert not os.path.exists(claims)  # the claims go with the helper
+    assert FakeProcess.polls == polls
+    assert not os.path.exists(claims)  # the claims go once the helper is ready, though it still runs
     monkeypatch.setenv("RELIEF_NO_COMPILE_HELPER", "1")
     assert warmup.start() is None
+
+
+def test_a_launch_finding_only_the_band_kernel_draws_with_it_and_has_the_loop_compiled(monkeypatch):
+    """If a first launch's helper ended before it compiled numba's loop over the bands, the next
+    launch draws as the first did (its own threads, the band kernel cached) and starts a helper
+    for the loop alone, waiting for nothing."""
+    from relief.engine.app import warmup
+    from relief.systems.raster.kernels import DISPATCH, draw_bands
+
+    started = []
+
+    class FakeProcess:
+        def __init__(self, args, **kwargs):
+            started.append(args)
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setitem(DISPATCH, "threads", False)
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is draw_bands)
+    monkeypatch.setattr(warmup.subprocess, "Popen", FakeProcess)
+    monkeypatch.delenv("RELIEF_NO_COMPILE_HELPER", raising=False)
+    assert warmup.start() is None
+    assert started == [[sys.executable, "-m", "relief.engine.app.warmup", warmup.LOOP_ONLY]]
+    assert DISPATCH["threads"]

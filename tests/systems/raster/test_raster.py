@@ -296,3 +296,18 @@ def test_a_frame_is_the_same_on_one_thread_and_on_two():
     finally:
         numba.set_num_threads(before)
     assert np.array_equal(one, two)
+
+
+def test_a_frame_is_the_same_whichever_threads_deal_the_bands(monkeypatch):
+    """numba's parallel loop (every launch but a first) and the process's own threads (a first
+    launch, while the loop compiles in the helper) draw the same picture."""
+    from relief.engine.app import render_frame
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+    from relief.systems.raster.kernels import DISPATCH
+
+    preset = apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true"], "test")
+    monkeypatch.setitem(DISPATCH, "threads", False)
+    by_numba = render_frame(preset).copy()
+    monkeypatch.setitem(DISPATCH, "threads", True)
+    assert np.array_equal(render_frame(preset), by_numba)
