@@ -260,18 +260,13 @@ COLD_LOD_S = "5-15 s"  # measured 15 s from an empty cache with the machine five
 
 
 def _generation_kernel(args: argparse.Namespace):
-    """The kernel generating the scene's heightmap (None: none, numpy's noise for a small map,
-    or a heightmap file)."""
-    from relief.systems.generation import generators, noise
+    """The kernel generating the scene's heightmap (None: a heightmap file, or numpy's noise)."""
+    from relief.systems.generation import generator_kernel
 
     terrain = _scene(args)["terrain"]
     if terrain["heightmap"] is not None:
         return None
-    if terrain["generator"] == "diamond_square":
-        return generators._diamond_square_kernel
-    if terrain["generator"] == "hills":
-        return generators._hills_kernel
-    return noise.fractal_kernel(terrain["size"], terrain["size"], float(terrain["warp"]["strength"]))
+    return generator_kernel(terrain["generator"], terrain["size"], float(terrain["warp"]["strength"]))
 
 
 def _say_if_compiling(args: argparse.Namespace) -> None:
@@ -281,11 +276,12 @@ def _say_if_compiling(args: argparse.Namespace) -> None:
 
     command = args.command
     if command in ("heightmap", "export"):
+        from relief.engine.commands.export import MESH_SUFFIXES
         from relief.systems.generation.mesh import _positions_normals_kernel
 
         parts = [("the terrain generator", _generation_kernel(args))]
-        if command == "export":
-            parts.append(("the mesh builder", _positions_normals_kernel))
+        if command == "export" and (Path(args.output).suffix.lower() in MESH_SUFFIXES or args.map != "height"):
+            parts.append(("the mesh builder", _positions_normals_kernel))  # a heightmap file needs no mesh
         names = [name for name, k in parts if k is not None and cache_is_warm(k) is False]
         cold, what, seconds = bool(names), " and ".join(names), COLD_GENERATION_S
         them = "them" if len(names) > 1 else "it"

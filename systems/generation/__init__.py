@@ -11,9 +11,9 @@ from relief.engine.preset import erodes
 from relief.engine.world import World
 
 from .erosion import Cancelled, hydraulic, thermal
-from .generators import diamond_square, hills
+from .generators import _diamond_square_kernel, _hills_kernel, diamond_square, hills
 from .mesh import Mesh, build_mesh
-from .noise import normalise, perlin_heightmap
+from .noise import fractal_kernel, normalise, perlin_heightmap
 
 __all__ = ["Mesh", "build_mesh", "erode", "perlin_heightmap", "heightmap_system", "mesh_system"]
 
@@ -98,6 +98,17 @@ def generate(row) -> np.ndarray:
         size, seed, int(row["grid"]), int(row["octaves"]), float(row["persistence"]), float(row["lacunarity"]),
         FRACTALS[int(row["fractal"])], float(row["warp_strength"]), float(row["warp_frequency"]), bool(row["tileable"]),
     )
+
+
+def generator_kernel(generator: str, size: int, warp: float):
+    """The kernel :func:`generate` calls for a ``size``² map of ``generator`` (a GENERATORS
+    name) with ``warp`` strength, or None (a small map's noise is numpy's), so that a command
+    can say whether a first launch compiles it; beside :func:`generate`, whose choice it follows."""
+    if generator == "diamond_square":
+        return _diamond_square_kernel
+    if generator == "hills":
+        return _hills_kernel
+    return fractal_kernel(size, size, warp)
 
 
 class MeshSettings(NamedTuple):

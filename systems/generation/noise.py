@@ -386,13 +386,14 @@ def fractal_samples(rows: int, cols: int, step: float, seed: int, grid: float, o
         warp_frequency = max(1.0, float(round(warp_frequency)))
     warp_seeds = np.array([hash_u32(seed, 77, 0xA1), hash_u32(seed, 78, 0xA2)], np.int64)
     warp_period = np.int64(round(warp_frequency)) if tileable else np.int64(0)
-    out = np.empty((rows, cols), np.float64)
     mode = FRACTALS.index(fractal)
     if warp > 0.0:
+        out = np.empty((rows, cols), np.float64)
         _fbm_warp_kernel(rows, cols, np.int64(row0), np.int64(col0), float(grid) * step, freqs, amps, offx, offy, seeds, periods, mode,
                          float(warp) * float(grid), float(warp_frequency) / float(grid), warp_seeds, warp_period,
                          GRAD_X, GRAD_Y, out)
-    elif (rows * cols > NUMPY_FBM) if kernels is None else kernels:
+    elif (fractal_kernel(rows, cols, warp) is not None) if kernels is None else kernels:
+        out = np.empty((rows, cols), np.float64)
         _fbm_kernel(rows, cols, np.int64(row0), np.int64(col0), float(grid) * step, freqs, amps, offx, offy, seeds,
                     periods, mode, GRAD_X, GRAD_Y, out)
     else:

@@ -274,6 +274,8 @@ def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
     assert "relief: compiling the terrain generator (" in capsys.readouterr().err
     assert main(["export", "--set", "terrain.size=17", "-o", str(tmp_path / "m.obj")]) == 0
     assert "relief: compiling the mesh builder (" in capsys.readouterr().err
+    assert main(["export", "--set", "terrain.size=17", "-o", str(tmp_path / "e.png")]) == 0
+    assert "compiling" not in capsys.readouterr().err  # a heightmap file: no mesh, nothing to compile
     monkeypatch.setattr(warmup, "cache_warm", lambda: True)
     assert main(["render", "--set", "terrain.size=17", "--size", "16x12", "-o", str(tmp_path / "b.png")]) == 0
     assert "compiling" not in capsys.readouterr().err  # a later launch says nothing
