@@ -23,7 +23,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
+from relief.engine.jit import bits_float, chunk_size, float_bits, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE_STEPS, centroids_kernel, haze, haze_args, haze_at, haze_point
@@ -45,27 +45,79 @@ def _unit_towards(ax, ay, az, px, py, pz):
 
 
 @inline_kernel
-def _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex, ey, ez):
-    """The formula's light terms at point p with unit normal n (float32): ``kd * max(0, N·L)``
-    and ``255 * ks * max(0, N·H) ** shininess`` (0 where N·L <= 0). (lx, ly, lz) is L for a
-    directional light, the light's position for a point light; (ex, ey, ez) the eye."""
+def power(x, n):
+    """``x ** n`` for float32 x in [0, 1] (a little beyond 1 is fine) and n > 0, within 3e-6 of
+    libm's ``exp2(n * log2(x))`` (relative; results under 2^-126 are 0 or about 1e-38) — in a
+    form a loop can vectorise, which libm's calls are not: the specular power was 1.6 ms of
+    the 8193² flight's 5.4 ms of shading, and the loop around it ran one vertex at a time.
+
+    exp2(n log2 x) by Cephes' single-precision polynomials (``logf``, ``exp2f``; S. Moshier):
+    x = m 2^e with m in [sqrt(1/2), sqrt(2)), ln m by a degree-9 polynomial in m - 1; then
+    2^y = 2^k 2^f with k = round(y), f in [-1/2, 1/2], 2^f by a degree-6 polynomial, 2^k put
+    straight into a float's exponent bits. No division (numba checks each for zero, and the
+    check stops the vectoriser)."""
+    one = np.float32(1.0)
+    half = np.float32(0.5)
+    b = float_bits(x)
+    e = (b >> 23) & 255  # the biased exponent
+    m = bits_float((b & 0x7FFFFF) | 0x3F800000)  # the mantissa, in [1, 2)
+    big = m > np.float32(1.4142135623730951)
+    m = m * half if big else m
+    u = m - one
+    z = u * u
+    p = np.float32(7.0376836292e-2)
+    p = p * u + np.float32(-1.1514610310e-1)
+    p = p * u + np.float32(1.1676998740e-1)
+    p = p * u + np.float32(-1.2420140846e-1)
+    p = p * u + np.float32(1.4249322787e-1)
+    p = p * u + np.float32(-1.6668057665e-1)
+    p = p * u + np.float32(2.0000714765e-1)
+    p = p * u + np.float32(-2.4999993993e-1)
+    p = p * u + np.float32(3.3333331174e-1)
+    log2x = (u - half * z + p * u * z) * np.float32(1.4426950408889634) + np.float32(e - 127 + np.int32(big))
+    y = min(max(n * log2x, np.float32(-126.0)), np.float32(127.0))
+    k = np.floor(y + half)
+    f = y - k
+    q = np.float32(1.535336188319500e-4)
+    q = q * f + np.float32(1.339887440266574e-3)
+    q = q * f + np.float32(9.618437357674640e-3)
+    q = q * f + np.float32(5.550332471162809e-2)
+    q = q * f + np.float32(2.402264791363012e-1)
+    q = q * f + np.float32(6.931472028550421e-1)
+    r = (one + q * f) * bits_float((np.int32(k) + 127) << 23)
+    return r if x > np.float32(0.0) else np.float32(0.0)
+
+
+@inline_kernel
+def _angles(px, py, pz, nx, ny, nz, light_kind, lx, ly, lz, ex, ey, ez):
+    """N·L and N·H at point p with unit normal n (float32), N·H 0 where the point has no
+    highlight (N·L <= 0, or N·H <= 0). (lx, ly, lz) is L for a directional light, the light's
+    position for a point light; (ex, ey, ez) the eye."""
     zero = np.float32(0.0)
     if light_kind == LIGHT_POINT:
         lx, ly, lz = _unit_towards(lx, ly, lz, px, py, pz)
     vx, vy, vz = _unit_towards(ex, ey, ez, px, py, pz)
     ndl = nx * lx + ny * ly + nz * lz
-    diffuse = zero
-    s = zero
+    ndh = zero
     if ndl > zero:
-        diffuse = kd * ndl
         hx = lx + vx
         hy = ly + vy
         hz = lz + vz
         hn = np.sqrt(hx * hx + hy * hy + hz * hz)
         if hn > zero:
-            ndh = (nx * hx + ny * hy + nz * hz) / hn
-            if ndh > zero:
-                s = np.float32(255.0) * ks * np.exp2(shininess * np.log2(ndh))
+            ndh = max((nx * hx + ny * hy + nz * hz) / hn, zero)
+    return ndl, ndh
+
+
+@inline_kernel
+def _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex, ey, ez):
+    """The formula's light terms at point p with unit normal n (float32): ``kd * max(0, N·L)``
+    and ``255 * ks * max(0, N·H) ** shininess`` (0 where N·L <= 0); arguments as
+    :func:`_angles`'."""
+    zero = np.float32(0.0)
+    ndl, ndh = _angles(px, py, pz, nx, ny, nz, light_kind, lx, ly, lz, ex, ey, ez)
+    diffuse = kd * ndl if ndl > zero else zero
+    s = np.float32(255.0) * ks * np.exp2(shininess * np.log2(ndh)) if ndh > zero else zero
     return diffuse, s
 
 
@@ -88,7 +140,7 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
 
 @parallel_kernel
 def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
-                   light_kind, light, light_color, eye, ambient, air, out, out_ambient):
+                   light_kind, light, light_color, eye, ambient, air, out, out_ambient, highlight):
     """Lit colour of the vertices in ``ranges``, faded into the haze.
 
     Parameters
@@ -109,32 +161,65 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
         parallel pass over the vertices (3 % faster over the 8193² flight's meshes, and one
         kernel less for a first launch to compile)
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
+    highlight : (3, N) float32 scratch (:func:`_gouraud_span`)
     """
     inv_vis, horizon, to_sun, sun, glow, haze_table = air
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         _gouraud_span(ranges[s, 0], ranges[s, 1], world_pos, normals, band, band_color, band_kd, band_ks,
                       band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, inv_vis, horizon,
-                      to_sun, sun, glow, haze_table, out, out_ambient)
+                      to_sun, sun, glow, haze_table, out, out_ambient, highlight[0], highlight[1], highlight[2])
     chunk_size(old)
 
 
 @uncounted_kernel
 def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
                   light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, haze_table, out,
-                  out_ambient):
+                  out_ambient, cosine, exponent, weight):
     """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
-    (:data:`relief.engine.jit.uncounted_kernel`)."""
+    (:data:`relief.engine.jit.uncounted_kernel`): :func:`_shade`'s formula, its specular
+    power taken out of the loop. The first loop leaves each vertex's lit colour without its
+    highlight and writes N·H, the shininess and ``255 ks`` to the scratch rows ``cosine``,
+    ``exponent`` and ``weight`` (N,); the second raises them to the power (:func:`power`: a loop
+    over plain rows of floats, which vectorises, where libm's calls in the first loop made it run
+    a vertex at a time), the third adds the highlight and clamps: the same sums in the same
+    order as :func:`_shade`'s."""
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
     hazy = inv_vis > 0.0
     iv = np.float32(inv_vis * HAZE_STEPS)
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
+    zero = np.float32(0.0)
+    top = np.float32(255.0)
     for i in range(start, end):
-        _shade(world_pos[i, 0], world_pos[i, 1], world_pos[i, 2], normals[i, 0], normals[i, 1], normals[i, 2],
-               band[i], band_color, band_kd, band_ks, band_shininess, band_ambient, light_kind, lx, ly, lz,
-               light_color, ex, ey, ez, amb, out, out_ambient, i)
+        px, py, pz = world_pos[i, 0], world_pos[i, 1], world_pos[i, 2]
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        m = band[i]
+        ambient_i = amb * band_ambient[m]
+        ndl, ndh = _angles(px, py, pz, nx, ny, nz, light_kind, lx, ly, lz, ex, ey, ez)
+        diffuse = band_kd[m] * ndl if ndl > zero else zero
+        cosine[i] = ndh
+        exponent[i] = band_shininess[m]
+        weight[i] = top * band_ks[m]
+        for ch in range(3):
+            base = band_color[m, ch]
+            out[i, ch] = base * (ambient_i + diffuse * light_color[ch])
+            out_ambient[i, ch] = min(max(base * ambient_i, zero), top)
+    # views from 0: an index that numba knows is not negative needs no wraparound test, which
+    # would stop the vectoriser
+    x = cosine[start:end]
+    n = exponent[start:end]
+    w = weight[start:end]
+    for k in range(x.shape[0]):
+        x[k] = w[k] * power(x[k], n[k])
+    lit = out[start:end]
+    r, g, b = light_color[0], light_color[1], light_color[2]
+    for k in range(x.shape[0]):
+        s = x[k]
+        lit[k, 0] = min(max(lit[k, 0] + s * r, zero), top)
+        lit[k, 1] = min(max(lit[k, 1] + s * g, zero), top)
+        lit[k, 2] = min(max(lit[k, 2] + s * b, zero), top)
     if hazy:  # a loop of its own: one loop doing both measured 11 % slower
         for i in range(start, end):
             haze_point(i, world_pos, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, out, out_ambient)
@@ -410,7 +495,8 @@ def shading_system(world: World) -> None:
         names = ("vertex_colors", "vertex_ambient")
         out = _buffers(world, terrain, names, mesh.n_vertices)
         live = mesh.work_spans()
-        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out)
+        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out,
+                       _highlight_scratch(world, mesh.n_vertices))
     for name in names:
         world.mark_changed(name)
 
@@ -774,6 +860,15 @@ def _sky(world: World, terrain: int, strength: float) -> tuple:
         cached = (samples, (water, top, cell), sky_visibility(y * np.float32(top), cell * k), cell * k)
         world.insert_resource("sky_visibility", cached)
     return cached[2], cached[3], float(strength)
+
+
+def _highlight_scratch(world: World, n: int) -> np.ndarray:
+    """:func:`gouraud_kernel`'s (3, n) float32 scratch, kept between frames (grown, never shrunk)."""
+    scratch = world.resource("highlight_scratch") if world.has_resource("highlight_scratch") else None
+    if scratch is None or scratch.shape[1] < n:
+        scratch = np.empty((3, n), np.float32)
+        world.insert_resource("highlight_scratch", scratch)
+    return scratch
 
 
 def _unit_scales(world: World, n: int) -> np.ndarray:

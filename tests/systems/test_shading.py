@@ -1,12 +1,13 @@
 """Shading kernels against a numpy transcription of the DESIGN.md formula."""
 
+import numba
 import numpy as np
 import pytest
 
 from relief.engine.components import LIGHT_DIRECTIONAL, LIGHT_POINT
 from relief.systems.atmosphere import HAZE, NO_HAZE, haze_kernel
 from relief.systems.generation.mesh import spans
-from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector
+from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector, power
 
 
 def unit(v):
@@ -24,6 +25,11 @@ def ref_shade(p, n, base, kd, ks, shin, to_light, eye, ambient, light_color=(1.0
 
 
 WHITE = np.ones(3, np.float32)
+
+
+def gouraud(*args):
+    """:func:`gouraud_kernel` with its scratch (3, N) rows (args[1] is world_pos, (N, 3))."""
+    gouraud_kernel(*args, np.full((3, len(args[1])), np.nan, np.float32))
 
 
 ONES = np.ones(3, np.float32)  # no ambient occlusion
@@ -50,7 +56,7 @@ def test_gouraud_matches_the_formula(scene, kind):
     light = light_vector(kind, np.array([-0.6, -0.5, -0.4]), np.array([10.0, 50.0, 5.0]))
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, NO_HAZE, out, out_ambient)
+    gouraud(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, kind, light, WHITE, eye, 0.15, NO_HAZE, out, out_ambient)
     p = pos.astype(np.float64)
     to_light = np.broadcast_to(light, p.shape) if kind == LIGHT_DIRECTIONAL else unit(light - p)
     want = ref_shade(p, nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band], to_light, eye, 0.15)
@@ -73,13 +79,13 @@ def test_gouraud_fades_into_the_haze_as_the_haze_pass_does(scene, glow):
            np.array([255.0, 240.0, 200.0], np.float32), glow, HAZE)
     ranges = np.array([[0, len(pos) // 2]], np.int64)
     want, want_ambient = np.zeros((len(pos), 3), np.float32), np.zeros((len(pos), 3), np.float32)
-    gouraud_kernel(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE,
+    gouraud(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE,
                    want, want_ambient)
     before = want.copy()
     haze_kernel(ranges, pos, eye, *air[:5], HAZE, want, want_ambient)
     assert np.abs(want - before)[: len(pos) // 2].max() > 1.0  # the haze moved them
     got, got_ambient = np.zeros_like(want), np.zeros_like(want)
-    gouraud_kernel(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, air,
+    gouraud(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, air,
                    got, got_ambient)
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_ambient, want_ambient)
@@ -93,11 +99,11 @@ def test_the_ambient_scale_of_a_band_scales_its_ambient_term_only(scene):
     light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
     scale = np.array([1.0, 0.5, 0.25], np.float32)
     out, out_ambient = np.empty((len(pos), 3), np.float32), np.empty((len(pos), 3), np.float32)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE, out,
+    gouraud(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, scale, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE, out,
                    out_ambient)
     np.testing.assert_allclose(out_ambient, color[band] * 0.15 * scale[band][:, None], atol=1e-3)
     full = np.empty_like(out)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE, full,
+    gouraud(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE, full,
                    np.empty_like(out))
     lit = full < 255  # where nothing clamps, only the ambient part moved
     np.testing.assert_allclose((full - out)[lit], (color[band] * 0.15 * (1 - scale[band])[:, None])[lit], atol=1e-3)
@@ -110,7 +116,7 @@ def test_light_colour_scales_diffuse_and_specular_only(scene):
     warm = np.array([1.0, 0.6, 0.3], np.float32)
     out = np.empty((len(pos), 3), np.float32)
     out_ambient = np.empty_like(out)
-    gouraud_kernel(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, NO_HAZE, out,
+    gouraud(spans(len(pos)), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, warm, eye, 0.15, NO_HAZE, out,
                    out_ambient)
     want = ref_shade(pos.astype(np.float64), nrm.astype(np.float64), color[band], kd[band], ks[band], shin[band],
                      np.broadcast_to(light, pos.shape), eye, 0.15, warm)
@@ -179,3 +185,34 @@ def test_the_water_tint_follows_the_level_of_detail_mesh_frame_after_frame():
         world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([0.0, -40.0, -60.0]))
         schedule.run(world)
         assert len(world.get(terrain, "vertex_colors")) == world.get(terrain, "mesh").n_vertices
+
+
+@numba.njit
+def _powers(x, n, out, libm):
+    for i in range(x.shape[0]):
+        out[i] = power(x[i], n[i])
+        libm[i] = np.exp2(n[i] * np.log2(x[i])) if x[i] > np.float32(0.0) else np.float32(0.0)
+
+
+def test_the_vectorisable_power_agrees_with_libm():
+    # the specular power x ** n, x = N·H in [0, 1] (a rounding past 1 too), n the shininess (0,
+    # 10000], against what the shading computed before: libm's exp2(n log2 x) in float32
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.uniform(0, 1, 200_000) ** rng.uniform(0.01, 4, 200_000),
+                        [0.0, 1.0, 1.0000001, 1e-30, 1e-45, 0.5, 0.9999999]]).astype(np.float32)
+    n = np.concatenate([np.exp(rng.uniform(np.log(1e-3), np.log(1e4), 200_000)),
+                        [16.0, 16.0, 200.0, 2.0, 2.0, 3.0, 10000.0]]).astype(np.float32)
+    got, libm = np.empty_like(x), np.empty_like(x)
+    _powers(x, n, got, libm)
+    seen = libm > 1e-6  # 255 ks x ** n above a millionth of a colour level
+    assert seen.sum() > 100_000
+    np.testing.assert_allclose(got[seen], libm[seen], rtol=3e-6)
+    normal = libm > 2.0 ** -120
+    np.testing.assert_allclose(got[normal], libm[normal], rtol=3e-5)  # float32's exponent rounding at |n log2 x| ~ 100
+    assert (np.abs(got[~normal]) < 2.0 ** -118).all()  # underflow: 0, or about the smallest float
+    assert got[x == 0].tolist() == [0.0] and got[x == 1].tolist() == [1.0]
+    exact = np.power(x.astype(np.float64), n.astype(np.float64))  # no worse than libm's formula
+    assert np.abs(got - exact)[seen].max() <= 1.5 * np.abs(libm - exact)[seen].max()
+    # what the pictures see: 255 x ** n rounded to a colour level, as libm's gives it
+    flips = np.rint(np.float32(255) * got) != np.rint(np.float32(255) * libm)
+    assert flips.mean() < 1e-4
