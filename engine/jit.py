@@ -36,6 +36,13 @@ calls: measured from an empty cache, the raster kernel 50–54 s → 36–37 s, 
 6.7 s, the shading's, the haze's, the sky's and the vertex stage's kernels 0.4–0.9 s each,
 the frame as fast as before."""
 
+vector_kernel = numba.njit(cache=True, nogil=True, _nrt=False, error_model="numpy")
+"""Decorator for an :data:`uncounted_kernel` whose loops should vectorise: float division as
+IEEE's (inf or NaN), without numba's test for a zero divisor, which is an exit from every loop
+holding a division and keeps LLVM's vectoriser out of it. Only for kernels whose divisors
+cannot be zero. (Loops that vectorise also index from 0, or from a view's start: numba tests an
+index from ``range(start, end)`` for being negative, another obstacle.)"""
+
 
 # numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which
 # make a kernel uncacheable) with the very types its parallel-loop lowering declares them with,

@@ -117,11 +117,12 @@ def _chunk_rows() -> None:
 
 
 def _sky() -> None:
-    from relief.systems.atmosphere import sky_gradient, sky_kernel
+    from relief.systems.atmosphere import SKY_RUN, sky_gradient, sky_kernel
 
     zenith = np.full(3, 100.0, np.float32)
     sky_kernel(np.zeros((2, 2, 3), np.uint8), np.full((2, 2), np.inf, np.float32), np.eye(3), np.ones(2),
-               sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True)
+               sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True,
+               np.empty((2, 2, SKY_RUN), np.float32))
 
 
 STAGE_REST = (("vertex", _vertex_stage), ("varyings", _varyings_and_bands), ("culling", _chunk_culling),

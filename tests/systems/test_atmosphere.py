@@ -83,3 +83,53 @@ def test_a_still_frame_is_hazed_once():
     schedule.run(world)
     schedule.run(world)
     assert np.array_equal(world.resource("framebuffer"), first)
+
+
+def _sky_reference(depth, world_from_view, ndc_scale, gradient, to_sun, sun, color):
+    """Slow reference: every empty pixel's view ray, its gradient entry and the sun's glow."""
+    f = np.float32
+    height, width = depth.shape
+    m = world_from_view.astype(np.float32)
+    out = color.copy()
+    for j in range(height):
+        vy = f((1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1])
+        for i in range(width):
+            if np.isfinite(depth[j, i]):
+                continue
+            vx = f(-ndc_scale[0]) + f(0.5) * f(2.0 * ndc_scale[0] / width) + f(i) * f(2.0 * ndc_scale[0] / width)
+            ray = m @ np.array([vx, vy, -1.0], np.float32)
+            ray = ray / np.sqrt(np.float32(ray @ ray))
+            k = int((ray[1] + 1.0) * 0.5 * (len(gradient) - 1) + 0.5)
+            c = float(ray @ to_sun)
+            w = 0.2 * c ** 16 + 0.8 * c ** 1024 if c > 0.5 else 0.0
+            out[j, i] = np.minimum(gradient[k] + w * sun, 255.0) + 0.5
+    return out
+
+
+def test_the_sky_kernel_paints_every_empty_pixel_as_its_ray_sees_the_sky_and_sun():
+    # rows the sun's glow reaches (painted SKY_RUN pixels at a time) and rows it cannot (one
+    # plain loop), runs that terrain covers whole, a pixel left to the terrain here and there
+    from relief.engine.transform import look_at
+    from relief.systems.atmosphere import SKY_RUN, sky_gradient, sky_kernel
+
+    rng = np.random.default_rng(3)
+    height, width = 48, 200
+    zenith, horizon = sky_colors([90, 140, 210])
+    gradient = sky_gradient(zenith, horizon)
+    sun = np.array([255.0, 230.0, 190.0], np.float32)
+    for sun_dir in ([0.2, 0.25, -1.0], [0.9, 0.1, -0.3], [0.0, 0.3, 1.0]):  # ahead, at the side, behind
+        to_sun = np.asarray(sun_dir) / np.linalg.norm(sun_dir)
+        view = look_at([0.0, 0.0, 0.0], [0.0, 0.05, -1.0], [0.0, 1.0, 0.0])
+        world_from_view = np.ascontiguousarray(view[:3, :3].T)
+        ndc_scale = np.array([np.tan(np.radians(35)) * width / height, np.tan(np.radians(35))])
+        depth = np.where(rng.random((height, width)) < 0.2, np.float32(5.0), np.float32(np.inf)).astype(np.float32)
+        depth[30:, :] = 7.0  # terrain below the horizon: whole runs covered
+        depth[10, 3 * SKY_RUN // 2:] = 7.0
+        color = rng.integers(0, 256, (height, width, 3)).astype(np.uint8)
+        want = _sky_reference(depth, world_from_view, ndc_scale, gradient, to_sun, sun, color)
+        got = color.copy()
+        sky_kernel(got, depth, world_from_view, ndc_scale, gradient, to_sun, sun, True,
+                   np.empty((height, 2, SKY_RUN), np.float32))
+        assert np.array_equal(got[np.isfinite(depth)], color[np.isfinite(depth)])  # the terrain's pixels kept
+        diff = np.abs(got.astype(np.int64) - want)
+        assert diff.max() <= 1 and (diff == 0).mean() > 0.99, sun_dir
