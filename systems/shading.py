@@ -23,7 +23,7 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import bits_float, chunk_size, float_bits, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel
+from relief.engine.jit import bits_float, chunk_size, float_bits, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
 from relief.systems.atmosphere import HAZE_STEPS, centroids_kernel, haze, haze_args, haze_at, haze_point
@@ -161,29 +161,32 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
         parallel pass over the vertices (3 % faster over the 8193² flight's meshes, and one
         kernel less for a first launch to compile)
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
-    highlight : (3, N) float32 scratch (:func:`_gouraud_span`)
+    highlight : (4, N) float32 scratch (:func:`_gouraud_span`)
     """
     inv_vis, horizon, to_sun, sun, glow, haze_table = air
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         _gouraud_span(ranges[s, 0], ranges[s, 1], world_pos, normals, band, band_color, band_kd, band_ks,
                       band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, inv_vis, horizon,
-                      to_sun, sun, glow, haze_table, out, out_ambient, highlight[0], highlight[1], highlight[2])
+                      to_sun, sun, glow, haze_table, out, out_ambient, highlight[0], highlight[1], highlight[2],
+                      highlight[3])
     chunk_size(old)
 
 
-@uncounted_kernel
+@vector_kernel
 def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
                   light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, haze_table, out,
-                  out_ambient, cosine, exponent, weight):
+                  out_ambient, facing, cosine, exponent, weight):
     """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
-    (:data:`relief.engine.jit.uncounted_kernel`): :func:`_shade`'s formula, its specular
-    power taken out of the loop. The first loop leaves each vertex's lit colour without its
-    highlight and writes N·H, the shininess and ``255 ks`` to the scratch rows ``cosine``,
-    ``exponent`` and ``weight`` (N,); the second raises them to the power (:func:`power`: a loop
-    over plain rows of floats, which vectorises, where libm's calls in the first loop made it run
-    a vertex at a time), the third adds the highlight and clamps: the same sums in the same
-    order as :func:`_shade`'s."""
+    (:data:`relief.engine.jit.vector_kernel`): :func:`_shade`'s formula in four loops, so
+    that three of them vectorise (loops over plain rows of floats; one reading materials by
+    band does not). The first writes each vertex's N·L and N·H to the scratch rows ``facing``
+    and ``cosine`` (N,); the second leaves its lit colour without the highlight, its
+    ambient-only colour, and its shininess and ``255 ks`` in ``exponent`` and ``weight``; the
+    third raises N·H to the power (:func:`power`, where libm's calls made the loop run one vertex
+    at a time), the fourth adds the highlight and clamps: the same sums in the same order as
+    :func:`_shade`'s. The 8193² flight's shading, in one process: 5.3 -> 4.3 ms with the power
+    apart, then 18 % less with the angles apart too (the default scene's 24 %)."""
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
@@ -192,34 +195,38 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
     zero = np.float32(0.0)
     top = np.float32(255.0)
+    # Views from the span's start, (N, 3) ones flattened: an index numba knows is not negative
+    # needs no wraparound test, and rows of three at a constant stride load as vectors (not as
+    # gathers), which the vectoriser needs.
+    pos = world_pos[start:end].reshape(-1)
+    nrm = normals[start:end].reshape(-1)
+    nl = facing[start:end]
+    x = cosine[start:end]
+    n = exponent[start:end]
+    w = weight[start:end]
+    lit = out[start:end].reshape(-1)
+    for k in range(x.shape[0]):
+        nl[k], x[k] = _angles(pos[3 * k], pos[3 * k + 1], pos[3 * k + 2], nrm[3 * k], nrm[3 * k + 1], nrm[3 * k + 2],
+                              light_kind, lx, ly, lz, ex, ey, ez)
     for i in range(start, end):
-        px, py, pz = world_pos[i, 0], world_pos[i, 1], world_pos[i, 2]
-        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
         m = band[i]
         ambient_i = amb * band_ambient[m]
-        ndl, ndh = _angles(px, py, pz, nx, ny, nz, light_kind, lx, ly, lz, ex, ey, ez)
+        ndl = facing[i]
         diffuse = band_kd[m] * ndl if ndl > zero else zero
-        cosine[i] = ndh
         exponent[i] = band_shininess[m]
         weight[i] = top * band_ks[m]
         for ch in range(3):
             base = band_color[m, ch]
             out[i, ch] = base * (ambient_i + diffuse * light_color[ch])
             out_ambient[i, ch] = min(max(base * ambient_i, zero), top)
-    # views from 0: an index that numba knows is not negative needs no wraparound test, which
-    # would stop the vectoriser
-    x = cosine[start:end]
-    n = exponent[start:end]
-    w = weight[start:end]
     for k in range(x.shape[0]):
         x[k] = w[k] * power(x[k], n[k])
-    lit = out[start:end]
     r, g, b = light_color[0], light_color[1], light_color[2]
     for k in range(x.shape[0]):
         s = x[k]
-        lit[k, 0] = min(max(lit[k, 0] + s * r, zero), top)
-        lit[k, 1] = min(max(lit[k, 1] + s * g, zero), top)
-        lit[k, 2] = min(max(lit[k, 2] + s * b, zero), top)
+        lit[3 * k] = min(max(lit[3 * k] + s * r, zero), top)
+        lit[3 * k + 1] = min(max(lit[3 * k + 1] + s * g, zero), top)
+        lit[3 * k + 2] = min(max(lit[3 * k + 2] + s * b, zero), top)
     if hazy:  # a loop of its own: one loop doing both measured 11 % slower
         for i in range(start, end):
             haze_point(i, world_pos, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, out, out_ambient)
@@ -863,10 +870,10 @@ def _sky(world: World, terrain: int, strength: float) -> tuple:
 
 
 def _highlight_scratch(world: World, n: int) -> np.ndarray:
-    """:func:`gouraud_kernel`'s (3, n) float32 scratch, kept between frames (grown, never shrunk)."""
+    """:func:`gouraud_kernel`'s (4, n) float32 scratch, kept between frames (grown, never shrunk)."""
     scratch = world.resource("highlight_scratch") if world.has_resource("highlight_scratch") else None
     if scratch is None or scratch.shape[1] < n:
-        scratch = np.empty((3, n), np.float32)
+        scratch = np.empty((4, n), np.float32)
         world.insert_resource("highlight_scratch", scratch)
     return scratch
 

@@ -28,8 +28,8 @@ WHITE = np.ones(3, np.float32)
 
 
 def gouraud(*args):
-    """:func:`gouraud_kernel` with its scratch (3, N) rows (args[1] is world_pos, (N, 3))."""
-    gouraud_kernel(*args, np.full((3, len(args[1])), np.nan, np.float32))
+    """:func:`gouraud_kernel` with its scratch (4, N) rows (args[1] is world_pos, (N, 3))."""
+    gouraud_kernel(*args, np.full((4, len(args[1])), np.nan, np.float32))
 
 
 ONES = np.ones(3, np.float32)  # no ambient occlusion
