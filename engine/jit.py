@@ -85,33 +85,6 @@ def fetch_add(typingctx, counts, i, n):
     return types.int64(counts, i, n), codegen
 
 
-@intrinsic
-def float_bits(typingctx, x):
-    """The bits of a float32 as an int32 (a reinterpretation, no conversion): a plain LLVM
-    bitcast, so that a loop using it still vectorises (numba has no such operation on scalars)."""
-    if x != types.float32:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(32))
-
-    return types.int32(x), codegen
-
-
-@intrinsic
-def bits_float(typingctx, bits):
-    """The float32 whose bits are the integer ``bits`` (taken as an int32): :func:`float_bits`
-    the other way."""
-    if not isinstance(bits, types.Integer):
-        return None
-
-    def codegen(context, builder, signature, args):
-        value = context.cast(builder, args[0], signature.args[0], types.int32)
-        return builder.bitcast(value, ir.FloatType())
-
-    return types.float32(bits), codegen
-
-
 @inline_kernel
 def chunk_size(n):
     """``old = chunk_size(n)`` inside a kernel, just before a ``prange`` over pieces of work

@@ -28,7 +28,8 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
+from relief.engine.fastmath import exp2
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, vector_kernel
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
 
@@ -36,10 +37,6 @@ HORIZON_WHITE = np.array([236.0, 240.0, 244.0], np.float32)  # what the horizon 
 HORIZON_MIX = 0.55  # how far, from the background colour
 ZENITH_ELEVATION = 0.45  # sin of the elevation above which the sky is the background colour
 BELOW = 0.6  # how far the sky under the horizon returns towards the zenith's colour
-HAZE_STEPS = 512  # entries of HAZE per unit of distance / visibility
-# 1 - exp(-a²) for a = distance / visibility in [0, 4] (beyond, 1 to 1e-7): a table read with
-# linear interpolation (within 2e-6) costs a fifth of an exp per pixel.
-HAZE = (1.0 - np.exp(-(np.arange(4 * HAZE_STEPS + 2) / HAZE_STEPS) ** 2)).astype(np.float32)
 
 
 @inline_kernel
@@ -159,15 +156,19 @@ def _sky_row(j, color, depth, m, ndc_scale, gradient, to_sun, sun, glow, entry, 
 
 
 @inline_kernel
-def haze_at(dx, dy, dz, iv, haze_table, glow, sx, sz):
+def haze_fade(inv_vis):
+    """What :func:`haze_at` takes for a haze of ``inv_vis`` (1 / visibility): -inv_vis² / ln 2,
+    float32, so that exp(-(distance inv_vis)²) is exp2(distance² fade)."""
+    return np.float32(-(inv_vis * inv_vis) * 1.4426950408889634)
+
+
+@inline_kernel
+def haze_at(dx, dy, dz, fade, glow, sx, sz):
     """The haze of a point at (dx, dy, dz) from the eye (float32): how far its colour fades,
-    1 - exp(-(distance * inv_vis)²) from ``haze_table`` (HAZE) with ``iv`` = inv_vis *
-    HAZE_STEPS, and the sun's glow at the horizon in its direction (when ``glow``; the sun's
-    direction without its height is (sx, sz))."""
-    d = np.sqrt(dx * dx + dy * dy + dz * dz)
-    a = min(d * iv, np.float32(haze_table.shape[0] - 2))
-    k = np.int64(a)
-    haze = haze_table[k] + (a - np.float32(k)) * (haze_table[k + 1] - haze_table[k])
+    1 - exp(-(distance * inv_vis)²) (``fade`` from :func:`haze_fade`; :func:`exp2`, which a loop
+    can vectorise), and the sun's glow at the horizon in its direction (when ``glow``; the
+    sun's direction without its height is (sx, sz))."""
+    haze = np.float32(1.0) - exp2((dx * dx + dy * dy + dz * dz) * fade)
     g = np.float32(0.0)
     if glow:
         toward = dx * sx + dz * sz
@@ -182,38 +183,57 @@ def haze_at(dx, dy, dz, iv, haze_table, glow, sx, sz):
 
 
 @parallel_kernel
-def haze_kernel(ranges, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
+def haze_kernel(ranges, points, eye, inv_vis, horizon, to_sun, sun, glow, lit, ambient, scratch):
     """Fade colours (N, 3) float32 ``lit`` and ``ambient`` of points (N, 3) float32, those in
-    ``ranges`` ((M, 2) int64 [start, end)), towards the sky at the horizon in their direction from ``eye`` (with the sun's glow when ``glow``), by
-    1 - exp(-(distance * inv_vis)²) (read from ``haze_table``, HAZE)."""
+    ``ranges`` ((M, 2) int64 [start, end)), towards the sky at the horizon in their direction
+    from ``eye`` (with the sun's glow when ``glow``), by 1 - exp(-(distance * inv_vis)²);
+    ``scratch`` (2, N) float32."""
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
-        _haze_span(ranges[s, 0], ranges[s, 1], points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit,
-                   ambient)
+        _haze_span(ranges[s, 0], ranges[s, 1], points, eye, inv_vis, horizon, to_sun, sun, glow, lit, ambient,
+                   scratch[0], scratch[1])
     chunk_size(old)
 
 
-@uncounted_kernel
-def _haze_span(start, end, points, eye, inv_vis, horizon, to_sun, sun, glow, haze_table, lit, ambient):
+@vector_kernel
+def _haze_span(start, end, points, eye, inv_vis, horizon, to_sun, sun, glow, lit, ambient, weight, shine):
     """Points ``start`` to ``end - 1`` of :func:`haze_kernel`, a kernel of its own
-    (:data:`relief.engine.jit.uncounted_kernel`)."""
+    (:data:`relief.engine.jit.vector_kernel`)."""
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])  # the glow at the horizon: no height
-    iv = np.float32(inv_vis * HAZE_STEPS)
-    for p in range(start, end):
-        haze_point(p, points, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, lit, ambient)
+    haze_span(start, end, points, ex, ey, ez, haze_fade(inv_vis), glow, sx, sz, horizon, sun, lit, ambient, weight,
+              shine)
 
 
 @inline_kernel
-def haze_point(p, points, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, lit, ambient):
-    """Fade the colours ``lit[p]`` and ``ambient[p]`` of point ``p`` seen from the eye (ex, ey,
-    ez) into the haze (:func:`haze_at`'s arguments, float32)."""
+def haze_span(start, end, points, ex, ey, ez, fade, glow, sx, sz, horizon, sun, lit, ambient, weight, shine):
+    """Fade the colours ``lit`` and ``ambient`` (N, 3) of points ``start`` to ``end - 1`` seen
+    from the eye (ex, ey, ez) into the haze (:func:`haze_at`'s arguments, float32), in two
+    loops that vectorise (in a :data:`~relief.engine.jit.vector_kernel`): each point's haze and
+    glow into the scratch rows ``weight`` and ``shine`` (N,), then the fade. Views from
+    ``start``, (N, 3) ones flattened: see :func:`relief.systems.shading._gouraud_span`."""
     top = np.float32(255.0)
-    haze, g = haze_at(points[p, 0] - ex, points[p, 1] - ey, points[p, 2] - ez, iv, haze_table, glow, sx, sz)
-    for ch in range(3):
-        target = min(horizon[ch] + g * sun[ch], top)
-        lit[p, ch] += haze * (target - lit[p, ch])
-        ambient[p, ch] += haze * (target - ambient[p, ch])
+    pos = points[start:end].reshape(-1)
+    lit_rows = lit[start:end].reshape(-1)
+    dark_rows = ambient[start:end].reshape(-1)
+    w = weight[start:end]
+    s = shine[start:end]
+    for k in range(w.shape[0]):
+        w[k], s[k] = haze_at(pos[3 * k] - ex, pos[3 * k + 1] - ey, pos[3 * k + 2] - ez, fade, glow, sx, sz)
+    h0, h1, h2 = horizon[0], horizon[1], horizon[2]
+    u0, u1, u2 = sun[0], sun[1], sun[2]
+    for k in range(w.shape[0]):
+        haze = w[k]
+        g = s[k]
+        t0 = min(h0 + g * u0, top)
+        t1 = min(h1 + g * u1, top)
+        t2 = min(h2 + g * u2, top)
+        lit_rows[3 * k] += haze * (t0 - lit_rows[3 * k])
+        lit_rows[3 * k + 1] += haze * (t1 - lit_rows[3 * k + 1])
+        lit_rows[3 * k + 2] += haze * (t2 - lit_rows[3 * k + 2])
+        dark_rows[3 * k] += haze * (t0 - dark_rows[3 * k])
+        dark_rows[3 * k + 1] += haze * (t1 - dark_rows[3 * k + 1])
+        dark_rows[3 * k + 2] += haze * (t2 - dark_rows[3 * k + 2])
 
 
 @parallel_kernel
@@ -273,12 +293,12 @@ def air(world: World) -> Air:
 
 def haze_args(world: World) -> tuple:
     """The haze as the shading kernels take it (their ``air``): (inv_vis, horizon, to_sun, sun,
-    glow, HAZE), ``inv_vis`` 0 when ``render.fog`` is 0."""
+    glow), ``inv_vis`` 0 when ``render.fog`` is 0."""
     a = air(world)
-    return a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE
+    return a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow
 
 
-NO_HAZE = (0.0, np.zeros(3, np.float32), np.array([0.0, 1.0, 0.0]), np.zeros(3, np.float32), False, HAZE)
+NO_HAZE = (0.0, np.zeros(3, np.float32), np.array([0.0, 1.0, 0.0]), np.zeros(3, np.float32), False)
 """The ``air`` of a shading kernel that fades nothing."""
 
 
@@ -290,7 +310,18 @@ def haze(world: World, ranges: np.ndarray, points: np.ndarray, lit: np.ndarray, 
     if a.inv_vis == 0.0:
         return
     eye = np.asarray(world.row("camera")["position"], np.float64)
-    haze_kernel(ranges, points, eye, a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, HAZE, lit, ambient)
+    haze_kernel(ranges, points, eye, a.inv_vis, a.horizon, a.to_sun, a.sun, a.glow, lit, ambient,
+                scratch_rows(world, "haze_scratch", 2, len(points)))
+
+
+def scratch_rows(world: World, name: str, rows: int, n: int) -> np.ndarray:
+    """A kernel's (rows, n) float32 scratch, the world's resource ``name``, kept between frames
+    (grown, never shrunk)."""
+    scratch = world.resource(name) if world.has_resource(name) else None
+    if scratch is None or scratch.shape[0] != rows or scratch.shape[1] < n:
+        scratch = np.empty((rows, n), np.float32)
+        world.insert_resource(name, scratch)
+    return scratch
 
 
 def atmosphere_system(world: World) -> None:

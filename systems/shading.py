@@ -23,10 +23,11 @@ import numpy as np
 from numba import prange
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import bits_float, chunk_size, float_bits, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
+from relief.engine.fastmath import power
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
-from relief.systems.atmosphere import HAZE_STEPS, centroids_kernel, haze, haze_args, haze_at, haze_point
+from relief.systems.atmosphere import centroids_kernel, haze, haze_args, haze_at, haze_fade, haze_span, scratch_rows
 from relief.systems.camera import pixel_footprint
 from relief.systems.generation.mesh import spans
 
@@ -42,50 +43,6 @@ def _unit_towards(ax, ay, az, px, py, pz):
         inv = np.float32(1.0) / n
         return x * inv, y * inv, z * inv
     return x, y, z
-
-
-@inline_kernel
-def power(x, n):
-    """``x ** n`` for float32 x in [0, 1] (a little beyond 1 is fine) and n > 0, within 3e-6 of
-    libm's ``exp2(n * log2(x))`` (relative; results under 2^-126 are 0 or about 1e-38) — in a
-    form a loop can vectorise, which libm's calls are not: the specular power was 1.6 ms of
-    the 8193² flight's 5.4 ms of shading, and the loop around it ran one vertex at a time.
-
-    exp2(n log2 x) by Cephes' single-precision polynomials (``logf``, ``exp2f``; S. Moshier):
-    x = m 2^e with m in [sqrt(1/2), sqrt(2)), ln m by a degree-9 polynomial in m - 1; then
-    2^y = 2^k 2^f with k = round(y), f in [-1/2, 1/2], 2^f by a degree-6 polynomial, 2^k put
-    straight into a float's exponent bits. No division (numba checks each for zero, and the
-    check stops the vectoriser)."""
-    one = np.float32(1.0)
-    half = np.float32(0.5)
-    b = float_bits(x)
-    e = (b >> 23) & 255  # the biased exponent
-    m = bits_float((b & 0x7FFFFF) | 0x3F800000)  # the mantissa, in [1, 2)
-    big = m > np.float32(1.4142135623730951)
-    m = m * half if big else m
-    u = m - one
-    z = u * u
-    p = np.float32(7.0376836292e-2)
-    p = p * u + np.float32(-1.1514610310e-1)
-    p = p * u + np.float32(1.1676998740e-1)
-    p = p * u + np.float32(-1.2420140846e-1)
-    p = p * u + np.float32(1.4249322787e-1)
-    p = p * u + np.float32(-1.6668057665e-1)
-    p = p * u + np.float32(2.0000714765e-1)
-    p = p * u + np.float32(-2.4999993993e-1)
-    p = p * u + np.float32(3.3333331174e-1)
-    log2x = (u - half * z + p * u * z) * np.float32(1.4426950408889634) + np.float32(e - 127 + np.int32(big))
-    y = min(max(n * log2x, np.float32(-126.0)), np.float32(127.0))
-    k = np.floor(y + half)
-    f = y - k
-    q = np.float32(1.535336188319500e-4)
-    q = q * f + np.float32(1.339887440266574e-3)
-    q = q * f + np.float32(9.618437357674640e-3)
-    q = q * f + np.float32(5.550332471162809e-2)
-    q = q * f + np.float32(2.402264791363012e-1)
-    q = q * f + np.float32(6.931472028550421e-1)
-    r = (one + q * f) * bits_float((np.int32(k) + 127) << 23)
-    return r if x > np.float32(0.0) else np.float32(0.0)
 
 
 @inline_kernel
@@ -155,7 +112,7 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
     light_color : (3,) float32, light colour over 255
     eye : (3,) float64, camera position
     ambient : float
-    air = (inv_vis, horizon, to_sun, sun, glow, haze_table)
+    air = (inv_vis, horizon, to_sun, sun, glow)
         the haze (:func:`relief.systems.atmosphere.haze_args`; ``inv_vis`` 0, as
         ``NO_HAZE``: none), applied span by span in this kernel rather than by a second
         parallel pass over the vertices (3 % faster over the 8193² flight's meshes, and one
@@ -163,20 +120,19 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
     highlight : (4, N) float32 scratch (:func:`_gouraud_span`)
     """
-    inv_vis, horizon, to_sun, sun, glow, haze_table = air
+    inv_vis, horizon, to_sun, sun, glow = air
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         _gouraud_span(ranges[s, 0], ranges[s, 1], world_pos, normals, band, band_color, band_kd, band_ks,
                       band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, inv_vis, horizon,
-                      to_sun, sun, glow, haze_table, out, out_ambient, highlight[0], highlight[1], highlight[2],
-                      highlight[3])
+                      to_sun, sun, glow, out, out_ambient, highlight[0], highlight[1], highlight[2], highlight[3])
     chunk_size(old)
 
 
 @vector_kernel
 def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
-                  light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, haze_table, out,
-                  out_ambient, facing, cosine, exponent, weight):
+                  light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, out, out_ambient,
+                  facing, cosine, exponent, weight):
     """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
     (:data:`relief.engine.jit.vector_kernel`): :func:`_shade`'s formula in four loops, so
     that three of them vectorise (loops over plain rows of floats; one reading materials by
@@ -191,7 +147,6 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
     hazy = inv_vis > 0.0
-    iv = np.float32(inv_vis * HAZE_STEPS)
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
     zero = np.float32(0.0)
     top = np.float32(255.0)
@@ -227,9 +182,9 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
         lit[3 * k] = min(max(lit[3 * k] + s * r, zero), top)
         lit[3 * k + 1] = min(max(lit[3 * k + 1] + s * g, zero), top)
         lit[3 * k + 2] = min(max(lit[3 * k + 2] + s * b, zero), top)
-    if hazy:  # a loop of its own: one loop doing both measured 11 % slower
-        for i in range(start, end):
-            haze_point(i, world_pos, ex, ey, ez, iv, haze_table, glow, sx, sz, horizon, sun, out, out_ambient)
+    if hazy:  # the haze's own loops, the first two scratch rows reused (their values are spent)
+        haze_span(start, end, world_pos, ex, ey, ez, haze_fade(inv_vis), glow, sx, sz, horizon, sun, out, out_ambient,
+                  facing, cosine)
 
 
 @parallel_kernel
@@ -319,7 +274,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
         as :func:`gouraud_kernel`'s
     lighting = (light_kind, light, light_color, eye, ambient)
         as :func:`gouraud_kernel`'s
-    air = (inv_vis, horizon, to_sun, sun, glow, haze_table)
+    air = (inv_vis, horizon, to_sun, sun, glow)
         the haze (:func:`relief.systems.atmosphere.haze_at`); ``inv_vis`` 0: none
     color : (H, W, 3) uint8, out (pixels not drawn are left as they are)
     field = (use, samples, scale, water, cell, footprint)
@@ -332,7 +287,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
     triangles, world_pos, normals = surface
     band, band_color, band_kd, band_ks, band_shininess, band_ambient = materials
     light_kind, light, light_color, eye, ambient = lighting
-    inv_vis, horizon, to_sun, sun, glow, haze_table = air
+    inv_vis, horizon, to_sun, sun, glow = air
     use_field, samples, field_scale, field_water, cell, footprint = field
     f_scale = np.float32(field_scale)
     f_water = np.float32(field_water)
@@ -342,7 +297,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     sx, sz = np.float32(to_sun[0]), np.float32(to_sun[2])
     amb = np.float32(ambient)
-    iv = np.float32(inv_vis * HAZE_STEPS)
+    fade = haze_fade(inv_vis)
     hazy = inv_vis > 0.0
     zero = np.float32(0.0)
     one = np.float32(1.0)
@@ -389,7 +344,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
             haze = zero
             g = zero
             if hazy:
-                haze, g = haze_at(px - ex, py - ey, pz - ez, iv, haze_table, glow, sx, sz)
+                haze, g = haze_at(px - ex, py - ey, pz - ez, fade, glow, sx, sz)
             for ch in range(3):
                 base = b0 * band_color[ma, ch] + b1 * band_color[mb, ch] + b2 * band_color[mc, ch]
                 dark = min(max(base * amb * occlusion, zero), top)
@@ -503,7 +458,7 @@ def shading_system(world: World) -> None:
         out = _buffers(world, terrain, names, mesh.n_vertices)
         live = mesh.work_spans()
         gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out,
-                       _highlight_scratch(world, mesh.n_vertices))
+                       scratch_rows(world, "highlight_scratch", 4, mesh.n_vertices))
     for name in names:
         world.mark_changed(name)
 
@@ -867,15 +822,6 @@ def _sky(world: World, terrain: int, strength: float) -> tuple:
         cached = (samples, (water, top, cell), sky_visibility(y * np.float32(top), cell * k), cell * k)
         world.insert_resource("sky_visibility", cached)
     return cached[2], cached[3], float(strength)
-
-
-def _highlight_scratch(world: World, n: int) -> np.ndarray:
-    """:func:`gouraud_kernel`'s (4, n) float32 scratch, kept between frames (grown, never shrunk)."""
-    scratch = world.resource("highlight_scratch") if world.has_resource("highlight_scratch") else None
-    if scratch is None or scratch.shape[1] < n:
-        scratch = np.empty((4, n), np.float32)
-        world.insert_resource("highlight_scratch", scratch)
-    return scratch
 
 
 def _unit_scales(world: World, n: int) -> np.ndarray:

@@ -1,13 +1,12 @@
 """Shading kernels against a numpy transcription of the DESIGN.md formula."""
 
-import numba
 import numpy as np
 import pytest
 
 from relief.engine.components import LIGHT_DIRECTIONAL, LIGHT_POINT
-from relief.systems.atmosphere import HAZE, NO_HAZE, haze_kernel
+from relief.systems.atmosphere import NO_HAZE, haze_kernel
 from relief.systems.generation.mesh import spans
-from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector, power
+from relief.systems.shading import flat_kernel, gouraud_kernel, light_vector
 
 
 def unit(v):
@@ -76,13 +75,13 @@ def test_gouraud_fades_into_the_haze_as_the_haze_pass_does(scene, glow):
     eye = np.array([3.0, 40.0, -25.0])
     light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
     air = (1.0 / 30.0, np.array([200.0, 210.0, 220.0], np.float32), np.array([0.6, 0.5, 0.4]) / np.sqrt(0.77),
-           np.array([255.0, 240.0, 200.0], np.float32), glow, HAZE)
+           np.array([255.0, 240.0, 200.0], np.float32), glow)
     ranges = np.array([[0, len(pos) // 2]], np.int64)
     want, want_ambient = np.zeros((len(pos), 3), np.float32), np.zeros((len(pos), 3), np.float32)
     gouraud(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, NO_HAZE,
                    want, want_ambient)
     before = want.copy()
-    haze_kernel(ranges, pos, eye, *air[:5], HAZE, want, want_ambient)
+    haze_kernel(ranges, pos, eye, *air, want, want_ambient, np.empty((2, len(pos)), np.float32))
     assert np.abs(want - before)[: len(pos) // 2].max() > 1.0  # the haze moved them
     got, got_ambient = np.zeros_like(want), np.zeros_like(want)
     gouraud(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15, air,
@@ -185,34 +184,3 @@ def test_the_water_tint_follows_the_level_of_detail_mesh_frame_after_frame():
         world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([0.0, -40.0, -60.0]))
         schedule.run(world)
         assert len(world.get(terrain, "vertex_colors")) == world.get(terrain, "mesh").n_vertices
-
-
-@numba.njit
-def _powers(x, n, out, libm):
-    for i in range(x.shape[0]):
-        out[i] = power(x[i], n[i])
-        libm[i] = np.exp2(n[i] * np.log2(x[i])) if x[i] > np.float32(0.0) else np.float32(0.0)
-
-
-def test_the_vectorisable_power_agrees_with_libm():
-    # the specular power x ** n, x = N·H in [0, 1] (a rounding past 1 too), n the shininess (0,
-    # 10000], against what the shading computed before: libm's exp2(n log2 x) in float32
-    rng = np.random.default_rng(5)
-    x = np.concatenate([rng.uniform(0, 1, 200_000) ** rng.uniform(0.01, 4, 200_000),
-                        [0.0, 1.0, 1.0000001, 1e-30, 1e-45, 0.5, 0.9999999]]).astype(np.float32)
-    n = np.concatenate([np.exp(rng.uniform(np.log(1e-3), np.log(1e4), 200_000)),
-                        [16.0, 16.0, 200.0, 2.0, 2.0, 3.0, 10000.0]]).astype(np.float32)
-    got, libm = np.empty_like(x), np.empty_like(x)
-    _powers(x, n, got, libm)
-    seen = libm > 1e-6  # 255 ks x ** n above a millionth of a colour level
-    assert seen.sum() > 100_000
-    np.testing.assert_allclose(got[seen], libm[seen], rtol=3e-6)
-    normal = libm > 2.0 ** -120
-    np.testing.assert_allclose(got[normal], libm[normal], rtol=3e-5)  # float32's exponent rounding at |n log2 x| ~ 100
-    assert (np.abs(got[~normal]) < 2.0 ** -118).all()  # underflow: 0, or about the smallest float
-    assert got[x == 0].tolist() == [0.0] and got[x == 1].tolist() == [1.0]
-    exact = np.power(x.astype(np.float64), n.astype(np.float64))  # no worse than libm's formula
-    assert np.abs(got - exact)[seen].max() <= 1.5 * np.abs(libm - exact)[seen].max()
-    # what the pictures see: 255 x ** n rounded to a colour level, as libm's gives it
-    flips = np.rint(np.float32(255) * got) != np.rint(np.float32(255) * libm)
-    assert flips.mean() < 1e-4
