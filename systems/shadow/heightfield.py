@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, row_chunk
+from relief.engine.jit import chunk_size, inline_kernel, kernel, parallel_kernel, row_chunk, vector_kernel
 from relief.engine.transform import clamped_grid_cell
 
 FIELD_LIMIT = 4097  # samples per side swept at full resolution; bigger maps take every k-th
@@ -642,16 +642,36 @@ def place_levels_kernel(ranges, world_pos, inv_spacing, group, group_level, rect
     map's edge)."""
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
-        for i in range(ranges[s, 0], ranges[s, 1]):
-            level = group_level[i // group]
-            if level == 0:
-                out[i, 0] = world_pos[i, 0] * inv_spacing
-                out[i, 1] = world_pos[i, 2] * inv_spacing
-            else:
-                scale = inv_spacing / np.float32(1 << level)
-                out[i, 0] = min(world_pos[i, 0] * scale, np.float32(rects[level, 3] - 1)) + np.float32(rects[level, 1])
-                out[i, 1] = min(world_pos[i, 2] * scale, np.float32(rects[level, 2] - 1)) + np.float32(rects[level, 0])
+        _place_levels_span(ranges[s, 0], ranges[s, 1], world_pos, inv_spacing, group, group_level, rects, out)
     chunk_size(old)
+
+
+@vector_kernel
+def _place_levels_span(start, end, world_pos, inv_spacing, group, group_level, rects, out):
+    """Vertices ``start`` to ``end - 1`` of :func:`place_levels_kernel`, a node's run at a time:
+    one level, one scale and one offset per run, a loop over plain rows (views from the run's
+    start, flattened) that vectorises."""
+    i = start
+    while i < end:
+        node = i // group
+        stop = min(end, (node + 1) * group)
+        level = group_level[node]
+        pos = world_pos[i:stop].reshape(-1)
+        tex = out[i:stop].reshape(-1)
+        if level == 0:
+            for k in range(stop - i):
+                tex[4 * k] = pos[3 * k] * inv_spacing
+                tex[4 * k + 1] = pos[3 * k + 2] * inv_spacing
+        else:
+            scale = inv_spacing / np.float32(1 << level)
+            last_u = np.float32(rects[level, 3] - 1)
+            last_v = np.float32(rects[level, 2] - 1)
+            u0 = np.float32(rects[level, 1])
+            v0 = np.float32(rects[level, 0])
+            for k in range(stop - i):
+                tex[4 * k] = min(pos[3 * k] * scale, last_u) + u0
+                tex[4 * k + 1] = min(pos[3 * k + 2] * scale, last_v) + v0
+        i = stop
 
 
 @kernel

@@ -353,7 +353,10 @@ def test_placed_on_a_level_a_point_reads_what_that_level_alone_gives(wide_ground
         pos[:, 2] = rng.uniform(0, (rows - 1) * f.spacing, 12)
         pos[-1, 0], pos[-1, 2] = (cols - 1) * f.spacing, (rows - 1) * f.spacing  # the far corner
         group_level = np.array([0, 1, 0, 1], np.int64)
+        f.place(pos, np.array([[0, 5], [5, 12]], np.int64), 3, group_level)  # spans that split a group
+        split = f.receiver_tex.copy()
         f.place(pos, np.array([[0, 12]], np.int64), 3, group_level)
+        assert np.array_equal(split, f.receiver_tex)
         for g, level in enumerate(group_level):
             s = 2 ** level
             r0, c0, n_r, n_c = f.rects[level]
