@@ -140,7 +140,7 @@ class RasterBuffers:
         """The fill's two small passes: the varyings premultiplied by 1/w, the rows split into
         bands (:meth:`draw`'s arguments)."""
         light_tex = shadow.receiver_tex if shadow is not None else self.no_shadow[1]
-        varyings_kernel(ranges, self.inv_w, self.outcode, lit, ambient, light_tex, not (flat or deferred),
+        varyings_kernel(ranges, self.inv_w, lit, ambient, light_tex, not (flat or deferred),
                         shadow is not None, self.vary)
         band_split_kernel(self.chunk_rows, self.visible, self.n_visible, self.cum, self.row_pixels, self.row_cost,
                           self.bounds)

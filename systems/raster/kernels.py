@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, fetch_add, inline_kernel, kernel, parallel_kernel, uncounted_kernel
+from relief.engine.jit import chunk_size, fetch_add, inline_kernel, kernel, parallel_kernel, uncounted_kernel, vector_kernel
 from relief.engine.threads import run_on_threads
 
 from .primitives import (
@@ -195,32 +195,41 @@ def near_first_kernel(chunk_min, chunk_max, chunk_start, chunk_end, eye, visible
 
 
 @parallel_kernel
-def varyings_kernel(ranges, inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
-    """Premultiply the varyings of each vertex in ``ranges`` by its 1/w (vertices that need
-    clipping are skipped: the clipper interpolates the raw values)."""
+def varyings_kernel(ranges, inv_w, lit, ambient, light_tex, use_colors, use_shadows, vary):
+    """Premultiply the varyings of each vertex in ``ranges`` by its 1/w. A vertex that needs
+    clipping has 1/w 0 from the vertex stage and gets 0s, which the fill never reads (the
+    clipper interpolates the raw values)."""
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
-        _varyings_span(ranges[s, 0], ranges[s, 1], inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows,
-                       vary)
+        _varyings_span(ranges[s, 0], ranges[s, 1], inv_w, lit, ambient, light_tex, use_colors, use_shadows, vary)
     chunk_size(old)
 
 
-@uncounted_kernel
-def _varyings_span(start, end, inv_w, outcode, lit, ambient, light_tex, use_colors, use_shadows, vary):
-    """Vertices ``start`` to ``end - 1`` of :func:`varyings_kernel`, a kernel of its own
-    (:data:`relief.engine.jit.uncounted_kernel`)."""
-    for i in range(start, end):
-        if (outcode[i] & NEEDS_CLIP) != 0:
-            continue
-        iw = inv_w[i]
+@vector_kernel
+def _varyings_span(start, end, inv_w, lit, ambient, light_tex, use_colors, use_shadows, vary):
+    """Vertices ``start`` to ``end - 1`` of :func:`varyings_kernel`, a kernel of its own, over
+    flattened views from the span's start (:data:`relief.engine.jit.vector_kernel`)."""
+    w = inv_w[start:end]
+    out = vary[start:end].reshape(-1)
+    col = lit[start:end].reshape(-1)
+    dark = ambient[start:end].reshape(-1)
+    tex = light_tex[start:end].reshape(-1)
+    for k in range(w.shape[0]):
+        iw = w[k]
+        o = N_VARY * k
         if use_colors:
-            for k in range(3):
-                vary[i, V_LIT + k] = lit[i, k] * iw
-                if use_shadows:
-                    vary[i, V_AMB + k] = ambient[i, k] * iw
+            out[o + V_LIT] = col[3 * k] * iw
+            out[o + V_LIT + 1] = col[3 * k + 1] * iw
+            out[o + V_LIT + 2] = col[3 * k + 2] * iw
+            if use_shadows:
+                out[o + V_AMB] = dark[3 * k] * iw
+                out[o + V_AMB + 1] = dark[3 * k + 1] * iw
+                out[o + V_AMB + 2] = dark[3 * k + 2] * iw
         if use_shadows:
-            for k in range(4):
-                vary[i, V_LIGHT + k] = light_tex[i, k] * iw
+            out[o + V_LIGHT] = tex[4 * k] * iw
+            out[o + V_LIGHT + 1] = tex[4 * k + 1] * iw
+            out[o + V_LIGHT + 2] = tex[4 * k + 2] * iw
+            out[o + V_LIGHT + 3] = tex[4 * k + 3] * iw
 
 
 @inline_kernel
