@@ -29,7 +29,7 @@ from numba import prange
 
 from relief.engine.components import LIGHT_POINT
 from relief.engine.fastmath import exp2
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, vector_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
 from relief.engine.world import World
 from relief.systems.camera import terrain_bounds
 
@@ -52,11 +52,8 @@ def _glow(c):
     return np.float32(0.2) * c16 + np.float32(0.8) * (c256 * c256 * c256 * c256)
 
 
-SKY_RUN = 64  # pixels of a row whose rays the sky computes in one vectorised loop
-
-
 @parallel_kernel
-def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, glow, scratch):
+def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, glow):
     """Paint the sky where ``depth`` is +inf.
 
     Parameters
@@ -66,29 +63,24 @@ def sky_kernel(color, depth, world_from_view, ndc_scale, gradient, to_sun, sun, 
     gradient : (G + 1, 3) float32, the sky's colour by the sine of the elevation, from -1 to 1
         (:func:`sky_gradient`); to_sun : (3,) float64 unit vector; sun : (3,) float32 glow
         colour; glow : bool, draw it (a directional light)
-    scratch : (H, 2, SKY_RUN) float32, each row's rays (:func:`_sky_row`)
     """
     m = world_from_view.astype(np.float32)
     old = chunk_size(row_chunk(depth.shape[0]))  # rows go to whichever thread is free
     for j in prange(depth.shape[0]):
-        _sky_row(np.int64(j), color, depth, m, ndc_scale, gradient, to_sun, sun, glow, scratch[j, 0], scratch[j, 1])
+        _sky_row(np.int64(j), color, depth, m, ndc_scale, gradient, to_sun, sun, glow)
     chunk_size(old)
 
 
-@vector_kernel
-def _sky_row(j, color, depth, m, ndc_scale, gradient, to_sun, sun, glow, entry, shine):
-    """Row ``j`` of :func:`sky_kernel` (``m``: its rotation as float32), a kernel of its own.
-    Where the sun's glow may reach the row, SKY_RUN pixels at a time: a first loop computes
-    every pixel's gradient entry and glow into ``entry`` and ``shine`` (SKY_RUN,) float32 — a
-    loop that vectorises — then a second paints the pixels the terrain left empty (runs it
-    covers whole are skipped)."""
+@uncounted_kernel
+def _sky_row(j, color, depth, m, ndc_scale, gradient, to_sun, sun, glow):
+    """Row ``j`` of :func:`sky_kernel` (``m``: its rotation as float32), a kernel of its own
+    (:data:`relief.engine.jit.uncounted_kernel`)."""
     height, width = depth.shape
     sx, sy, sz = np.float32(to_sun[0]), np.float32(to_sun[1]), np.float32(to_sun[2])
     s0, s1, s2 = sun[0], sun[1], sun[2]
     half = np.float32(0.5)
     top = np.float32(255.0)
     one = np.float32(1.0)
-    zero = np.float32(0.0)
     scale = np.float32(0.5 * (gradient.shape[0] - 1))
     step = np.float32(2.0 * ndc_scale[0] / width)
     vy = np.float32((1.0 - (j + 0.5) * 2.0 / height) * ndc_scale[1])
@@ -96,63 +88,27 @@ def _sky_row(j, color, depth, m, ndc_scale, gradient, to_sun, sun, glow, entry, 
     # the view ray (vx, vy, -1) in world space is a + vx * b; its elevation's sine and its
     # cosine to the sun are linear in vx, over the ray's length
     ay = m[1, 1] * vy - m[1, 2]
-    ax = m[1, 0]
     cs = sx * (m[0, 1] * vy - m[0, 2]) + sy * ay + sz * (m[2, 1] * vy - m[2, 2])
     cb = sx * m[0, 0] + sy * m[1, 0] + sz * m[2, 0]
     x0 = np.float32(-ndc_scale[0]) + half * step
-    row = depth[j]
-    # The cosine to the sun along the row, c(vx) = (cs + cb vx) / sqrt(vx² + vy2), is largest
-    # at an end of the row or where c' = 0, at vx = cb vy2 / cs: when that is under the glow's
-    # 0.5 (with a margin for rounding), no pixel of the row glows, and one plain loop paints it.
-    x1 = x0 + np.float32(width - 1) * step
-    c_max = max((cs + cb * x0) / np.sqrt(x0 * x0 + vy2), (cs + cb * x1) / np.sqrt(x1 * x1 + vy2))
-    if cs != zero:
-        xs = cb * vy2 / cs
-        if x0 <= xs <= x1:
-            c_max = max(c_max, (cs + cb * xs) / np.sqrt(xs * xs + vy2))
-    if not glow or c_max <= np.float32(0.49):
-        for i in range(width):
-            if row[i] < np.inf:
-                continue
-            vx = x0 + np.float32(i) * step
-            inv = one / np.sqrt(vx * vx + vy2)
-            k = np.int64(((ay + ax * vx) * inv + one) * scale + half)
-            color[j, i, 0] = np.uint8(gradient[k, 0] + half)
-            color[j, i, 1] = np.uint8(gradient[k, 1] + half)
-            color[j, i, 2] = np.uint8(gradient[k, 2] + half)
-        return
-    # Towards the sun, SKY_RUN pixels at a time: the rays' gradient entries and glows in a loop
-    # that vectorises, then the paint (the glow's powers, one pixel at a time, cost twice the
-    # rest of the sky: the sunset-orbit preset's sky 2.25 -> 1.93 ms, a flight's view into the
-    # sun 10.3 -> 3.8 ms).
-    for start in range(0, width, SKY_RUN):
-        n = min(SKY_RUN, width - start)
-        empty = False
-        for q in range(n):
-            empty |= not (row[start + q] < np.inf)
-        if not empty:
-            continue  # terrain all along
-        for q in range(n):
-            vx = x0 + np.float32(start + q) * step
-            inv = one / np.sqrt(vx * vx + vy2)  # >= 1 under the root
-            entry[q] = ((ay + ax * vx) * inv + one) * scale + half  # its integer part, below
-            shine[q] = _glow((cs + cb * vx) * inv)
-        for q in range(n):
-            i = start + q
-            if row[i] < np.inf:
-                continue
-            k = np.int64(entry[q])
-            r = gradient[k, 0]
-            g = gradient[k, 1]
-            b = gradient[k, 2]
-            w = shine[q]
-            if w > zero:
+    for i in range(width):
+        if depth[j, i] < np.inf:
+            continue
+        vx = x0 + np.float32(i) * step
+        inv = one / np.sqrt(vx * vx + vy2)
+        k = np.int64(((ay + m[1, 0] * vx) * inv + one) * scale + half)
+        r = gradient[k, 0]
+        g = gradient[k, 1]
+        b = gradient[k, 2]
+        if glow:
+            w = _glow((cs + cb * vx) * inv)
+            if w > np.float32(0.0):
                 r = min(r + w * s0, top)
                 g = min(g + w * s1, top)
                 b = min(b + w * s2, top)
-            color[j, i, 0] = np.uint8(r + half)
-            color[j, i, 1] = np.uint8(g + half)
-            color[j, i, 2] = np.uint8(b + half)
+        color[j, i, 0] = np.uint8(r + half)
+        color[j, i, 1] = np.uint8(g + half)
+        color[j, i, 2] = np.uint8(b + half)
 
 
 @inline_kernel
@@ -338,13 +294,8 @@ def atmosphere_system(world: World) -> None:
     if cached is None or cached[0] != key:  # built again only when the colours change
         cached = (key, sky_gradient(a.zenith, a.horizon))
         world.insert_resource("sky_gradient", cached)
-    depth = world.resource("depth")
-    scratch = world.resource("sky_scratch") if world.has_resource("sky_scratch") else None
-    if scratch is None or scratch.shape[0] != depth.shape[0]:
-        scratch = np.empty((depth.shape[0], 2, SKY_RUN), np.float32)
-        world.insert_resource("sky_scratch", scratch)
-    sky_kernel(world.resource("framebuffer"), depth, world_from_view, np.array([1.0 / proj[0, 0], 1.0 / proj[1, 1]]),
-               cached[1], a.to_sun, a.sun, a.glow, scratch)
+    sky_kernel(world.resource("framebuffer"), world.resource("depth"), world_from_view,
+               np.array([1.0 / proj[0, 0], 1.0 / proj[1, 1]]), cached[1], a.to_sun, a.sun, a.glow)
 
 
 def install(world: World) -> None:

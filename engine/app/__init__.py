@@ -92,6 +92,7 @@ def render_frame(preset: dict[str, Any]) -> np.ndarray:
     world = build_world(preset)
     schedule = core_schedule()
     if helper is not None:
+        schedule.add("shadow", helper.early)  # the last system before the shading
         schedule.add("shading", helper.system)
     schedule.run(world)
     return world.resource("framebuffer")
@@ -127,6 +128,7 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
         loop.install(world, settings.width, settings.height)
         schedule = window_schedule()
         if helper is not None:
+            schedule.add("shadow", helper.early)  # the last system before the shading
             schedule.add("shading", helper.system)
         if watch is not None:
             from relief.systems.window.reload import preset_reload_system

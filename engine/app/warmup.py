@@ -117,12 +117,43 @@ def _chunk_rows() -> None:
 
 
 def _sky() -> None:
-    from relief.systems.atmosphere import SKY_RUN, sky_gradient, sky_kernel
+    from relief.systems.atmosphere import sky_gradient, sky_kernel
 
     zenith = np.full(3, 100.0, np.float32)
     sky_kernel(np.zeros((2, 2, 3), np.uint8), np.full((2, 2), np.inf, np.float32), np.eye(3), np.ones(2),
-               sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True,
-               np.empty((2, 2, SKY_RUN), np.float32))
+               sky_gradient(zenith, zenith, 4), np.array([0.0, 1.0, 0.0]), zenith, True)
+
+
+def _layers() -> None:
+    """The per-vertex materials' kernel (bands mixed by height and slope), as the shading of a
+    terrain with blended bands first calls it."""
+    from relief.engine.components import materials_array
+    from relief.engine.preset import defaults
+    from relief.systems.generation.mesh import spans
+    from relief.systems.shading import _layer, _vertex_materials
+
+    class _Tiny:
+        heights = np.zeros(4, np.float32)
+        normals = np.tile(np.array([0.0, 1.0, 0.0], np.float32), (4, 1))
+
+    bands = materials_array(defaults()["materials"])
+    _layer(_Tiny, bands, 0.3, np.empty((4, len(bands)), np.float32), _vertex_materials(None, 4), spans(4))
+
+
+EARLY = (("layers", _layers),)
+"""Kernels the launching process needs before its shading, which the helper compiles before
+the raster kernel: the launch reaches them about 5 s in, by when the helper has them
+(:meth:`Helper.early`), and without them it compiled the shading's kernels one after another
+for as long as the helper took over the raster kernel (the Gouraud kernel alone 4.3 s)."""
+
+
+def _done(claims: str | None, name: str) -> None:
+    """Say that step ``name`` is compiled (its kernels are in the cache)."""
+    if claims is not None:
+        try:
+            open(os.path.join(claims, name + ".done"), "w").close()
+        except OSError:
+            pass
 
 
 STAGE_REST = (("vertex", _vertex_stage), ("varyings", _varyings_and_bands), ("culling", _chunk_culling),
@@ -189,6 +220,19 @@ class Helper:
             compile_stage_rest(self.claims)  # while the helper compiles the raster kernel, or the rest from the end
         self.wait()
 
+    def early(self, world: World) -> None:
+        """Before the shading: for each :data:`EARLY` step the helper has taken, wait until it
+        is compiled (or the helper has ended); one it has not, this process takes (and compiles
+        when the shading calls it)."""
+        if self.done:
+            return
+        for name, _ in EARLY:
+            if _claim(self.claims, name):
+                continue
+            done = os.path.join(self.claims, name + ".done")
+            while not os.path.exists(done) and self.process.poll() is None:
+                time.sleep(0.005)
+
 
 def _reap(process) -> None:
     """Wait for a helper nobody waits for any more in a thread of its own, so that it leaves no
@@ -242,6 +286,10 @@ if __name__ == "__main__" and sys.argv[1:] == [LOOP_ONLY]:
     compile_raster_kernel(parallel_loop=True)  # a first launch's helper ended before it got to it
 elif __name__ == "__main__":
     claims_dir = sys.argv[1] if len(sys.argv) > 1 else None
+    for early_name, early_step in EARLY:
+        if _claim(claims_dir, early_name):
+            early_step()
+            _done(claims_dir, early_name)
     compile_raster_kernel()
     compile_stage_rest(claims_dir, reverse=True)
     if claims_dir is not None:

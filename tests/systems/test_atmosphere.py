@@ -107,10 +107,10 @@ def _sky_reference(depth, world_from_view, ndc_scale, gradient, to_sun, sun, col
 
 
 def test_the_sky_kernel_paints_every_empty_pixel_as_its_ray_sees_the_sky_and_sun():
-    # rows the sun's glow reaches (painted SKY_RUN pixels at a time) and rows it cannot (one
-    # plain loop), runs that terrain covers whole, a pixel left to the terrain here and there
+    # the sun ahead, at the side and behind; whole runs of a row left to the terrain, and a
+    # pixel here and there
     from relief.engine.transform import look_at
-    from relief.systems.atmosphere import SKY_RUN, sky_gradient, sky_kernel
+    from relief.systems.atmosphere import sky_gradient, sky_kernel
 
     rng = np.random.default_rng(3)
     height, width = 48, 200
@@ -124,12 +124,11 @@ def test_the_sky_kernel_paints_every_empty_pixel_as_its_ray_sees_the_sky_and_sun
         ndc_scale = np.array([np.tan(np.radians(35)) * width / height, np.tan(np.radians(35))])
         depth = np.where(rng.random((height, width)) < 0.2, np.float32(5.0), np.float32(np.inf)).astype(np.float32)
         depth[30:, :] = 7.0  # terrain below the horizon: whole runs covered
-        depth[10, 3 * SKY_RUN // 2:] = 7.0
+        depth[10, 96:] = 7.0
         color = rng.integers(0, 256, (height, width, 3)).astype(np.uint8)
         want = _sky_reference(depth, world_from_view, ndc_scale, gradient, to_sun, sun, color)
         got = color.copy()
-        sky_kernel(got, depth, world_from_view, ndc_scale, gradient, to_sun, sun, True,
-                   np.empty((height, 2, SKY_RUN), np.float32))
+        sky_kernel(got, depth, world_from_view, ndc_scale, gradient, to_sun, sun, True)
         assert np.array_equal(got[np.isfinite(depth)], color[np.isfinite(depth)])  # the terrain's pixels kept
         diff = np.abs(got.astype(np.int64) - want)
         assert diff.max() <= 1 and (diff == 0).mean() > 0.99, sun_dir

@@ -128,6 +128,9 @@ def test_a_first_launch_says_when_its_first_frame_is_drawn(monkeypatch, capsys):
     from relief.engine.app import warmup
 
     class Finished:  # a helper that has compiled its share already
+        def early(self, world):
+            pass
+
         def system(self, world):
             pass
 

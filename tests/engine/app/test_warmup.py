@@ -135,6 +135,44 @@ def test_a_cold_cache_starts_the_helper_and_the_frame_waits_for_it(monkeypatch):
     assert warmup.start() is None
 
 
+def test_before_its_shading_the_launch_waits_for_the_early_kernels_the_helper_took(tmp_path):
+    """The helper compiles the EARLY steps before the raster kernel; the launch, about to shade,
+    waits for each the helper has claimed until the helper says it is done (or has ended), and
+    takes the ones the helper has not got to (so the helper skips them)."""
+    import threading
+    import time
+
+    from relief.engine.app import warmup
+
+    class Running:
+        ended = False
+
+        def poll(self):
+            return 0 if self.ended else None
+
+    assert [name for name, _ in warmup.EARLY] == ["layers"]
+    claims = _claims(tmp_path / "a", ["layers"])  # the helper is compiling it
+    helper = warmup.Helper(Running(), claims)
+    done_at = []
+
+    def finish():
+        time.sleep(0.2)
+        done_at.append(time.perf_counter())
+        open(os.path.join(claims, "layers.done"), "w").close()
+
+    threading.Thread(target=finish).start()
+    helper.early(None)
+    assert done_at and time.perf_counter() >= done_at[0]  # waited for it
+    claims = _claims(tmp_path / "b", ["layers"])  # the helper took it and then ended without it
+    process = Running()
+    process.ended = True
+    warmup.Helper(process, claims).early(None)  # does not hang
+    claims = _claims(tmp_path / "c", [])  # the helper has not got to it
+    warmup.Helper(Running(), claims).early(None)
+    assert os.path.exists(os.path.join(claims, "layers"))  # claimed by the launch: the helper skips it
+    assert not warmup._claim(claims, "layers")
+
+
 def test_a_launch_finding_only_the_band_kernel_draws_with_it_and_has_the_loop_compiled(monkeypatch):
     """If a first launch's helper ended before it compiled numba's loop over the bands, the next
     launch draws as the first did (its own threads, the band kernel cached) and starts a helper
