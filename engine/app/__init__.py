@@ -124,7 +124,7 @@ def run_window(preset: dict[str, Any], max_frames: int | None = None, title: str
         screen = loop.open_display(settings.width, settings.height, title)
         helper = warmup.start()  # a first launch: compile the raster stage in parallel
         loop.splash(screen, "Loading..." if helper is None and warmup.cache_warm() else
-                    "Compiling the renderer... (the first launch only: about 12 s)")
+                    "Compiling the renderer... (the first launch only: about 15 s)")
         loop.install(world, settings.width, settings.height)
         schedule = window_schedule()
         if helper is not None:

@@ -254,7 +254,7 @@ def _scene(args: argparse.Namespace):
 
 
 # What a first launch (numba's disk cache empty) takes on the project's two-core machines.
-COLD_RENDER_S = "12-20 s"
+COLD_RENDER_S = "13-20 s"
 COLD_GENERATION_S = "5-10 s"
 COLD_LOD_S = "5-15 s"  # measured 15 s from an empty cache with the machine five times slow
 

@@ -266,7 +266,7 @@ def test_a_first_launch_says_it_compiles(monkeypatch, capsys, tmp_path):
     monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: False)
     assert main(["render", "--set", "terrain.size=17", "--size", "16x12", "-o", str(tmp_path / "a.png")]) == 0
     err = capsys.readouterr().err
-    assert err.startswith("relief: compiling the renderer (the first launch only: about 12-20 s")
+    assert err.startswith("relief: compiling the renderer (the first launch only: about 13-20 s")
     assert main(["heightmap", "--set", "terrain.size=17", "-o", str(tmp_path / "h.png")]) == 0
     assert "compiling" not in capsys.readouterr().err  # a small map's noise is numpy's: nothing compiles
     warped = ["--set", "terrain.size=17", "--set", "terrain.warp.strength=0.3"]
