@@ -167,7 +167,7 @@ def haze_span(start, end, points, ex, ey, ez, fade, glow, sx, sz, horizon, sun, 
     from the eye (ex, ey, ez) into the haze (:func:`haze_at`'s arguments, float32), in two
     loops that vectorise (in a :data:`~relief.engine.jit.vector_kernel`): each point's haze and
     glow into the scratch rows ``weight`` and ``shine`` (N,), then the fade. Views from
-    ``start``, (N, 3) ones flattened: see :func:`relief.systems.shading._gouraud_span`."""
+    ``start``, (N, 3) ones flattened (docs/DESIGN.md, "Loops that vectorise")."""
     top = np.float32(255.0)
     pos = points[start:end].reshape(-1)
     lit_rows = lit[start:end].reshape(-1)

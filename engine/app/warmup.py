@@ -35,6 +35,7 @@ import sys
 import tempfile
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -132,12 +133,10 @@ def _layers() -> None:
     from relief.systems.generation.mesh import spans
     from relief.systems.shading import _layer, _vertex_materials
 
-    class _Tiny:
-        heights = np.zeros(4, np.float32)
-        normals = np.tile(np.array([0.0, 1.0, 0.0], np.float32), (4, 1))
-
+    mesh = SimpleNamespace(heights=np.zeros(4, np.float32),  # what _layer reads of a mesh
+                           normals=np.tile(np.array([0.0, 1.0, 0.0], np.float32), (4, 1)))
     bands = materials_array(defaults()["materials"])
-    _layer(_Tiny, bands, 0.3, np.empty((4, len(bands)), np.float32), _vertex_materials(None, 4), spans(4))
+    _layer(mesh, bands, 0.3, np.empty((4, len(bands)), np.float32), _vertex_materials(None, 4), spans(4))
 
 
 EARLY = (("layers", _layers),)

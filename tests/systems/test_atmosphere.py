@@ -107,8 +107,8 @@ def _sky_reference(depth, world_from_view, ndc_scale, gradient, to_sun, sun, col
 
 
 def test_the_sky_kernel_paints_every_empty_pixel_as_its_ray_sees_the_sky_and_sun():
-    # the sun ahead, at the side and behind; whole runs of a row left to the terrain, and a
-    # pixel here and there
+    # the sun ahead, at the side and behind; the lower rows and part of one left to the terrain,
+    # and a pixel here and there
     from relief.engine.transform import look_at
     from relief.systems.atmosphere import sky_gradient, sky_kernel
 
