@@ -13,9 +13,11 @@ the two share) before compiling it; then the launch waits for the helper to say 
 compiling a second time.
 
 The launch that waits deals the raster's bands to its own threads (``draw_bands`` on
-:func:`relief.engine.threads.run_on_threads`): numba's parallel loop over the band kernel,
-which every later launch uses, takes 3 s more to compile. The helper compiles that loop after
-it is ready, for the next launch, while the first one draws.
+:func:`relief.engine.threads.run_on_threads`, triangles one by one): numba's parallel loop over
+the bands, which every later launch uses, with its band kernel that draws a grid cell's two
+triangles in one pass, takes about 13 s more to compile. The helper compiles that loop after
+it is ready, for the next launch, while the first one draws (on one of the cores: the first
+launch's frames are slower until it is done).
 
 The helper calls the kernels with tiny arrays of the same types as the real frame's, which
 compiles exactly the variants the frame needs (``tests/engine/app/test_warmup.py`` checks that

@@ -453,6 +453,198 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
 
 
 @inline_kernel
+def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius,
+               field, soft, fixed, far, color, depth, deferred, clipped, tri_id, bary, shade, row_lo, row_hi):
+    """:func:`_fill_triangle` for a grid cell's two triangles in one pass over their pixels:
+    triangle 1, (a, b, c), if ``use1``, and triangle 2, (a, d, b), if ``use2``, which share the
+    edge a-b and are numbered ``t`` and ``t + 1``; a lone triangle (or a clipped piece) passes
+    ``use2`` False and d = c. ``cell`` is (a, b, c, d, use1, use2, t), a tuple since a call of
+    over 30 arguments reaches numba's inliner as a call with ``*args``, which it refuses. The
+    other arguments are :func:`_fill_triangle`'s.
+
+    Each pixel is tested against both triangles (the top-left rule gives one on the shared edge
+    to exactly one of them) and interpolates over the cell's four corners in the order a, c, b,
+    d with the weight of the corner its triangle lacks 0: the same sums in the same order as
+    :func:`_fill_triangle`'s (plus exact zeros), so the same picture to the bit, for one loop
+    over the cell's pixels and one load of each corner, where triangles of a pixel or two spent
+    most of their time on the loop and the loads (as the shadow pass found:
+    ``relief.systems.shadow.kernels._fill_depth_pair``). It compiles for 3 s longer than
+    :func:`_fill_triangle`, so a first launch, which waits for the band kernel, draws one by one.
+    """
+    a, b, c, d, use1, use2, t = cell
+    xa = screen[a, 0]
+    ya = screen[a, 1]
+    xb = screen[b, 0]
+    yb = screen[b, 1]
+    xc = screen[c, 0]
+    yc = screen[c, 1]
+    xd = screen[d, 0]
+    yd = screen[d, 1]
+    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
+    area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
+    front1 = area1 < 0
+    front2 = area2 < 0
+    if not (front1 or front2):
+        return
+    height, width = depth.shape
+    # the front triangles' pixels: triangle 1 as (a, c, b), triangle 2 as (a, b, d), positive areas
+    i_lo = j_lo = np.int64(1) << 40
+    i_hi = j_hi = -(np.int64(1) << 40)
+    if front1:
+        i_lo, i_hi, j_lo, j_hi = pixel_bounds(xa, ya, xc, yc, xb, yb, width, height)
+    if front2:
+        i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(xa, ya, xb, yb, xd, yd, width, height)
+        i_lo = min(i_lo, i_lo2)
+        i_hi = max(i_hi, i_hi2)
+        j_lo = min(j_lo, j_lo2)
+        j_hi = max(j_hi, j_hi2)
+    j_lo = max(j_lo, row_lo)
+    j_hi = min(j_hi, row_hi - 1)
+    if i_lo > i_hi or j_lo > j_hi:
+        return
+    f0_row = f1_row = f2_row = g0_row = g1_row = g2_row = np.int64(-1)  # -1: no pixel inside
+    fb0 = fb1 = fb2 = gb0 = gb1 = gb2 = np.int64(0)
+    f0_dx = f1_dx = f2_dx = f0_dy = f1_dy = f2_dy = np.int64(0)
+    g0_dx = g1_dx = g2_dx = g0_dy = g1_dy = g2_dy = np.int64(0)
+    inv1 = inv2 = np.float32(0.0)
+    if front1:
+        fb0, fb1, fb2, f0_row, f1_row, f2_row = edge_setup(xa, ya, xc, yc, xb, yb, i_lo, j_lo)
+        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
+        inv1 = np.float32(1.0) / np.float32(-area1)
+    if front2:
+        gb0, gb1, gb2, g0_row, g1_row, g2_row = edge_setup(xa, ya, xb, yb, xd, yd, i_lo, j_lo)
+        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+        inv2 = np.float32(1.0) / np.float32(-area2)
+    far32 = np.float32(far)
+    iwa = inv_w[a]
+    iwb = inv_w[b]
+    iwc = inv_w[c]
+    iwd = inv_w[d]
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    rounding = np.float32(0.5)
+    # The corners' varyings in locals: loads from `vary` inside the pixel loop could not be
+    # hoisted by the compiler (the loop stores to other float32 arrays).
+    ua = ub = uc = ud = va = vb = vc = vd = da = db = dc = dd = qa = qb = qc = qd = zero
+    if shadows:
+        ua, ub, uc, ud = vary[a, V_LIGHT], vary[b, V_LIGHT], vary[c, V_LIGHT], vary[d, V_LIGHT]
+        va, vb, vc, vd = vary[a, V_LIGHT + 1], vary[b, V_LIGHT + 1], vary[c, V_LIGHT + 1], vary[d, V_LIGHT + 1]
+        da, db, dc, dd = vary[a, V_LIGHT + 2], vary[b, V_LIGHT + 2], vary[c, V_LIGHT + 2], vary[d, V_LIGHT + 2]
+        qa, qb, qc, qd = vary[a, V_LIGHT + 3], vary[b, V_LIGHT + 3], vary[c, V_LIGHT + 3], vary[d, V_LIGHT + 3]
+    lra = lrb = lrc = lrd = lga = lgb = lgc = lgd = lba = lbb = lbc = lbd = zero
+    ara = arb = arc = ard = aga = agb = agc = agd = aba = abb = abc = abd = zero
+    # flat: each triangle's colours (triangle 2's only read where it is drawn)
+    lit1r = lit1g = lit1b = lit2r = lit2g = lit2b = amb1r = amb1g = amb1b = amb2r = amb2g = amb2b = zero
+    if flat:
+        lit1r, lit1g, lit1b = tri_lit[t, 0], tri_lit[t, 1], tri_lit[t, 2]
+        amb1r, amb1g, amb1b = tri_amb[t, 0], tri_amb[t, 1], tri_amb[t, 2]
+        if front2:
+            lit2r, lit2g, lit2b = tri_lit[t + 1, 0], tri_lit[t + 1, 1], tri_lit[t + 1, 2]
+            amb2r, amb2g, amb2b = tri_amb[t + 1, 0], tri_amb[t + 1, 1], tri_amb[t + 1, 2]
+    elif deferred and clipped:
+        lra, lrb, lrc = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT]
+        lga, lgb, lgc = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1]
+    elif not deferred:
+        lra, lrb, lrc, lrd = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT], vary[d, V_LIT]
+        lga, lgb, lgc, lgd = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1], vary[d, V_LIT + 1]
+        lba, lbb, lbc, lbd = vary[a, V_LIT + 2], vary[b, V_LIT + 2], vary[c, V_LIT + 2], vary[d, V_LIT + 2]
+        if shadows:
+            ara, arb, arc, ard = vary[a, V_AMB], vary[b, V_AMB], vary[c, V_AMB], vary[d, V_AMB]
+            aga, agb, agc, agd = vary[a, V_AMB + 1], vary[b, V_AMB + 1], vary[c, V_AMB + 1], vary[d, V_AMB + 1]
+            aba, abb, abc, abd = vary[a, V_AMB + 2], vary[b, V_AMB + 2], vary[c, V_AMB + 2], vary[d, V_AMB + 2]
+    for j in range(j_lo, j_hi + 1):
+        f0 = f0_row
+        f1 = f1_row
+        f2 = f2_row
+        g0 = g0_row
+        g1 = g1_row
+        g2 = g2_row
+        for i in range(i_lo, i_hi + 1):
+            in1 = (f0 | f1 | f2) >= 0
+            if in1 or (g0 | g1 | g2) >= 0:
+                # the weights of a, c, b, d: triangle 1's (a, c, b), or triangle 2's (a, b, d)
+                if in1:
+                    wa = np.float32(f0 - fb0) * inv1
+                    wc = np.float32(f1 - fb1) * inv1
+                    wb = np.float32(f2 - fb2) * inv1
+                    wd = zero
+                else:
+                    wa = np.float32(g0 - gb0) * inv2
+                    wb = np.float32(g1 - gb1) * inv2
+                    wd = np.float32(g2 - gb2) * inv2
+                    wc = zero
+                iw = wa * iwa + wc * iwc + wb * iwb + wd * iwd
+                z = one / iw
+                if z < depth[j, i] and z <= far32:
+                    depth[j, i] = z
+                    lit = one
+                    if shadows and fixed >= zero:
+                        lit = fixed
+                    elif shadows:
+                        # Homogeneous texel position; with `affine` (directional light) W is 1.
+                        q = z
+                        if not affine:
+                            q = z / ((wa * qa + wc * qc + wb * qb + wd * qd) * z)
+                        if field:
+                            lit = field_factor((wa * ua + wc * uc + wb * ub + wd * ud) * q,
+                                               (wa * va + wc * vc + wb * vb + wd * vd) * q, block, soft)
+                        else:
+                            lit = shadow_factor((wa * ua + wc * uc + wb * ub + wd * ud) * q,
+                                                (wa * va + wc * vc + wb * vb + wd * vd) * q,
+                                                (wa * da + wc * dc + wb * db + wd * dd) * q, shadow_map, block, radius)
+                    if deferred:
+                        tri_id[j, i] = t if in1 else t + 1
+                        if clipped:
+                            bary[j, i, 0] = (wa * lra + wc * lrc + wb * lrb) * z
+                            bary[j, i, 1] = (wa * lga + wc * lgc + wb * lgb) * z
+                        else:  # the weights of the triangle's vertices 0 (a) and 1 (b, or d)
+                            bary[j, i, 0] = (wa * iwa) * z
+                            bary[j, i, 1] = (wb * iwb if in1 else wd * iwd) * z
+                        shade[j, i] = lit
+                    else:
+                        # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
+                        # too: no clamp needed before rounding.
+                        if flat:
+                            r = lit1r if in1 else lit2r
+                            g = lit1g if in1 else lit2g
+                            bl = lit1b if in1 else lit2b
+                            if lit < one:
+                                sr = amb1r if in1 else amb2r
+                                sg = amb1g if in1 else amb2g
+                                sb = amb1b if in1 else amb2b
+                                r = sr + lit * (r - sr)
+                                g = sg + lit * (g - sg)
+                                bl = sb + lit * (bl - sb)
+                        elif lit == one:
+                            r = (wa * lra + wc * lrc + wb * lrb + wd * lrd) * z
+                            g = (wa * lga + wc * lgc + wb * lgb + wd * lgd) * z
+                            bl = (wa * lba + wc * lbc + wb * lbb + wd * lbd) * z
+                        else:
+                            r = (wa * ara + wc * arc + wb * arb + wd * ard) * z
+                            g = (wa * aga + wc * agc + wb * agb + wd * agd) * z
+                            bl = (wa * aba + wc * abc + wb * abb + wd * abd) * z
+                            if lit > zero:
+                                r += lit * ((wa * lra + wc * lrc + wb * lrb + wd * lrd) * z - r)
+                                g += lit * ((wa * lga + wc * lgc + wb * lgb + wd * lgd) * z - g)
+                                bl += lit * ((wa * lba + wc * lbc + wb * lbb + wd * lbd) * z - bl)
+                        color[j, i, 0] = np.uint8(r + rounding)
+                        color[j, i, 1] = np.uint8(g + rounding)
+                        color[j, i, 2] = np.uint8(bl + rounding)
+            f0 += f0_dx
+            f1 += f1_dx
+            f2 += f2_dx
+            g0 += g0_dx
+            g1 += g1_dx
+            g2 += g2_dx
+        f0_row += f0_dy
+        f1_row += f1_dy
+        f2_row += f2_dy
+        g0_row += g0_dy
+        g1_row += g1_dy
+        g2_row += g2_dy
+
+
+@inline_kernel
 def _plane_distance(v, plane):
     # Clip-space planes, inside where >= 0: 0 near (z + w), 1..4 the guard band.
     x = v[0]
@@ -533,7 +725,9 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     numba's threads (:func:`raster_bands`, a ``prange``), or while a first launch waits for
     that to compile (:data:`DISPATCH`), by the threads of
     :func:`relief.engine.threads.run_on_threads` running :func:`draw_bands` side by side, each
-    claiming the next band until none is left. The same picture either way.
+    claiming the next band until none is left. numba's threads draw a grid cell's two triangles
+    in one pass (:func:`_draw_band_pairs`), a first launch's one by one (:func:`_draw_band`,
+    quicker to compile): the same picture either way, to the bit.
 
     Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
     frame covered in each row (``row_pixels``, for the next split), clears the rows to
@@ -586,9 +780,10 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
 DISPATCH = {"threads": False}
 """Whether :func:`raster_kernel` deals its bands to :func:`~relief.engine.threads.run_on_threads`'s
 threads (:func:`draw_bands`) rather than numba's (:func:`raster_bands`). numba's parallel loop
-over a kernel that takes some forty arrays compiles for 3 s on top of the kernel, in the helper
-process a first launch's first frame waits for: such a launch sets this (the helper compiles
-the loop afterwards, for the next launch: ``relief.engine.app.warmup``). Measured beside a busy
+over a kernel that takes some forty arrays compiles for 3 s on top of the kernel, and its band
+kernel, drawing cells in pairs, takes 10-11 s against 7-8 s for :func:`draw_bands`' one by one,
+in the helper process a first launch's first frame waits for: such a launch sets this (the
+helper compiles the loop afterwards, for the next launch: ``relief.engine.app.warmup``). Measured beside a busy
 process, numba's threads draw the 8193² flight's bands faster (raster 34.6 against 44.0 ms, in
 one process), so every other launch keeps them."""
 
@@ -602,7 +797,7 @@ def raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
     n_bands = bounds.shape[0] - 1
     old = chunk_size(1)  # pieces go to whichever thread is free
     for p in prange(n_bands):
-        _draw_band(np.int64(p), work, vertices, colors, faces, shadow, target, frame, scratch)
+        _draw_band_pairs(np.int64(p), work, vertices, colors, faces, shadow, target, frame, scratch)
     chunk_size(old)
 
 
@@ -621,10 +816,31 @@ def draw_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
         _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
 
 
+@inline_kernel
+def _begin_band(p, bounds, background, color, depth, row_pixels):
+    """Clear band ``p``'s rows (:func:`clear_rows` counts the pixels the last frame covered in
+    them first) and return its rows ``lo`` to ``hi - 1`` and the fixed-point centres of its first
+    and last row."""
+    lo = bounds[p]
+    hi = bounds[p + 1]
+    if lo < hi:
+        clear_rows(depth, lo, hi, row_pixels)
+        bg0 = np.uint8(background[0])
+        bg1 = np.uint8(background[1])
+        bg2 = np.uint8(background[2])
+        for j in range(lo, hi):
+            for i in range(depth.shape[1]):
+                color[j, i, 0] = bg0
+                color[j, i, 1] = bg1
+                color[j, i, 2] = bg2
+    return lo, hi, np.int64(lo) * SUBPIXEL + HALF_PIXEL, np.int64(hi) * SUBPIXEL - HALF_PIXEL
+
+
 @uncounted_kernel
 def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch):
-    """Band ``p`` of :func:`raster_kernel`: clear its rows and draw every triangle that reaches
-    them, clipped to them."""
+    """Band ``p`` of :func:`raster_kernel` as a first launch draws it (:func:`draw_bands`): clear
+    its rows and draw every triangle that reaches them, clipped to them, one by one
+    (:func:`_fill_triangle`). :func:`_draw_band_pairs` draws the same picture in pairs."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
@@ -634,21 +850,9 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
     height, width = depth.shape
-    bg0 = np.uint8(background[0])
-    bg1 = np.uint8(background[1])
-    bg2 = np.uint8(background[2])
-    lo = bounds[p]
-    hi = bounds[p + 1]
+    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels)
     if lo >= hi:
         return
-    clear_rows(depth, lo, hi, row_pixels)
-    for j in range(lo, hi):
-        for i in range(width):
-            color[j, i, 0] = bg0
-            color[j, i, 1] = bg1
-            color[j, i, 2] = bg2
-    fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
-    fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
     for n in range(n_visible):
         k = visible[n]
         if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
@@ -686,3 +890,81 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
                 _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
                                shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
                                clipped, tri_id, bary, shade, lo, hi)
+
+
+@uncounted_kernel
+def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, scratch):
+    """Band ``p`` of :func:`raster_kernel` as every launch but a first draws it
+    (:func:`raster_bands`): :func:`_draw_band`'s picture, a grid cell's two triangles in one
+    pass over their pixels (:func:`_fill_pair`). A triangle (i0, i1, i2) followed by (i0, i3,
+    i1) is a cell, as the terrain's meshes list them; a triangle without its pair, or a cell of
+    which a corner needs clipping, is drawn alone."""
+    triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
+    clip, screen, inv_w, outcode, vary = vertices
+    lit, ambient, light_tex = colors
+    tri_lit, tri_amb, flat = faces
+    shadows, affine, shadow_map, block, radius, field, soft, chunk_light = shadow
+    far, color, depth, deferred, tri_id, bary, shade = target
+    background, row_pixels = frame
+    poly, p_screen, p_inv_w, p_vary, _ = scratch
+    height, width = depth.shape
+    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels)
+    if lo >= hi:
+        return
+    for n in range(n_visible):
+        k = visible[n]
+        if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
+            continue
+        fixed = chunk_light[k] if shadows else np.float32(-1.0)
+        t = chunk_start[k]
+        t_end = chunk_start[k] + cum[n + 1] - cum[n]
+        while t < t_end:
+            first = t
+            i0 = triangles[t, 0]
+            i1 = triangles[t, 1]
+            i2 = triangles[t, 2]
+            t += 1
+            o0 = outcode[i0]
+            o1 = outcode[i1]
+            o2 = outcode[i2]
+            i3 = i2  # the cell's fourth corner; a lone triangle's is its third
+            o3 = o2
+            pair = False
+            if t < t_end and triangles[t, 0] == i0 and triangles[t, 2] == i1:
+                i3 = triangles[t, 1]
+                o3 = outcode[i3]
+                if ((o0 | o1 | o2 | o3) & NEEDS_CLIP) == 0:
+                    pair = True
+                    t += 1
+                else:
+                    i3 = i2
+                    o3 = o2
+            use1 = (o0 & o1 & o2 & OUT_FRUSTUM) == 0
+            use2 = pair and (o0 & o3 & o1 & OUT_FRUSTUM) == 0
+            if not (use1 or use2):
+                continue
+            # One call site of the (inlined) fill for pairs, lone triangles and clipped pieces
+            # alike: a second would compile the fill twice.
+            rows, row_inv_w, row_vary = screen, inv_w, vary
+            clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
+            pieces = 1
+            if not clipped:
+                y0 = screen[i0, 1]
+                y1 = screen[i1, 1]
+                y2 = screen[i2, 1]
+                y3 = screen[i3, 1]
+                if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
+                    continue  # misses this band
+            else:
+                rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
+                pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
+                                       deferred, poly[p], rows, row_inv_w, row_vary) - 2
+                i0 = 0
+            for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
+                if clipped:
+                    i1 = piece + 1
+                    i2 = piece + 2
+                    i3 = i2
+                _fill_pair(rows, row_inv_w, row_vary, (i0, i1, i2, i3, use1, use2, first), tri_lit, tri_amb, flat,
+                           shadows, affine, shadow_map, block, radius, field, soft, fixed, far, color, depth,
+                           deferred, clipped, tri_id, bary, shade, lo, hi)

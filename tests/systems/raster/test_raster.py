@@ -141,6 +141,68 @@ def test_a_grid_mesh_has_no_cracks_or_overlaps():
     assert total.min() == 1 and total.max() == 1
 
 
+def _both_dispatches(monkeypatch, draw):
+    """``draw()`` by numba's loop over the bands (cells in pairs) and by the process's own
+    threads (triangles one by one)."""
+    from relief.systems.raster.kernels import DISPATCH
+
+    out = []
+    for threads in (False, True):
+        monkeypatch.setitem(DISPATCH, "threads", threads)
+        out.append(tuple(a.copy() for a in draw()))
+    return out
+
+
+@pytest.mark.parametrize("flat", [False, True])
+@pytest.mark.parametrize("jitter", [1.0, 6.0])
+def test_a_grid_cell_drawn_as_a_pair_matches_its_triangles_drawn_one_by_one(monkeypatch, flat, jitter):
+    """A cell's two triangles in the mesh's order, (a, e, b) then (a, d, e), are drawn in one pass
+    by numba's loop (_fill_pair) and one by one by a first launch's threads (_fill_triangle):
+    the same picture to the bit (colours interpolated over the corners, depth, flat colours, the
+    top-left rule on the shared edge) and the same g-buffer for per-pixel shading. With a big
+    jitter some cells fold over (back faces, overlapping cells) and corners fall off the screen."""
+    rng = np.random.default_rng(int(jitter))
+    rows, cols, width, height = 13, 15, 64, 48
+    gx, gy = np.meshgrid(np.linspace(-3, width + 3, cols), np.linspace(-3, height + 3, rows))
+    pts = np.stack([(gx + rng.uniform(-jitter, jitter, gx.shape)).ravel(),
+                    (gy + rng.uniform(-jitter, jitter, gy.shape)).ravel()], axis=1)
+    pos = at_pixels(pts, depth=rng.uniform(1.0, 9.0, len(pts)), width=width, height=height)
+    tris = []
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
+            tris += [(a, e, b), (a, d, e)]
+    tris = np.array(tris)
+    colors = rng.uniform(0, 255, (len(tris) if flat else len(pts), 3)).astype(np.float32)
+    (c1, d1), (c2, d2) = _both_dispatches(
+        monkeypatch, lambda: draw_triangles(pos, tris, colors, SCREEN, width, height, flat=flat, parts=3))
+    assert np.isfinite(d1).mean() > 0.5
+    assert np.array_equal(d1, d2) and np.array_equal(c1, c2)
+    if not flat:  # per-pixel shading's g-buffer: each pixel's triangle and its weights
+        (t1, w1, s1), (t2, w2, s2) = _both_dispatches(monkeypatch, lambda: deferred_gbuffer(pos, tris, width, height))
+        drawn = np.isfinite(d1)
+        assert np.array_equal(t1[drawn], t2[drawn]) and np.array_equal(w1[drawn], w2[drawn])
+        assert len(np.unique(t1[drawn])) > 100
+
+
+def deferred_gbuffer(pos, tris, width, height):
+    """What the rasterizer leaves for per-pixel shading: (H, W) triangle, (H, W, 2) weights of its
+    vertices 0 and 1, (H, W) lit fraction."""
+    from relief.systems.generation.mesh import spans
+    from relief.systems.raster import RasterBuffers
+    from relief.systems.raster.kernels import vertex_kernel
+
+    buffers = RasterBuffers.one_chunk(len(pos), len(tris), height, 3)
+    buffers.fit_gbuffer(height, width)
+    ranges = spans(len(pos))
+    vertex_kernel(ranges, pos, SCREEN, width, height, buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
+    none = buffers.no_colors
+    depth = np.full((height, width), np.inf, np.float32)
+    buffers.draw(np.ascontiguousarray(tris, np.int32), np.zeros(1, np.int32), ranges, none, none, none, none, False,
+                 None, 0, np.inf, np.zeros(3, np.int64), np.empty((height, width, 3), np.uint8), depth, deferred=True)
+    return buffers.gbuffer
+
+
 @st.composite
 def layered(draw):
     n = draw(st.integers(2, 6))
@@ -298,16 +360,44 @@ def test_a_frame_is_the_same_on_one_thread_and_on_two():
     assert np.array_equal(one, two)
 
 
-def test_a_frame_is_the_same_whichever_threads_deal_the_bands(monkeypatch):
-    """numba's parallel loop (every launch but a first) and the process's own threads (a first
-    launch, while the loop compiles in the helper) draw the same picture."""
-    from relief.engine.app import render_frame
+def _frame_both_ways(monkeypatch, overrides):
+    """A frame of the default scene with ``overrides``, drawn by numba's parallel loop (every
+    launch but a first: a grid cell's two triangles in one pass) and by the process's own threads
+    (a first launch: triangles one by one), and the raster buffers of the last."""
+    from relief.engine.app import build_world, core_schedule
     from relief.engine.preset import apply_overrides
     from relief.engine.sources import resolve
     from relief.systems.raster.kernels import DISPATCH
 
-    preset = apply_overrides(resolve(None, [], (160, 120)), ["render.shadows=true"], "test")
-    monkeypatch.setitem(DISPATCH, "threads", False)
-    by_numba = render_frame(preset).copy()
-    monkeypatch.setitem(DISPATCH, "threads", True)
-    assert np.array_equal(render_frame(preset), by_numba)
+    preset = apply_overrides(resolve(None, [], (160, 120)), overrides, "test")
+    frames = []
+    for threads in (False, True):
+        monkeypatch.setitem(DISPATCH, "threads", threads)
+        world = build_world(preset)
+        core_schedule().run(world)
+        frames.append(world.resource("framebuffer").copy())
+    return frames, world.resource("raster_buffers")
+
+
+LOW = ["camera.position=[6, 9, 6]", "camera.target=[40, 2, 40]", "camera.near=0.5"]  # over a 65² map
+
+
+@pytest.mark.parametrize("overrides", [
+    ["render.shading=gouraud"],
+    ["render.shading=flat", "render.shadow_method=map", "render.shadow_filter=none"],
+    ["render.shading=phong", "render.shadow_filter=pcf5"],
+    ["render.shading=gouraud", "render.lod.max_error_px=1", "terrain.size=513"],  # LOD nodes and their skirts
+    ["render.shading=gouraud", "terrain.size=65", *LOW],  # triangles through the near plane and the guard band
+    ["render.shading=phong", "render.shadow_method=map", "terrain.size=65", *LOW],
+], ids=["gouraud", "flat-map", "phong-soft", "lod", "near-gouraud", "near-phong-map"])
+def test_a_frame_is_the_same_whichever_threads_deal_the_bands(monkeypatch, overrides):
+    """numba's parallel loop (every launch but a first, cells in pairs) and the process's own
+    threads (a first launch, while the loop compiles in the helper; triangles alone) draw the
+    same picture, to the bit, whatever the shading, shadows, level of detail and clipping."""
+    from relief.systems.raster.kernels import NEEDS_CLIP
+
+    (by_numba, by_threads), buffers = _frame_both_ways(monkeypatch, ["render.shadows=true", *overrides])
+    assert np.array_equal(by_threads, by_numba)
+    assert len(np.unique(by_numba.reshape(-1, 3), axis=0)) > 200  # a real picture, not a flat one
+    if "camera.near=0.5" in overrides:
+        assert np.any(buffers.outcode & NEEDS_CLIP)  # the clipping path was drawn, both ways
