@@ -20,8 +20,10 @@ whose time every command's first frame waits for).
 
 On a first launch the raster's bands are drawn by this process's own threads (:data:`workers`,
 started on first use) rather than by numba's ``prange``: that parallel loop over a kernel taking
-some forty arrays takes 3 s to compile on top of the kernel, in the helper the first frame waits
-for (``relief.systems.raster.kernels.DISPATCH``). Worker k is pinned with numba's thread k.
+some forty arrays takes 3 s to compile on top of the kernel, and its band kernel, drawing a grid
+cell's two triangles at once, 3 s more than the one-by-one kernel these threads run, in the
+helper the first frame waits for (``relief.systems.raster.kernels.DISPATCH``). Worker k is
+pinned with numba's thread k.
 """
 
 from __future__ import annotations
@@ -192,8 +194,9 @@ def run_on_threads(fn, args: tuple, n: int | None = None) -> None:
     threads running it (:func:`relief.engine.jit.fetch_add`).
 
     A first launch deals the raster's bands so rather than by a ``prange``: numba's parallel
-    loop over a kernel that takes some forty arrays compiles for 3 s on top of the kernel, where
-    these threads compile nothing. Later launches use numba's threads, which hold up better
+    loop over a kernel that takes some forty arrays compiles for 3 s on top of the kernel (and
+    its band kernel draws cells in pairs, 3 s longer to compile), where these threads compile
+    nothing. Later launches use numba's threads, which hold up better
     beside a busy process (no GIL to take between frames' pieces)."""
     n = numba.get_num_threads() if n is None else n
     if n <= 1:
