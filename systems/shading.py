@@ -137,15 +137,17 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
                   light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, out, out_ambient,
                   facing, cosine, exponent, weight):
     """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
-    (:data:`relief.engine.jit.vector_kernel`): :func:`_shade`'s formula in four loops, so
-    that three of them vectorise (loops over plain rows of floats; one reading materials by
-    band does not). The first writes each vertex's N·L and N·H to the scratch rows ``facing``
-    and ``cosine`` (N,); the second leaves its lit colour without the highlight, its
-    ambient-only colour, and its shininess and ``255 ks`` in ``exponent`` and ``weight``; the
-    third raises N·H to the power (:func:`power`, where libm's calls made the loop run one vertex
-    at a time), the fourth adds the highlight and clamps: the same sums in the same order as
-    :func:`_shade`'s. The 8193² flight's shading, in one process: 5.3 -> 4.3 ms with the power
-    apart, then 18 % less with the angles apart too (the default scene's 24 %)."""
+    (:data:`relief.engine.jit.vector_kernel`): :func:`_shade`'s formula in five loops over
+    plain rows of floats, indexed from the span's start. The first writes each vertex's N·L and
+    N·H to the scratch rows ``facing`` and ``cosine`` (N,); the second, reading the materials by
+    band, leaves its lit colour without the highlight and its shininess and ``255 ks`` in
+    ``exponent`` and ``weight``; the third its ambient-only colour; the fourth raises N·H to the
+    power (:func:`power`, where libm's calls made the loop run one vertex at a time), the fifth
+    adds the highlight and clamps: the same sums in the same order as :func:`_shade`'s. The
+    8193² flight's shading, in one process: 5.3 -> 4.3 ms with the power apart, then 18 % less
+    with the angles apart too (the default scene's 24 %); topdown-300's kernel 1.42 -> 0.50 ms
+    with the ambient-only colours apart and the bands' loop indexed from the span's start (the
+    two loops in one, with their six stores through two arrays, ran one vertex at a time)."""
     lx, ly, lz = np.float32(light[0]), np.float32(light[1]), np.float32(light[2])
     ex, ey, ez = np.float32(eye[0]), np.float32(eye[1]), np.float32(eye[2])
     amb = np.float32(ambient)
@@ -166,20 +168,29 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
     for k in range(x.shape[0]):
         nl[k], x[k] = _angles(pos[3 * k], pos[3 * k + 1], pos[3 * k + 2], nrm[3 * k], nrm[3 * k + 1], nrm[3 * k + 2],
                               light_kind, lx, ly, lz, ex, ey, ez)
-    for i in range(start, end):
-        m = band[i]
-        ambient_i = amb * band_ambient[m]
-        ndl = facing[i]
+    # The materials by band: an unsigned index needs no wraparound test; the ambient-only colours
+    # in a loop of their own, since the two loops together ran 2.3 times slower than apart.
+    bnd = band[start:end]
+    dark = out_ambient[start:end].reshape(-1)
+    r, g, b = light_color[0], light_color[1], light_color[2]
+    for k in range(x.shape[0]):
+        m = np.uint32(bnd[k])
+        ambient_k = amb * band_ambient[m]
+        ndl = nl[k]
         diffuse = band_kd[m] * ndl if ndl > zero else zero
-        exponent[i] = band_shininess[m]
-        weight[i] = top * band_ks[m]
-        for ch in range(3):
-            base = band_color[m, ch]
-            out[i, ch] = base * (ambient_i + diffuse * light_color[ch])
-            out_ambient[i, ch] = min(max(base * ambient_i, zero), top)
+        n[k] = band_shininess[m]
+        w[k] = top * band_ks[m]
+        lit[3 * k] = band_color[m, 0] * (ambient_k + diffuse * r)
+        lit[3 * k + 1] = band_color[m, 1] * (ambient_k + diffuse * g)
+        lit[3 * k + 2] = band_color[m, 2] * (ambient_k + diffuse * b)
+    for k in range(x.shape[0]):
+        m = np.uint32(bnd[k])
+        ambient_k = amb * band_ambient[m]
+        dark[3 * k] = min(max(band_color[m, 0] * ambient_k, zero), top)
+        dark[3 * k + 1] = min(max(band_color[m, 1] * ambient_k, zero), top)
+        dark[3 * k + 2] = min(max(band_color[m, 2] * ambient_k, zero), top)
     for k in range(x.shape[0]):
         x[k] = w[k] * power(x[k], n[k])
-    r, g, b = light_color[0], light_color[1], light_color[2]
     for k in range(x.shape[0]):
         s = x[k]
         lit[3 * k] = min(max(lit[3 * k] + s * r, zero), top)

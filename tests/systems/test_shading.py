@@ -67,6 +67,27 @@ def test_gouraud_matches_the_formula(scene, kind):
     np.testing.assert_allclose(out_ambient, np.clip(color[band] * 0.15, 0, 255), atol=1e-3)
 
 
+def test_gouraud_in_uneven_spans_matches_one_span_and_leaves_the_rest(scene):
+    """The span kernel indexes views from each span's start: spans that start anywhere give the
+    one-span colours to the bit, and vertices outside every span keep what they held."""
+    pos, nrm, band, color, kd, ks, shin = scene
+    light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), np.zeros(3))
+    eye = np.array([3.0, 40.0, -25.0])
+    results = []
+    for ranges in (spans(len(pos)), np.array([[3, 10], [10, 211], [250, 499]], np.int64)):
+        out = np.full((len(pos), 3), -1.0, np.float32)
+        out_ambient = np.full_like(out, -2.0)
+        gouraud(ranges, pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE, eye, 0.15,
+                NO_HAZE, out, out_ambient)
+        results.append((out, out_ambient))
+    (whole, whole_amb), (parts, parts_amb) = results
+    inside = np.zeros(len(pos), bool)
+    inside[3:211] = inside[250:499] = True
+    np.testing.assert_array_equal(parts[inside], whole[inside])
+    np.testing.assert_array_equal(parts_amb[inside], whole_amb[inside])
+    assert (parts[~inside] == -1.0).all() and (parts_amb[~inside] == -2.0).all()
+
+
 @pytest.mark.parametrize("glow", [False, True])
 def test_gouraud_fades_into_the_haze_as_the_haze_pass_does(scene, glow):
     # the haze is applied in the lighting's own pass: exactly what lighting, then the haze's
