@@ -36,6 +36,8 @@ from .primitives import (
     GUARD,
     HALF_PIXEL,
     SUBPIXEL,
+    TILE_BITS,
+    TILE_MASK,
     box_distance,
     clear_rows,
     edge_setup,
@@ -233,23 +235,36 @@ def _varyings_span(start, end, inv_w, lit, ambient, light_tex, use_colors, use_s
 
 
 @inline_kernel
-def shadow_factor(u, v, d, shadow_map, block, radius):
+def _texel(tiles, y, x):
+    """Texel (y, x) >= 0 of a shadow map held in tiles (:attr:`relief.systems.shadow.ShadowMap.tiles`):
+    a row of tiles a row of the array. Unsigned indices: numba tests a signed one for being
+    negative."""
+    return tiles[np.uint64(y >> TILE_BITS),
+                 np.uint64(((x >> TILE_BITS) << (2 * TILE_BITS)) | ((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK))]
+
+
+@inline_kernel
+def shadow_factor(u, v, d, tiles, block, radius):
     """Lit fraction of a point at shadow-map texel position (u, v) with light depth d: 1 lit,
     0 hidden.
 
     The shadow map holds biased depths in [0, 1]; texel (iu, iv) covers u in [iu, iu + 1).
-    Points outside the map are lit. ``radius`` r > 0 averages the test over (2r + 1)² texels
-    (percentage-closer filtering); ``block[..., 0]`` and ``block[..., 1]`` hold the map's min and
-    max over each such block, which settle the common cases (all lit, all hidden) in one lookup —
-    exactly, since every tap then agrees.
+    ``tiles`` holds it in square tiles (:attr:`relief.systems.shadow.ShadowMap.tiles`): texels
+    near each other on the map, which a frame's neighbouring pixels read, share cache lines
+    whichever way the light falls across the screen. Points outside the map are lit.
+    ``radius`` r > 0 averages the test over (2r + 1)² texels (percentage-closer filtering);
+    ``block[..., 0]`` and ``block[..., 1]`` hold the map's min and max over each such block,
+    which settle the common cases (all lit, all hidden) in one lookup — exactly, since every tap
+    then agrees.
     """
-    size = shadow_map.shape[0]
+    size = block.shape[0] if radius > 0 else tiles.shape[0] << TILE_BITS  # tiles: (T, T TILE²)
     iu = np.int64(np.floor(u))
     iv = np.int64(np.floor(v))
     if radius == 0:
+        # tiles past the map's edge hold +inf (lit), as points outside it are
         if iu < 0 or iv < 0 or iu >= size or iv >= size:
             return np.float32(1.0)
-        return np.float32(1.0) if d <= shadow_map[iv, iu] else np.float32(0.0)
+        return np.float32(1.0) if d <= _texel(tiles, iv, iu) else np.float32(0.0)
     lit = 0
     if iu - radius >= 0 and iv - radius >= 0 and iu + radius < size and iv + radius < size:
         if d <= block[iv, iu, 0]:
@@ -258,11 +273,11 @@ def shadow_factor(u, v, d, shadow_map, block, radius):
             return np.float32(0.0)
         for y in range(iv - radius, iv + radius + 1):  # inside the map: no bounds checks, no branches
             for x in range(iu - radius, iu + radius + 1):
-                lit += np.int64(d <= shadow_map[y, x])
+                lit += np.int64(d <= _texel(tiles, y, x))
     else:
         for y in range(iv - radius, iv + radius + 1):
             for x in range(iu - radius, iu + radius + 1):
-                if x < 0 or y < 0 or x >= size or y >= size or d <= shadow_map[y, x]:
+                if x < 0 or y < 0 or x >= size or y >= size or d <= _texel(tiles, y, x):
                     lit += 1
     n = (2 * radius + 1) * (2 * radius + 1)
     return np.float32(lit) / np.float32(n)
@@ -752,7 +767,8 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     faces = (tri_lit, tri_amb, flat)
         (T, 3) float32 triangle colours, used when ``flat``
     shadow = (shadows, affine, shadow_map, block, radius, field, soft, chunk_light)
-        bool; bool, W = 1 for every vertex (directional light); (S, S) float32; (S, S, 2)
+        bool; bool, W = 1 for every vertex (directional light); the map in tiles (T, T TILE²)
+        float32 (:attr:`relief.systems.shadow.ShadowMap.tiles`); (S, S, 2)
         float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard);
         bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 2) and
         ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft;

@@ -21,6 +21,12 @@ HALF_PIXEL = SUBPIXEL // 2
 # beyond, triangles are clipped to the guard band so fixed-point screen coordinates stay small.
 GUARD = 4.0
 
+# The shadow map as the main pass reads it: square tiles of TILE x TILE texels, each tile's
+# texels side by side in memory (relief.systems.shadow.ShadowMap.tiles).
+TILE_BITS = 2
+TILE = 1 << TILE_BITS
+TILE_MASK = TILE - 1
+
 
 @inline_kernel
 def box_distance(eye, x0, x1, y0, y1, z0, z1):

@@ -16,10 +16,10 @@ from relief.engine.jit import bands
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import pixel_footprint, terrain_bounds
-from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel
+from relief.systems.raster.primitives import TILE, band_split_kernel, chunk_rows_kernel
 
 from .heightfield import ShadowField
-from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel
+from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel, tile_kernel
 
 __all__ = ["SYSTEMS", "ShadowField", "ShadowMap", "directional_light_matrix", "install", "orthographic",
            "point_light_matrix", "shadow_system", "uses_field"]
@@ -35,6 +35,9 @@ class ShadowMap:
 
     size: int
     depth: np.ndarray  # (S, S) float32, biased depth in [0, 1]; +inf where nothing was drawn
+    # The same map as the main pass reads it, in tiles (T, T TILE²), T = ceil(S / TILE)
+    # (:func:`~relief.systems.shadow.kernels.tile_kernel`); made by :meth:`retile`.
+    tiles: np.ndarray | None = None
     light_from_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     affine: bool = True  # an orthographic (directional) light: W = 1 everywhere
     light_tex: np.ndarray | None = None  # (N, 4) float32, each caster vertex's homogeneous (U, V, D, W)
@@ -57,6 +60,13 @@ class ShadowMap:
     _row_texels: np.ndarray | None = None
     _row_cost: np.ndarray | None = None
     _receiver_scratch: tuple = ()
+
+    def retile(self) -> None:
+        """Copy :attr:`depth` into :attr:`tiles` (after every pass that draws the map)."""
+        n = -(-self.size // TILE)
+        if self.tiles is None or self.tiles.shape[0] != n:
+            self.tiles = np.empty((n, n * TILE * TILE), np.float32)
+        tile_kernel(self.depth, self.tiles)
 
     def fit(self, mesh, parts: int) -> None:
         """(Re)allocate the pass's buffers for ``mesh`` and ``parts`` bands, only when they change."""
@@ -191,6 +201,7 @@ def shadow_system(world: World) -> None:
     shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._bounds,
                          shadow._screen, shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius),
                          CONSTANT_BIAS, shadow._row_texels, shadow.depth)
+    shadow.retile()
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:
             shadow._block_filter = BlockMinMax(shadow.size, settings.pcf_radius)

@@ -22,7 +22,18 @@ import numpy as np
 from numba import prange
 
 from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk
-from relief.systems.raster.primitives import GUARD, HALF_PIXEL, SUBPIXEL, clear_rows, edge_setup, edge_steps, pixel_bounds, transform_point, viewport
+from relief.systems.raster.primitives import (
+    GUARD,
+    HALF_PIXEL,
+    SUBPIXEL,
+    TILE,
+    clear_rows,
+    edge_setup,
+    edge_steps,
+    pixel_bounds,
+    transform_point,
+    viewport,
+)
 
 MAX_SLOPE_BIAS = 0.01  # depth units: edge-on triangles would otherwise get an unbounded offset
 
@@ -196,6 +207,28 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
                     _fill_depth_pair(screen[a, 0], ya - shift, depth[a], screen[b, 0], yb - shift, depth[b],
                                      screen[c, 0], yc - shift, depth[c], screen[d, 0], yd - shift, depth[d],
                                      use1, use2, slope_factor, constant, band)
+    chunk_size(old)
+
+
+@parallel_kernel
+def tile_kernel(depth, tiles):
+    """Copy the map ``depth`` (S, S) float32 into ``tiles`` (T, T TILE²), T = ceil(S / TILE):
+    texel (y, x) to row y // TILE, column (x // TILE) TILE² + (y % TILE) TILE + x % TILE — a
+    row of tiles a row, each tile's texels side by side — the texels past the map's edge +inf
+    (lit, as points outside the map are). The main pass reads the map so:
+    neighbouring pixels read texels a few apart in both directions, and along a row of the
+    screen that is rows of the map apart for most lights, a cache line each in the plain layout.
+    """
+    size = depth.shape[0]
+    n = tiles.shape[0]
+    old = chunk_size(row_chunk(n))  # rows of tiles go to whichever thread is free
+    for ty in prange(n):
+        for tx in range(n):
+            for y in range(TILE):
+                j = ty * TILE + y
+                for x in range(TILE):
+                    i = tx * TILE + x
+                    tiles[ty, (tx * TILE + y) * TILE + x] = depth[j, i] if j < size and i < size else np.float32(np.inf)
     chunk_size(old)
 
 

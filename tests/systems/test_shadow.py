@@ -216,3 +216,49 @@ def test_the_shadow_map_is_the_same_however_its_rows_are_split():
                              np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
                              _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, texels, got)
         assert (texels == np.isfinite(want).sum(axis=1)).all()  # what the next split weighs
+
+
+@pytest.mark.parametrize("size", [64, 1001])
+def test_the_main_pass_reads_the_map_in_tiles_texel_for_texel(size):
+    """ShadowMap.tiles holds every texel of the map where shadow_factor looks for it, and +inf
+    (lit) past the map's edge when the size is not a multiple of the tile's."""
+    from relief.systems.raster.kernels import _texel
+    from relief.systems.raster.primitives import TILE
+    from relief.systems.shadow import ShadowMap
+
+    rng = np.random.default_rng(size)
+    shadow = ShadowMap(size, rng.random((size, size)).astype(np.float32))
+    shadow.depth[rng.random((size, size)) < 0.1] = np.inf  # texels nothing was drawn on
+    shadow.retile()
+    n = -(-size // TILE)
+    assert shadow.tiles.shape == (n, n * TILE * TILE)
+    texel = _texel.py_func
+    ys, xs = np.meshgrid(np.arange(n * TILE), np.arange(n * TILE), indexing="ij")
+    got = np.array([texel(shadow.tiles, int(y), int(x)) for y, x in zip(ys.ravel(), xs.ravel(), strict=True)]).reshape(ys.shape)
+    np.testing.assert_array_equal(got[:size, :size], shadow.depth)
+    assert np.isinf(got[size:, :]).all() and np.isinf(got[:, size:]).all()
+
+
+@pytest.mark.parametrize("radius", [0, 1, 2])
+def test_the_shadow_test_on_tiles_matches_the_plain_map(radius):
+    """shadow_factor over the tiled map against the same test written over the plain (S, S)
+    map, for points inside, on and beyond the map's edges (lit there), every PCF radius."""
+    from relief.systems.raster.kernels import shadow_factor
+    from relief.systems.shadow import ShadowMap
+    from relief.systems.shadow.kernels import BlockMinMax
+
+    size = 61
+    rng = np.random.default_rng(radius)
+    shadow = ShadowMap(size, rng.random((size, size)).astype(np.float32))
+    shadow.retile()
+    block = np.empty((size, size, 2), np.float32)
+    BlockMinMax(size, max(radius, 1))(shadow.depth, block)
+    test = shadow_factor.py_func
+    for _ in range(3000):
+        u, v = rng.uniform(-4, size + 4, 2).astype(np.float32)
+        d = np.float32(rng.random())
+        iu, iv = int(np.floor(u)), int(np.floor(v))
+        taps = [shadow.depth[y, x] if 0 <= y < size and 0 <= x < size else np.inf
+                for y in range(iv - radius, iv + radius + 1) for x in range(iu - radius, iu + radius + 1)]
+        want = np.float32(sum(d <= t for t in taps)) / np.float32(len(taps))
+        assert test(u, v, d, shadow.tiles, block, radius) == want, (u, v, d)
