@@ -17,7 +17,9 @@ The launch that waits deals the raster's bands to its own threads (``draw_bands`
 the bands, which every later launch uses, with its band kernel that draws a grid cell's two
 triangles in one pass, takes about 13 s more to compile. The helper compiles that loop after
 it is ready, for the next launch, while the first one draws (on one of the cores: the first
-launch's frames are slower until it is done).
+launch's frames are slower until it is done); a launch that finds only the band kernel cached
+starts a helper for the loop alone, and of two such helpers one compiles it, the other leaves
+it to that one (:func:`compile_loop_once`).
 
 The helper calls the kernels with tiny arrays of the same types as the real frame's, which
 compiles exactly the variants the frame needs (``tests/engine/app/test_warmup.py`` checks that
@@ -283,8 +285,50 @@ def start() -> Helper | None:
     return Helper(process, claims)
 
 
+def _loop_lock_path() -> str | None:
+    """The lock file beside numba's cache of the loop over the bands (None when numba does not
+    say where that is)."""
+    from relief.systems.raster.kernels import raster_bands
+
+    try:
+        return os.path.join(os.path.dirname(raster_bands._cache._cache_file._index_path), "relief-loop.lock")
+    except AttributeError:
+        return None
+
+
+def compile_loop_once(lock_path: str | None = None) -> bool:
+    """Compile numba's loop over the bands for the next launch (:func:`compile_raster_kernel`)
+    unless another process is compiling it: a second launch soon after a first finds the loop
+    not yet cached and starts a :data:`LOOP_ONLY` helper while the first launch's helper may
+    still be at it — two processes compiling one kernel for 13 s on a two-core machine the
+    launches draw on. The one that compiles holds an exclusive lock on a file beside the cache
+    (``lock_path``, :func:`_loop_lock_path` by default) until it is done (or ends: the system
+    drops the lock of a process that dies). Returns whether this process compiled it."""
+    path = _loop_lock_path() if lock_path is None else lock_path
+    fd = None
+    if path is not None:
+        try:
+            import fcntl
+
+            fd = os.open(path, os.O_CREAT | os.O_WRONLY, 0o644)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return False  # another process holds it: that one compiles the loop
+        except (ImportError, OSError):  # no flock here, or no writable cache dir: compile anyway
+            if fd is not None:
+                os.close(fd)
+            fd = None
+    try:
+        compile_raster_kernel(parallel_loop=True)
+    finally:
+        if fd is not None:
+            os.close(fd)
+    return True
+
+
 if __name__ == "__main__" and sys.argv[1:] == [LOOP_ONLY]:
-    compile_raster_kernel(parallel_loop=True)  # a first launch's helper ended before it got to it
+    compile_loop_once()  # a first launch's helper ended before it got to it, or is at it still
 elif __name__ == "__main__":
     claims_dir = sys.argv[1] if len(sys.argv) > 1 else None
     for early_name, early_step in EARLY:
@@ -298,4 +342,4 @@ elif __name__ == "__main__":
             open(os.path.join(claims_dir, READY), "w").close()
         except OSError:
             pass  # the launch has gone, or waits for this process to end
-    compile_raster_kernel(parallel_loop=True)  # for the next launch; nobody waits for it
+    compile_loop_once()  # for the next launch; nobody waits for it

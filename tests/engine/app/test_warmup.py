@@ -196,3 +196,26 @@ def test_a_launch_finding_only_the_band_kernel_draws_with_it_and_has_the_loop_co
     assert warmup.start() is None
     assert started == [[sys.executable, "-m", "relief.engine.app.warmup", warmup.LOOP_ONLY]]
     assert DISPATCH["threads"]
+
+
+def test_only_one_process_at_a_time_compiles_the_loop_over_the_bands(tmp_path, monkeypatch):
+    """A helper that finds the loop's lock held (another helper compiling it) leaves it to that
+    one; once the lock is free, the next compiles; a lock that cannot be made compiles anyway."""
+    import fcntl
+
+    from relief.engine.app import warmup
+
+    compiled = []
+    monkeypatch.setattr(warmup, "compile_raster_kernel", lambda parallel_loop=False: compiled.append(parallel_loop))
+    lock = str(tmp_path / "relief-loop.lock")
+    holder = os.open(lock, os.O_CREAT | os.O_WRONLY)
+    fcntl.flock(holder, fcntl.LOCK_EX)  # another process compiling the loop
+    assert not warmup.compile_loop_once(lock)
+    assert compiled == []
+    os.close(holder)  # that one is done (or has died)
+    assert warmup.compile_loop_once(lock)
+    assert compiled == [True]
+    assert warmup.compile_loop_once(lock)  # the lock was released after the compile
+    assert warmup.compile_loop_once(str(tmp_path / "no such dir" / "relief-loop.lock"))
+    assert compiled == [True, True, True]
+    assert warmup._loop_lock_path().endswith("relief-loop.lock")
