@@ -487,6 +487,11 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     :func:`_fill_triangle`, so a first launch, which waits for the band kernel, draws one by one.
     """
     a, b, c, d, use1, use2, t = cell
+    # Unsigned indices: numba tests a signed index for being negative, at every load and store.
+    a = np.uint64(a)
+    b = np.uint64(b)
+    c = np.uint64(c)
+    d = np.uint64(d)
     xa = screen[a, 0]
     ya = screen[a, 1]
     xb = screen[b, 0]
@@ -551,11 +556,11 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     # flat: each triangle's colours (triangle 2's only read where it is drawn)
     lit1r = lit1g = lit1b = lit2r = lit2g = lit2b = amb1r = amb1g = amb1b = amb2r = amb2g = amb2b = zero
     if flat:
-        lit1r, lit1g, lit1b = tri_lit[t, 0], tri_lit[t, 1], tri_lit[t, 2]
-        amb1r, amb1g, amb1b = tri_amb[t, 0], tri_amb[t, 1], tri_amb[t, 2]
+        lit1r, lit1g, lit1b = tri_lit[np.uint64(t), 0], tri_lit[np.uint64(t), 1], tri_lit[np.uint64(t), 2]
+        amb1r, amb1g, amb1b = tri_amb[np.uint64(t), 0], tri_amb[np.uint64(t), 1], tri_amb[np.uint64(t), 2]
         if front2:
-            lit2r, lit2g, lit2b = tri_lit[t + 1, 0], tri_lit[t + 1, 1], tri_lit[t + 1, 2]
-            amb2r, amb2g, amb2b = tri_amb[t + 1, 0], tri_amb[t + 1, 1], tri_amb[t + 1, 2]
+            lit2r, lit2g, lit2b = tri_lit[np.uint64(t + 1), 0], tri_lit[np.uint64(t + 1), 1], tri_lit[np.uint64(t + 1), 2]
+            amb2r, amb2g, amb2b = tri_amb[np.uint64(t + 1), 0], tri_amb[np.uint64(t + 1), 1], tri_amb[np.uint64(t + 1), 2]
     elif deferred and clipped:
         lra, lrb, lrc = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT]
         lga, lgb, lgc = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1]
@@ -568,6 +573,7 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
             aga, agb, agc, agd = vary[a, V_AMB + 1], vary[b, V_AMB + 1], vary[c, V_AMB + 1], vary[d, V_AMB + 1]
             aba, abb, abc, abd = vary[a, V_AMB + 2], vary[b, V_AMB + 2], vary[c, V_AMB + 2], vary[d, V_AMB + 2]
     for j in range(j_lo, j_hi + 1):
+        jr = np.uint64(j)
         f0 = f0_row
         f1 = f1_row
         f2 = f2_row
@@ -575,6 +581,7 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
         g1 = g1_row
         g2 = g2_row
         for i in range(i_lo, i_hi + 1):
+            ir = np.uint64(i)
             in1 = (f0 | f1 | f2) >= 0
             if in1 or (g0 | g1 | g2) >= 0:
                 # the weights of a, c, b, d: triangle 1's (a, c, b), or triangle 2's (a, b, d)
@@ -590,8 +597,8 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
                     wc = zero
                 iw = wa * iwa + wc * iwc + wb * iwb + wd * iwd
                 z = one / iw
-                if z < depth[j, i] and z <= far32:
-                    depth[j, i] = z
+                if z < depth[jr, ir] and z <= far32:
+                    depth[jr, ir] = z
                     lit = one
                     if shadows and fixed >= zero:
                         lit = fixed
@@ -608,14 +615,14 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
                                                 (wa * va + wc * vc + wb * vb + wd * vd) * q,
                                                 (wa * da + wc * dc + wb * db + wd * dd) * q, shadow_map, block, radius)
                     if deferred:
-                        tri_id[j, i] = t if in1 else t + 1
+                        tri_id[jr, ir] = t if in1 else t + 1
                         if clipped:
-                            bary[j, i, 0] = (wa * lra + wc * lrc + wb * lrb) * z
-                            bary[j, i, 1] = (wa * lga + wc * lgc + wb * lgb) * z
+                            bary[jr, ir, 0] = (wa * lra + wc * lrc + wb * lrb) * z
+                            bary[jr, ir, 1] = (wa * lga + wc * lgc + wb * lgb) * z
                         else:  # the weights of the triangle's vertices 0 (a) and 1 (b, or d)
-                            bary[j, i, 0] = (wa * iwa) * z
-                            bary[j, i, 1] = (wb * iwb if in1 else wd * iwd) * z
-                        shade[j, i] = lit
+                            bary[jr, ir, 0] = (wa * iwa) * z
+                            bary[jr, ir, 1] = (wb * iwb if in1 else wd * iwd) * z
+                        shade[jr, ir] = lit
                     else:
                         # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
                         # too: no clamp needed before rounding.
@@ -642,9 +649,9 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
                                 r += lit * ((wa * lra + wc * lrc + wb * lrb + wd * lrd) * z - r)
                                 g += lit * ((wa * lga + wc * lgc + wb * lgb + wd * lgd) * z - g)
                                 bl += lit * ((wa * lba + wc * lbc + wb * lbb + wd * lbd) * z - bl)
-                        color[j, i, 0] = np.uint8(r + rounding)
-                        color[j, i, 1] = np.uint8(g + rounding)
-                        color[j, i, 2] = np.uint8(bl + rounding)
+                        color[jr, ir, 0] = np.uint8(r + rounding)
+                        color[jr, ir, 1] = np.uint8(g + rounding)
+                        color[jr, ir, 2] = np.uint8(bl + rounding)
             f0 += f0_dx
             f1 += f1_dx
             f2 += f2_dx
@@ -936,19 +943,20 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
         t_end = chunk_start[k] + cum[n + 1] - cum[n]
         while t < t_end:
             first = t
-            i0 = triangles[t, 0]
-            i1 = triangles[t, 1]
-            i2 = triangles[t, 2]
+            tu = np.uint64(t)
+            i0 = triangles[tu, 0]
+            i1 = triangles[tu, 1]
+            i2 = triangles[tu, 2]
             t += 1
-            o0 = outcode[i0]
-            o1 = outcode[i1]
-            o2 = outcode[i2]
+            o0 = outcode[np.uint64(i0)]
+            o1 = outcode[np.uint64(i1)]
+            o2 = outcode[np.uint64(i2)]
             i3 = i2  # the cell's fourth corner; a lone triangle's is its third
             o3 = o2
             pair = False
-            if t < t_end and triangles[t, 0] == i0 and triangles[t, 2] == i1:
-                i3 = triangles[t, 1]
-                o3 = outcode[i3]
+            if t < t_end and triangles[tu + np.uint64(1), 0] == i0 and triangles[tu + np.uint64(1), 2] == i1:
+                i3 = triangles[tu + np.uint64(1), 1]
+                o3 = outcode[np.uint64(i3)]
                 if ((o0 | o1 | o2 | o3) & NEEDS_CLIP) == 0:
                     pair = True
                     t += 1
@@ -965,10 +973,10 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
             clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
             pieces = 1
             if not clipped:
-                y0 = screen[i0, 1]
-                y1 = screen[i1, 1]
-                y2 = screen[i2, 1]
-                y3 = screen[i3, 1]
+                y0 = screen[np.uint64(i0), 1]
+                y1 = screen[np.uint64(i1), 1]
+                y2 = screen[np.uint64(i2), 1]
+                y3 = screen[np.uint64(i3), 1]
                 if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
                     continue  # misses this band
             else:

@@ -130,13 +130,15 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
         g2 = g2_row
         p = np.float32(p_row)
         q = np.float32(q_row)
+        jr = np.uint64(j)  # unsigned indices: numba tests a signed one for being negative
         for i in range(i_lo, i_hi + 1):
+            ir = np.uint64(i)
             if (f0 | f1 | f2) >= 0:
-                if p < target[j, i]:
-                    target[j, i] = p
+                if p < target[jr, ir]:
+                    target[jr, ir] = p
             elif (g0 | g1 | g2) >= 0:
-                if q < target[j, i]:
-                    target[j, i] = q
+                if q < target[jr, ir]:
+                    target[jr, ir] = q
             f0 += f0_dx
             f1 += f1_dx
             f2 += f2_dx
@@ -184,28 +186,33 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
                 continue
             t = chunk_start[k]
             while t < chunk_end[k]:
-                a = triangles[t, 0]
-                b = triangles[t, 1]
-                c = triangles[t, 2]
+                tu = np.uint64(t)  # unsigned indices: numba tests a signed one for being negative
+                a = triangles[tu, 0]
+                b = triangles[tu, 1]
+                c = triangles[tu, 2]
                 t += 1
                 d = c
                 pair = False
-                if t < chunk_end[k] and triangles[t, 0] == a and triangles[t, 2] == b:
-                    d = triangles[t, 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
+                if t < chunk_end[k] and triangles[tu + np.uint64(1), 0] == a and triangles[tu + np.uint64(1), 2] == b:
+                    d = triangles[tu + np.uint64(1), 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
                     t += 1
                     pair = True
-                ya = screen[a, 1]
-                yb = screen[b, 1]
-                yc = screen[c, 1]
-                yd = screen[d, 1]
+                au = np.uint64(a)
+                bu = np.uint64(b)
+                cu = np.uint64(c)
+                du = np.uint64(d)
+                ya = screen[au, 1]
+                yb = screen[bu, 1]
+                yc = screen[cu, 1]
+                yd = screen[du, 1]
                 if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
                     continue  # misses this band
                 # A triangle with a vertex behind a point light cannot cast onto what the map covers.
-                use1 = usable[a] and usable[b] and usable[c]
-                use2 = pair and usable[a] and usable[d] and usable[b]
+                use1 = usable[au] and usable[bu] and usable[cu]
+                use2 = pair and usable[au] and usable[du] and usable[bu]
                 if use1 or use2:
-                    _fill_depth_pair(screen[a, 0], ya - shift, depth[a], screen[b, 0], yb - shift, depth[b],
-                                     screen[c, 0], yc - shift, depth[c], screen[d, 0], yd - shift, depth[d],
+                    _fill_depth_pair(screen[au, 0], ya - shift, depth[au], screen[bu, 0], yb - shift, depth[bu],
+                                     screen[cu, 0], yc - shift, depth[cu], screen[du, 0], yd - shift, depth[du],
                                      use1, use2, slope_factor, constant, band)
     chunk_size(old)
 
