@@ -851,11 +851,11 @@ def _begin_band(p, bounds, background, color, depth, row_pixels):
         bg0 = np.uint8(background[0])
         bg1 = np.uint8(background[1])
         bg2 = np.uint8(background[2])
-        for j in range(lo, hi):
-            for i in range(depth.shape[1]):
-                color[j, i, 0] = bg0
-                color[j, i, 1] = bg1
-                color[j, i, 2] = bg2
+        rows = color[lo:hi].reshape(-1)  # the band's rows as one run of bytes, indexed from 0
+        for k in range(rows.shape[0] // 3):
+            rows[3 * k] = bg0
+            rows[3 * k + 1] = bg1
+            rows[3 * k + 2] = bg2
     return lo, hi, np.int64(lo) * SUBPIXEL + HALF_PIXEL, np.int64(hi) * SUBPIXEL - HALF_PIXEL
 
 
