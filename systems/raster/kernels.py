@@ -840,10 +840,13 @@ def draw_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
 
 
 @inline_kernel
-def _begin_band(p, bounds, background, color, depth, row_pixels):
+def _begin_band(p, bounds, background, color, depth, row_pixels, flat):
     """Clear band ``p``'s rows (:func:`clear_rows` counts the pixels the last frame covered in
     them first) and return its rows ``lo`` to ``hi - 1`` and the fixed-point centres of its first
-    and last row."""
+    and last row. With ``flat`` (a constant at each call site) the colour rows are cleared as one
+    run of bytes indexed from 0, a loop that vectorises (the raster 0.94-0.97x, one process) but
+    compiles about a second longer: a first launch's driver, whose kernel that launch waits for,
+    clears them pixel by pixel."""
     lo = bounds[p]
     hi = bounds[p + 1]
     if lo < hi:
@@ -851,11 +854,18 @@ def _begin_band(p, bounds, background, color, depth, row_pixels):
         bg0 = np.uint8(background[0])
         bg1 = np.uint8(background[1])
         bg2 = np.uint8(background[2])
-        rows = color[lo:hi].reshape(-1)  # the band's rows as one run of bytes, indexed from 0
-        for k in range(rows.shape[0] // 3):
-            rows[3 * k] = bg0
-            rows[3 * k + 1] = bg1
-            rows[3 * k + 2] = bg2
+        if flat:
+            rows = color[lo:hi].reshape(-1)
+            for k in range(rows.shape[0] // 3):
+                rows[3 * k] = bg0
+                rows[3 * k + 1] = bg1
+                rows[3 * k + 2] = bg2
+        else:
+            for j in range(lo, hi):
+                for i in range(depth.shape[1]):
+                    color[j, i, 0] = bg0
+                    color[j, i, 1] = bg1
+                    color[j, i, 2] = bg2
     return lo, hi, np.int64(lo) * SUBPIXEL + HALF_PIXEL, np.int64(hi) * SUBPIXEL - HALF_PIXEL
 
 
@@ -873,7 +883,7 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
     height, width = depth.shape
-    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels)
+    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, False)
     if lo >= hi:
         return
     for n in range(n_visible):
@@ -931,7 +941,7 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
     height, width = depth.shape
-    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels)
+    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, True)
     if lo >= hi:
         return
     for n in range(n_visible):
