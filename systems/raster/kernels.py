@@ -348,6 +348,10 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     Front faces have negative signed area here (counter-clockwise in OpenGL's y-up window
     coordinates); back faces and degenerate triangles are skipped.
     """
+    # Unsigned indices: numba tests a signed index for being negative, at every load and store.
+    a = np.uint64(a)
+    b = np.uint64(b)
+    c = np.uint64(c)
     x0 = screen[a, 0]
     y0 = screen[a, 1]
     x1 = screen[b, 0]
@@ -389,8 +393,8 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
     lr0 = lr1 = lr2 = lg0 = lg1 = lg2 = lb0 = lb1 = lb2 = zero
     ar0 = ar1 = ar2 = ag0 = ag1 = ag2 = ab0 = ab1 = ab2 = zero
     if flat:
-        lr0, lg0, lb0 = tri_lit[t, 0], tri_lit[t, 1], tri_lit[t, 2]
-        ar0, ag0, ab0 = tri_amb[t, 0], tri_amb[t, 1], tri_amb[t, 2]
+        lr0, lg0, lb0 = tri_lit[np.uint64(t), 0], tri_lit[np.uint64(t), 1], tri_lit[np.uint64(t), 2]
+        ar0, ag0, ab0 = tri_amb[np.uint64(t), 0], tri_amb[np.uint64(t), 1], tri_amb[np.uint64(t), 2]
     elif deferred and not clipped:
         # The weights of the triangle's vertices 0 and 1 (a, and c since the swap) as varyings.
         lr0 = iw0
@@ -404,18 +408,20 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
             ag0, ag1, ag2 = vary[a, V_AMB + 1], vary[b, V_AMB + 1], vary[c, V_AMB + 1]
             ab0, ab1, ab2 = vary[a, V_AMB + 2], vary[b, V_AMB + 2], vary[c, V_AMB + 2]
     for j in range(j_lo, j_hi + 1):
+        jr = np.uint64(j)
         e0 = e0_row
         e1 = e1_row
         e2 = e2_row
         for i in range(i_lo, i_hi + 1):
+            ir = np.uint64(i)
             if (e0 | e1 | e2) >= 0:
                 w0 = np.float32(e0 - bias0) * inv_area
                 w1 = np.float32(e1 - bias1) * inv_area
                 w2 = np.float32(e2 - bias2) * inv_area
                 iw = w0 * iw0 + w1 * iw1 + w2 * iw2
                 z = one / iw
-                if z < depth[j, i] and z <= far32:
-                    depth[j, i] = z
+                if z < depth[jr, ir] and z <= far32:
+                    depth[jr, ir] = z
                     lit = one
                     if shadows and fixed >= zero:
                         lit = fixed
@@ -431,10 +437,10 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
                             lit = shadow_factor((w0 * u0 + w1 * u1 + w2 * u2) * q, (w0 * v0 + w1 * v1 + w2 * v2) * q,
                                                 (w0 * d0 + w1 * d1 + w2 * d2) * q, shadow_map, block, radius)
                     if deferred:
-                        tri_id[j, i] = t
-                        bary[j, i, 0] = (w0 * lr0 + w1 * lr1 + w2 * lr2) * z
-                        bary[j, i, 1] = (w0 * lg0 + w1 * lg1 + w2 * lg2) * z
-                        shade[j, i] = lit
+                        tri_id[jr, ir] = t
+                        bary[jr, ir, 0] = (w0 * lr0 + w1 * lr1 + w2 * lr2) * z
+                        bary[jr, ir, 1] = (w0 * lg0 + w1 * lg1 + w2 * lg2) * z
+                        shade[jr, ir] = lit
                     else:
                         # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
                         # too: no clamp needed before rounding.
@@ -456,9 +462,9 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
                                 r += lit * ((w0 * lr0 + w1 * lr1 + w2 * lr2) * z - r)
                                 g += lit * ((w0 * lg0 + w1 * lg1 + w2 * lg2) * z - g)
                                 bl += lit * ((w0 * lb0 + w1 * lb1 + w2 * lb2) * z - bl)
-                        color[j, i, 0] = np.uint8(r + rounding)
-                        color[j, i, 1] = np.uint8(g + rounding)
-                        color[j, i, 2] = np.uint8(bl + rounding)
+                        color[jr, ir, 0] = np.uint8(r + rounding)
+                        color[jr, ir, 1] = np.uint8(g + rounding)
+                        color[jr, ir, 2] = np.uint8(bl + rounding)
             e0 += e0_dx
             e1 += e1_dx
             e2 += e2_dx
@@ -892,12 +898,13 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
             continue
         fixed = chunk_light[k] if shadows else np.float32(-1.0)
         for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
-            i0 = triangles[t, 0]
-            i1 = triangles[t, 1]
-            i2 = triangles[t, 2]
-            o0 = outcode[i0]
-            o1 = outcode[i1]
-            o2 = outcode[i2]
+            tu = np.uint64(t)
+            i0 = triangles[tu, 0]
+            i1 = triangles[tu, 1]
+            i2 = triangles[tu, 2]
+            o0 = outcode[np.uint64(i0)]
+            o1 = outcode[np.uint64(i1)]
+            o2 = outcode[np.uint64(i2)]
             if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
                 continue
             # One call site of the (inlined) fill for whole triangles and clipped pieces alike:
@@ -906,9 +913,9 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
             clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
             pieces = 1
             if not clipped:
-                y0 = screen[i0, 1]
-                y1 = screen[i1, 1]
-                y2 = screen[i2, 1]
+                y0 = screen[np.uint64(i0), 1]
+                y1 = screen[np.uint64(i1), 1]
+                y2 = screen[np.uint64(i2), 1]
                 if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
                     continue  # misses this band
             else:
