@@ -321,21 +321,23 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
     height, width = depth.shape
     old = chunk_size(row_chunk(height))  # rows go to whichever thread is free
     for j in prange(height):
+        jr = np.uint64(j)  # unsigned indices: numba tests a signed one for being negative
         for i in range(width):
-            if not (depth[j, i] < infinity):
+            ir = np.uint64(i)
+            if not (depth[jr, ir] < infinity):
                 continue
-            t = tri_id[j, i]
-            b0 = bary[j, i, 0]
-            b1 = bary[j, i, 1]
+            t = np.uint64(tri_id[jr, ir])
+            b0 = bary[jr, ir, 0]
+            b1 = bary[jr, ir, 1]
             b2 = max(one - b0 - b1, zero)
-            a = triangles[t, 0]
-            b = triangles[t, 1]
-            c = triangles[t, 2]
+            a = np.uint64(triangles[t, 0])
+            b = np.uint64(triangles[t, 1])
+            c = np.uint64(triangles[t, 2])
             px = b0 * world_pos[a, 0] + b1 * world_pos[b, 0] + b2 * world_pos[c, 0]
             py = b0 * world_pos[a, 1] + b1 * world_pos[b, 1] + b2 * world_pos[c, 1]
             pz = b0 * world_pos[a, 2] + b1 * world_pos[b, 2] + b2 * world_pos[c, 2]
             if use_field:
-                nx, ny, nz = _field_normal(samples, f_scale, f_water, f_cell, px, pz, max(depth[j, i] * f_foot, one))
+                nx, ny, nz = _field_normal(samples, f_scale, f_water, f_cell, px, pz, max(depth[jr, ir] * f_foot, one))
             else:
                 nx = b0 * normals[a, 0] + b1 * normals[b, 0] + b2 * normals[c, 0]
                 ny = b0 * normals[a, 1] + b1 * normals[b, 1] + b2 * normals[c, 1]
@@ -346,15 +348,15 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
                     nx *= inv
                     ny *= inv
                     nz *= inv
-            ma = band[a]
-            mb = band[b]
-            mc = band[c]
+            ma = np.uint64(band[a])
+            mb = np.uint64(band[b])
+            mc = np.uint64(band[c])
             kd = b0 * band_kd[ma] + b1 * band_kd[mb] + b2 * band_kd[mc]
             ks = b0 * band_ks[ma] + b1 * band_ks[mb] + b2 * band_ks[mc]
             shininess = b0 * band_shininess[ma] + b1 * band_shininess[mb] + b2 * band_shininess[mc]
             occlusion = b0 * band_ambient[ma] + b1 * band_ambient[mb] + b2 * band_ambient[mc]
             diffuse, s = _terms(px, py, pz, nx, ny, nz, kd, ks, shininess, light_kind, lx, ly, lz, ex, ey, ez)
-            lit = shade[j, i]
+            lit = shade[jr, ir]
             haze = zero
             g = zero
             if hazy:
@@ -369,7 +371,7 @@ def phong_kernel(gbuffer, surface, materials, lighting, air, color, field):
                     value = dark + lit * (bright - dark)
                 if hazy:
                     value += haze * (min(horizon[ch] + g * sun[ch], top) - value)
-                color[j, i, ch] = np.uint8(value + rounding)
+                color[jr, ir, ch] = np.uint8(value + rounding)
     chunk_size(old)
 
 
