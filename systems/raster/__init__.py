@@ -26,7 +26,7 @@ from .kernels import (
     varyings_kernel,
     vertex_kernel,
 )
-from .primitives import TILE, band_split_kernel, chunk_rows_kernel
+from .primitives import band_split_kernel, chunk_rows_kernel, tiles_shape
 
 __all__ = ["SYSTEMS", "RasterBuffers", "draw_triangles", "ensure_targets", "install", "raster_system", "vertex_system"]
 
@@ -64,7 +64,7 @@ class RasterBuffers:
     shade: np.ndarray | None = None
     # Stand-ins for arrays a mode does not use (numba wants an array of the right type).
     no_colors: np.ndarray = field(default_factory=lambda: np.zeros((1, 3), np.float32))
-    no_shadow: tuple = field(default_factory=lambda: (np.full((1, TILE * TILE), np.inf, np.float32),
+    no_shadow: tuple = field(default_factory=lambda: (np.full(tiles_shape(1), np.inf, np.float32),
                                                       np.zeros((1, 4), np.float32),
                                                       np.zeros((1, 1, 2), np.float32)))
     no_gbuffer: tuple = field(default_factory=lambda: (np.zeros((1, 1), np.int32), np.zeros((1, 1, 2), np.float32),

@@ -36,13 +36,13 @@ from .primitives import (
     GUARD,
     HALF_PIXEL,
     SUBPIXEL,
-    TILE_BITS,
-    TILE_MASK,
+    TILE,
     box_distance,
     clear_rows,
     edge_setup,
     edge_steps,
     pixel_bounds,
+    tile_address,
     transform_point,
     viewport,
 )
@@ -236,11 +236,10 @@ def _varyings_span(start, end, inv_w, lit, ambient, light_tex, use_colors, use_s
 
 @inline_kernel
 def _texel(tiles, y, x):
-    """Texel (y, x) >= 0 of a shadow map held in tiles (:attr:`relief.systems.shadow.ShadowMap.tiles`):
-    a row of tiles a row of the array. Unsigned indices: numba tests a signed one for being
-    negative."""
-    return tiles[np.uint64(y >> TILE_BITS),
-                 np.uint64(((x >> TILE_BITS) << (2 * TILE_BITS)) | ((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK))]
+    """Texel (y, x) >= 0 of a shadow map held in tiles (:attr:`relief.systems.shadow.ShadowMap.tiles`,
+    :func:`~.primitives.tile_address`)."""
+    row, column = tile_address(y, x)
+    return tiles[row, column]
 
 
 @inline_kernel
@@ -257,7 +256,7 @@ def shadow_factor(u, v, d, tiles, block, radius):
     which settle the common cases (all lit, all hidden) in one lookup — exactly, since every tap
     then agrees.
     """
-    size = block.shape[0] if radius > 0 else tiles.shape[0] << TILE_BITS  # tiles: (T, T TILE²)
+    size = block.shape[0] if radius > 0 else tiles.shape[0] * TILE  # tiles: (T, T TILE²)
     iu = np.int64(np.floor(u))
     iv = np.int64(np.floor(v))
     if radius == 0:
@@ -971,8 +970,9 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
             i3 = i2  # the cell's fourth corner; a lone triangle's is its third
             o3 = o2
             pair = False
-            if t < t_end and triangles[tu + np.uint64(1), 0] == i0 and triangles[tu + np.uint64(1), 2] == i1:
-                i3 = triangles[tu + np.uint64(1), 1]
+            nu = tu + np.uint64(1)  # the next triangle
+            if t < t_end and triangles[nu, 0] == i0 and triangles[nu, 2] == i1:
+                i3 = triangles[nu, 1]
                 o3 = outcode[np.uint64(i3)]
                 if ((o0 | o1 | o2 | o3) & NEEDS_CLIP) == 0:
                     pair = True

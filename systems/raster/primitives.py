@@ -28,6 +28,23 @@ TILE = 1 << TILE_BITS
 TILE_MASK = TILE - 1
 
 
+def tiles_shape(size: int) -> tuple[int, int]:
+    """The array holding a ``size`` x ``size`` map in tiles: T rows of T tiles, T = ceil(size /
+    TILE), each tile's TILE² texels side by side."""
+    n = -(-size // TILE)
+    return n, n * TILE * TILE
+
+
+@inline_kernel
+def tile_address(y, x):
+    """Where texel (y, x) >= 0 of a map lies in the array of :func:`tiles_shape`: row y // TILE,
+    column (x // TILE) TILE² + (y % TILE) TILE + x % TILE, both unsigned (numba tests a signed
+    index for being negative). The shadow pass writes its tiles and the main pass reads them
+    through this one mapping."""
+    return (np.uint64(y >> TILE_BITS),
+            np.uint64(((x >> TILE_BITS) << (2 * TILE_BITS)) | ((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK)))
+
+
 @inline_kernel
 def box_distance(eye, x0, x1, y0, y1, z0, z1):
     """The distance from ``eye`` (3,) to the nearest point of the box [x0, x1] x [y0, y1] x

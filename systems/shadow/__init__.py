@@ -16,7 +16,7 @@ from relief.engine.jit import bands
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import pixel_footprint, terrain_bounds
-from relief.systems.raster.primitives import TILE, band_split_kernel, chunk_rows_kernel
+from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel, tiles_shape
 
 from .heightfield import ShadowField
 from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel, tile_kernel
@@ -36,7 +36,7 @@ class ShadowMap:
     size: int
     depth: np.ndarray  # (S, S) float32, biased depth in [0, 1]; +inf where nothing was drawn
     # The same map as the main pass reads it, in tiles (T, T TILE²), T = ceil(S / TILE)
-    # (:func:`~relief.systems.shadow.kernels.tile_kernel`); made by :meth:`retile`.
+    # (:func:`~relief.systems.raster.primitives.tiles_shape`); made by :meth:`retile`.
     tiles: np.ndarray | None = None
     light_from_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     affine: bool = True  # an orthographic (directional) light: W = 1 everywhere
@@ -63,9 +63,9 @@ class ShadowMap:
 
     def retile(self) -> None:
         """Copy :attr:`depth` into :attr:`tiles` (after every pass that draws the map)."""
-        n = -(-self.size // TILE)
-        if self.tiles is None or self.tiles.shape[0] != n:
-            self.tiles = np.empty((n, n * TILE * TILE), np.float32)
+        shape = tiles_shape(self.size)
+        if self.tiles is None or self.tiles.shape != shape:
+            self.tiles = np.empty(shape, np.float32)
         tile_kernel(self.depth, self.tiles)
 
     def fit(self, mesh, parts: int) -> None:

@@ -31,6 +31,7 @@ from relief.systems.raster.primitives import (
     edge_setup,
     edge_steps,
     pixel_bounds,
+    tile_address,
     transform_point,
     viewport,
 )
@@ -193,8 +194,9 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
                 t += 1
                 d = c
                 pair = False
-                if t < chunk_end[k] and triangles[tu + np.uint64(1), 0] == a and triangles[tu + np.uint64(1), 2] == b:
-                    d = triangles[tu + np.uint64(1), 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
+                nu = tu + np.uint64(1)  # the next triangle
+                if t < chunk_end[k] and triangles[nu, 0] == a and triangles[nu, 2] == b:
+                    d = triangles[nu, 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
                     t += 1
                     pair = True
                 au = np.uint64(a)
@@ -219,10 +221,10 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
 
 @parallel_kernel
 def tile_kernel(depth, tiles):
-    """Copy the map ``depth`` (S, S) float32 into ``tiles`` (T, T TILE²), T = ceil(S / TILE):
-    texel (y, x) to row y // TILE, column (x // TILE) TILE² + (y % TILE) TILE + x % TILE — a
-    row of tiles a row, each tile's texels side by side — the texels past the map's edge +inf
-    (lit, as points outside the map are). The main pass reads the map so:
+    """Copy the map ``depth`` (S, S) float32 into ``tiles`` (:func:`~relief.systems.raster.primitives.tiles_shape`),
+    texel (y, x) to :func:`~relief.systems.raster.primitives.tile_address` — a row of tiles a
+    row, each tile's texels side by side — the texels past the map's edge +inf (lit, as points
+    outside the map are). The main pass reads the map so:
     neighbouring pixels read texels a few apart in both directions, and along a row of the
     screen that is rows of the map apart for most lights, a cache line each in the plain layout.
     """
@@ -230,12 +232,11 @@ def tile_kernel(depth, tiles):
     n = tiles.shape[0]
     old = chunk_size(row_chunk(n))  # rows of tiles go to whichever thread is free
     for ty in prange(n):
-        for tx in range(n):
-            for y in range(TILE):
-                j = ty * TILE + y
-                for x in range(TILE):
-                    i = tx * TILE + x
-                    tiles[ty, (tx * TILE + y) * TILE + x] = depth[j, i] if j < size and i < size else np.float32(np.inf)
+        for tx in range(n):  # tile by tile: its row of the array is written in order
+            for j in range(ty * TILE, (ty + 1) * TILE):
+                for i in range(tx * TILE, (tx + 1) * TILE):
+                    row, column = tile_address(j, i)
+                    tiles[row, column] = depth[j, i] if j < size and i < size else np.float32(np.inf)
     chunk_size(old)
 
 
