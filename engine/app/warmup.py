@@ -81,6 +81,20 @@ def compile_raster_kernel(parallel_loop: bool = False) -> None:
     (raster_bands if parallel_loop else draw_bands)(*args)
 
 
+def compile_light_classes() -> None:
+    """Call the shadow map's triangle classes kernel once with the frame's argument types
+    (:meth:`relief.systems.shadow.ShadowMap.classify`): no frame waits for it — a first launch
+    leaves the classes out until it is cached (``relief.systems.shadow.classes_compiled``) — so
+    the helper compiles it last, after numba's loop over the bands."""
+    from relief.systems.shadow.kernels import light_classes_kernel
+
+    _, tris, _, _, _ = _tiny_mesh()
+    light_tex = np.array([[0.5, 0.5, 0.5, 1.0], [3.5, 0.5, 0.5, 1.0], [0.5, 3.5, 0.5, 1.0], [3.5, 3.5, 0.5, 1.0]],
+                         np.float32)
+    light_classes_kernel(tris, np.zeros(1, np.int32), np.full(1, len(tris), np.int32), 0, 1, light_tex,
+                         np.full((4, 4), np.inf, np.float32), 0, np.empty(len(tris), np.float32))
+
+
 def _tiny_stage():
     """The tiny frame's mesh, camera and raster buffers, and its vertex ranges."""
     from relief.systems.generation.mesh import spans
@@ -329,6 +343,7 @@ def compile_loop_once(lock_path: str | None = None) -> bool:
 
 if __name__ == "__main__" and sys.argv[1:] == [LOOP_ONLY]:
     compile_loop_once()  # a first launch's helper ended before it got to it, or is at it still
+    compile_light_classes()
 elif __name__ == "__main__":
     claims_dir = sys.argv[1] if len(sys.argv) > 1 else None
     for early_name, early_step in EARLY:
@@ -343,3 +358,4 @@ elif __name__ == "__main__":
         except OSError:
             pass  # the launch has gone, or waits for this process to end
     compile_loop_once()  # for the next launch; nobody waits for it
+    compile_light_classes()  # for this launch's frames once the light holds still, and the next's

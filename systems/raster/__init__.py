@@ -37,6 +37,7 @@ class RasterBuffers:
     n_chunks: int = -1
     clip: np.ndarray | None = None
     mixed: np.ndarray | None = None  # (K,) float32, -1: every chunk's pixels test their light (raster_kernel)
+    no_classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # no triangle's light known
     screen: np.ndarray | None = None
     inv_w: np.ndarray | None = None
     outcode: np.ndarray | None = None
@@ -123,7 +124,8 @@ class RasterBuffers:
         return self.tri_id, self.bary, self.shade
 
     def draw(self, triangles, chunk_start, ranges, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
-             far: float, background, color, depth, deferred: bool = False, chunk_light=None) -> None:
+             far: float, background, color, depth, deferred: bool = False, chunk_light=None,
+             tri_light=None) -> None:
         """Premultiply the varyings, split the rows into bands of equal work, and fill the
         visible triangles into ``color`` and ``depth`` (cleared first to ``background`` and +inf).
         ``ranges`` (M, 2) are the vertex ranges the triangles use (``Mesh.work_spans``).
@@ -131,10 +133,12 @@ class RasterBuffers:
         ``deferred`` the pixels get no colour but their triangle, weights and lit fraction in
         :attr:`gbuffer` (sized by :meth:`fit_gbuffer` first), for per-pixel shading.
         ``chunk_light`` (K,) float32, when given, is each chunk's lit fraction where the whole
-        chunk has one (:meth:`~relief.systems.shadow.heightfield.ShadowField.classify`)."""
+        chunk has one (:meth:`~relief.systems.shadow.heightfield.ShadowField.classify`);
+        ``tri_light`` (T,) float32 each triangle's (:meth:`~relief.systems.shadow.ShadowMap.classes_for`),
+        read where its chunk has none."""
         self.prepare(ranges, lit, ambient, flat, shadow, deferred)
         raster_kernel(*self.raster_args(triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat, shadow, radius,
-                                        far, background, color, depth, deferred, chunk_light))
+                                        far, background, color, depth, deferred, chunk_light, tri_light))
 
     def prepare(self, ranges, lit, ambient, flat: bool, shadow, deferred: bool) -> None:
         """The fill's two small passes: the varyings premultiplied by 1/w, the rows split into
@@ -146,7 +150,8 @@ class RasterBuffers:
                           self.bounds)
 
     def raster_args(self, triangles, chunk_start, lit, ambient, tri_lit, tri_amb, flat: bool, shadow, radius: int,
-                    far: float, background, color, depth, deferred: bool, chunk_light=None) -> tuple:
+                    far: float, background, color, depth, deferred: bool, chunk_light=None,
+                    tri_light=None) -> tuple:
         """:func:`raster_kernel`'s arguments, grouped as it takes them (:meth:`draw`'s arguments;
         the first-launch helper calls the kernel with them too)."""
         shadows = shadow is not None
@@ -161,7 +166,8 @@ class RasterBuffers:
                 (self.clip, self.screen, self.inv_w, self.outcode, self.vary), (lit, ambient, light_tex),
                 (tri_lit, tri_amb, flat),
                 (shadows, affine, shadow_map, block, radius, heightfield, soft,
-                 self.mixed if chunk_light is None else chunk_light),
+                 self.mixed if chunk_light is None else chunk_light,
+                 self.no_classes if tri_light is None else tri_light),
                 (far, color, depth, deferred, tri_id, bary, shade),
                 (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims))
 
@@ -242,8 +248,10 @@ def raster_system(world: World) -> None:
         lit, ambient = world.get(terrain, "vertex_colors"), world.get(terrain, "vertex_ambient")
     shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
     chunk_light = shadow.chunk_light_for(mesh) if shadow is not None and shadow.field else None
+    tri_light = shadow.classes_for(mesh) if shadow is not None and not shadow.field else None
     buffers.draw(mesh.triangles, mesh.chunk_start, mesh.work_spans(), lit, ambient, tri_lit, tri_amb, flat, shadow,
-                 settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred, chunk_light)
+                 settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred, chunk_light,
+                 tri_light)
     world.mark_changed("framebuffer")
 
 

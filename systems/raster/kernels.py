@@ -18,7 +18,9 @@ With shadows, each pixel also interpolates its position in the light's clip spac
 in the shadow map (with percentage-closer filtering over a (2r+1)² block of texels) and blends
 between the interpolated lit and ambient-only colours by the lit fraction. The light position
 is carried in homogeneous shadow-map texel coordinates (U, V, D, W), so a directional light
-(W = 1) needs no division per pixel.
+(W = 1) needs no division per pixel. A chunk or a triangle known to be lit or hidden throughout
+(the heightfield's chunk summary, a still light's triangle classes) skips the test: its pixels
+take that fraction, which is what each would have found.
 
 Threads never share a pixel: each draws one band of rows of the target (bands split so that
 their work is about equal), every triangle that reaches its band clipped to it.
@@ -778,14 +780,16 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         (U, V, D, W) (N, 4) float32, for clipping
     faces = (tri_lit, tri_amb, flat)
         (T, 3) float32 triangle colours, used when ``flat``
-    shadow = (shadows, affine, shadow_map, block, radius, field, soft, chunk_light)
+    shadow = (shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light)
         bool; bool, W = 1 for every vertex (directional light); the map in tiles (T, T TILE²)
         float32 (:attr:`relief.systems.shadow.ShadowMap.tiles`); (S, S, 2)
         float32, the map's min and max over each (2 radius + 1)² block; PCF radius (0: hard);
         bool, the shadows are a heightfield's: ``block`` holds its cells (R, C, 2) and
         ``light_tex`` grid positions (:func:`field_factor`); bool, its edges are soft;
         (K,) float32, each chunk's lit fraction where the whole chunk has one (1 lit, 0
-        hidden: its pixels skip the test), negative where its pixels test one by one
+        hidden: its pixels skip the test), negative where its pixels test one by one; (T,)
+        float32, the same for each triangle, read where its chunk has none (a shadow map's
+        classes, :meth:`relief.systems.shadow.ShadowMap.classify`), or (0,) for none
     target = (far, color, depth, deferred, tri, bary, shade)
         fragments further than ``far`` are dropped; color (H, W, 3) uint8 and depth (H, W)
         float32 (view distance, +inf where empty), out; with ``deferred`` (per-pixel shading)
@@ -883,7 +887,7 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
-    shadows, affine, shadow_map, block, radius, field, soft, chunk_light = shadow
+    shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
@@ -922,12 +926,15 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
                 pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
                                        deferred, poly[p], rows, row_inv_w, row_vary) - 2
                 i0 = 0
+            lit_t = fixed
+            if lit_t < np.float32(0.0) and t < tri_light.shape[0]:
+                lit_t = tri_light[tu]  # the triangle's pixels all get the same test result, or -1
             for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
                 if clipped:
                     i1 = piece + 1
                     i2 = piece + 2
                 _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                               shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
+                               shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred,
                                clipped, tri_id, bary, shade, lo, hi)
 
 
@@ -942,7 +949,7 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
-    shadows, affine, shadow_map, block, radius, field, soft, chunk_light = shadow
+    shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
@@ -1001,11 +1008,17 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
                 pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
                                        deferred, poly[p], rows, row_inv_w, row_vary) - 2
                 i0 = 0
+            lit_t = fixed
+            if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
+                # the cell's pixels all get the same test result (or -1: each its own)
+                lit_t = tri_light[tu]
+                if pair and tri_light[nu] != lit_t:
+                    lit_t = np.float32(-1.0)
             for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
                 if clipped:
                     i1 = piece + 1
                     i2 = piece + 2
                     i3 = i2
                 _fill_pair(rows, row_inv_w, row_vary, (i0, i1, i2, i3, use1, use2, first), tri_lit, tri_amb, flat,
-                           shadows, affine, shadow_map, block, radius, field, soft, fixed, far, color, depth,
+                           shadows, affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth,
                            deferred, clipped, tri_id, bary, shade, lo, hi)

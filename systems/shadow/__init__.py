@@ -19,11 +19,12 @@ from relief.systems.camera import pixel_footprint, terrain_bounds
 from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel, tiles_shape
 
 from .heightfield import ShadowField
-from .kernels import BlockMinMax, light_vertex_kernel, shadow_raster_kernel, tile_kernel
+from .kernels import BlockMinMax, light_classes_kernel, light_vertex_kernel, shadow_raster_kernel, tile_kernel
 
 __all__ = ["SYSTEMS", "ShadowField", "ShadowMap", "directional_light_matrix", "install", "orthographic",
            "point_light_matrix", "shadow_system", "uses_field"]
 
+CLASS_BUDGET = 1 << 15  # triangles a frame classes (ShadowMap.classify): about 2 ms on two cores
 SLOPE_FACTOR = 2.0  # texels of depth slope added per texel of filter reach (see _slope_factor)
 CONSTANT_BIAS = 2e-4  # in [0, 1] depth units
 MAX_POINT_FOV = 150.0  # degrees: a point light inside the terrain's box covers at most this
@@ -48,6 +49,14 @@ class ShadowMap:
     block: np.ndarray | None = None  # (S, S, 2): the map's min and max over each PCF block
     _block_filter: BlockMinMax | None = None
     passes: int = 0  # how many times the pass has run (tests, statistics)
+    # Each receiver triangle's lit fraction where all its pixels share one (1, 0; -1 where each
+    # tests its own), for the map and receiver_tex as they were at placement `_classes_placement`
+    # (:meth:`classify`); placements counts the writes of receiver_tex.
+    classes: np.ndarray | None = None
+    placements: int = 0
+    classes_next: int = 0  # the first chunk of the receivers not classed yet
+    _classes_placement: int = -1
+    _classes_triangles: np.ndarray | None = None
     field: bool = False  # a shadow map, not a heightfield's cells (:class:`ShadowField`)
     _screen: np.ndarray | None = None
     _depth_v: np.ndarray | None = None
@@ -67,6 +76,44 @@ class ShadowMap:
         if self.tiles is None or self.tiles.shape != shape:
             self.tiles = np.empty(shape, np.float32)
         tile_kernel(self.depth, self.tiles)
+
+    def classify(self, receivers, radius: int, budget: int = CLASS_BUDGET) -> None:
+        """Class the next of the receivers' triangles the main pass can leave untested, all lit
+        or all hidden (:func:`~.kernels.light_classes_kernel`), for the map and receivers as
+        they are now: whole chunks, about ``budget`` triangles (at least one chunk), starting
+        over when the map or the receivers have changed since the last call. A directional
+        light's map only (its W is 1). Triangles not yet classed are -1: tested pixel by pixel,
+        as without classes, so the picture is the same at every step."""
+        if self.classes_for(receivers) is None:
+            n = receivers.n_triangles
+            if self.classes is None or len(self.classes) != n:
+                self.classes = np.empty(n, np.float32)
+            self.classes.fill(-1.0)
+            self._classes_placement = self.placements
+            self._classes_triangles = receivers.triangles
+            self.classes_next = 0
+        first = last = self.classes_next
+        starts, ends = receivers.chunk_start, receivers.chunk_end
+        taken = 0
+        while last < len(starts) and (taken < budget or last == first):
+            taken += int(ends[last] - starts[last])
+            last += 1
+        light_classes_kernel(receivers.triangles, starts, ends, first, last, self.receiver_tex, self.depth, radius,
+                             self.classes)
+        self.classes_next = last
+
+    def classes_done(self, receivers) -> bool:
+        """Whether every triangle of ``receivers`` is classed for the map as it is now."""
+        return self.classes_for(receivers) is not None and self.classes_next >= receivers.n_chunks
+
+    def classes_for(self, mesh) -> np.ndarray | None:
+        """:attr:`classes` if they are being found for ``mesh`` and for the map and receiver
+        positions as they are now (those not classed yet -1); None otherwise (every pixel tests
+        its light)."""
+        if (self._classes_placement == self.placements and self._classes_triangles is mesh.triangles
+                and self.classes is not None and len(self.classes) == mesh.n_triangles):
+            return self.classes
+        return None
 
     def fit(self, mesh, parts: int) -> None:
         """(Re)allocate the pass's buffers for ``mesh`` and ``parts`` bands, only when they change."""
@@ -173,10 +220,17 @@ def shadow_system(world: World) -> None:
     mesh = world.get(terrain, "shadow_caster") if separate else receivers
     redraw = world.changed("light", "settings", "shadow_caster" if separate else "mesh") or not world.has(lt, "shadow")
     if not redraw:
+        shadow = world.get(lt, "shadow")
         if separate and world.changed("mesh"):
-            shadow = world.get(lt, "shadow")
             _place_receivers(shadow, receivers)
             world.mark_changed("shadow")
+        elif shadow.affine and not receivers.vertex_group and not shadow.classes_done(receivers) \
+                and classes_compiled():
+            # A frame with the map and the receivers as the last one's: the light has stopped,
+            # so find (a budget of them a frame) the triangles whose pixels need no test: the
+            # same picture, to the bit. A grid mesh only: a frame mesh (the level of detail's)
+            # changes as the camera moves, and the classes would be lost with it.
+            shadow.classify(receivers, settings.pcf_radius)
         return
     lo, hi = terrain_bounds(world)
     point = int(light_row["kind"]) == LIGHT_POINT
@@ -210,6 +264,7 @@ def shadow_system(world: World) -> None:
         _place_receivers(shadow, receivers)
     else:
         shadow.receiver_tex = shadow.light_tex
+        shadow.placements += 1
     shadow.passes += 1
     world.mark_changed("shadow")
     world.resource("frame_stats").counters["shadow_passes"] = shadow.passes
@@ -265,6 +320,18 @@ def _place_receivers(shadow: ShadowMap, receivers) -> None:
         shadow._receiver_scratch = (np.empty((n, 2), np.int64), np.empty(n, np.float32), np.empty(n, np.bool_))
     light_vertex_kernel(receivers.work_spans(), receivers.world_pos, shadow.light_from_world, shadow.size, shadow.receiver_tex,
                         *shadow._receiver_scratch)
+    shadow.placements += 1
+
+
+def classes_compiled() -> bool:
+    """Whether :meth:`ShadowMap.classify` may run now: not while a first launch's helper is
+    compiling the kernels (the raster's ``DISPATCH``), unless the helper has put the classes'
+    kernel in the cache already — compiling it here would stall a frame for seconds; the helper
+    compiles it after the frame's kernels (``relief.engine.app.warmup``)."""
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.raster.kernels import DISPATCH
+
+    return not DISPATCH["threads"] or cache_is_warm(light_classes_kernel) is not False
 
 
 def install(world: World) -> None:

@@ -14,6 +14,9 @@ Only faces turned towards the light are drawn. The terrain is a heightfield: a r
 on it towards the light, once it leaves the surface, can only be blocked where it enters the
 surface again from above — through a face turned towards the light. (A point on a face turned
 away is unlit by its N·L anyway.) That halves the work when the light is low.
+
+Once the light holds still, :func:`light_classes_kernel` finds the triangles whose every pixel
+the main pass would find lit (or hidden), so that it skips their tests.
 """
 
 from __future__ import annotations
@@ -302,3 +305,105 @@ class BlockMinMax:
         _pad_kernel(depth, self.radius, self.padded)
         _rows_kernel(self.padded, self.radius, self.rows_min, self.rows_max)
         _cols_kernel(self.rows_min, self.rows_max, self.radius, block)
+
+
+# Margins of :func:`light_classes_kernel`, far beyond the main pass's rounding: a pixel's
+# interpolated texel position is within about 1e-3 texel of the exact one on a 1024² map, its
+# depth within about 1e-6 (a weighted mean of the corners' depths in [0, 1], relative errors of
+# a few float32 roundings).
+CLASS_TEXEL_MARGIN = 1.0 / 16.0
+CLASS_DEPTH_MARGIN = 1e-5
+MIN_CLASS_AREA = 1e-6  # texels²: a triangle seen edge-on from the light is left to its pixels
+
+
+@parallel_kernel
+def light_classes_kernel(triangles, chunk_start, chunk_end, first, last, light_tex, depth, radius, classes):
+    """Each triangle's lit fraction where every pixel of it gets the same one from the main
+    pass's test (:func:`relief.systems.raster.kernels.shadow_factor`): ``classes[t]`` 1 where
+    every tap of every pixel passes, 0 where every one fails, -1 (its pixels test one by one)
+    otherwise; for the triangles of chunks ``first`` to ``last - 1`` (chunk k's are
+    ``chunk_start[k]`` to ``chunk_end[k] - 1``). For a directional light's map (W = 1):
+    ``light_tex`` (N, 4) the vertices' texel positions and depths, ``depth`` (S, S) the biased
+    map, ``radius`` the PCF radius.
+
+    Exact, not a guess. A pixel reads the (2r + 1)² texels around the texel its point falls in,
+    so texel T is read by the points of the triangle in the square of side 2r + 1 centred on T
+    (:func:`_light_class`): every T nearer the light than none of those points' depths (all
+    lit), or every T inside the map and nearer than all of them (all hidden). Margins cover the
+    main pass's rounding."""
+    old = chunk_size(1)  # pieces go to whichever thread is free
+    size = depth.shape[0]
+    for n in prange(last - first):
+        k = first + n
+        for t in range(chunk_start[k], chunk_end[k]):
+            classes[t] = _light_class(triangles, light_tex, depth, size, radius, t)
+    chunk_size(old)
+
+
+@inline_kernel
+def _light_class(triangles, light_tex, depth, size, radius, t):
+    """:func:`light_classes_kernel` for triangle ``t``: 1, 0 or -1. The depths of its points in
+    a texel's square are bounded by its depth plane's value at the square's centre, give or
+    take the plane's slope over the square, and by its corners' depths. (The exact extremes
+    over the square's intersection with the triangle classed 2% more of topdown-300's
+    triangles, for twice the time.)"""
+    tu = np.uint64(t)
+    a = np.uint64(triangles[tu, 0])
+    b = np.uint64(triangles[tu, 1])
+    c = np.uint64(triangles[tu, 2])
+    u0 = np.float64(light_tex[a, 0])
+    v0 = np.float64(light_tex[a, 1])
+    d0 = np.float64(light_tex[a, 2])
+    u1 = np.float64(light_tex[b, 0])
+    v1 = np.float64(light_tex[b, 1])
+    d1 = np.float64(light_tex[b, 2])
+    u2 = np.float64(light_tex[c, 0])
+    v2 = np.float64(light_tex[c, 1])
+    d2 = np.float64(light_tex[c, 2])
+    mixed = np.float32(-1.0)
+    area = (u1 - u0) * (v2 - v0) - (v1 - v0) * (u2 - u0)
+    if not (abs(area) >= MIN_CLASS_AREA):  # also NaN
+        return mixed
+    ddu = ((d1 - d0) * (v2 - v0) - (d2 - d0) * (v1 - v0)) / area
+    ddv = ((d2 - d0) * (u1 - u0) - (d1 - d0) * (u2 - u0)) / area
+    m = CLASS_TEXEL_MARGIN
+    half = radius + 0.5 + m  # a point reading texel T lies within this of T's centre, both ways
+    reach = (abs(ddu) + abs(ddv)) * half
+    d_lo = min(d0, min(d1, d2)) - CLASS_DEPTH_MARGIN
+    d_hi = max(d0, max(d1, d2)) + CLASS_DEPTH_MARGIN
+    x_lo = np.int64(np.floor(min(u0, min(u1, u2)) - m)) - radius
+    x_hi = np.int64(np.floor(max(u0, max(u1, u2)) + m)) + radius
+    y_lo = np.int64(np.floor(min(v0, min(v1, v2)) - m)) - radius
+    y_hi = np.int64(np.floor(max(v0, max(v1, v2)) + m)) + radius
+    # The edge functions, >= 0 inside (e0 opposite vertex 0), and how far each can rise over
+    # the square: a texel whose square lies wholly outside an edge is read by no pixel.
+    s = 1.0 if area > 0.0 else -1.0
+    a0, b0 = s * (v1 - v2), s * (u2 - u1)  # e0 = a0 (u - u1) + b0 (v - v1)
+    a1, b1 = s * (v2 - v0), s * (u0 - u2)  # e1 = a1 (u - u2) + b1 (v - v2)
+    a2, b2 = s * (v0 - v1), s * (u1 - u0)  # e2 = a2 (u - u0) + b2 (v - v0)
+    r0 = half * (abs(a0) + abs(b0))
+    r1 = half * (abs(a1) + abs(b1))
+    r2 = half * (abs(a2) + abs(b2))
+    # texels outside the map count as lit: they cannot spoil "all lit", and forbid "all hidden"
+    lit = True
+    hidden = x_lo >= 0 and y_lo >= 0 and x_hi < size and y_hi < size
+    for y in range(max(y_lo, 0), min(y_hi, size - 1) + 1):
+        cv = y + 0.5
+        for x in range(max(x_lo, 0), min(x_hi, size - 1) + 1):
+            cu = x + 0.5
+            if (a0 * (cu - u1) + b0 * (cv - v1) + r0 < 0.0 or a1 * (cu - u2) + b1 * (cv - v2) + r1 < 0.0
+                    or a2 * (cu - u0) + b2 * (cv - v0) + r2 < 0.0):
+                continue
+            texel = np.float64(depth[np.uint64(y), np.uint64(x)])
+            centre = d0 + ddu * (cu - u0) + ddv * (cv - v0)
+            if min(centre + reach, d_hi) > texel:
+                lit = False
+            if max(centre - reach, d_lo) <= texel:
+                hidden = False
+            if not (lit or hidden):
+                return mixed
+    if lit:
+        return np.float32(1.0)
+    if hidden:
+        return np.float32(0.0)
+    return mixed

@@ -25,7 +25,17 @@ before = {k.py_func.__name__: sum(k.stats.cache_misses.values()) for k in kernel
 render_frame(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true"], "test"))
 stats = {k.py_func.__name__: (sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()),
                                len(k.signatures)) for k in kernels}
-print(json.dumps({"taken": taken, "before": before, "after": stats}))
+# once the light holds still, a shadow map's frames class its triangles with the kernel the helper compiled last
+from relief.engine.app import build_world, core_schedule
+from relief.systems.shadow.kernels import light_classes_kernel as lc
+world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.shadows=true",
+                                                                  "render.shadow_method=map"], "test"))
+schedule = core_schedule()
+schedule.run(world)
+world.mark_changed("camera")
+schedule.run(world)
+classes = (sum(lc.stats.cache_hits.values()), sum(lc.stats.cache_misses.values()), len(lc.signatures))
+print(json.dumps({"taken": taken, "before": before, "after": stats, "classes": classes}))
 """
 
 # The raster stage's small kernels by the step of warmup.STAGE_REST that compiles them.
@@ -69,6 +79,7 @@ def test_the_helper_and_the_launch_compile_what_the_frame_needs(tmp_path):
         for name in STEP_KERNELS[step]:  # loaded from the helper's cache: this process compiled none
             assert before[name] == 0 and stats.pop(name) == [1, 0, 1], name
     assert not stats
+    assert report["classes"] == [1, 0, 1]  # loaded from the helper's cache, nothing compiled
 
 
 def test_the_two_processes_split_the_steps_by_their_claims(tmp_path, monkeypatch):
