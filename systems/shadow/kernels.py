@@ -341,6 +341,13 @@ def light_classes_kernel(triangles, chunk_start, chunk_end, first, last, light_t
 
 
 @inline_kernel
+def _corner(light_tex, i):
+    """Vertex i's texel position (u, v) and depth on a directional light's map, in float64."""
+    iu = np.uint64(i)
+    return np.float64(light_tex[iu, 0]), np.float64(light_tex[iu, 1]), np.float64(light_tex[iu, 2])
+
+
+@inline_kernel
 def _light_class(triangles, light_tex, depth, size, radius, t):
     """:func:`light_classes_kernel` for triangle ``t``: 1, 0 or -1. The depths of its points in
     a texel's square are bounded by its depth plane's value at the square's centre, give or
@@ -348,18 +355,9 @@ def _light_class(triangles, light_tex, depth, size, radius, t):
     over the square's intersection with the triangle classed 2% more of topdown-300's
     triangles, for twice the time.)"""
     tu = np.uint64(t)
-    a = np.uint64(triangles[tu, 0])
-    b = np.uint64(triangles[tu, 1])
-    c = np.uint64(triangles[tu, 2])
-    u0 = np.float64(light_tex[a, 0])
-    v0 = np.float64(light_tex[a, 1])
-    d0 = np.float64(light_tex[a, 2])
-    u1 = np.float64(light_tex[b, 0])
-    v1 = np.float64(light_tex[b, 1])
-    d1 = np.float64(light_tex[b, 2])
-    u2 = np.float64(light_tex[c, 0])
-    v2 = np.float64(light_tex[c, 1])
-    d2 = np.float64(light_tex[c, 2])
+    u0, v0, d0 = _corner(light_tex, triangles[tu, 0])
+    u1, v1, d1 = _corner(light_tex, triangles[tu, 1])
+    u2, v2, d2 = _corner(light_tex, triangles[tu, 2])
     mixed = np.float32(-1.0)
     area = (u1 - u0) * (v2 - v0) - (v1 - v0) * (u2 - u0)
     if not (abs(area) >= MIN_CLASS_AREA):  # also NaN
