@@ -95,6 +95,15 @@ def compile_light_classes() -> None:
                          np.full((4, 4), np.inf, np.float32), 0, np.empty(len(tris), np.float32))
 
 
+def compile_present() -> None:
+    """Call the present's kernel once with the frame's argument types
+    (:func:`relief.systems.window.present.copy_frame`): a first launch blits until it is cached,
+    so the helper compiles it last, as the classes' kernel."""
+    from relief.systems.window.present import pack_kernel
+
+    pack_kernel(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.uint32), 16, 8, 0, 0)
+
+
 def _tiny_stage():
     """The tiny frame's mesh, camera and raster buffers, and its vertex ranges."""
     from relief.systems.generation.mesh import spans
@@ -344,6 +353,7 @@ def compile_loop_once(lock_path: str | None = None) -> bool:
 if __name__ == "__main__" and sys.argv[1:] == [LOOP_ONLY]:
     compile_loop_once()  # a first launch's helper ended before it got to it, or is at it still
     compile_light_classes()
+    compile_present()
 elif __name__ == "__main__":
     claims_dir = sys.argv[1] if len(sys.argv) > 1 else None
     for early_name, early_step in EARLY:
@@ -359,3 +369,4 @@ elif __name__ == "__main__":
             pass  # the launch has gone, or waits for this process to end
     compile_loop_once()  # for the next launch; nobody waits for it
     compile_light_classes()  # for this launch's frames once the light holds still, and the next's
+    compile_present()  # for this launch's window once cached, and the next's

@@ -820,6 +820,16 @@ process, numba's threads draw the 8193² flight's bands faster (raster 34.6 agai
 one process), so every other launch keeps them."""
 
 
+def may_compile(dispatcher) -> bool:
+    """Whether a frame may call ``dispatcher``, a kernel no frame needs (it only saves time):
+    not while a first launch's helper is compiling the kernels (:data:`DISPATCH`), unless the
+    helper has put it in numba's cache already — compiling it there would stall a frame for
+    seconds; the helper compiles such kernels last (``relief.engine.app.warmup``)."""
+    from relief.engine.jit import cache_is_warm
+
+    return not DISPATCH["threads"] or cache_is_warm(dispatcher) is not False
+
+
 @parallel_kernel
 def raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
     """:func:`raster_kernel`'s bands by numba's threads: each band, to whichever thread is free."""

@@ -324,14 +324,10 @@ def _place_receivers(shadow: ShadowMap, receivers) -> None:
 
 
 def classes_compiled() -> bool:
-    """Whether :meth:`ShadowMap.classify` may run now: not while a first launch's helper is
-    compiling the kernels (the raster's ``DISPATCH``), unless the helper has put the classes'
-    kernel in the cache already — compiling it here would stall a frame for seconds; the helper
-    compiles it after the frame's kernels (``relief.engine.app.warmup``)."""
-    from relief.engine.jit import cache_is_warm
-    from relief.systems.raster.kernels import DISPATCH
+    """Whether :meth:`ShadowMap.classify` may run now (:func:`relief.systems.raster.kernels.may_compile`)."""
+    from relief.systems.raster.kernels import may_compile
 
-    return not DISPATCH["threads"] or cache_is_warm(light_classes_kernel) is not False
+    return may_compile(light_classes_kernel)
 
 
 def install(world: World) -> None:

@@ -20,6 +20,63 @@ def test_present_wraps_the_framebuffer_without_copying():
         pygame.display.quit()
 
 
+def _blitted(fb, surface):
+    """What pygame's blit of the framebuffer makes of ``surface`` (a copy of it)."""
+    from relief.systems.window.present import wrap_framebuffer
+
+    out = surface.copy()
+    out.blit(wrap_framebuffer(fb), (0, 0))
+    return out
+
+
+@pytest.mark.parametrize("size", [(7, 5), (9, 4), (5, 8)])  # the same, wider and shorter, narrower and taller
+@pytest.mark.parametrize("kind", ["xrgb", "xbgr", "argb"])
+def test_the_frame_is_packed_into_32_bit_pixels_as_a_blit_would(kind, size):
+    from relief.systems.window.present import copy_frame, packable
+
+    pygame.display.init()
+    try:
+        if kind == "xrgb":
+            surface = pygame.Surface(size, depth=32)
+        elif kind == "xbgr":
+            surface = pygame.Surface(size, 0, 32, (0xFF, 0xFF00, 0xFF0000, 0))
+        else:
+            surface = pygame.Surface(size, pygame.SRCALPHA, 32)
+        surface.fill((1, 2, 3, 4))  # what the frame does not cover stays
+        rng = np.random.default_rng(len(kind) + size[0])
+        fb = rng.integers(0, 256, (5, 7, 3), np.uint8)  # (H, W, 3): 7 x 5
+        assert packable(surface)
+        want = _blitted(fb, surface)
+        copy_frame(fb, surface)
+        got = pygame.image.tobytes(surface, "RGBA")
+        assert got == pygame.image.tobytes(want, "RGBA")
+        w, h = min(7, size[0]), min(5, size[1])
+        rgb = np.frombuffer(got, np.uint8).reshape(size[1], size[0], 4)
+        np.testing.assert_array_equal(rgb[:h, :w, :3], fb[:h, :w])
+    finally:
+        pygame.display.quit()
+
+
+def test_other_surfaces_get_the_blit(monkeypatch):
+    import relief.systems.raster.kernels as rk
+    from relief.systems.window.present import OffscreenPresent, packable
+
+    pygame.display.init()
+    try:
+        assert not packable(pygame.Surface((4, 4), depth=24))
+        assert not packable(pygame.Surface((4, 4), depth=16))
+        assert not packable(pygame.Surface((8, 8), depth=32).subsurface((1, 1, 4, 4)))
+        monkeypatch.setitem(rk.DISPATCH, "threads", True)  # a first launch, its helper not done yet
+        monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda dispatcher: False)
+        assert not packable(pygame.Surface((4, 4), depth=32))
+        fb = np.random.default_rng(0).integers(0, 256, (5, 7, 3), np.uint8)
+        present = OffscreenPresent(fb)  # blits
+        present()
+        assert pygame.image.tobytes(present._target, "RGB") == fb.tobytes()
+    finally:
+        pygame.display.quit()
+
+
 class FakeClock:
     def __init__(self) -> None:
         self.t = 100.0
