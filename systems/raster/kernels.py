@@ -897,7 +897,10 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
-    shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
+    # The triangles' light classes (the last element) are not read here: the lookup made this
+    # kernel, which a first launch waits for, compile about a second longer, and a first launch
+    # seldom has classes (relief.systems.shadow.classes_compiled). The picture is the same.
+    shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
@@ -936,15 +939,12 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
                 pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
                                        deferred, poly[p], rows, row_inv_w, row_vary) - 2
                 i0 = 0
-            lit_t = fixed
-            if lit_t < np.float32(0.0) and t < tri_light.shape[0]:
-                lit_t = tri_light[tu]  # the triangle's pixels all get the same test result, or -1
             for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
                 if clipped:
                     i1 = piece + 1
                     i2 = piece + 2
                 _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                               shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred,
+                               shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
                                clipped, tri_id, bary, shade, lo, hi)
 
 

@@ -62,8 +62,9 @@ def test_classes_are_exact_where_they_are_given():
                                    ("render.shading=phong",)])
 def test_pictures_with_classes_are_the_pictures_without(extra, monkeypatch):
     """The first frame has no classes (the light has just been set); once they are all found,
-    the same view draws the same picture to the bit, the classes skipping most pixels' tests —
-    by numba's loop over the bands (cells in pairs) and by a first launch's (one by one)."""
+    the same view draws the same picture to the bit, the classes skipping most pixels' tests,
+    by numba's loop over the bands (cells in pairs); a first launch's driver (one by one), which
+    does not read them, draws it too."""
     from relief.systems.raster.kernels import DISPATCH
 
     world = build_world(scene(*extra))
