@@ -368,14 +368,26 @@ def peer_bench(preset: dict, frames: int, moving_light: bool = False) -> dict:
     settings = relief.world.resource("settings")
     mesh = relief.world.get(relief.world.resource("scene").terrain, "mesh")
     r, p = statistics.median(relief.frame_ms), statistics.median(peer.frame_ms)
+    paired = block_ratios(relief.frame_ms, peer.frame_ms)
     return {
         "width": settings.width, "height": settings.height, "triangles": mesh.n_triangles,
         "shadows": bool(settings.shadows), "shadow_map": int(settings.shadow_map), "shadow_filter": settings.shadow_filter,
         "moving_light": moving_light, "frames": frames, "threads": num_threads(),
         "relief_ms": r, "peer_ms": p, "ratio": r / p, "peer": peer.renderer,
+        "paired_ratio": statistics.median(paired), "block_ratios": paired,
         "relief_systems_ms": {k: statistics.median(v) for k, v in relief.per_system.items()},
         "mean_abs_difference": agree,
     }
+
+
+def block_ratios(ours: list[float], theirs: list[float]) -> list[float]:
+    """The ratio of each block's median frame to the next block's of the peer (blocks of
+    :data:`BLOCK` frames, as they alternate): a busy spell of the shared machine slows the
+    blocks on either side of it alike, so the median of these paired ratios is steadier than
+    the ratio of the two medians when the machine's speed swings from second to second."""
+    n = min(len(ours), len(theirs)) // BLOCK
+    return [statistics.median(ours[k * BLOCK:(k + 1) * BLOCK]) / statistics.median(theirs[k * BLOCK:(k + 1) * BLOCK])
+            for k in range(n)] or [statistics.median(ours) / statistics.median(theirs)]
 
 
 def print_peer(r: dict) -> None:
@@ -385,5 +397,6 @@ def print_peer(r: dict) -> None:
           f"{r['frames']} frames each in alternating blocks of {BLOCK}")
     print(f"  relief         {r['relief_ms']:8.2f} ms median frame (present to a pygame surface included)")
     print(f"  OpenGL peer    {r['peer_ms']:8.2f} ms median frame (readback to numpy included)   [{r['peer']}]")
-    print(f"  relief / peer  {r['ratio']:8.3f}x")
+    print(f"  relief / peer  {r['ratio']:8.3f}x   (block by block: median {r['paired_ratio']:.3f}x, "
+          f"{min(r['block_ratios']):.3f}-{max(r['block_ratios']):.3f}x)")
     print(f"  pictures differ by {r['mean_abs_difference']:.2f} levels per channel on average")

@@ -76,6 +76,15 @@ def test_the_gl_peer_draws_the_same_picture(gl, overrides, mean, close):
     assert (diff <= 8).mean() > close
 
 
+def test_block_ratios_pair_each_block_with_the_peers_next():
+    from relief.engine.commands.bench.peers import BLOCK, block_ratios
+
+    ours = [1.0] * BLOCK + [3.0] * BLOCK  # the machine slowed by 3 for the second pair of blocks
+    theirs = [4.0] * BLOCK + [12.0] * BLOCK
+    assert block_ratios(ours, theirs) == [0.25, 0.25]
+    assert block_ratios([2.0, 2.0], [8.0, 8.0, 8.0]) == [0.25]  # fewer frames than a block
+
+
 @pytest.mark.slow
 def test_peer_bench_reports_both_renderers(gl):
     from relief.engine.commands.bench.peers import peer_bench
@@ -83,6 +92,7 @@ def test_peer_bench_reports_both_renderers(gl):
     r = peer_bench(_scene(), frames=4, moving_light=True)
     assert r["relief_ms"] > 0 and r["peer_ms"] > 0
     assert r["ratio"] == pytest.approx(r["relief_ms"] / r["peer_ms"])
+    assert r["paired_ratio"] == pytest.approx(r["relief_ms"] / r["peer_ms"])  # 4 frames: one short block
     assert "llvmpipe" in r["peer"] and r["moving_light"] and r["triangles"] > 0
     assert r["mean_abs_difference"] < 3  # the light turned alike in both
 
