@@ -1,9 +1,9 @@
 """Present: show the framebuffer in the pygame window, with the HUD.
 
 Each frame the framebuffer's RGB bytes are written straight into the window's 32-bit pixels by
-a parallel kernel (:func:`copy_frame`): 0.91 against 1.27 ms for pygame's blit from a 24-bit
-surface at 1920 x 1080, 0.19 against 0.28 ms at 800 x 600 (one process, medians; the same
-pixels). A surface of another format gets the blit from a Surface that shares the
+a parallel kernel (:func:`copy_frame`): 0.72 against 1.24 ms for pygame's blit from a 24-bit
+surface at 1920 x 1080, 0.19 against 0.27 ms at 800 x 600 (one process, alternating blocks,
+medians; the same bytes). A surface of another format gets the blit from a Surface that shares the
 framebuffer's memory (``pygame.image.frombuffer``), wrapped once and again only when the
 framebuffer is reallocated (the window was resized).
 """
