@@ -27,7 +27,7 @@ from relief.engine.fastmath import power
 from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
 from relief.engine.transform import clamped_grid_cell
 from relief.engine.world import World
-from relief.systems.atmosphere import centroids_kernel, haze, haze_args, haze_at, haze_fade, haze_span, scratch_rows
+from relief.systems.atmosphere import centroids_kernel, haze, haze_args, haze_at, haze_fade, haze_span
 from relief.systems.camera import pixel_footprint
 from relief.systems.generation.mesh import spans
 
@@ -100,7 +100,7 @@ def _shade(px, py, pz, nx, ny, nz, m, band_color, band_kd, band_ks, band_shinine
 
 @parallel_kernel
 def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
-                   light_kind, light, light_color, eye, ambient, air, out, out_ambient, highlight):
+                   light_kind, light, light_color, eye, ambient, air, out, out_ambient, highlight, diffuse, reuse):
     """Lit colour of the vertices in ``ranges``, faded into the haze.
 
     Parameters
@@ -121,29 +121,37 @@ def gouraud_kernel(ranges, world_pos, normals, band, band_color, band_kd, band_k
         parallel pass over the vertices (3 % faster over the 8193² flight's meshes, and one
         kernel less for a first launch to compile)
     out, out_ambient : (N, 3) float32, lit and ambient-only colours
-    highlight : (4, N) float32 scratch (:func:`_gouraud_span`)
+    highlight : (4, N) float32 scratch (:func:`_gouraud_span`); its rows 2 and 3 (each vertex's
+        shininess and 255 ks) are kept for ``reuse``
+    diffuse : (N, 3) float32, each vertex's lit colour without the highlight, kept for ``reuse``
+    reuse : bool, the light, the materials and the vertices are those of the last call with
+        these ``highlight`` and ``diffuse``: only the highlight (which follows the eye), and the
+        haze, are computed again — the same colours to the bit
     """
     inv_vis, horizon, to_sun, sun, glow = air
     old = chunk_size(1)  # pieces go to whichever thread is free
     for s in prange(ranges.shape[0]):
         _gouraud_span(ranges[s, 0], ranges[s, 1], world_pos, normals, band, band_color, band_kd, band_ks,
                       band_shininess, band_ambient, light_kind, light, light_color, eye, ambient, inv_vis, horizon,
-                      to_sun, sun, glow, out, out_ambient, highlight[0], highlight[1], highlight[2], highlight[3])
+                      to_sun, sun, glow, out, out_ambient, highlight[0], highlight[1], highlight[2], highlight[3],
+                      diffuse, reuse)
     chunk_size(old)
 
 
 @vector_kernel
 def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, band_ks, band_shininess, band_ambient,
                   light_kind, light, light_color, eye, ambient, inv_vis, horizon, to_sun, sun, glow, out, out_ambient,
-                  facing, cosine, exponent, weight):
+                  facing, cosine, exponent, weight, diffuse, reuse):
     """Vertices ``start`` to ``end - 1`` of :func:`gouraud_kernel`, a kernel of its own
     (:data:`relief.engine.jit.vector_kernel`): :func:`_shade`'s formula in five loops over
     plain rows of floats, indexed from the span's start. The first writes each vertex's N·L and
     N·H to the scratch rows ``facing`` and ``cosine`` (N,); the second, reading the materials by
-    band, leaves its lit colour without the highlight and its shininess and ``255 ks`` in
-    ``exponent`` and ``weight``; the third its ambient-only colour; the fourth raises N·H to the
-    power (:func:`power`, where libm's calls made the loop run one vertex at a time), the fifth
-    adds the highlight and clamps: the same sums in the same order as :func:`_shade`'s. The
+    band, leaves its lit colour without the highlight in ``diffuse`` and its shininess and
+    ``255 ks`` in ``exponent`` and ``weight``; the third its ambient-only colour; the fourth
+    raises N·H to the power (:func:`power`, where libm's calls made the loop run one vertex at a
+    time), the fifth adds the highlight and clamps: the same sums in the same order as
+    :func:`_shade`'s. With ``reuse`` the second is skipped, and the third unless the haze fades
+    the ambient-only colours (in place, by the eye's distance). The
     8193² flight's shading, in one process: 5.3 -> 4.3 ms with the power apart, then 18 % less
     with the angles apart too (the default scene's 24 %); topdown-300's kernel 1.42 -> 0.50 ms
     with the ambient-only colours apart and the bands' loop indexed from the span's start (the
@@ -165,6 +173,7 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
     n = exponent[start:end]
     w = weight[start:end]
     lit = out[start:end].reshape(-1)
+    dif = diffuse[start:end].reshape(-1)
     for k in range(x.shape[0]):
         nl[k], x[k] = _angles(pos[3 * k], pos[3 * k + 1], pos[3 * k + 2], nrm[3 * k], nrm[3 * k + 1], nrm[3 * k + 2],
                               light_kind, lx, ly, lz, ex, ey, ez)
@@ -173,17 +182,17 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
     bnd = band[start:end]
     dark = out_ambient[start:end].reshape(-1)
     r, g, b = light_color[0], light_color[1], light_color[2]
-    for k in range(x.shape[0]):
+    for k in range(x.shape[0] if not reuse else 0):
         m = np.uint32(bnd[k])
         ambient_k = amb * band_ambient[m]
         ndl = nl[k]
-        diffuse = band_kd[m] * ndl if ndl > zero else zero
+        kd_ndl = band_kd[m] * ndl if ndl > zero else zero
         n[k] = band_shininess[m]
         w[k] = top * band_ks[m]
-        lit[3 * k] = band_color[m, 0] * (ambient_k + diffuse * r)
-        lit[3 * k + 1] = band_color[m, 1] * (ambient_k + diffuse * g)
-        lit[3 * k + 2] = band_color[m, 2] * (ambient_k + diffuse * b)
-    for k in range(x.shape[0]):
+        dif[3 * k] = band_color[m, 0] * (ambient_k + kd_ndl * r)
+        dif[3 * k + 1] = band_color[m, 1] * (ambient_k + kd_ndl * g)
+        dif[3 * k + 2] = band_color[m, 2] * (ambient_k + kd_ndl * b)
+    for k in range(x.shape[0] if hazy or not reuse else 0):
         m = np.uint32(bnd[k])
         ambient_k = amb * band_ambient[m]
         dark[3 * k] = min(max(band_color[m, 0] * ambient_k, zero), top)
@@ -193,9 +202,9 @@ def _gouraud_span(start, end, world_pos, normals, band, band_color, band_kd, ban
         x[k] = w[k] * power(x[k], n[k])
     for k in range(x.shape[0]):
         s = x[k]
-        lit[3 * k] = min(max(lit[3 * k] + s * r, zero), top)
-        lit[3 * k + 1] = min(max(lit[3 * k + 1] + s * g, zero), top)
-        lit[3 * k + 2] = min(max(lit[3 * k + 2] + s * b, zero), top)
+        lit[3 * k] = min(max(dif[3 * k] + s * r, zero), top)
+        lit[3 * k + 1] = min(max(dif[3 * k + 1] + s * g, zero), top)
+        lit[3 * k + 2] = min(max(dif[3 * k + 2] + s * b, zero), top)
     if hazy:  # the haze's own loops, the first two scratch rows reused (their values are spent)
         haze_span(start, end, world_pos, ex, ey, ez, haze_fade(inv_vis), glow, sx, sz, horizon, sun, out, out_ambient,
                   facing, cosine)
@@ -473,8 +482,13 @@ def shading_system(world: World) -> None:
         names = ("vertex_colors", "vertex_ambient")
         out = _buffers(world, terrain, names, mesh.n_vertices)
         live = mesh.work_spans()
-        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out,
-                       scratch_rows(world, "highlight_scratch", 4, mesh.n_vertices))
+        kept = _kept_light(world, mesh.n_vertices)
+        key = _light_key(mesh, live, materials, kind, light, light_color, ambient)
+        reuse = kept.key is not None and _same_key(kept.key, key) and not world.changed("mesh", "materials", "light",
+                                                                                        "settings")
+        gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out, kept.rows, kept.diffuse,
+                       reuse)
+        kept.key = key
     for name in names:
         world.mark_changed(name)
 
@@ -847,6 +861,43 @@ def _unit_scales(world: World, n: int) -> np.ndarray:
         ones = np.ones(n, np.float32)
         world.insert_resource("unit_scales", ones)
     return ones
+
+
+@dataclass
+class KeptLight:
+    """What the Gouraud kernel keeps between frames so that a frame whose light, materials and
+    vertices are the last frame's (the camera alone moved) computes only the highlight and the
+    haze (``gouraud_kernel``'s ``reuse``): its rows (4, N) — N·L and N·H scratch, then each
+    vertex's shininess and 255 ks — and each vertex's lit colour without the highlight (N, 3);
+    ``key`` what they were computed for (:func:`_light_key`)."""
+
+    rows: np.ndarray
+    diffuse: np.ndarray
+    key: tuple | None = None
+
+
+def _kept_light(world: World, n: int) -> KeptLight:
+    kept = world.resource("kept_light") if world.has_resource("kept_light") else None
+    if kept is None or kept.diffuse.shape[0] != n:
+        kept = KeptLight(np.empty((4, n), np.float32), np.empty((n, 3), np.float32))
+        world.insert_resource("kept_light", kept)
+    return kept
+
+
+def _light_key(mesh, live, materials, kind, light, light_color, ambient) -> tuple:
+    """What the kept colours depend on: the mesh and its spans (held, compared by identity, with
+    its revision), the materials (small arrays by value, per-vertex ones held by identity) and
+    the light by value."""
+    small = 4096
+    mats = tuple(m.tobytes() if m.size <= small else m for m in materials)
+    return (mesh, getattr(mesh, "revision", None), live, mats, int(kind), np.asarray(light, np.float64).tobytes(),
+            np.asarray(light_color, np.float32).tobytes(), float(ambient))
+
+
+def _same_key(a: tuple, b: tuple) -> bool:
+    if a[0] is not b[0] or a[1] != b[1] or a[2] is not b[2] or a[4:] != b[4:] or len(a[3]) != len(b[3]):
+        return False
+    return all(x == y if isinstance(x, bytes) and isinstance(y, bytes) else x is y for x, y in zip(a[3], b[3], strict=True))
 
 
 def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[np.ndarray]:

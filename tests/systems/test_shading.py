@@ -27,8 +27,10 @@ WHITE = np.ones(3, np.float32)
 
 
 def gouraud(*args):
-    """:func:`gouraud_kernel` with its scratch (4, N) rows (args[1] is world_pos, (N, 3))."""
-    gouraud_kernel(*args, np.full((4, len(args[1])), np.nan, np.float32))
+    """:func:`gouraud_kernel` with its scratch (4, N) rows and kept colours, computing all
+    (args[1] is world_pos, (N, 3))."""
+    n = len(args[1])
+    gouraud_kernel(*args, np.full((4, n), np.nan, np.float32), np.full((n, 3), np.nan, np.float32), False)
 
 
 ONES = np.ones(3, np.float32)  # no ambient occlusion
@@ -86,6 +88,76 @@ def test_gouraud_in_uneven_spans_matches_one_span_and_leaves_the_rest(scene):
     np.testing.assert_array_equal(parts[inside], whole[inside])
     np.testing.assert_array_equal(parts_amb[inside], whole_amb[inside])
     assert (parts[~inside] == -1.0).all() and (parts_amb[~inside] == -2.0).all()
+
+
+@pytest.mark.parametrize("hazy", [False, True])
+def test_gouraud_reusing_its_kept_colours_for_a_new_eye_gives_the_colours_it_would_compute(scene, hazy):
+    """A frame whose light and materials are the last one's (the camera moved) reuses the kept
+    lit colours without the highlight and the materials' shininess and ks: the same colours to
+    the bit as computing everything for the new eye; with the haze, the ambient-only colours
+    are faded afresh (not twice)."""
+    pos, nrm, band, color, kd, ks, shin = scene
+    n = len(pos)
+    light = light_vector(LIGHT_DIRECTIONAL, np.array([-0.6, -0.5, -0.4]), None)
+    air = (1.0 / 30.0, np.array([200.0, 210.0, 220.0], np.float32), np.array([0.6, 0.5, 0.4]) / np.sqrt(0.77),
+           np.array([255.0, 240.0, 200.0], np.float32), True) if hazy else NO_HAZE
+    rows, diffuse = np.full((4, n), np.nan, np.float32), np.full((n, 3), np.nan, np.float32)
+    out, out_ambient = np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32)
+    args = (spans(n), pos, nrm, band, color, kd, ks, shin, ONES, LIGHT_DIRECTIONAL, light, WHITE)
+    gouraud_kernel(*args, np.array([3.0, 40.0, -25.0]), 0.15, air, out, out_ambient, rows, diffuse, False)
+    for eye in (np.array([-8.0, 30.0, 12.0]), np.array([25.0, 5.0, 25.0])):
+        gouraud_kernel(*args, eye, 0.15, air, out, out_ambient, rows, diffuse, True)
+        want, want_ambient = np.zeros_like(out), np.zeros_like(out)
+        gouraud(*args, eye, 0.15, air, want, want_ambient)
+        np.testing.assert_array_equal(out, want)
+        np.testing.assert_array_equal(out_ambient, want_ambient)
+    assert np.abs(want - gouraud_first(args, air)).max() > 1.0  # the highlight (and haze) moved
+
+
+def gouraud_first(args, air):
+    out, out_ambient = np.zeros((len(args[1]), 3), np.float32), np.zeros((len(args[1]), 3), np.float32)
+    gouraud(*args, np.array([3.0, 40.0, -25.0]), 0.15, air, out, out_ambient)
+    return out
+
+
+def test_the_shading_reuses_its_kept_colours_only_while_light_materials_and_mesh_stand(monkeypatch):
+    """Frame after frame, every call that reuses the kept colours gives what computing them all
+    with the same arguments gives, and the kernel reuses them exactly on the frames where only
+    the camera moved."""
+    import relief.systems.shading as shading
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+
+    calls = []
+    kernel = shading.gouraud_kernel
+
+    def spy(*a):
+        *head, out, out_ambient, rows, diffuse, reuse = a
+        want, want_ambient = out.copy(), out_ambient.copy()
+        kernel(*head, want, want_ambient, np.full_like(rows, np.nan), np.full_like(diffuse, np.nan), False)
+        kernel(*a)
+        np.testing.assert_array_equal(out, want)
+        np.testing.assert_array_equal(out_ambient, want_ambient)
+        calls.append(bool(reuse))
+
+    monkeypatch.setattr(shading, "gouraud_kernel", spy)
+    world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=33", "render.fog=0.8"], "t"))
+    schedule = core_schedule()
+    schedule.run(world)
+    cam, lt = world.resource("scene").camera, world.resource("scene").light
+    terrain = world.resource("scene").terrain
+    for step in ("camera", "camera", "light", "camera", "materials", "camera"):
+        if step == "camera":
+            world.set(cam, "camera", "position", world.get(cam, "camera", "position") + np.array([1.5, 0.5, -1.0]))
+        elif step == "light":
+            world.set(lt, "light", "direction", [0.3, -1.0, 0.4])
+        else:
+            bands = world.get(terrain, "materials")
+            bands["kd"] = bands["kd"] * np.float32(0.8)
+            world.mark_changed("materials")
+        schedule.run(world)
+    assert calls == [False, True, True, False, True, False, True]  # the first frame computes all
 
 
 @pytest.mark.parametrize("glow", [False, True])
