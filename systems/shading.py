@@ -484,8 +484,7 @@ def shading_system(world: World) -> None:
         live = mesh.work_spans()
         kept = _kept_light(world, mesh.n_vertices)
         key = _light_key(mesh, live, materials, kind, light, light_color, ambient)
-        reuse = kept.key is not None and _same_key(kept.key, key) and not world.changed("mesh", "materials", "light",
-                                                                                        "settings")
+        reuse = _same_key(kept.key, key) and not world.changed("mesh", "materials", "light", "settings")
         gouraud_kernel(live, mesh.world_pos, mesh.normals, *args, haze_args(world), *out, kept.rows, kept.diffuse,
                        reuse)
         kept.key = key
@@ -873,7 +872,7 @@ class KeptLight:
 
     rows: np.ndarray
     diffuse: np.ndarray
-    key: tuple | None = None
+    key: tuple[tuple, tuple] | None = None
 
 
 def _kept_light(world: World, n: int) -> KeptLight:
@@ -884,20 +883,22 @@ def _kept_light(world: World, n: int) -> KeptLight:
     return kept
 
 
-def _light_key(mesh, live, materials, kind, light, light_color, ambient) -> tuple:
-    """What the kept colours depend on: the mesh and its spans (held, compared by identity, with
-    its revision), the materials (small arrays by value, per-vertex ones held by identity) and
-    the light by value."""
+def _light_key(mesh, live, materials, kind, light, light_color, ambient) -> tuple[tuple, tuple]:
+    """What the kept colours depend on, as (held, values): the objects compared by identity —
+    the mesh, its spans and the per-vertex material arrays, held so that they cannot be freed
+    and their ids reused — and the rest by value: the mesh's revision, the small (per-band)
+    material arrays, the light."""
     small = 4096
-    mats = tuple(m.tobytes() if m.size <= small else m for m in materials)
-    return (mesh, getattr(mesh, "revision", None), live, mats, int(kind), np.asarray(light, np.float64).tobytes(),
-            np.asarray(light_color, np.float32).tobytes(), float(ambient))
+    held = (mesh, live, *(m for m in materials if m.size > small))
+    values = (mesh.revision, *(m.tobytes() if m.size <= small else None for m in materials), int(kind),
+              np.asarray(light, np.float64).tobytes(), np.asarray(light_color, np.float32).tobytes(), float(ambient))
+    return held, values
 
 
-def _same_key(a: tuple, b: tuple) -> bool:
-    if a[0] is not b[0] or a[1] != b[1] or a[2] is not b[2] or a[4:] != b[4:] or len(a[3]) != len(b[3]):
+def _same_key(kept: tuple[tuple, tuple] | None, key: tuple[tuple, tuple]) -> bool:
+    if kept is None or len(kept[0]) != len(key[0]) or kept[1] != key[1]:
         return False
-    return all(x == y if isinstance(x, bytes) and isinstance(y, bytes) else x is y for x, y in zip(a[3], b[3], strict=True))
+    return all(x is y for x, y in zip(kept[0], key[0], strict=True))
 
 
 def _buffers(world: World, entity: int, names: tuple[str, ...], n: int) -> list[np.ndarray]:
