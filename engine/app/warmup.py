@@ -83,9 +83,7 @@ def compile_raster_kernel(parallel_loop: bool = False) -> None:
 
 def compile_light_classes() -> None:
     """Call the shadow map's triangle classes kernel once with the frame's argument types
-    (:meth:`relief.systems.shadow.ShadowMap.classify`): no frame waits for it — a first launch
-    leaves the classes out until it is cached (``relief.systems.shadow.classes_compiled``) — so
-    the helper compiles it last, after numba's loop over the bands."""
+    (:meth:`relief.systems.shadow.ShadowMap.classify`), one of :data:`LATE`."""
     from relief.systems.shadow.kernels import light_classes_kernel
 
     _, tris, _, _, _ = _tiny_mesh()
@@ -97,11 +95,17 @@ def compile_light_classes() -> None:
 
 def compile_present() -> None:
     """Call the present's kernel once with the frame's argument types
-    (:func:`relief.systems.window.present.copy_frame`): a first launch blits until it is cached,
-    so the helper compiles it last, as the classes' kernel."""
+    (:func:`relief.systems.window.present.copy_frame`; a first launch blits until it is cached),
+    one of :data:`LATE`."""
     from relief.systems.window.present import pack_kernel
 
     pack_kernel(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.uint32), 16, 8, 0, 0)
+
+
+LATE = (compile_light_classes, compile_present)
+"""Kernels no frame waits for (a first launch does without them until they are cached:
+``relief.systems.raster.kernels.may_compile``), which the helper compiles last, after numba's
+loop over the bands, for this launch's later frames and every launch after it."""
 
 
 def _tiny_stage():
@@ -352,8 +356,8 @@ def compile_loop_once(lock_path: str | None = None) -> bool:
 
 if __name__ == "__main__" and sys.argv[1:] == [LOOP_ONLY]:
     compile_loop_once()  # a first launch's helper ended before it got to it, or is at it still
-    compile_light_classes()
-    compile_present()
+    for late_step in LATE:
+        late_step()
 elif __name__ == "__main__":
     claims_dir = sys.argv[1] if len(sys.argv) > 1 else None
     for early_name, early_step in EARLY:
@@ -368,5 +372,5 @@ elif __name__ == "__main__":
         except OSError:
             pass  # the launch has gone, or waits for this process to end
     compile_loop_once()  # for the next launch; nobody waits for it
-    compile_light_classes()  # for this launch's frames once the light holds still, and the next's
-    compile_present()  # for this launch's window once cached, and the next's
+    for late_step in LATE:
+        late_step()
