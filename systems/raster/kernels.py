@@ -899,7 +899,7 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
     tri_lit, tri_amb, flat = faces
     # The triangles' light classes (the last element) are not read here: the lookup made this
     # kernel, which a first launch waits for, compile about a second longer, and a first launch
-    # seldom has classes (relief.systems.shadow.classes_compiled). The picture is the same.
+    # seldom has classes (may_compile). The picture is the same.
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame

@@ -16,6 +16,7 @@ from relief.engine.jit import bands
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import pixel_footprint, terrain_bounds
+from relief.systems.raster.kernels import may_compile
 from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel, tiles_shape
 
 from .heightfield import ShadowField
@@ -225,7 +226,7 @@ def shadow_system(world: World) -> None:
             _place_receivers(shadow, receivers)
             world.mark_changed("shadow")
         elif shadow.affine and not receivers.vertex_group and not shadow.classes_done(receivers) \
-                and classes_compiled():
+                and may_compile(light_classes_kernel):
             # A frame with the map and the receivers as the last one's: the light has stopped,
             # so find (a budget of them a frame) the triangles whose pixels need no test: the
             # same picture, to the bit. A grid mesh only: a frame mesh (the level of detail's)
@@ -321,13 +322,6 @@ def _place_receivers(shadow: ShadowMap, receivers) -> None:
     light_vertex_kernel(receivers.work_spans(), receivers.world_pos, shadow.light_from_world, shadow.size, shadow.receiver_tex,
                         *shadow._receiver_scratch)
     shadow.placements += 1
-
-
-def classes_compiled() -> bool:
-    """Whether :meth:`ShadowMap.classify` may run now (:func:`relief.systems.raster.kernels.may_compile`)."""
-    from relief.systems.raster.kernels import may_compile
-
-    return may_compile(light_classes_kernel)
 
 
 def install(world: World) -> None:

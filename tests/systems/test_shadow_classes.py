@@ -142,10 +142,10 @@ def test_point_lights_and_frame_meshes_are_not_classed():
 
 def test_a_first_launch_leaves_the_classes_to_its_helper_unless_they_are_cached(monkeypatch):
     import relief.engine.jit as jit
-    from relief.systems.raster.kernels import DISPATCH
-    from relief.systems.shadow import classes_compiled
+    from relief.systems.raster.kernels import DISPATCH, may_compile
+    from relief.systems.shadow.kernels import light_classes_kernel
 
     for threads, warm, want in ((False, False, True), (True, False, False), (True, True, True), (True, None, True)):
         monkeypatch.setitem(DISPATCH, "threads", threads)
         monkeypatch.setattr(jit, "cache_is_warm", lambda dispatcher, warm=warm: warm)
-        assert classes_compiled() is want, (threads, warm)
+        assert may_compile(light_classes_kernel) is want, (threads, warm)
