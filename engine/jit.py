@@ -40,8 +40,11 @@ vector_kernel = numba.njit(cache=True, nogil=True, _nrt=False, error_model="nump
 """Decorator for an :data:`uncounted_kernel` whose loops should vectorise: float division as
 IEEE's (inf or NaN), without numba's test for a zero divisor, which is an exit from every loop
 holding a division and keeps LLVM's vectoriser out of it. Only for kernels whose divisors
-cannot be zero. (Loops that vectorise also index from 0, or from a view's start: numba tests an
-index from ``range(start, end)`` for being negative, another obstacle.)"""
+cannot be zero, or that drop the quotients of those that can (the raster's pair fill computes
+the depth of every pixel of a cell's box and keeps the covered ones':
+``relief.systems.raster.kernels._draw_band_pairs``). (Loops that vectorise also index from 0,
+or from a view's start: numba tests an index from ``range(start, end)`` for being negative,
+another obstacle.)"""
 
 
 # numba's own C entry points, declared by symbol (its Python bindings are ctypes pointers, which

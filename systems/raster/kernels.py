@@ -492,6 +492,12 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     most of their time on the loop and the loads (as the shadow pass found:
     ``relief.systems.shadow.kernels._fill_depth_pair``). It compiles for 3 s longer than
     :func:`_fill_triangle`, so a first launch, which waits for the band kernel, draws one by one.
+
+    Where every pixel's colour is known to be its corners' lit colours (no shadows, or the
+    cell's light class or its chunk's lit fraction is 1) or their ambient ones (0), and the
+    fill is neither flat nor deferred, a leaner loop draws the cell: twelve corner colours, no
+    shadow varyings (topdown-300's raster 0.87x; the band kernel's cold compile about 1 s
+    longer, 19.4 → 20.5 s, medians of 4 alternating in one process).
     """
     a, b, c, d, use1, use2, t = cell
     # Unsigned indices: numba tests a signed index for being negative, at every load and store.
@@ -550,6 +556,54 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     one = np.float32(1.0)
     zero = np.float32(0.0)
     rounding = np.float32(0.5)
+    if not (deferred or flat) and (not shadows or fixed == one or fixed == zero):
+        # Every pixel's colour is known to be the lit one, or the ambient one (hidden): one loop
+        # over the twelve corner colours of that kind, no shadow varyings, no per-pixel choice.
+        # Fewer values live across the loop (they spilled to the stack) and fewer loads: the
+        # raster 0.88x on topdown-300, most of whose cells have a class (one process,
+        # alternating). Same sums as the loop below, so the same picture to the bit.
+        o = V_AMB if shadows and fixed == zero else V_LIT
+        cra, crb, crc, crd = vary[a, o], vary[b, o], vary[c, o], vary[d, o]
+        cga, cgb, cgc, cgd = vary[a, o + 1], vary[b, o + 1], vary[c, o + 1], vary[d, o + 1]
+        cba, cbb, cbc, cbd = vary[a, o + 2], vary[b, o + 2], vary[c, o + 2], vary[d, o + 2]
+        for j in range(j_lo, j_hi + 1):
+            jr = np.uint64(j)
+            f0 = f0_row
+            f1 = f1_row
+            f2 = f2_row
+            g0 = g0_row
+            g1 = g1_row
+            g2 = g2_row
+            for i in range(i_lo, i_hi + 1):
+                ir = np.uint64(i)
+                # The weights of a, c, b, d as below, chosen rather than branched to, and the
+                # depth for pixels outside both triangles too, then dropped (a divisor there
+                # may be 0: this kernel divides as IEEE does, :data:`vector_kernel`).
+                in1 = (f0 | f1 | f2) >= 0
+                in2 = (g0 | g1 | g2) >= 0
+                wa = np.float32(f0 - fb0 if in1 else g0 - gb0) * (inv1 if in1 else inv2)
+                wc = np.float32(f1 - fb1) * inv1 if in1 else zero
+                wb = np.float32(f2 - fb2 if in1 else g1 - gb1) * (inv1 if in1 else inv2)
+                wd = zero if in1 else np.float32(g2 - gb2) * inv2
+                z = one / (wa * iwa + wc * iwc + wb * iwb + wd * iwd)
+                if (in1 | in2) & (z < depth[jr, ir]) & (z <= far32):
+                    depth[jr, ir] = z
+                    color[jr, ir, 0] = np.uint8((wa * cra + wc * crc + wb * crb + wd * crd) * z + rounding)
+                    color[jr, ir, 1] = np.uint8((wa * cga + wc * cgc + wb * cgb + wd * cgd) * z + rounding)
+                    color[jr, ir, 2] = np.uint8((wa * cba + wc * cbc + wb * cbb + wd * cbd) * z + rounding)
+                f0 += f0_dx
+                f1 += f1_dx
+                f2 += f2_dx
+                g0 += g0_dx
+                g1 += g1_dx
+                g2 += g2_dx
+            f0_row += f0_dy
+            f1_row += f1_dy
+            f2_row += f2_dy
+            g0_row += g0_dy
+            g1_row += g1_dy
+            g2_row += g2_dy
+        return
     # The corners' varyings in locals: loads from `vary` inside the pixel loop could not be
     # hoisted by the compiler (the loop stores to other float32 arrays).
     ua = ub = uc = ud = va = vb = vc = vd = da = db = dc = dd = qa = qb = qc = qd = zero
@@ -948,13 +1002,15 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
                                clipped, tri_id, bary, shade, lo, hi)
 
 
-@uncounted_kernel
+@vector_kernel
 def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, scratch):
     """Band ``p`` of :func:`raster_kernel` as every launch but a first draws it
     (:func:`raster_bands`): :func:`_draw_band`'s picture, a grid cell's two triangles in one
     pass over their pixels (:func:`_fill_pair`). A triangle (i0, i1, i2) followed by (i0, i3,
     i1) is a cell, as the terrain's meshes list them; a triangle without its pair, or a cell of
-    which a corner needs clipping, is drawn alone."""
+    which a corner needs clipping, is drawn alone. Divides as IEEE does (:data:`vector_kernel`):
+    the pair fill's known-colour loop computes a depth for each pixel of a cell's box, a
+    quotient by zero possible outside both triangles, and keeps only the covered pixels'."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
