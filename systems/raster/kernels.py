@@ -93,41 +93,33 @@ def vertex_kernel(ranges, world_pos, clip_from_world, width, height, clip, scree
     chunk_size(old)
 
 
-@uncounted_kernel
+@vector_kernel
 def _vertex_span(start, end, world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
-    """Vertices ``start`` to ``end - 1`` of :func:`vertex_kernel`, a kernel of its own
-    (:data:`relief.engine.jit.uncounted_kernel`)."""
-    for i in range(start, end):
-        cx, cy, cz, cw = transform_point(clip_from_world, world_pos, i)
-        clip[i, 0] = cx
-        clip[i, 1] = cy
-        clip[i, 2] = cz
-        clip[i, 3] = cw
-        code = 0
-        if cx < -cw:
-            code |= OUT_LEFT
-        if cx > cw:
-            code |= OUT_RIGHT
-        if cy < -cw:
-            code |= OUT_BOTTOM
-        if cy > cw:
-            code |= OUT_TOP
-        if cz < -cw or not (cw > 0.0):
-            code |= OUT_NEAR
-        if cz > cw:
-            code |= OUT_FAR
+    """Vertices ``start`` to ``end - 1`` of :func:`vertex_kernel`, a kernel of its own, over
+    views from the span's start, without a branch, so that the loop vectorises
+    (:data:`relief.engine.jit.vector_kernel`): a vertex that needs clipping gets 0s."""
+    pos = world_pos[start:end]
+    out_clip = clip[start:end]
+    out_screen = screen[start:end]
+    out_inv_w = inv_w[start:end]
+    out_code = outcode[start:end]
+    for k in range(pos.shape[0]):
+        cx, cy, cz, cw = transform_point(clip_from_world, pos, k)
+        out_clip[k, 0] = cx
+        out_clip[k, 1] = cy
+        out_clip[k, 2] = cz
+        out_clip[k, 3] = cw
         g = GUARD * cw
-        if not (abs(cx) <= g and abs(cy) <= g):
-            code |= OUT_GUARD
-        outcode[i] = code
-        if (code & NEEDS_CLIP) == 0:
-            iw = 1.0 / cw
-            screen[i, 0], screen[i, 1] = viewport(cx, cy, iw, width, height)
-            inv_w[i] = iw
-        else:
-            screen[i, 0] = 0
-            screen[i, 1] = 0
-            inv_w[i] = 0.0
+        code = ((cx < -cw) * OUT_LEFT | (cx > cw) * OUT_RIGHT | (cy < -cw) * OUT_BOTTOM | (cy > cw) * OUT_TOP
+                | ((cz < -cw) | (not (cw > 0.0))) * OUT_NEAR | (cz > cw) * OUT_FAR
+                | (not ((abs(cx) <= g) & (abs(cy) <= g))) * OUT_GUARD)
+        out_code[k] = code
+        keep = (code & NEEDS_CLIP) == 0
+        iw = 1.0 / cw
+        sx, sy = viewport(cx, cy, iw, width, height)
+        out_screen[k, 0] = sx if keep else 0
+        out_screen[k, 1] = sy if keep else 0
+        out_inv_w[k] = iw if keep else 0.0
 
 
 @kernel
