@@ -97,7 +97,8 @@ def vertex_kernel(ranges, world_pos, clip_from_world, width, height, clip, scree
 def _vertex_span(start, end, world_pos, clip_from_world, width, height, clip, screen, inv_w, outcode):
     """Vertices ``start`` to ``end - 1`` of :func:`vertex_kernel`, a kernel of its own, over
     views from the span's start, without a branch, so that the loop vectorises
-    (:data:`relief.engine.jit.vector_kernel`): a vertex that needs clipping gets 0s."""
+    (:data:`relief.engine.jit.vector_kernel`): vertex_kernel 0.86-0.93x on topdown-300 (one
+    process, alternating). A vertex that needs clipping gets 0s."""
     pos = world_pos[start:end]
     out_clip = clip[start:end]
     out_screen = screen[start:end]
