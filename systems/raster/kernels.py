@@ -489,7 +489,7 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     Where every pixel's colour is known to be its corners' lit colours (no shadows, or the
     cell's light class or its chunk's lit fraction is 1) or their ambient ones (0), and the
     fill is neither flat nor deferred, a leaner loop draws the cell: twelve corner colours, no
-    shadow varyings (topdown-300's raster 0.87x; the band kernel's cold compile about 1 s
+    shadow varyings (topdown-300's raster 0.87-0.88x; the band kernel's cold compile about 1 s
     longer, 19.4 → 20.5 s, medians of 4 alternating in one process).
     """
     a, b, c, d, use1, use2, t = cell
@@ -553,7 +553,7 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
         # Every pixel's colour is known to be the lit one, or the ambient one (hidden): one loop
         # over the twelve corner colours of that kind, no shadow varyings, no per-pixel choice.
         # Fewer values live across the loop (they spilled to the stack) and fewer loads: the
-        # raster 0.88x on topdown-300, most of whose cells have a class (one process,
+        # raster 0.87-0.88x on topdown-300, most of whose cells have a class (one process,
         # alternating). Same sums as the loop below, so the same picture to the bit.
         o = V_AMB if shadows and fixed == zero else V_LIT
         cra, crb, crc, crd = vary[a, o], vary[b, o], vary[c, o], vary[d, o]
