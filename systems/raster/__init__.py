@@ -81,7 +81,7 @@ class RasterBuffers:
         buffers.visible[0] = 0
         buffers.n_visible = 1 if n_triangles else 0
         buffers.cum[:] = (0, n_triangles)
-        buffers.chunk_rows[0] = (np.iinfo(np.int64).min // 2, np.iinfo(np.int64).max // 2)
+        buffers.chunk_rows[0] = (np.iinfo(np.int64).min // 2, np.iinfo(np.int64).max // 2, 0)
         return buffers
 
     def fit_mesh(self, n_vertices: int, n_chunks: int) -> None:
@@ -96,7 +96,7 @@ class RasterBuffers:
             self.mixed = np.full(n_chunks, -1.0, np.float32)
             self.visible = np.empty(n_chunks, np.int32)
             self.cum = np.zeros(n_chunks + 1, np.int64)
-            self.chunk_rows = np.empty((n_chunks, 2), np.int64)
+            self.chunk_rows = np.empty((n_chunks, 3), np.int64)  # rows, and inside the view
             self.order_dist = np.empty(n_chunks, np.float32)
             self.order_bucket = np.empty(n_chunks, np.int32)
             self.order_ids = np.empty(n_chunks, np.int32)

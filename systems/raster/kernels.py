@@ -802,8 +802,9 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     that to compile (:data:`DISPATCH`), by the threads of
     :func:`relief.engine.threads.run_on_threads` running :func:`draw_bands` side by side, each
     claiming the next band until none is left. numba's threads draw a grid cell's two triangles
-    in one pass (:func:`_draw_band_pairs`), a first launch's one by one (:func:`_draw_band`,
-    quicker to compile): the same picture either way, to the bit.
+    in one pass where its chunk lies inside the view (:func:`_draw_band_pairs`), a first
+    launch's one by one (:func:`_draw_band`, quicker to compile), as numba's threads draw the
+    chunks at the view's edges: the same picture either way, to the bit.
 
     Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
     frame covered in each row (``row_pixels``, for the next split), clears the rows to
@@ -817,7 +818,8 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
     work = (triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds)
         triangles : (T, 3) int32; chunk_start : (K,) int32, first triangle of each chunk;
         visible : (K,) int32, visible chunk ids (first ``n_visible`` valid); cum : (K+1,) int64;
-        chunk_rows : (K, 2) int64, fixed-point rows each chunk can reach (:func:`chunk_rows_kernel`);
+        chunk_rows : (K, 3) int64, fixed-point rows each chunk can reach, and 1 where its box lies
+        inside the view, so that its vertices' outcodes are 0 (:func:`chunk_rows_kernel`);
         bounds : (P + 1,) int64, band rows (:func:`band_split_kernel`)
     vertices = (clip, screen, inv_w, outcode, vary)
         the vertex stage's outputs (:func:`vertex_kernel`) and the premultiplied varyings
@@ -939,19 +941,10 @@ def _begin_band(p, bounds, background, color, depth, row_pixels, flat):
 def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch):
     """Band ``p`` of :func:`raster_kernel` as a first launch draws it (:func:`draw_bands`): clear
     its rows and draw every triangle that reaches them, clipped to them, one by one
-    (:func:`_fill_triangle`). :func:`_draw_band_pairs` draws the same picture in pairs."""
+    (:func:`_draw_chunk`). :func:`_draw_band_pairs` draws the same picture in pairs."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
-    clip, screen, inv_w, outcode, vary = vertices
-    lit, ambient, light_tex = colors
-    tri_lit, tri_amb, flat = faces
-    # The triangles' light classes (the last element) are not read here: the lookup made this
-    # kernel, which a first launch waits for, compile about a second longer, and a first launch
-    # seldom has classes (may_compile). The picture is the same.
-    shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    poly, p_screen, p_inv_w, p_vary, _ = scratch
-    height, width = depth.shape
     lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, False)
     if lo >= hi:
         return
@@ -959,66 +952,99 @@ def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
         k = visible[n]
         if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
             continue
-        fixed = chunk_light[k] if shadows else np.float32(-1.0)
-        for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
-            tu = np.uint64(t)
-            i0 = triangles[tu, 0]
-            i1 = triangles[tu, 1]
-            i2 = triangles[tu, 2]
-            o0 = outcode[np.uint64(i0)]
-            o1 = outcode[np.uint64(i1)]
-            o2 = outcode[np.uint64(i2)]
-            if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
-                continue
-            # One call site of the (inlined) fill for whole triangles and clipped pieces alike:
-            # a second would compile the fill twice, and a first launch waits for this kernel.
-            rows, row_inv_w, row_vary = screen, inv_w, vary
-            clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
-            pieces = 1
-            if not clipped:
-                y0 = screen[np.uint64(i0), 1]
-                y1 = screen[np.uint64(i1), 1]
-                y2 = screen[np.uint64(i2), 1]
-                if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
-                    continue  # misses this band
-            else:
-                rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
-                pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
-                                       deferred, poly[p], rows, row_inv_w, row_vary) - 2
-                i0 = 0
-            for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
-                if clipped:
-                    i1 = piece + 1
-                    i2 = piece + 2
-                _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                               shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
-                               clipped, tri_id, bary, shade, lo, hi)
+        _draw_chunk(p, n, lo, hi, work, vertices, colors, faces, shadow, target, scratch)
+
+
+@uncounted_kernel
+def _draw_chunk(p, n, lo, hi, work, vertices, colors, faces, shadow, target, scratch):
+    """The triangles of visible chunk ``n`` that reach rows ``lo`` to ``hi - 1`` (band ``p``),
+    clipped to them, one by one (:func:`_fill_triangle`): a first launch's band kernel draws
+    every chunk so, and every other launch's the chunks not wholly inside the view
+    (:func:`_draw_band_pairs`). A kernel of its own, compiled once for both: the first launch's
+    band kernel compiles about 1 s longer for the call (8.8 -> 9.9 s, medians of four from an
+    empty cache), inlined into each it took 2.4 s longer."""
+    triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
+    clip, screen, inv_w, outcode, vary = vertices
+    lit, ambient, light_tex = colors
+    tri_lit, tri_amb, flat = faces
+    # The triangles' light classes (the last element) are not read here: the lookup made the
+    # kernel a first launch waits for compile about a second longer, and a first launch seldom
+    # has classes (may_compile). The picture is the same.
+    shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
+    far, color, depth, deferred, tri_id, bary, shade = target
+    poly, p_screen, p_inv_w, p_vary, _ = scratch
+    height, width = depth.shape
+    fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL
+    fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL
+    k = visible[n]
+    fixed = chunk_light[k] if shadows else np.float32(-1.0)
+    for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
+        tu = np.uint64(t)
+        i0 = triangles[tu, 0]
+        i1 = triangles[tu, 1]
+        i2 = triangles[tu, 2]
+        o0 = outcode[np.uint64(i0)]
+        o1 = outcode[np.uint64(i1)]
+        o2 = outcode[np.uint64(i2)]
+        if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
+            continue
+        # One call site of the (inlined) fill for whole triangles and clipped pieces alike:
+        # a second would compile the fill twice, and a first launch waits for this kernel.
+        rows, row_inv_w, row_vary = screen, inv_w, vary
+        clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
+        pieces = 1
+        if not clipped:
+            y0 = screen[np.uint64(i0), 1]
+            y1 = screen[np.uint64(i1), 1]
+            y2 = screen[np.uint64(i2), 1]
+            if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
+                continue  # misses this band
+        else:
+            rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
+            pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
+                                   deferred, poly[p], rows, row_inv_w, row_vary) - 2
+            i0 = 0
+        for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
+            if clipped:
+                i1 = piece + 1
+                i2 = piece + 2
+            _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                           shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
+                           clipped, tri_id, bary, shade, lo, hi)
 
 
 @vector_kernel
 def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, scratch):
     """Band ``p`` of :func:`raster_kernel` as every launch but a first draws it
-    (:func:`raster_bands`): :func:`_draw_band`'s picture, a grid cell's two triangles in one
-    pass over their pixels (:func:`_fill_pair`). A triangle (i0, i1, i2) followed by (i0, i3,
-    i1) is a cell, as the terrain's meshes list them; a triangle without its pair, or a cell of
-    which a corner needs clipping, is drawn alone. Divides as IEEE does (:data:`vector_kernel`):
+    (:func:`raster_bands`): :func:`_draw_band`'s picture, a chunk wholly inside the view (no
+    vertex to clip or cull: ``chunk_rows[k, 2]``, :func:`chunk_rows_kernel`) a grid cell's two
+    triangles in one pass over their pixels (:func:`_fill_pair`), any other chunk as a first
+    launch draws it (:func:`_draw_chunk`). A triangle (i0, i1, i2) followed by (i0, i3, i1) is a
+    cell, as the terrain's meshes list them; a triangle without its pair is drawn alone.
+
+    With no clipping, no outcodes and both triangles' use known, the pair fill compiles to less
+    (the raster 0.935-0.948x on topdown-300, 0.951x on the default scene, 0.936x on the 8193²
+    flight, one process, alternating with a pair fill that tested each cell's outcodes and
+    clipped), and the chunks at the view's edges share the first launch's kernel instead of a
+    second copy of the fill (the band kernel's cold compile 19.7 -> 26.2 s with that kernel
+    compiled afresh, in the helper after a first launch's first frame). Divides as IEEE does (:data:`vector_kernel`):
     the pair fill's known-colour loop computes a depth for each pixel of a cell's box, a
     quotient by zero possible outside both triangles, and keeps only the covered pixels'."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
-    lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    poly, p_screen, p_inv_w, p_vary, _ = scratch
-    height, width = depth.shape
     lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, True)
     if lo >= hi:
         return
     for n in range(n_visible):
         k = visible[n]
         if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
+            continue
+        if chunk_rows[k, 2] == 0:  # some vertex of it may need clipping or be outside the view
+            _draw_chunk(p, n, lo, hi, work, vertices, colors, faces, shadow, target, scratch)
             continue
         fixed = chunk_light[k] if shadows else np.float32(-1.0)
         t = chunk_start[k]
@@ -1030,54 +1056,25 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
             i1 = triangles[tu, 1]
             i2 = triangles[tu, 2]
             t += 1
-            o0 = outcode[np.uint64(i0)]
-            o1 = outcode[np.uint64(i1)]
-            o2 = outcode[np.uint64(i2)]
             i3 = i2  # the cell's fourth corner; a lone triangle's is its third
-            o3 = o2
             pair = False
             nu = tu + np.uint64(1)  # the next triangle
             if t < t_end and triangles[nu, 0] == i0 and triangles[nu, 2] == i1:
                 i3 = triangles[nu, 1]
-                o3 = outcode[np.uint64(i3)]
-                if ((o0 | o1 | o2 | o3) & NEEDS_CLIP) == 0:
-                    pair = True
-                    t += 1
-                else:
-                    i3 = i2
-                    o3 = o2
-            use1 = (o0 & o1 & o2 & OUT_FRUSTUM) == 0
-            use2 = pair and (o0 & o3 & o1 & OUT_FRUSTUM) == 0
-            if not (use1 or use2):
-                continue
-            # One call site of the (inlined) fill for pairs, lone triangles and clipped pieces
-            # alike: a second would compile the fill twice.
-            rows, row_inv_w, row_vary = screen, inv_w, vary
-            clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
-            pieces = 1
-            if not clipped:
-                y0 = screen[np.uint64(i0), 1]
-                y1 = screen[np.uint64(i1), 1]
-                y2 = screen[np.uint64(i2), 1]
-                y3 = screen[np.uint64(i3), 1]
-                if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
-                    continue  # misses this band
-            else:
-                rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
-                pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
-                                       deferred, poly[p], rows, row_inv_w, row_vary) - 2
-                i0 = 0
+                pair = True
+                t += 1
+            y0 = screen[np.uint64(i0), 1]
+            y1 = screen[np.uint64(i1), 1]
+            y2 = screen[np.uint64(i2), 1]
+            y3 = screen[np.uint64(i3), 1]
+            if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
+                continue  # misses this band
             lit_t = fixed
             if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
                 # the cell's pixels all get the same test result (or -1: each its own)
                 lit_t = tri_light[tu]
                 if pair and tri_light[nu] != lit_t:
                     lit_t = np.float32(-1.0)
-            for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
-                if clipped:
-                    i1 = piece + 1
-                    i2 = piece + 2
-                    i3 = i2
-                _fill_pair(rows, row_inv_w, row_vary, (i0, i1, i2, i3, use1, use2, first), tri_lit, tri_amb, flat,
-                           shadows, affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth,
-                           deferred, clipped, tri_id, bary, shade, lo, hi)
+            _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, True, pair, first), tri_lit, tri_amb, flat, shadows,
+                       affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, False,
+                       tri_id, bary, shade, lo, hi)

@@ -126,26 +126,41 @@ def edge_steps(x0, y0, x1, y1, x2, y2):
 def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
     """The fixed-point row range ``rows[k] = (lo, hi)`` of a ``size``-row target that chunk k's
     bounding box can reach through ``clip_from_world`` (every row if part of the box is behind
-    the eye). The main pass and the shadow pass use it to skip chunks outside a band."""
+    the eye). The main pass and the shadow pass use it to skip chunks outside a band.
+
+    With a third column, ``rows[k, 2]`` is 1 where the whole box lies inside the view frustum,
+    every corner by a margin of 1e-7 w: every vertex in it then has outcode 0 (the frustum's
+    tests are linear in the position, so what holds at a box's corners holds inside it, and the
+    margin is some nine orders above the rounding of the vertex stage's float64 transform), and
+    the main pass reads none of theirs."""
     m = clip_from_world
     for k in range(chunk_min.shape[0]):
         lo = np.inf
         hi = -np.inf
+        inside = True
         for corner in range(8):
             x = chunk_max[k, 0] if corner & 1 else chunk_min[k, 0]
             y = chunk_max[k, 1] if corner & 2 else chunk_min[k, 1]
             z = chunk_max[k, 2] if corner & 4 else chunk_min[k, 2]
+            cx = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3]
             cy = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
+            cz = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3]
             cw = m[3, 0] * x + m[3, 1] * y + m[3, 2] * z + m[3, 3]
             if not (cw > 0.0):
                 lo = -np.inf
                 hi = np.inf
+                inside = False
                 break
+            margin = 1e-7 * cw
+            if not (cw - abs(cx) > margin and cw - abs(cy) > margin and cw - abs(cz) > margin):
+                inside = False
             v = (0.5 - cy / cw * 0.5) * size * SUBPIXEL
             lo = min(lo, v)
             hi = max(hi, v)
         rows[k, 0] = np.int64(max(lo, -1e15)) - SUBPIXEL
         rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
+        if rows.shape[1] > 2:
+            rows[k, 2] = 1 if inside else 0
 
 
 @inline_kernel

@@ -401,3 +401,31 @@ def test_a_frame_is_the_same_whichever_threads_deal_the_bands(monkeypatch, overr
     assert len(np.unique(by_numba.reshape(-1, 3), axis=0)) > 200  # a real picture, not a flat one
     if "camera.near=0.5" in overrides:
         assert np.any(buffers.outcode & NEEDS_CLIP)  # the clipping path was drawn, both ways
+
+
+@pytest.mark.parametrize("overrides, some_outside", [
+    ([], False),  # the whole map in view
+    (["render.lod.max_error_px=1", "terrain.size=513"], False),  # a frame mesh's nodes, with their skirts
+    (["camera.position=[200, 40, -60]", "camera.target=[120, 0, 120]"], True),  # a low view: chunks off the sides
+    (["terrain.size=129", "camera.position=[20, 30, 20]", "camera.target=[80, 0, 80]", "camera.near=0.5"], True),
+], ids=["default", "lod", "oblique", "near"])
+def test_a_chunk_marked_inside_the_view_has_no_vertex_to_clip_or_cull(overrides, some_outside):
+    """chunk_rows_kernel marks a chunk whose box lies inside the view frustum (the pair fill then
+    reads none of its outcodes, and draws the others as a first launch does): every vertex of a
+    marked chunk's triangles has outcode 0; views with chunks through the near plane or off the
+    screen mark the others 0."""
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+
+    world = build_world(apply_overrides(resolve(None, [], (160, 120)), overrides, "test"))
+    core_schedule().run(world)
+    mesh = world.get(world.single("terrain_shape"), "mesh")
+    buffers = world.resource("raster_buffers")
+    visible = buffers.visible[:buffers.n_visible]
+    inside = visible[buffers.chunk_rows[visible, 2] == 1]
+    assert 0 < len(inside)
+    assert (len(inside) < len(visible)) == some_outside
+    for k in inside:
+        corners = mesh.triangles[mesh.chunk_start[k]:mesh.chunk_end[k]].ravel()
+        assert not np.any(buffers.outcode[corners]), f"chunk {k} marked inside has a vertex outside the view"
