@@ -904,7 +904,15 @@ def draw_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
         p = fetch_add(claims, 0, 1)
         if p >= n_bands:
             break
-        _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch)
+        _draw_band(p, 0, work[3], True, work, vertices, colors, faces, shadow, target, frame, scratch)
+
+
+@inline_kernel
+def _band_rows(p, bounds):
+    """Band ``p``'s rows ``lo`` to ``hi - 1`` and the fixed-point centres of its first and last row."""
+    lo = bounds[p]
+    hi = bounds[p + 1]
+    return lo, hi, np.int64(lo) * SUBPIXEL + HALF_PIXEL, np.int64(hi) * SUBPIXEL - HALF_PIXEL
 
 
 @inline_kernel
@@ -915,8 +923,7 @@ def _begin_band(p, bounds, background, color, depth, row_pixels, flat):
     run of bytes indexed from 0, a loop that vectorises (the raster 0.94-0.97x, one process) but
     compiles about a second longer: a first launch's driver, whose kernel that launch waits for,
     clears them pixel by pixel."""
-    lo = bounds[p]
-    hi = bounds[p + 1]
+    lo, hi, fx_lo, fx_hi = _band_rows(p, bounds)
     if lo < hi:
         clear_rows(depth, lo, hi, row_pixels)
         bg0 = np.uint8(background[0])
@@ -934,83 +941,74 @@ def _begin_band(p, bounds, background, color, depth, row_pixels, flat):
                     color[j, i, 0] = bg0
                     color[j, i, 1] = bg1
                     color[j, i, 2] = bg2
-    return lo, hi, np.int64(lo) * SUBPIXEL + HALF_PIXEL, np.int64(hi) * SUBPIXEL - HALF_PIXEL
+    return lo, hi, fx_lo, fx_hi
 
 
 @uncounted_kernel
-def _draw_band(p, work, vertices, colors, faces, shadow, target, frame, scratch):
+def _draw_band(p, n_lo, n_hi, clear, work, vertices, colors, faces, shadow, target, frame, scratch):
     """Band ``p`` of :func:`raster_kernel` as a first launch draws it (:func:`draw_bands`): clear
-    its rows and draw every triangle that reaches them, clipped to them, one by one
-    (:func:`_draw_chunk`). :func:`_draw_band_pairs` draws the same picture in pairs."""
-    triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
-    far, color, depth, deferred, tri_id, bary, shade = target
-    background, row_pixels = frame
-    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, False)
-    if lo >= hi:
-        return
-    for n in range(n_visible):
-        k = visible[n]
-        if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
-            continue
-        _draw_chunk(p, n, lo, hi, work, vertices, colors, faces, shadow, target, scratch)
-
-
-@uncounted_kernel
-def _draw_chunk(p, n, lo, hi, work, vertices, colors, faces, shadow, target, scratch):
-    """The triangles of visible chunk ``n`` that reach rows ``lo`` to ``hi - 1`` (band ``p``),
-    clipped to them, one by one (:func:`_fill_triangle`): a first launch's band kernel draws
-    every chunk so, and every other launch's the chunks not wholly inside the view
-    (:func:`_draw_band_pairs`). A kernel of its own, compiled once for both: the first launch's
-    band kernel compiles about 1 s longer for the call (8.8 -> 9.9 s, medians of four from an
-    empty cache), inlined into each it took 2.4 s longer."""
+    its rows (with ``clear``) and draw every triangle of visible chunks ``n_lo`` to ``n_hi - 1``
+    that reaches them, clipped to them, one by one (:func:`_fill_triangle`).
+    :func:`_draw_band_pairs` draws the same picture in pairs, and calls this for each chunk not
+    wholly inside the view, one at a time. (Its loop over a chunk's triangles as a helper of its
+    own, inlined or not, made the first launch's band kernel compile far longer inside a real
+    first launch, its first frame 25-35 s instead of 13-15.)"""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
     lit, ambient, light_tex = colors
     tri_lit, tri_amb, flat = faces
-    # The triangles' light classes (the last element) are not read here: the lookup made the
-    # kernel a first launch waits for compile about a second longer, and a first launch seldom
-    # has classes (may_compile). The picture is the same.
+    # The triangles' light classes (the last element) are not read here: the lookup made this
+    # kernel, which a first launch waits for, compile about a second longer, and a first launch
+    # seldom has classes (may_compile). The picture is the same.
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
+    background, row_pixels = frame
     poly, p_screen, p_inv_w, p_vary, _ = scratch
     height, width = depth.shape
-    fx_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL
-    fx_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL
-    k = visible[n]
-    fixed = chunk_light[k] if shadows else np.float32(-1.0)
-    for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
-        tu = np.uint64(t)
-        i0 = triangles[tu, 0]
-        i1 = triangles[tu, 1]
-        i2 = triangles[tu, 2]
-        o0 = outcode[np.uint64(i0)]
-        o1 = outcode[np.uint64(i1)]
-        o2 = outcode[np.uint64(i2)]
-        if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
+    if clear:
+        lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, False)
+    else:
+        lo, hi, fx_lo, fx_hi = _band_rows(p, bounds)
+    if lo >= hi:
+        return
+    for n in range(n_lo, n_hi):
+        k = visible[n]
+        if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
             continue
-        # One call site of the (inlined) fill for whole triangles and clipped pieces alike:
-        # a second would compile the fill twice, and a first launch waits for this kernel.
-        rows, row_inv_w, row_vary = screen, inv_w, vary
-        clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
-        pieces = 1
-        if not clipped:
-            y0 = screen[np.uint64(i0), 1]
-            y1 = screen[np.uint64(i1), 1]
-            y2 = screen[np.uint64(i2), 1]
-            if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
-                continue  # misses this band
-        else:
-            rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
-            pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
-                                   deferred, poly[p], rows, row_inv_w, row_vary) - 2
-            i0 = 0
-        for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
-            if clipped:
-                i1 = piece + 1
-                i2 = piece + 2
-            _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
-                           shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
-                           clipped, tri_id, bary, shade, lo, hi)
+        fixed = chunk_light[k] if shadows else np.float32(-1.0)
+        for t in range(chunk_start[k], chunk_start[k] + cum[n + 1] - cum[n]):
+            tu = np.uint64(t)
+            i0 = triangles[tu, 0]
+            i1 = triangles[tu, 1]
+            i2 = triangles[tu, 2]
+            o0 = outcode[np.uint64(i0)]
+            o1 = outcode[np.uint64(i1)]
+            o2 = outcode[np.uint64(i2)]
+            if (o0 & o1 & o2 & OUT_FRUSTUM) != 0:
+                continue
+            # One call site of the (inlined) fill for whole triangles and clipped pieces alike:
+            # a second would compile the fill twice, and a first launch waits for this kernel.
+            rows, row_inv_w, row_vary = screen, inv_w, vary
+            clipped = ((o0 | o1 | o2) & NEEDS_CLIP) != 0
+            pieces = 1
+            if not clipped:
+                y0 = screen[np.uint64(i0), 1]
+                y1 = screen[np.uint64(i1), 1]
+                y2 = screen[np.uint64(i2), 1]
+                if max(y0, max(y1, y2)) < fx_lo or min(y0, min(y1, y2)) > fx_hi:
+                    continue  # misses this band
+            else:
+                rows, row_inv_w, row_vary = p_screen[p], p_inv_w[p], p_vary[p]
+                pieces = _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, width, height,
+                                       deferred, poly[p], rows, row_inv_w, row_vary) - 2
+                i0 = 0
+            for piece in range(pieces):  # the clipped polygon as a fan around its vertex 0
+                if clipped:
+                    i1 = piece + 1
+                    i2 = piece + 2
+                _fill_triangle(rows, row_inv_w, row_vary, i0, i1, i2, t, tri_lit, tri_amb, flat, shadows, affine,
+                               shadow_map, block, radius, field, soft, fixed, far, color, depth, deferred,
+                               clipped, tri_id, bary, shade, lo, hi)
 
 
 @vector_kernel
@@ -1019,15 +1017,15 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
     (:func:`raster_bands`): :func:`_draw_band`'s picture, a chunk wholly inside the view (no
     vertex to clip or cull: ``chunk_rows[k, 2]``, :func:`chunk_rows_kernel`) a grid cell's two
     triangles in one pass over their pixels (:func:`_fill_pair`), any other chunk as a first
-    launch draws it (:func:`_draw_chunk`). A triangle (i0, i1, i2) followed by (i0, i3, i1) is a
+    launch draws it (:func:`_draw_band`). A triangle (i0, i1, i2) followed by (i0, i3, i1) is a
     cell, as the terrain's meshes list them; a triangle without its pair is drawn alone.
 
     With no clipping, no outcodes and both triangles' use known, the pair fill compiles to less
     (the raster 0.935-0.948x on topdown-300, 0.951x on the default scene, 0.936x on the 8193²
     flight, one process, alternating with a pair fill that tested each cell's outcodes and
     clipped), and the chunks at the view's edges share the first launch's kernel instead of a
-    second copy of the fill (the band kernel's cold compile 19.7 -> 26.2 s with that kernel
-    compiled afresh, in the helper after a first launch's first frame). Divides as IEEE does (:data:`vector_kernel`):
+    second copy of the fill (this band kernel's cold compile 20 -> 28.6 s with that kernel
+    compiled afresh, medians of two; in the helper after a first launch's first frame). Divides as IEEE does (:data:`vector_kernel`):
     the pair fill's known-colour loop computes a depth for each pixel of a cell's box, a
     quotient by zero possible outside both triangles, and keeps only the covered pixels'."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
@@ -1044,7 +1042,7 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
         if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
             continue
         if chunk_rows[k, 2] == 0:  # some vertex of it may need clipping or be outside the view
-            _draw_chunk(p, n, lo, hi, work, vertices, colors, faces, shadow, target, scratch)
+            _draw_band(p, n, n + 1, False, work, vertices, colors, faces, shadow, target, frame, scratch)
             continue
         fixed = chunk_light[k] if shadows else np.float32(-1.0)
         t = chunk_start[k]
