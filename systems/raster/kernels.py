@@ -469,13 +469,14 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
 
 @inline_kernel
 def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius,
-               field, soft, fixed, far, color, depth, deferred, clipped, tri_id, bary, shade, row_lo, row_hi):
+               field, soft, fixed, far, color, depth, deferred, tri_id, bary, shade, row_lo, row_hi):
     """:func:`_fill_triangle` for a grid cell's two triangles in one pass over their pixels:
     triangle 1, (a, b, c), if ``use1``, and triangle 2, (a, d, b), if ``use2``, which share the
-    edge a-b and are numbered ``t`` and ``t + 1``; a lone triangle (or a clipped piece) passes
-    ``use2`` False and d = c. ``cell`` is (a, b, c, d, use1, use2, t), a tuple since a call of
-    over 30 arguments reaches numba's inliner as a call with ``*args``, which it refuses. The
-    other arguments are :func:`_fill_triangle`'s.
+    edge a-b and are numbered ``t`` and ``t + 1``; a lone triangle passes ``use2`` False and
+    d = c. ``cell`` is (a, b, c, d, use1, use2, t), a tuple since a call of over 30 arguments
+    reaches numba's inliner as a call with ``*args``, which it refuses. The other arguments are
+    :func:`_fill_triangle`'s but ``clipped``: no clipped piece comes here (its chunk would not
+    lie inside the view, :func:`_draw_band_pairs`).
 
     Each pixel is tested against both triangles (the top-left rule gives one on the shared edge
     to exactly one of them) and interpolates over the cell's four corners in the order a, c, b,
@@ -615,9 +616,6 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
         if front2:
             lit2r, lit2g, lit2b = tri_lit[np.uint64(t + 1), 0], tri_lit[np.uint64(t + 1), 1], tri_lit[np.uint64(t + 1), 2]
             amb2r, amb2g, amb2b = tri_amb[np.uint64(t + 1), 0], tri_amb[np.uint64(t + 1), 1], tri_amb[np.uint64(t + 1), 2]
-    elif deferred and clipped:
-        lra, lrb, lrc = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT]
-        lga, lgb, lgc = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1]
     elif not deferred:
         lra, lrb, lrc, lrd = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT], vary[d, V_LIT]
         lga, lgb, lgc, lgd = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1], vary[d, V_LIT + 1]
@@ -670,12 +668,9 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
                                                 (wa * da + wc * dc + wb * db + wd * dd) * q, shadow_map, block, radius)
                     if deferred:
                         tri_id[jr, ir] = t if in1 else t + 1
-                        if clipped:
-                            bary[jr, ir, 0] = (wa * lra + wc * lrc + wb * lrb) * z
-                            bary[jr, ir, 1] = (wa * lga + wc * lgc + wb * lgb) * z
-                        else:  # the weights of the triangle's vertices 0 (a) and 1 (b, or d)
-                            bary[jr, ir, 0] = (wa * iwa) * z
-                            bary[jr, ir, 1] = (wb * iwb if in1 else wd * iwd) * z
+                        # the weights of the triangle's vertices 0 (a) and 1 (b, or d)
+                        bary[jr, ir, 0] = (wa * iwa) * z
+                        bary[jr, ir, 1] = (wb * iwb if in1 else wd * iwd) * z
                         shade[jr, ir] = lit
                     else:
                         # Weights are >= 0 and colours lie in [0, 255], so interpolated colours do
@@ -1021,13 +1016,15 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
     cell, as the terrain's meshes list them; a triangle without its pair is drawn alone.
 
     With no clipping, no outcodes and both triangles' use known, the pair fill compiles to less
-    (the raster 0.935-0.948x on topdown-300, 0.951x on the default scene, 0.936x on the 8193²
-    flight, one process, alternating with a pair fill that tested each cell's outcodes and
-    clipped), and the chunks at the view's edges share the first launch's kernel instead of a
-    second copy of the fill (this band kernel's cold compile 20 -> 28.6 s with that kernel
-    compiled afresh, medians of two; in the helper after a first launch's first frame). Divides as IEEE does (:data:`vector_kernel`):
-    the pair fill's known-colour loop computes a depth for each pixel of a cell's box, a
-    quotient by zero possible outside both triangles, and keeps only the covered pixels'."""
+    (the raster 0.935-0.957x on topdown-300, 0.951-0.953x on the default scene, 0.936x on the
+    8193² flight, one process, alternating with a pair fill that tested each cell's outcodes
+    and clipped), and the chunks at the view's edges share the first launch's kernel instead of
+    a second copy of the fill (this band kernel's cold compile 20 -> 28.6 s with that kernel
+    compiled afresh, medians of two; in the helper after a first launch's first frame).
+
+    Divides as IEEE does (:data:`vector_kernel`): the pair fill's known-colour loop computes a
+    depth for each pixel of a cell's box, a quotient by zero possible outside both triangles,
+    and keeps only the covered pixels'."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     clip, screen, inv_w, outcode, vary = vertices
     tri_lit, tri_amb, flat = faces
@@ -1074,5 +1071,5 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
                 if pair and tri_light[nu] != lit_t:
                     lit_t = np.float32(-1.0)
             _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, True, pair, first), tri_lit, tri_amb, flat, shadows,
-                       affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, False,
-                       tri_id, bary, shade, lo, hi)
+                       affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id,
+                       bary, shade, lo, hi)
