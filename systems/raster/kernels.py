@@ -471,12 +471,12 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
 def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius,
                field, soft, fixed, far, color, depth, deferred, tri_id, bary, shade, row_lo, row_hi):
     """:func:`_fill_triangle` for a grid cell's two triangles in one pass over their pixels:
-    triangle 1, (a, b, c), if ``use1``, and triangle 2, (a, d, b), if ``use2``, which share the
-    edge a-b and are numbered ``t`` and ``t + 1``; a lone triangle passes ``use2`` False and
-    d = c. ``cell`` is (a, b, c, d, use1, use2, t), a tuple since a call of over 30 arguments
-    reaches numba's inliner as a call with ``*args``, which it refuses. The other arguments are
-    :func:`_fill_triangle`'s but ``clipped``: no clipped piece comes here (its chunk would not
-    lie inside the view, :func:`_draw_band_pairs`).
+    triangle 1, (a, b, c), and triangle 2, (a, d, b), if ``use2``, which share the edge a-b and
+    are numbered ``t`` and ``t + 1``; a lone triangle passes ``use2`` False and d = c. ``cell``
+    is (a, b, c, d, use2, t), a tuple since a call of over 30 arguments reaches numba's inliner
+    as a call with ``*args``, which it refuses. The other arguments are :func:`_fill_triangle`'s
+    but ``clipped``: no clipped piece comes here, nor a triangle outside the view (their chunks
+    do not lie inside it, :func:`_draw_band_pairs`).
 
     Each pixel is tested against both triangles (the top-left rule gives one on the shared edge
     to exactly one of them) and interpolates over the cell's four corners in the order a, c, b,
@@ -493,7 +493,7 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     shadow varyings (topdown-300's raster 0.87-0.88x; the band kernel's cold compile about 1 s
     longer, 19.4 → 20.5 s, medians of 4 alternating in one process).
     """
-    a, b, c, d, use1, use2, t = cell
+    a, b, c, d, use2, t = cell
     # Unsigned indices: numba tests a signed index for being negative, at every load and store.
     a = np.uint64(a)
     b = np.uint64(b)
@@ -507,7 +507,7 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     yc = screen[c, 1]
     xd = screen[d, 0]
     yd = screen[d, 1]
-    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
+    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
     area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
     front1 = area1 < 0
     front2 = area2 < 0
@@ -1026,7 +1026,7 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
     depth for each pixel of a cell's box, a quotient by zero possible outside both triangles,
     and keeps only the covered pixels'."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
-    clip, screen, inv_w, outcode, vary = vertices
+    _, screen, inv_w, _, vary = vertices  # no clipping, no outcodes here
     tri_lit, tri_amb, flat = faces
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
@@ -1070,6 +1070,6 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
                 lit_t = tri_light[tu]
                 if pair and tri_light[nu] != lit_t:
                     lit_t = np.float32(-1.0)
-            _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, True, pair, first), tri_lit, tri_amb, flat, shadows,
+            _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, pair, first), tri_lit, tri_amb, flat, shadows,
                        affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id,
                        bary, shade, lo, hi)
