@@ -255,7 +255,7 @@ def shadow_system(world: World) -> None:
                       shadow._row_cost, shadow._bounds)
     shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._bounds,
                          shadow._screen, shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius),
-                         CONSTANT_BIAS, shadow._row_texels, shadow.depth)
+                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth)
     shadow.retile()
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:

@@ -100,13 +100,22 @@ def _depth_plane(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, i_l
 
 
 @inline_kernel
-def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2, slope_factor, constant, target):
+def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2, slope_factor, constant, narrow,
+                     target):
     """Triangles (a, b, c) if ``use1`` and (a, d, b) if ``use2`` — a grid cell's two triangles,
     sharing edge a-b — in one pass over their common bounding box: each texel is tested against
     both (the top-left rule gives a texel on the shared edge to exactly one), and each writes its
     own biased depth plane. A lone triangle passes ``use2`` False. One pass per cell instead of
     two tiny ones halves the loop overhead, which dominates with triangles of a few texels:
-    topdown-300's 1024² map, 2 threads, 5.2 -> 4.0 ms; the map is the same."""
+    topdown-300's 1024² map, 2 threads, 5.2 -> 4.0 ms; the map is the same.
+
+    With ``narrow``, a cell at most four texels wide (every one of topdown-300's, at every light
+    direction of its orbit) is drawn four texels a row, from its box's first column, whatever its width: a
+    loop of a known length, unrolled, whose texels choose their depth (or keep the map's)
+    rather than branch to it. The row's end no longer mispredicts, nor the coverage test; the
+    columns past the box are covered by neither triangle and keep their values, so the map is
+    the same, to the bit. The pass 0.934-0.957x on topdown-300 (one process, alternating, a
+    moving light); this kernel's cold compile 8.5 -> 10.0 s (medians of 4)."""
     area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
     area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
     if area1 >= 0 and area2 >= 0:
@@ -137,6 +146,39 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
                                                                constant, i_lo, j_lo)
         q_dx = np.float32(qx)
         g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+    if narrow and i_hi - i_lo < 4 and i_lo + 3 < size_x:  # four texels a row, the last ones maybe past the box
+        for j in range(j_lo, j_hi + 1):
+            f0 = f0_row
+            f1 = f1_row
+            f2 = f2_row
+            g0 = g0_row
+            g1 = g1_row
+            g2 = g2_row
+            p = np.float32(p_row)
+            q = np.float32(q_row)
+            jr = np.uint64(j)
+            for k in range(4):
+                ir = np.uint64(i_lo + k)
+                old = target[jr, ir]
+                v = p if (f0 | f1 | f2) >= 0 else (q if (g0 | g1 | g2) >= 0 else old)
+                target[jr, ir] = v if v < old else old
+                f0 += f0_dx
+                f1 += f1_dx
+                f2 += f2_dx
+                g0 += g0_dx
+                g1 += g1_dx
+                g2 += g2_dx
+                p += p_dx
+                q += q_dx
+            f0_row += f0_dy
+            f1_row += f1_dy
+            f2_row += f2_dy
+            g0_row += g0_dy
+            g1_row += g1_dy
+            g2_row += g2_dy
+            p_row += p_dy
+            q_row += q_dy
+        return
     for j in range(j_lo, j_hi + 1):
         f0 = f0_row
         f1 = f1_row
@@ -175,7 +217,7 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
 
 @parallel_kernel
 def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
-                         slope_factor, constant, row_texels, target):
+                         slope_factor, constant, narrow, row_texels, target):
     """Draw every triangle's biased light-space depth into ``target`` ((S, S) float32, cleared
     here to +inf).
 
@@ -185,6 +227,8 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     its rows (``row_texels``, for the next split), clears its band and draws every triangle that
     reaches it, clipped to it, skipping whole chunks whose ``chunk_rows`` miss it. Threads never
     write the same texel, and there is no per-thread copy of the map to clear and merge.
+    ``narrow`` (True but in tests) draws cells at most four texels wide four texels a row
+    (:func:`_fill_depth_pair`): the same map.
     """
     old = chunk_size(1)  # pieces go to whichever thread is free
     for p in prange(bounds.shape[0] - 1):
@@ -230,7 +274,7 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
                 if use1 or use2:
                     _fill_depth_pair(screen[au, 0], ya - shift, depth[au], screen[bu, 0], yb - shift, depth[bu],
                                      screen[cu, 0], yc - shift, depth[cu], screen[du, 0], yd - shift, depth[du],
-                                     use1, use2, slope_factor, constant, band)
+                                     use1, use2, slope_factor, constant, narrow, band)
     chunk_size(old)
 
 

@@ -210,12 +210,47 @@ def test_the_shadow_map_is_the_same_however_its_rows_are_split():
         texels = np.zeros(size, np.int64)
         shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
                              np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
-                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, texels, got)
+                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, True, texels, got)
         assert np.array_equal(got, want), bounds
         shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
                              np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
-                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, texels, got)
+                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, True, texels, got)
         assert (texels == np.isfinite(want).sum(axis=1)).all()  # what the next split weighs
+
+
+@pytest.mark.parametrize("terrain, texels, widths_drawn", [(257, 640, (2, 3)), (257, 1100, (4, 5))])
+def test_narrow_cells_drawn_four_texels_a_row_give_the_map_the_general_loop_gives(terrain, texels, widths_drawn):
+    """The shadow pass draws a cell at most four texels wide four texels a row, past its box
+    (``narrow``): the same map, to the bit, as the loop over its box's texels alone; on a map
+    whose cells are two or three texels wide, and on one whose cells are four (narrow) or five
+    (drawn by the general loop) wide."""
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+    from relief.systems.raster.primitives import HALF_PIXEL, SUBPIXEL_BITS
+    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
+    from relief.systems.shadow.kernels import shadow_raster_kernel
+
+    world = build_world(apply_overrides(resolve(None, [], (64, 48)), [
+        f"terrain.size={terrain}", "render.shadows=true", "render.shadow_method=map", f"render.shadow_map={texels}",
+        "light.direction=[-0.6, -0.5, 0.35]"], "t"))
+    core_schedule().run(world)
+    scene = world.resource("scene")
+    mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+    x = shadow._screen[mesh.triangles.astype(np.int64), 0].reshape(-1, 6)  # each cell's corners' fixed-point columns
+    widths = ((x.max(axis=1) - HALF_PIXEL) >> SUBPIXEL_BITS) - ((x.min(axis=1) - HALF_PIXEL - 1) >> SUBPIXEL_BITS)
+    counts = np.bincount(np.minimum(widths, 5), minlength=6)  # 5: five or more
+    assert all(counts[w] > 1000 for w in widths_drawn), counts
+    maps = []
+    for narrow in (True, False):
+        got = np.zeros((texels, texels), np.float32)
+        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
+                             np.array([0, texels // 3, texels], np.int64), shadow._screen, shadow._depth_v,
+                             shadow._usable, _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS,
+                             narrow, np.zeros(texels, np.int64), got)
+        maps.append(got)
+    assert np.isfinite(maps[0]).mean() > 0.3
+    np.testing.assert_array_equal(maps[0], maps[1])
 
 
 @pytest.mark.parametrize("size", [64, 1001])
