@@ -131,8 +131,9 @@ def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
     With a third column, ``rows[k, 2]`` is 1 where the whole box lies inside the view frustum,
     every corner by a margin of 1e-7 w: every vertex in it then has outcode 0 (the frustum's
     tests are linear in the position, so what holds at a box's corners holds inside it, and the
-    margin is some nine orders above the rounding of the vertex stage's float64 transform), and
-    the main pass reads none of theirs."""
+    margin is some nine orders above the rounding of the vertex stage's float64 transform):
+    neither pass reads theirs (the main pass's outcodes, the shadow pass's usable flags, which
+    the light's frustum implies)."""
     m = clip_from_world
     for k in range(chunk_min.shape[0]):
         lo = np.inf

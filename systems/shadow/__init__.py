@@ -129,7 +129,7 @@ class ShadowMap:
             self._depth_v = np.empty(n_vertices, np.float32)
             self._usable = np.empty(n_vertices, np.bool_)
         if self._chunks_of is not mesh.chunk_start:  # a new mesh
-            self._chunk_rows = np.empty((mesh.n_chunks, 2), np.int64)
+            self._chunk_rows = np.empty((mesh.n_chunks, 3), np.int64)  # rows, and inside the light's view
             self._chunks = np.arange(mesh.n_chunks, dtype=np.int32)
             self._cum = np.zeros(mesh.n_chunks + 1, np.int64)
             self._chunks_of = mesh.chunk_start

@@ -227,6 +227,9 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     its rows (``row_texels``, for the next split), clears its band and draws every triangle that
     reaches it, clipped to it, skipping whole chunks whose ``chunk_rows`` miss it. Threads never
     write the same texel, and there is no per-thread copy of the map to clear and merge.
+    ``chunk_rows`` (K, 3) is :func:`~relief.systems.raster.primitives.chunk_rows_kernel`'s, its third column
+    1 where the chunk's box lies inside the light's frustum: every vertex of it is usable, and
+    the pass reads none of their flags (0.952-0.982x, one process, alternating, a moving light).
     ``narrow`` (True but in tests) draws cells at most four texels wide four texels a row
     (:func:`_fill_depth_pair`): the same map.
     """
@@ -244,6 +247,7 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
         for k in range(chunk_start.shape[0]):
             if chunk_rows[k, 1] < row_lo or chunk_rows[k, 0] > row_hi:
                 continue
+            inside = chunk_rows[k, 2] == 1  # every vertex usable: none of theirs to read
             t = chunk_start[k]
             while t < chunk_end[k]:
                 tu = np.uint64(t)  # unsigned indices: numba tests a signed one for being negative
@@ -269,8 +273,12 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
                 if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
                     continue  # misses this band
                 # A triangle with a vertex behind a point light cannot cast onto what the map covers.
-                use1 = usable[au] and usable[bu] and usable[cu]
-                use2 = pair and usable[au] and usable[du] and usable[bu]
+                if inside:
+                    use1 = True
+                    use2 = pair
+                else:
+                    use1 = usable[au] and usable[bu] and usable[cu]
+                    use2 = pair and usable[au] and usable[du] and usable[bu]
                 if use1 or use2:
                     _fill_depth_pair(screen[au, 0], ya - shift, depth[au], screen[bu, 0], yb - shift, depth[bu],
                                      screen[cu, 0], yc - shift, depth[cu], screen[du, 0], yd - shift, depth[du],

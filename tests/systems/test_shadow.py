@@ -253,6 +253,52 @@ def test_narrow_cells_drawn_four_texels_a_row_give_the_map_the_general_loop_give
     np.testing.assert_array_equal(maps[0], maps[1])
 
 
+@pytest.mark.parametrize("light, some_outside", [
+    (["light.direction=[-0.6, -0.5, 0.35]"], False),
+    (["light.type=point", "light.position=[20, 6, 30]"], True),
+])
+def test_a_chunk_marked_inside_the_lights_view_has_every_vertex_usable(light, some_outside):
+    """The shadow pass reads no usable flag of a chunk whose box lies inside the light's frustum
+    (chunk_rows_kernel's third column): every vertex of such a chunk's triangles is usable; a
+    point light low over the terrain marks the chunks its frustum cuts 0."""
+    from relief.engine.app import build_world, core_schedule
+    from relief.engine.preset import apply_overrides
+    from relief.engine.sources import resolve
+
+    world = build_world(apply_overrides(resolve(None, [], (64, 48)), [
+        "terrain.size=129", "render.shadows=true", "render.shadow_method=map", "render.shadow_map=256", *light], "t"))
+    core_schedule().run(world)
+    scene = world.resource("scene")
+    mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+    inside = np.flatnonzero(shadow._chunk_rows[:, 2] == 1)
+    assert 0 < len(inside)
+    assert (len(inside) < mesh.n_chunks) == some_outside
+    for k in inside:
+        corners = mesh.triangles[mesh.chunk_start[k]:mesh.chunk_end[k]].ravel()
+        assert shadow._usable[corners].all(), f"chunk {k} marked inside has a vertex the light cannot use"
+    if some_outside:
+        assert not shadow._usable.all()
+    # The pass reads the flags of the chunks not marked, and of those only: with every vertex
+    # flagged unusable, it draws the marked chunks alone.
+    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
+    from relief.systems.shadow.kernels import shadow_raster_kernel
+
+    def draw(rows):
+        got = np.empty_like(shadow.depth)
+        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, rows, shadow._bounds, shadow._screen,
+                             shadow._depth_v, np.zeros_like(shadow._usable),
+                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, True,
+                             np.zeros(shadow.size, np.int64), got)
+        return got
+
+    rows = shadow._chunk_rows.copy()
+    rows[:, 2] = 0
+    assert np.isinf(draw(rows)).all()
+    rows[:, 2] = 1
+    if not some_outside:  # every chunk inside: the map the pass drew
+        np.testing.assert_array_equal(draw(rows), shadow.depth)
+
+
 @pytest.mark.parametrize("size", [64, 1001])
 def test_the_main_pass_reads_the_map_in_tiles_texel_for_texel(size):
     """ShadowMap.tiles holds every texel of the map where shadow_factor looks for it, and +inf
