@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, vector_kernel
+from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
 from relief.systems.raster.primitives import (
     GUARD,
     HALF_PIXEL,
@@ -215,6 +215,63 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
         q_row += q_dy
 
 
+@uncounted_kernel
+def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable, slope_factor,
+                 constant, narrow, row_texels, target):
+    """Band ``p`` of :func:`shadow_raster_kernel`, a serial kernel of its own (the house pattern,
+    :data:`relief.engine.jit.uncounted_kernel`): the two compile from an empty cache in 5.3 s,
+    against 10.9 s for the band inside the parallel loop (medians of 3); the pass as fast
+    (1.006x, one process, alternating)."""
+    lo = bounds[p]
+    hi = bounds[p + 1]
+    if lo >= hi:
+        return
+    clear_rows(target, lo, hi, row_texels)
+    band = target[lo:hi]
+    shift = np.int64(lo) * SUBPIXEL
+    row_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
+    row_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
+    for k in range(chunk_start.shape[0]):
+        if chunk_rows[k, 1] < row_lo or chunk_rows[k, 0] > row_hi:
+            continue
+        inside = chunk_rows[k, 2] == 1  # every vertex usable: none of theirs to read
+        t = chunk_start[k]
+        while t < chunk_end[k]:
+            tu = np.uint64(t)  # unsigned indices: numba tests a signed one for being negative
+            a = triangles[tu, 0]
+            b = triangles[tu, 1]
+            c = triangles[tu, 2]
+            t += 1
+            d = c
+            pair = False
+            nu = tu + np.uint64(1)  # the next triangle
+            if t < chunk_end[k] and triangles[nu, 0] == a and triangles[nu, 2] == b:
+                d = triangles[nu, 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
+                t += 1
+                pair = True
+            au = np.uint64(a)
+            bu = np.uint64(b)
+            cu = np.uint64(c)
+            du = np.uint64(d)
+            ya = screen[au, 1]
+            yb = screen[bu, 1]
+            yc = screen[cu, 1]
+            yd = screen[du, 1]
+            if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
+                continue  # misses this band
+            # A triangle with a vertex behind a point light cannot cast onto what the map covers.
+            if inside:
+                use1 = True
+                use2 = pair
+            else:
+                use1 = usable[au] and usable[bu] and usable[cu]
+                use2 = pair and usable[au] and usable[du] and usable[bu]
+            if use1 or use2:
+                _fill_depth_pair(screen[au, 0], ya - shift, depth[au], screen[bu, 0], yb - shift, depth[bu],
+                                 screen[cu, 0], yc - shift, depth[cu], screen[du, 0], yd - shift, depth[du],
+                                 use1, use2, slope_factor, constant, narrow, band)
+
+
 @parallel_kernel
 def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
                          slope_factor, constant, narrow, row_texels, target):
@@ -235,54 +292,8 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     """
     old = chunk_size(1)  # pieces go to whichever thread is free
     for p in prange(bounds.shape[0] - 1):
-        lo = bounds[p]
-        hi = bounds[p + 1]
-        if lo >= hi:
-            continue
-        clear_rows(target, lo, hi, row_texels)
-        band = target[lo:hi]
-        shift = np.int64(lo) * SUBPIXEL
-        row_lo = np.int64(lo) * SUBPIXEL + HALF_PIXEL  # centre of the band's first row
-        row_hi = np.int64(hi) * SUBPIXEL - HALF_PIXEL  # and of its last
-        for k in range(chunk_start.shape[0]):
-            if chunk_rows[k, 1] < row_lo or chunk_rows[k, 0] > row_hi:
-                continue
-            inside = chunk_rows[k, 2] == 1  # every vertex usable: none of theirs to read
-            t = chunk_start[k]
-            while t < chunk_end[k]:
-                tu = np.uint64(t)  # unsigned indices: numba tests a signed one for being negative
-                a = triangles[tu, 0]
-                b = triangles[tu, 1]
-                c = triangles[tu, 2]
-                t += 1
-                d = c
-                pair = False
-                nu = tu + np.uint64(1)  # the next triangle
-                if t < chunk_end[k] and triangles[nu, 0] == a and triangles[nu, 2] == b:
-                    d = triangles[nu, 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
-                    t += 1
-                    pair = True
-                au = np.uint64(a)
-                bu = np.uint64(b)
-                cu = np.uint64(c)
-                du = np.uint64(d)
-                ya = screen[au, 1]
-                yb = screen[bu, 1]
-                yc = screen[cu, 1]
-                yd = screen[du, 1]
-                if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
-                    continue  # misses this band
-                # A triangle with a vertex behind a point light cannot cast onto what the map covers.
-                if inside:
-                    use1 = True
-                    use2 = pair
-                else:
-                    use1 = usable[au] and usable[bu] and usable[cu]
-                    use2 = pair and usable[au] and usable[du] and usable[bu]
-                if use1 or use2:
-                    _fill_depth_pair(screen[au, 0], ya - shift, depth[au], screen[bu, 0], yb - shift, depth[bu],
-                                     screen[cu, 0], yc - shift, depth[cu], screen[du, 0], yd - shift, depth[du],
-                                     use1, use2, slope_factor, constant, narrow, band)
+        _shadow_band(np.int64(p), triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
+                     slope_factor, constant, narrow, row_texels, target)
     chunk_size(old)
 
 
