@@ -257,6 +257,7 @@ def _scene(args: argparse.Namespace):
 COLD_RENDER_S = "13-20 s"
 COLD_GENERATION_S = "5-10 s"
 COLD_LOD_S = "5-15 s"  # measured 15 s from an empty cache with the machine five times slow
+COLD_SHADOW_MAP_S = "8-12 s"  # topdown-300 rendered after the default scene had filled the cache: 10.2 s
 
 
 def _generation_kernel(args: argparse.Namespace):
@@ -307,11 +308,29 @@ def _say_if_compiling_lod(args: argparse.Namespace) -> None:
               "load it from the cache)", file=sys.stderr, flush=True)
 
 
+def _say_if_compiling_shadow_map(args: argparse.Namespace) -> None:
+    """A scene with ``render.shadow_method: map`` compiles the shadow pass's kernels on its
+    first use, which may come after the renderer's (the default scene's shadows are a
+    heightfield's): say so then too. (A first launch's notice covers them.)"""
+    from relief.engine.app import warmup
+    from relief.engine.jit import cache_is_warm
+    from relief.systems.shadow.kernels import shadow_raster_kernel
+
+    if cache_is_warm(shadow_raster_kernel) is not False or warmup.cache_warm() is False \
+            or not getattr(args, "source", None) and not args.overrides:
+        return
+    render = _scene(args)["render"]
+    if render["shadows"] and render["shadow_method"] == "map":
+        print(f"relief: compiling the shadow map (its first use only: about {COLD_SHADOW_MAP_S}; later launches "
+              "load it from the cache)", file=sys.stderr, flush=True)
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.command in ("explore", "render", "demo", "heightmap", "export", "bench", "compare-generators"):
         _say_if_compiling(args)
     if args.command in ("explore", "render", "demo", "bench"):
         _say_if_compiling_lod(args)
+        _say_if_compiling_shadow_map(args)
     if args.command == "presets":
         from relief.engine.sources import builtin_presets, describe
 

@@ -294,6 +294,26 @@ def test_a_first_use_of_the_level_of_detail_says_it_compiles(monkeypatch, capsys
     assert "compiling" not in capsys.readouterr().err  # no level of detail: nothing to say
 
 
+def test_a_first_use_of_the_shadow_map_says_it_compiles(monkeypatch, capsys, tmp_path):
+    from relief.engine.app import warmup
+    from relief.systems.shadow.kernels import shadow_raster_kernel
+
+    monkeypatch.setattr(warmup, "cache_warm", lambda: True)  # the renderer was compiled before
+    monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is not shadow_raster_kernel)
+    small = ["--set", "terrain.size=17", "--size", "16x12"]
+    assert main(["render", *small, "--set", "render.shadow_method=map", "-o", str(tmp_path / "a.png")]) == 0
+    assert capsys.readouterr().err.startswith("relief: compiling the shadow map (its first use only: about 8-12 s")
+    assert main(["render", *small, "-o", str(tmp_path / "b.png")]) == 0
+    assert "compiling" not in capsys.readouterr().err  # heightfield shadows: nothing to say
+    assert main(["render", *small, "--set", "render.shadow_method=map", "--set", "render.shadows=false",
+                 "-o", str(tmp_path / "c.png")]) == 0
+    assert "compiling" not in capsys.readouterr().err  # no shadows at all
+    monkeypatch.setattr(warmup, "cache_warm", lambda: False)  # a first launch: the renderer's notice alone
+    assert main(["render", *small, "--set", "render.shadow_method=map", "-o", str(tmp_path / "d.png")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("relief: compiling the renderer") and "shadow map" not in err
+
+
 def test_the_bench_table_lines_up_whatever_the_system_names(capsys):
     assert main(["bench", "--set", "terrain.size=17", "--size", "32x24", "--frames", "2"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines()
