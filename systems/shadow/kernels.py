@@ -110,12 +110,14 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
     topdown-300's 1024² map, 2 threads, 5.2 -> 4.0 ms; the map is the same.
 
     With ``narrow``, a cell at most four texels wide (every one of topdown-300's, at every light
-    direction of its orbit) is drawn four texels a row, from its box's first column, whatever its width: a
-    loop of a known length, unrolled, whose texels choose their depth (or keep the map's)
-    rather than branch to it. The row's end no longer mispredicts, nor the coverage test; the
-    columns past the box are covered by neither triangle and keep their values, so the map is
-    the same, to the bit. The pass 0.934-0.957x on topdown-300 (one process, alternating, a
-    moving light); this kernel's cold compile 8.5 -> 10.0 s (medians of 4)."""
+    direction of its orbit; the default scene's with a 1024² map) is drawn four texels a row
+    from its box's first column, whatever its width: a loop of a known length, unrolled, whose
+    texels choose their depth (or keep the map's) rather than branch to it. The row's end no
+    longer mispredicts, nor the coverage test; the columns past the box are covered by neither
+    triangle and keep their values, so the map is the same, to the bit. The pass 0.898-0.957x
+    on topdown-300 (one process, alternating, a moving light), for 1.5 s more of cold compile
+    (medians of 4). (The same loop in the main pass's known-colour fill, four pixels a row for
+    cells two or three wide, ran 1.083x: its pixels cost a division and three colours each.)"""
     area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
     area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
     if area1 >= 0 and area2 >= 0:
