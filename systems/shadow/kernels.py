@@ -148,17 +148,18 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
                                                                constant, i_lo, j_lo)
         q_dx = np.float32(qx)
         g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
-    if narrow and i_hi - i_lo < 4 and i_lo + 3 < size_x:  # four texels a row, the last ones maybe past the box
-        for j in range(j_lo, j_hi + 1):
-            f0 = f0_row
-            f1 = f1_row
-            f2 = f2_row
-            g0 = g0_row
-            g1 = g1_row
-            g2 = g2_row
-            p = np.float32(p_row)
-            q = np.float32(q_row)
-            jr = np.uint64(j)
+    four = narrow and i_hi - i_lo < 4 and i_lo + 3 < size_x  # four texels a row, the last ones maybe past the box
+    for j in range(j_lo, j_hi + 1):
+        f0 = f0_row
+        f1 = f1_row
+        f2 = f2_row
+        g0 = g0_row
+        g1 = g1_row
+        g2 = g2_row
+        p = np.float32(p_row)
+        q = np.float32(q_row)
+        jr = np.uint64(j)  # unsigned indices: numba tests a signed one for being negative
+        if four:
             for k in range(4):
                 ir = np.uint64(i_lo + k)
                 old = target[jr, ir]
@@ -172,41 +173,23 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
                 g2 += g2_dx
                 p += p_dx
                 q += q_dx
-            f0_row += f0_dy
-            f1_row += f1_dy
-            f2_row += f2_dy
-            g0_row += g0_dy
-            g1_row += g1_dy
-            g2_row += g2_dy
-            p_row += p_dy
-            q_row += q_dy
-        return
-    for j in range(j_lo, j_hi + 1):
-        f0 = f0_row
-        f1 = f1_row
-        f2 = f2_row
-        g0 = g0_row
-        g1 = g1_row
-        g2 = g2_row
-        p = np.float32(p_row)
-        q = np.float32(q_row)
-        jr = np.uint64(j)  # unsigned indices: numba tests a signed one for being negative
-        for i in range(i_lo, i_hi + 1):
-            ir = np.uint64(i)
-            if (f0 | f1 | f2) >= 0:
-                if p < target[jr, ir]:
-                    target[jr, ir] = p
-            elif (g0 | g1 | g2) >= 0:
-                if q < target[jr, ir]:
-                    target[jr, ir] = q
-            f0 += f0_dx
-            f1 += f1_dx
-            f2 += f2_dx
-            g0 += g0_dx
-            g1 += g1_dx
-            g2 += g2_dx
-            p += p_dx
-            q += q_dx
+        else:
+            for i in range(i_lo, i_hi + 1):
+                ir = np.uint64(i)
+                if (f0 | f1 | f2) >= 0:
+                    if p < target[jr, ir]:
+                        target[jr, ir] = p
+                elif (g0 | g1 | g2) >= 0:
+                    if q < target[jr, ir]:
+                        target[jr, ir] = q
+                f0 += f0_dx
+                f1 += f1_dx
+                f2 += f2_dx
+                g0 += g0_dx
+                g1 += g1_dx
+                g2 += g2_dx
+                p += p_dx
+                q += q_dx
         f0_row += f0_dy
         f1_row += f1_dy
         f2_row += f2_dy
