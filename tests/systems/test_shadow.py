@@ -253,6 +253,29 @@ def test_narrow_cells_drawn_four_texels_a_row_give_the_map_the_general_loop_give
     np.testing.assert_array_equal(maps[0], maps[1])
 
 
+def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map():
+    """A cell two texels wide whose box ends at the map's last column is drawn by the general
+    loop: four texels a row from its first column would reach past the row (numba does not
+    check; the pure-Python fill raises IndexError there)."""
+    from relief.systems.raster.primitives import SUBPIXEL
+    from relief.systems.shadow.kernels import _fill_depth_pair
+
+    fill = _fill_depth_pair.py_func
+
+    def fx(v):
+        return int(round(v * SUBPIXEL))
+
+    a, b, c, d = (6.1, 0.1), (7.9, 3.9), (7.9, 0.1), (6.1, 3.9)  # texel columns 6 and 7 of 8
+    maps = []
+    for narrow in (True, False):
+        target = np.full((4, 8), np.inf, np.float32)
+        fill(fx(a[0]), fx(a[1]), np.float32(0.3), fx(b[0]), fx(b[1]), np.float32(0.5), fx(c[0]), fx(c[1]),
+             np.float32(0.4), fx(d[0]), fx(d[1]), np.float32(0.4), True, True, 2.0, 2e-4, narrow, target)
+        maps.append(target)
+    assert np.isfinite(maps[0][:, 6:]).all() and np.isinf(maps[0][:, :6]).all()
+    np.testing.assert_array_equal(maps[0], maps[1])
+
+
 @pytest.mark.parametrize("light, some_outside", [
     (["light.direction=[-0.6, -0.5, 0.35]"], False),
     (["light.type=point", "light.position=[20, 6, 30]"], True),
