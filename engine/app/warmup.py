@@ -145,7 +145,7 @@ def _chunk_rows() -> None:
 
     pos, _, clip_from_world, _, _ = _tiny_stage()
     chunk_rows_kernel(pos.min(axis=0)[None, :], pos.max(axis=0)[None, :], clip_from_world, 8,
-                      np.empty((1, 2), np.int64))
+                      np.empty((1, 3), np.int64))
 
 
 def _sky() -> None:

@@ -124,11 +124,12 @@ def edge_steps(x0, y0, x1, y1, x2, y2):
 
 @kernel
 def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
-    """The fixed-point row range ``rows[k] = (lo, hi)`` of a ``size``-row target that chunk k's
-    bounding box can reach through ``clip_from_world`` (every row if part of the box is behind
-    the eye). The main pass and the shadow pass use it to skip chunks outside a band.
+    """The fixed-point row range ``rows[k, 0:2] = (lo, hi)`` of a ``size``-row target that chunk
+    k's bounding box can reach through ``clip_from_world`` (every row if part of the box is
+    behind the eye), ``rows`` (K, 3) int64. The main pass and the shadow pass use it to skip
+    chunks outside a band.
 
-    With a third column, ``rows[k, 2]`` is 1 where the whole box lies inside the view frustum,
+    ``rows[k, 2]`` is 1 where the whole box lies inside the view frustum,
     every corner by a margin of 1e-7 w: every vertex in it then has outcode 0 (the frustum's
     tests are linear in the position, so what holds at a box's corners holds inside it, and the
     margin is some nine orders above the rounding of the vertex stage's float64 transform):
@@ -160,8 +161,7 @@ def chunk_rows_kernel(chunk_min, chunk_max, clip_from_world, size, rows):
             hi = max(hi, v)
         rows[k, 0] = np.int64(max(lo, -1e15)) - SUBPIXEL
         rows[k, 1] = np.int64(min(hi, 1e15)) + SUBPIXEL
-        if rows.shape[1] > 2:
-            rows[k, 2] = 1 if inside else 0
+        rows[k, 2] = 1 if inside else 0
 
 
 @inline_kernel
