@@ -43,6 +43,7 @@ from .primitives import (
     clear_rows,
     edge_setup,
     edge_steps,
+    next_cell,
     pixel_bounds,
     tile_address,
     transform_point,
@@ -1046,29 +1047,14 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
         t_end = chunk_start[k] + cum[n + 1] - cum[n]
         while t < t_end:
             first = t
-            tu = np.uint64(t)
-            i0 = triangles[tu, 0]
-            i1 = triangles[tu, 1]
-            i2 = triangles[tu, 2]
-            t += 1
-            i3 = i2  # the cell's fourth corner; a lone triangle's is its third
-            pair = False
-            nu = tu + np.uint64(1)  # the next triangle
-            if t < t_end and triangles[nu, 0] == i0 and triangles[nu, 2] == i1:
-                i3 = triangles[nu, 1]
-                pair = True
-                t += 1
-            y0 = screen[np.uint64(i0), 1]
-            y1 = screen[np.uint64(i1), 1]
-            y2 = screen[np.uint64(i2), 1]
-            y3 = screen[np.uint64(i3), 1]
+            i0, i1, i2, i3, pair, y0, y1, y2, y3, t = next_cell(triangles, screen, t, t_end)
             if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
                 continue  # misses this band
             lit_t = fixed
             if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
                 # the cell's pixels all get the same test result (or -1: each its own)
-                lit_t = tri_light[tu]
-                if pair and tri_light[nu] != lit_t:
+                lit_t = tri_light[np.uint64(first)]
+                if pair and tri_light[np.uint64(first + 1)] != lit_t:
                     lit_t = np.float32(-1.0)
             _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, pair, first), tri_lit, tri_amb, flat, shadows,
                        affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id,

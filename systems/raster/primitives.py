@@ -85,6 +85,27 @@ def _owns_zero(ax, ay, bx, by):
 
 
 @inline_kernel
+def next_cell(triangles, screen, t, t_end):
+    """The grid cell that starts at triangle ``t`` (< ``t_end``, the end of its chunk), as both
+    passes walk a chunk: a triangle (i0, i1, i2) followed by (i0, i3, i1) is a cell, as the
+    terrain's meshes list them; a triangle without its pair is drawn alone (``pair`` False, i3 =
+    i2). Returns the corners i0..i3, ``pair``, their fixed-point rows y0..y3 on ``screen`` (for
+    the band test) and the next cell's first triangle."""
+    tu = np.uint64(t)  # unsigned indices: numba tests a signed one for being negative
+    i0 = triangles[tu, 0]
+    i1 = triangles[tu, 1]
+    i2 = triangles[tu, 2]
+    i3 = i2
+    pair = False
+    nu = tu + np.uint64(1)  # the next triangle
+    if t + 1 < t_end and triangles[nu, 0] == i0 and triangles[nu, 2] == i1:
+        i3 = triangles[nu, 1]
+        pair = True
+    return (i0, i1, i2, i3, pair, screen[np.uint64(i0), 1], screen[np.uint64(i1), 1], screen[np.uint64(i2), 1],
+            screen[np.uint64(i3), 1], t + 2 if pair else t + 1)
+
+
+@inline_kernel
 def pixel_bounds(x0, y0, x1, y1, x2, y2, width, height):
     """The pixels (i_lo..i_hi, j_lo..j_hi) whose centres (i * SUBPIXEL + HALF_PIXEL) lie in the
     fixed-point triangle's bounding box, clipped to the target; empty when lo > hi."""

@@ -33,6 +33,7 @@ from relief.systems.raster.primitives import (
     clear_rows,
     edge_setup,
     edge_steps,
+    next_cell,
     pixel_bounds,
     tile_address,
     transform_point,
@@ -221,27 +222,14 @@ def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, scree
             continue
         inside = chunk_rows[k, 2] == 1  # every vertex usable: none of theirs to read
         t = chunk_start[k]
-        while t < chunk_end[k]:
-            tu = np.uint64(t)  # unsigned indices: numba tests a signed one for being negative
-            a = triangles[tu, 0]
-            b = triangles[tu, 1]
-            c = triangles[tu, 2]
-            t += 1
-            d = c
-            pair = False
-            nu = tu + np.uint64(1)  # the next triangle
-            if t < chunk_end[k] and triangles[nu, 0] == a and triangles[nu, 2] == b:
-                d = triangles[nu, 1]  # a grid cell: this triangle (a, b, c) and the next, (a, d, b)
-                t += 1
-                pair = True
-            au = np.uint64(a)
+        t_end = chunk_end[k]
+        while t < t_end:
+            # a grid cell: triangle (a, b, c) and, with `pair`, the next, (a, d, b)
+            a, b, c, d, pair, ya, yb, yc, yd, t = next_cell(triangles, screen, t, t_end)
+            au = np.uint64(a)  # unsigned indices: numba tests a signed one for being negative
             bu = np.uint64(b)
             cu = np.uint64(c)
             du = np.uint64(d)
-            ya = screen[au, 1]
-            yb = screen[bu, 1]
-            yc = screen[cu, 1]
-            yd = screen[du, 1]
             if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
                 continue  # misses this band
             # A triangle with a vertex behind a point light cannot cast onto what the map covers.
