@@ -6,6 +6,7 @@ import pytest
 from relief.engine.app import build_world, core_schedule
 from relief.engine.heightmaps import save_heightmap
 from relief.engine.preset import apply_overrides, defaults, validate
+from relief.engine.sources import resolve
 from relief.systems.shadow import directional_light_matrix, point_light_matrix
 
 SIZE = 101  # samples: x and z from 0 to 100
@@ -189,32 +190,43 @@ def test_light_projections_cover_the_terrain():
     assert np.abs(ndc).max() > 0.99
 
 
-def test_the_shadow_map_is_the_same_however_its_rows_are_split():
-    # One band per thread, split by estimated work: any split must give the same map.
-    from relief.engine.app import build_world, core_schedule
-    from relief.engine.preset import apply_overrides
-    from relief.engine.sources import resolve
+def _map_scene(*overrides):
+    """A small world drawn once with a shadow map: (world, its mesh, the light's ShadowMap)."""
+    world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["render.shadows=true", "render.shadow_method=map",
+                                                                       *overrides], "t"))
+    core_schedule().run(world)
+    scene = world.resource("scene")
+    return world, world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+
+
+def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=True, row_texels=None, target=None):
+    """The shadow pass's kernel on the scene's light-space vertices, into ``target`` (a new map
+    by default), with its band ``bounds``, chunk ``rows`` and ``usable`` flags unless given."""
     from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
     from relief.systems.shadow.kernels import shadow_raster_kernel
 
-    world = build_world(apply_overrides(resolve(None, [], (64, 48)), ["terrain.size=65", "render.shadows=true",
-                                                                       "render.shadow_method=map"], "t"))
-    core_schedule().run(world)
-    scene = world.resource("scene")
-    mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+    target = np.empty_like(shadow.depth) if target is None else target
+    shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end,
+                         shadow._chunk_rows if rows is None else rows,
+                         shadow._bounds if bounds is None else np.array(bounds, np.int64), shadow._screen,
+                         shadow._depth_v, shadow._usable if usable is None else usable,
+                         _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, narrow,
+                         np.zeros(shadow.size, np.int64) if row_texels is None else row_texels, target)
+    return target
+
+
+def test_the_shadow_map_is_the_same_however_its_rows_are_split():
+    # One band per thread, split by estimated work: any split must give the same map.
+    world, mesh, shadow = _map_scene("terrain.size=65")
     want = shadow.depth.copy()
     size = shadow.size
     assert np.isfinite(want).mean() > 0.2
     for bounds in ([0, size], [0, 1, size], [0, size // 3, size // 3, size], [0, 7, 300, 301, size]):
         got = np.zeros_like(want)
         texels = np.zeros(size, np.int64)
-        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
-                             np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
-                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, True, texels, got)
+        _draw_map(world, mesh, shadow, bounds=bounds, row_texels=texels, target=got)
         assert np.array_equal(got, want), bounds
-        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
-                             np.array(bounds, np.int64), shadow._screen, shadow._depth_v, shadow._usable,
-                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, True, texels, got)
+        _draw_map(world, mesh, shadow, bounds=bounds, row_texels=texels, target=got)
         assert (texels == np.isfinite(want).sum(axis=1)).all()  # what the next split weighs
 
 
@@ -224,31 +236,16 @@ def test_narrow_cells_drawn_four_texels_a_row_give_the_map_the_general_loop_give
     (``narrow``): the same map, to the bit, as the loop over its box's texels alone; on a map
     whose cells are two or three texels wide, and on one whose cells are four (narrow) or five
     (drawn by the general loop) wide."""
-    from relief.engine.app import build_world, core_schedule
-    from relief.engine.preset import apply_overrides
-    from relief.engine.sources import resolve
     from relief.systems.raster.primitives import HALF_PIXEL, SUBPIXEL_BITS
-    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
-    from relief.systems.shadow.kernels import shadow_raster_kernel
 
-    world = build_world(apply_overrides(resolve(None, [], (64, 48)), [
-        f"terrain.size={terrain}", "render.shadows=true", "render.shadow_method=map", f"render.shadow_map={texels}",
-        "light.direction=[-0.6, -0.5, 0.35]"], "t"))
-    core_schedule().run(world)
-    scene = world.resource("scene")
-    mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+    world, mesh, shadow = _map_scene(f"terrain.size={terrain}", f"render.shadow_map={texels}",
+                                     "light.direction=[-0.6, -0.5, 0.35]")
     x = shadow._screen[mesh.triangles.astype(np.int64), 0].reshape(-1, 6)  # each cell's corners' fixed-point columns
     widths = ((x.max(axis=1) - HALF_PIXEL) >> SUBPIXEL_BITS) - ((x.min(axis=1) - HALF_PIXEL - 1) >> SUBPIXEL_BITS)
     counts = np.bincount(np.minimum(widths, 5), minlength=6)  # 5: five or more
     assert all(counts[w] > 1000 for w in widths_drawn), counts
-    maps = []
-    for narrow in (True, False):
-        got = np.zeros((texels, texels), np.float32)
-        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows,
-                             np.array([0, texels // 3, texels], np.int64), shadow._screen, shadow._depth_v,
-                             shadow._usable, _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS,
-                             narrow, np.zeros(texels, np.int64), got)
-        maps.append(got)
+    maps = [_draw_map(world, mesh, shadow, bounds=[0, texels // 3, texels], narrow=narrow,
+                      target=np.zeros((texels, texels), np.float32)) for narrow in (True, False)]
     assert np.isfinite(maps[0]).mean() > 0.3
     np.testing.assert_array_equal(maps[0], maps[1])
 
@@ -284,15 +281,7 @@ def test_a_chunk_marked_inside_the_lights_view_has_every_vertex_usable(light, so
     """The shadow pass reads no usable flag of a chunk whose box lies inside the light's frustum
     (chunk_rows_kernel's third column): every vertex of such a chunk's triangles is usable; a
     point light low over the terrain marks the chunks its frustum cuts 0."""
-    from relief.engine.app import build_world, core_schedule
-    from relief.engine.preset import apply_overrides
-    from relief.engine.sources import resolve
-
-    world = build_world(apply_overrides(resolve(None, [], (64, 48)), [
-        "terrain.size=129", "render.shadows=true", "render.shadow_method=map", "render.shadow_map=256", *light], "t"))
-    core_schedule().run(world)
-    scene = world.resource("scene")
-    mesh, shadow = world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
+    world, mesh, shadow = _map_scene("terrain.size=129", "render.shadow_map=256", *light)
     inside = np.flatnonzero(shadow._chunk_rows[:, 2] == 1)
     assert 0 < len(inside)
     assert (len(inside) < mesh.n_chunks) == some_outside
@@ -303,23 +292,13 @@ def test_a_chunk_marked_inside_the_lights_view_has_every_vertex_usable(light, so
         assert not shadow._usable.all()
     # The pass reads the flags of the chunks not marked, and of those only: with every vertex
     # flagged unusable, it draws the marked chunks alone.
-    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
-    from relief.systems.shadow.kernels import shadow_raster_kernel
-
-    def draw(rows):
-        got = np.empty_like(shadow.depth)
-        shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, rows, shadow._bounds, shadow._screen,
-                             shadow._depth_v, np.zeros_like(shadow._usable),
-                             _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, True,
-                             np.zeros(shadow.size, np.int64), got)
-        return got
-
+    unusable = np.zeros_like(shadow._usable)
     rows = shadow._chunk_rows.copy()
     rows[:, 2] = 0
-    assert np.isinf(draw(rows)).all()
+    assert np.isinf(_draw_map(world, mesh, shadow, rows=rows, usable=unusable)).all()
     rows[:, 2] = 1
     if not some_outside:  # every chunk inside: the map the pass drew
-        np.testing.assert_array_equal(draw(rows), shadow.depth)
+        np.testing.assert_array_equal(_draw_map(world, mesh, shadow, rows=rows, usable=unusable), shadow.depth)
 
 
 @pytest.mark.parametrize("size", [64, 1001])
