@@ -22,7 +22,10 @@ the main pass would find lit (or hidden), so that it skips their tests.
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from llvmlite import ir
+from numba import prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
 from relief.systems.raster.primitives import (
@@ -86,6 +89,62 @@ def _light_vertex_span(start, end, world_pos, light_from_world, size, light_tex,
         out_depth[k] = cz * iw * 0.5 + 0.5 if ok else 1.0
 
 
+@intrinsic
+def _four_texels(typingctx, target, j, i, f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx, p, p_dx, q,
+                 q_dx):
+    """Texels (j, i) to (j, i + 3) of ``target`` ((H, W) float32, C order, i + 3 < W) as
+    :func:`_fill_depth_pair`'s four-texel loop draws them, in one vector step: texel k is covered
+    by triangle 1 where ``(f0 | f1 | f2) + k * step >= 0`` (its three edge functions, stepped
+    by ``f*_dx`` a texel), else by triangle 2 (``g*``), and takes that triangle's depth, ``p``
+    (float32) plus ``p_dx`` k times (or ``q``, ``q_dx``), where nearer than the texel's; else it
+    keeps its value. The same float32 sums, comparisons and NaN behaviour as the scalar loop, so
+    the same map to the bit (tests), in one load and one store of four texels instead of four
+    of each and four branches (numba leaves LLVM's SLP vectoriser off, since numba #8705, so the
+    unrolled loop stayed scalar): the pass 0.891, 0.915x on topdown-300 (one process,
+    alternating, a moving light)."""
+    ints = (f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx)
+    if not (isinstance(target, types.Array) and target.dtype == types.float32 and target.ndim == 2
+            and target.layout == "C" and all(isinstance(x, types.Integer) for x in (j, i, *ints))
+            and all(x == types.float32 for x in (p, p_dx, q, q_dx))):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array = context.make_array(array_type)(context, builder, args[0])
+        row, column = (context.cast(builder, a, t, types.intp) for a, t in zip(args[1:3], signature.args[1:3], strict=True))
+        first = cgutils.get_item_pointer(context, builder, array_type, array, [row, column], wraparound=False)
+        i32, i64 = ir.IntType(32), ir.IntType(64)
+        ints4, floats4 = ir.VectorType(i64, 4), ir.VectorType(ir.FloatType(), 4)
+        e = [context.cast(builder, a, t, types.int64) for a, t in zip(args[3:15], signature.args[3:15], strict=True)]
+
+        def splat(x):
+            v = builder.insert_element(ir.Constant(ints4, ir.Undefined), x, ir.Constant(i32, 0))
+            return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(i32, 4), [0, 0, 0, 0]))
+
+        def covered(e0, e1, e2, d0, d1, d2):  # the lanes' (e0 | e1 | e2) >= 0, e + k d as k additions give
+            k = ir.Constant(ints4, [0, 1, 2, 3])
+            lanes = [builder.add(splat(a), builder.mul(k, splat(d))) for a, d in ((e0, d0), (e1, d1), (e2, d2))]
+            return builder.icmp_signed(">=", builder.or_(builder.or_(lanes[0], lanes[1]), lanes[2]),
+                                       ir.Constant(ints4, [0, 0, 0, 0]))
+
+        def depths(z, dz):  # z, z + dz, (z + dz) + dz, ...: the scalar loop's float32 sums, in order
+            v = ir.Constant(floats4, ir.Undefined)
+            for k in range(4):
+                v = builder.insert_element(v, z, ir.Constant(i32, k))
+                z = builder.fadd(z, dz) if k < 3 else z
+            return v
+
+        in1 = covered(*e[0:6])
+        in2 = covered(*e[6:12])
+        address = builder.bitcast(first, floats4.as_pointer())
+        old = builder.load(address, align=4)
+        v = builder.select(in1, depths(args[15], args[16]), builder.select(in2, depths(args[17], args[18]), old))
+        builder.store(builder.select(builder.fcmp_ordered("<", v, old), v, old), address, align=4)
+        return context.get_dummy_value()
+
+    return types.none(target, j, i, *ints, p, p_dx, q, q_dx), codegen
+
+
 @inline_kernel
 def _depth_plane(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, i_lo, j_lo):
     """Triangle (x0, y0)(x1, y1)(x2, y2) with positive area: edge setup at texel (i_lo, j_lo)
@@ -112,12 +171,13 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
 
     With ``narrow``, a cell at most four texels wide (every one of topdown-300's, at every light
     direction of its orbit; the default scene's with a 1024² map) is drawn four texels a row
-    from its box's first column, whatever its width: a loop of a known length, unrolled, whose
-    texels choose their depth (or keep the map's) rather than branch to it. The row's end no
-    longer mispredicts, nor the coverage test; the columns past the box are covered by neither
-    triangle and keep their values, so the map is the same, to the bit. The pass 0.898-0.957x
-    on topdown-300 (one process, alternating, a moving light), for 1.5 s more of cold compile
-    (medians of 4). (The same loop in the main pass's known-colour fill, four pixels a row for
+    from its box's first column, whatever its width: one vector step a row
+    (:func:`_four_texels`), whose texels choose their depth (or keep the map's) rather than
+    branch to it. The row's end no longer mispredicts, nor the coverage test; the columns past
+    the box are covered by neither triangle and keep their values, so the map is the same, to
+    the bit. As an unrolled scalar loop: the pass 0.898-0.957x on topdown-300 (one process,
+    alternating, a moving light), for 1.5 s more of cold compile (medians of 4); as the vector
+    step, 0.891-0.915x more. (The same loop in the main pass's known-colour fill, four pixels a row for
     cells two or three wide, ran 1.083x: its pixels cost a division and three colours each.)"""
     area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
     area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
@@ -160,29 +220,18 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
         p = np.float32(p_row)
         q = np.float32(q_row)
         jr = np.uint64(j)  # unsigned indices: numba tests a signed one for being negative
-        if four:
-            for k in range(4):
-                ir = np.uint64(i_lo + k)
-                old = target[jr, ir]
-                v = p if (f0 | f1 | f2) >= 0 else (q if (g0 | g1 | g2) >= 0 else old)
-                target[jr, ir] = v if v < old else old
-                f0 += f0_dx
-                f1 += f1_dx
-                f2 += f2_dx
-                g0 += g0_dx
-                g1 += g1_dx
-                g2 += g2_dx
-                p += p_dx
-                q += q_dx
+        if four:  # the same sums and choices as the general loop's, four texels at once
+            _four_texels(target, jr, np.uint64(i_lo), f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx,
+                         p, p_dx, q, q_dx)
         else:
             for i in range(i_lo, i_hi + 1):
-                ir = np.uint64(i)
+                iu = np.uint64(i)
                 if (f0 | f1 | f2) >= 0:
-                    if p < target[jr, ir]:
-                        target[jr, ir] = p
+                    if p < target[jr, iu]:
+                        target[jr, iu] = p
                 elif (g0 | g1 | g2) >= 0:
-                    if q < target[jr, ir]:
-                        target[jr, ir] = q
+                    if q < target[jr, iu]:
+                        target[jr, iu] = q
                 f0 += f0_dx
                 f1 += f1_dx
                 f2 += f2_dx

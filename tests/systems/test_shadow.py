@@ -250,14 +250,57 @@ def test_narrow_cells_drawn_four_texels_a_row_give_the_map_the_general_loop_give
     np.testing.assert_array_equal(maps[0], maps[1])
 
 
-def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map():
+def _four_texels_in_python(target, j, i, f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx, p, p_dx,
+                           q, q_dx):
+    """What the shadow pass's vector step (kernels._four_texels) must do: the scalar loop."""
+    for k in range(4):
+        old = target[j, i + k]
+        v = p if (f0 | f1 | f2) >= 0 else (q if (g0 | g1 | g2) >= 0 else old)
+        target[j, i + k] = v if v < old else old
+        f0, f1, f2, g0, g1, g2 = f0 + f0_dx, f1 + f1_dx, f2 + f2_dx, g0 + g0_dx, g1 + g1_dx, g2 + g2_dx
+        p, q = np.float32(p + p_dx), np.float32(q + q_dx)
+
+
+def test_the_four_texel_vector_step_draws_what_the_scalar_loop_draws():
+    """The shadow pass's four texels a row in one vector step (an LLVM intrinsic): the same bits
+    as the scalar loop, for edge functions that cross zero anywhere in the four, either triangle
+    or neither covering a texel, depths summed in float32 one texel after another, and texels
+    that hold +inf, NaN or a nearer depth, or depths that are NaN."""
+    import numba
+
+    from relief.systems.shadow.kernels import _four_texels
+
+    @numba.njit
+    def step(target, j, i, e, q_args):
+        _four_texels(target, np.uint64(j), np.uint64(i), e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9],
+                     e[10], e[11], q_args[0], q_args[1], q_args[2], q_args[3])
+
+    rng = np.random.default_rng(16)
+    for trial in range(3000):
+        target = rng.random((3, 7), dtype=np.float32)
+        target[rng.integers(3), rng.integers(7)] = [np.inf, np.nan, 0.0][trial % 3]
+        e = rng.integers(-700, 700, 12).astype(np.int64)
+        depths = (rng.random(4) * [1.0, 0.1, 1.0, 0.1]).astype(np.float32)
+        if trial % 11 == 0:
+            depths[2 * (trial % 2)] = np.nan
+        want = target.copy()
+        _four_texels_in_python(want, 1, 2, *(int(x) for x in e), *depths)
+        step(target, 1, 2, e, depths)
+        assert np.array_equal(target.view(np.uint32), want.view(np.uint32)), (trial, e, depths)
+
+
+def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map(monkeypatch):
     """A cell two texels wide whose box ends at the map's last column is drawn by the general
     loop: four texels a row from its first column would reach past the row (numba does not
-    check; the pure-Python fill raises IndexError there)."""
+    check; the pure-Python fill, with the scalar loop for the vector step, raises IndexError
+    there)."""
     from relief.systems.raster.primitives import SUBPIXEL
+    from relief.systems.shadow import kernels
     from relief.systems.shadow.kernels import _fill_depth_pair
 
+    monkeypatch.setitem(_fill_depth_pair.py_func.__globals__, "_four_texels", _four_texels_in_python)
     fill = _fill_depth_pair.py_func
+    assert fill.__globals__ is vars(kernels)
 
     def fx(v):
         return int(round(v * SUBPIXEL))
