@@ -88,6 +88,30 @@ def fetch_add(typingctx, counts, i, n):
     return types.int64(counts, i, n), codegen
 
 
+
+class _WholeStore(ir.StoreInstr):
+    """``store volatile``: see :func:`store_whole`."""
+
+    def descr(self, buf):
+        value, ptr = self.operands
+        buf.append(f"store volatile {value.type} {value.get_reference()}, {ptr.type} {ptr.get_reference()}, "
+                   f"align {self.align}\n")
+
+
+def store_whole(builder, value, ptr, align):
+    """In an intrinsic's code generation: store the vector ``value`` at ``ptr``, all of it.
+
+    A store of ``select(mask, x, load ptr)`` to ``ptr`` — an intrinsic that rewrites some
+    elements of a row and writes the others back — is turned by LLVM's x86 back end into a
+    masked store (``vmaskmovps``), which on this project's AMD machines cost the shadow pass
+    more than the select saves (the pass 0.861x with a plain store, one process, alternating).
+    A volatile store is stored as it is. (llvmlite's IR builder has no volatile flag.)"""
+    store = _WholeStore(builder.block, value, ptr)
+    store.align = align
+    builder._insert(store)
+    return store
+
+
 @inline_kernel
 def chunk_size(n):
     """``old = chunk_size(n)`` inside a kernel, just before a ``prange`` over pieces of work

@@ -27,7 +27,15 @@ from numba import prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from relief.engine.jit import chunk_size, inline_kernel, parallel_kernel, row_chunk, uncounted_kernel, vector_kernel
+from relief.engine.jit import (
+    chunk_size,
+    inline_kernel,
+    parallel_kernel,
+    row_chunk,
+    store_whole,
+    uncounted_kernel,
+    vector_kernel,
+)
 from relief.systems.raster.primitives import (
     GUARD,
     HALF_PIXEL,
@@ -100,8 +108,9 @@ def _four_texels(typingctx, target, j, i, f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g
     keeps its value. The same float32 sums, comparisons and NaN behaviour as the scalar loop, so
     the same map to the bit (tests), in one load and one store of four texels instead of four
     of each and four branches (numba leaves LLVM's SLP vectoriser off, since numba #8705, so the
-    unrolled loop stayed scalar): the pass 0.891, 0.915x on topdown-300 (one process,
-    alternating, a moving light)."""
+    unrolled loop stayed scalar). The store writes all four texels back
+    (:func:`relief.engine.jit.store_whole`), not as a masked store. The pass 0.760x on
+    topdown-300 against the scalar loop (one process, alternating, a moving light)."""
     ints = (f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx)
     if not (isinstance(target, types.Array) and target.dtype == types.float32 and target.ndim == 2
             and target.layout == "C" and all(isinstance(x, types.Integer) for x in (j, i, *ints))
@@ -139,7 +148,7 @@ def _four_texels(typingctx, target, j, i, f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g
         address = builder.bitcast(first, floats4.as_pointer())
         old = builder.load(address, align=4)
         v = builder.select(in1, depths(args[15], args[16]), builder.select(in2, depths(args[17], args[18]), old))
-        builder.store(builder.select(builder.fcmp_ordered("<", v, old), v, old), address, align=4)
+        store_whole(builder, builder.select(builder.fcmp_ordered("<", v, old), v, old), address, 4)  # not masked
         return context.get_dummy_value()
 
     return types.none(target, j, i, *ints, p, p_dx, q, q_dx), codegen

@@ -1,5 +1,7 @@
 """Shadows: geometric correctness on a box, no acne on lit slopes, change detection, PCF."""
 
+import platform
+
 import numpy as np
 import pytest
 
@@ -287,6 +289,9 @@ def test_the_four_texel_vector_step_draws_what_the_scalar_loop_draws():
         _four_texels_in_python(want, 1, 2, *(int(x) for x in e), *depths)
         step(target, 1, 2, e, depths)
         assert np.array_equal(target.view(np.uint32), want.view(np.uint32)), (trial, e, depths)
+    if platform.machine() in ("x86_64", "AMD64"):  # written back whole, not as a masked store (slow on AMD)
+        code = "".join(step.inspect_asm().values())
+        assert "vmovups" in code and "maskmov" not in code
 
 
 def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map(monkeypatch):
