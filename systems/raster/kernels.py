@@ -99,18 +99,21 @@ def _vertex_span(start, end, world_pos, clip_from_world, width, height, clip, sc
     """Vertices ``start`` to ``end - 1`` of :func:`vertex_kernel`, a kernel of its own, over
     views from the span's start, without a branch, so that the loop vectorises
     (:data:`relief.engine.jit.vector_kernel`): vertex_kernel 0.86-0.93x on topdown-300 (one
-    process, alternating). A vertex that needs clipping gets 0s."""
-    pos = world_pos[start:end]
-    out_clip = clip[start:end]
-    out_screen = screen[start:end]
+    process, alternating). A vertex that needs clipping gets 0s. The 2-D arrays are read and
+    written flat, and the screen position is zeroed by a product rather than a choice (numba
+    lowers ``sx if keep else 0`` to control flow), or the loop stays scalar: the vertex system
+    0.759x (topdown-300, one process, alternating, the same outputs)."""
+    pos = world_pos[start:end].reshape(-1)
+    out_clip = clip[start:end].reshape(-1)
+    out_screen = screen[start:end].reshape(-1)
     out_inv_w = inv_w[start:end]
     out_code = outcode[start:end]
-    for k in range(pos.shape[0]):
+    for k in range(out_inv_w.shape[0]):
         cx, cy, cz, cw = transform_point(clip_from_world, pos, k)
-        out_clip[k, 0] = cx
-        out_clip[k, 1] = cy
-        out_clip[k, 2] = cz
-        out_clip[k, 3] = cw
+        out_clip[4 * k] = cx
+        out_clip[4 * k + 1] = cy
+        out_clip[4 * k + 2] = cz
+        out_clip[4 * k + 3] = cw
         g = GUARD * cw
         code = ((cx < -cw) * OUT_LEFT | (cx > cw) * OUT_RIGHT | (cy < -cw) * OUT_BOTTOM | (cy > cw) * OUT_TOP
                 | ((cz < -cw) | (not (cw > 0.0))) * OUT_NEAR | (cz > cw) * OUT_FAR
@@ -119,8 +122,9 @@ def _vertex_span(start, end, world_pos, clip_from_world, width, height, clip, sc
         keep = (code & NEEDS_CLIP) == 0
         iw = 1.0 / cw
         sx, sy = viewport(cx, cy, iw, width, height)
-        out_screen[k, 0] = sx if keep else 0
-        out_screen[k, 1] = sy if keep else 0
+        kept = np.int64(keep)  # 0 or 1
+        out_screen[2 * k] = sx * kept
+        out_screen[2 * k + 1] = sy * kept
         out_inv_w[k] = iw if keep else 0.0
 
 

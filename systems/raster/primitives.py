@@ -55,11 +55,14 @@ def box_distance(eye, x0, x1, y0, y1, z0, z1):
     return np.sqrt(dx * dx + dy * dy + dz * dz)
 
 @inline_kernel
-def transform_point(m, world_pos, i):
-    """``m @ (x, y, z, 1)`` for row i of a (N, 3) float32 array, in float64."""
-    x = np.float64(world_pos[i, 0])
-    y = np.float64(world_pos[i, 1])
-    z = np.float64(world_pos[i, 2])
+def transform_point(m, xyz, i):
+    """``m @ (x, y, z, 1)`` for point i of ``xyz``, a (N, 3) float32 array flattened (x, y, z
+    side by side), in float64. Flat, the loads' strides are constants to LLVM: a loop over the
+    rows of a 2-D view reads them through the view's runtime shape, which its vectoriser cannot
+    tell from the stores' (a possible overlap), and leaves scalar."""
+    x = np.float64(xyz[3 * i])
+    y = np.float64(xyz[3 * i + 1])
+    z = np.float64(xyz[3 * i + 2])
     return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
             m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
             m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3],

@@ -1,5 +1,7 @@
 """The rasterizer: tiny exact rasters, coverage properties, depth, interpolation, clipping."""
 
+import platform
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -429,3 +431,28 @@ def test_a_chunk_marked_inside_the_view_has_no_vertex_to_clip_or_cull(overrides,
     for k in inside:
         corners = mesh.triangles[mesh.chunk_start[k]:mesh.chunk_end[k]].ravel()
         assert not np.any(buffers.outcode[corners]), f"chunk {k} marked inside has a vertex outside the view"
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="reads x86 code")
+def test_the_vertex_stages_loops_compile_to_vector_arithmetic():
+    """The camera's and the light's vertex spans compile to packed (vector) float64 arithmetic:
+    written over 2-D views, or with ``sx if keep else 0``, their loops stayed scalar and the
+    stages took 1.35x and 1.64x as long (issue 16, topdown-300)."""
+    import numba
+
+    from relief.systems.raster.kernels import _vertex_span
+    from relief.systems.shadow.kernels import _light_vertex_span
+
+    n = 64
+    pos = np.random.default_rng(0).random((n, 3), dtype=np.float32)
+    m = np.eye(4)
+    m[3, 2] = 0.1
+    spans = ((_vertex_span, (0, n, pos, m, 800, 600, np.zeros((n, 4), np.float32), np.zeros((n, 2), np.int64),
+                             np.zeros(n, np.float32), np.zeros(n, np.uint8))),
+             (_light_vertex_span, (0, n, pos, m, 1024, np.zeros((n, 4), np.float32), np.zeros((n, 2), np.int64),
+                                   np.zeros(n, np.float32), np.zeros(n, np.bool_))))
+    for span, args in spans:
+        fresh = numba.njit(nogil=True, _nrt=False, error_model="numpy")(span.py_func)  # cached code cannot be read
+        fresh(*args)
+        code = "".join(fresh.inspect_asm().values())
+        assert "mulpd" in code, span.__name__
