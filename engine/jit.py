@@ -105,7 +105,9 @@ def store_whole(builder, value, ptr, align):
     elements of a row and writes the others back — is turned by LLVM's x86 back end into a
     masked store (``vmaskmovps``), which on this project's AMD machines cost the shadow pass
     more than the select saves (the pass 0.861x with a plain store, one process, alternating).
-    A volatile store is stored as it is. (llvmlite's IR builder has no volatile flag.)"""
+    A volatile store is stored as it is. (llvmlite's IR builder has no volatile flag.) This runs
+    while a kernel in another file compiles, and numba's disk cache is keyed by that kernel's
+    file: after changing it, clear the cache (as after editing ``relief.systems.raster.primitives``)."""
     store = _WholeStore(builder.block, value, ptr)
     store.align = align
     builder._insert(store)
