@@ -88,7 +88,6 @@ def fetch_add(typingctx, counts, i, n):
     return types.int64(counts, i, n), codegen
 
 
-
 class _WholeStore(ir.StoreInstr):
     """``store volatile``: see :func:`store_whole`."""
 

@@ -190,8 +190,9 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
     the box are covered by neither triangle and keep their values, so the map is the same, to
     the bit. As an unrolled scalar loop: the pass 0.898-0.957x on topdown-300 (one process,
     alternating, a moving light), for 1.5 s more of cold compile (medians of 4); as the vector
-    step, 0.891-0.915x more. (The same loop in the main pass's known-colour fill, four pixels a row for
-    cells two or three wide, ran 1.083x: its pixels cost a division and three colours each.)"""
+    step, 0.760x against that loop. (The same loop in the main pass's known-colour fill, four
+    pixels a row for cells two or three wide, ran 1.083x, and as a vector step 1.06-1.19x: its
+    pixels cost a division and three colours each.)"""
     area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
     area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
     if area1 >= 0 and area2 >= 0:
