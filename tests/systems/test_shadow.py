@@ -273,9 +273,9 @@ def test_the_four_texel_vector_step_draws_what_the_scalar_loop_draws():
     from relief.systems.shadow.kernels import _four_texels
 
     @numba.njit
-    def step(target, j, i, e, q_args):
+    def step(target, j, i, e, depths):
         _four_texels(target, np.uint64(j), np.uint64(i), e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9],
-                     e[10], e[11], q_args[0], q_args[1], q_args[2], q_args[3])
+                     e[10], e[11], depths[0], depths[1], depths[2], depths[3])
 
     rng = np.random.default_rng(16)
     for trial in range(3000):
@@ -303,9 +303,8 @@ def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map(monkeypatc
     from relief.systems.shadow import kernels
     from relief.systems.shadow.kernels import _fill_depth_pair
 
-    monkeypatch.setitem(_fill_depth_pair.py_func.__globals__, "_four_texels", _four_texels_in_python)
+    monkeypatch.setattr(kernels, "_four_texels", _four_texels_in_python)  # what the pure-Python fill calls
     fill = _fill_depth_pair.py_func
-    assert fill.__globals__ is vars(kernels)
 
     def fx(v):
         return int(round(v * SUBPIXEL))
