@@ -8,6 +8,7 @@ No ``fastmath``: the depth buffer is cleared to +inf and NaN checks must keep wo
 from __future__ import annotations
 
 import numba
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
@@ -88,6 +89,138 @@ def fetch_add(typingctx, counts, i, n):
     return types.int64(counts, i, n), codegen
 
 
+CLAIMS_HEAD = 2
+"""A band dealer's ``claims`` (1-D int64, :func:`reset_claims`): [0] the slots taken so far,
+[1] the threads that share the pass, then one flag a band."""
+
+
+def reset_claims(claims, threads: int) -> None:
+    """Make ``claims`` (at least ``CLAIMS_HEAD`` + bands long) ready for a pass by ``threads``
+    threads (:func:`claim_slot`, :func:`try_band`)."""
+    claims[:] = 0
+    claims[1] = max(1, threads)
+
+
+@inline_kernel
+def claim_slot(claims):
+    """This thread's slot in a pass dealt by :func:`try_band`: 0 for the first to arrive, 1 for
+    the next..."""
+    return fetch_add(claims, 0, 1) % claims[1]
+
+
+@inline_kernel
+def try_band(claims, slot, n_bands, j):
+    """The band that slot ``slot`` tries ``j``-th (0 <= j < n_bands), if it is the first to
+    claim it; -1 if another thread has. Calling this for j = 0, 1, ..., n_bands - 1 draws every
+    band once, whoever runs: slot k first takes the bands of its own run (the k-th of as many
+    equal runs as there are slots) front to back, then each other slot's run from its back, so
+    that a thread draws neighbouring bands (they share chunks, and their vertices in cache: a
+    thread taking every other band made the raster 4% slower) and takes over the last bands of
+    a thread that has lost its core."""
+    n_slots = claims[1]
+    band = np.int64(-1)
+    k = np.int64(j)
+    for m in range(n_slots):
+        o = (slot + m) % n_slots
+        lo = o * n_bands // n_slots
+        hi = (o + 1) * n_bands // n_slots
+        if k < hi - lo:
+            band = lo + k if m == 0 else hi - 1 - k
+            break
+        k -= hi - lo
+    if band < 0 or fetch_add(claims, CLAIMS_HEAD + band, 1) != 0:
+        return np.int64(-1)
+    return band
+
+
+# The team of numba threads sharing a pass dealt by try_band (:func:`begin_share`,
+# :func:`end_share`): each thread's words in a flat int64 array, indexed by numba's thread id.
+TEAM_TID = 0  # its Linux thread id, 0 when the threads are not pinned (nothing to lend)
+TEAM_BEGUN = 1  # shares it has begun, and ended, in this pass (reset before each)
+TEAM_ENDED = 2
+TEAM_MASK = 3  # its CPU mask (a cpu_set_t, 16 words), as relief.engine.threads pins it
+TEAM_CLOCK = 19  # scratch for a struct timespec
+TEAM_WORDS = 21
+LEND_WINDOW_NS = 100_000  # how long a thread watches another's CPU clock before lending its CPU
+_sched_setaffinity = types.ExternalFunction("sched_setaffinity", types.int32(types.int32, types.uintp, types.uintp))
+_sched_yield = types.ExternalFunction("sched_yield", types.int32())
+_clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.uintp))
+_CLOCK_MONOTONIC = 1
+
+
+def new_team() -> np.ndarray:
+    """A team array for numba's threads (:func:`begin_share`), none pinned."""
+    return np.zeros(numba.config.NUMBA_NUM_THREADS * TEAM_WORDS, np.int64)
+
+
+@inline_kernel
+def _clock_ns(team, me, clock):
+    """``clock``'s reading in ns (CLOCK_MONOTONIC, or another thread's CPU clock), read into
+    thread ``me``'s scratch words."""
+    at = me * TEAM_WORDS + TEAM_CLOCK
+    _clock_gettime(np.int32(clock), team.ctypes.data + np.uint64(8 * at))
+    return fetch_add(team, at, 0) * np.int64(1_000_000_000) + fetch_add(team, at + 1, 0)
+
+
+@inline_kernel
+def _thread_clock(tid):
+    """The clock id of thread ``tid``'s CPU time (Linux: ``MAKE_THREAD_CPUCLOCK(tid, CPUCLOCK_SCHED)``)."""
+    return (~np.int64(tid) << 3) | 6
+
+
+@inline_kernel
+def begin_share(team):
+    """Inside a ``prange`` over a pass's shares (one a thread, :func:`try_band`): mark this
+    thread at its share; returns its numba thread id, for :func:`end_share`."""
+    me = numba.get_thread_id()
+    fetch_add(team, me * TEAM_WORDS + TEAM_BEGUN, 1)
+    return me
+
+
+@inline_kernel
+def end_share(team, me, n_threads):
+    """This thread's share is drawn: wait here for the others still at theirs, and lend this
+    thread's CPU to one that is not running (pinned by relief.engine.threads: its tid in
+    ``team``), pinning it back once it is done.
+
+    Beside another busy program a thread can lose its core while it holds the pass's last
+    band, and get it back only at the scheduler's next tick or later (4-8 ms, measured), the
+    pass waiting for it with this thread's core idle: two threads were then no faster than one
+    (issue 16). A thread whose CPU clock advanced less than half the wall time over
+    LEND_WINDOW_NS is waiting for its core: it is allowed on this thread's CPU only, which this
+    thread then yields to it. One that runs is left where it is (moving it would cost its
+    cache), and this thread does not yield while it watches: on a core it shares with a busy
+    program, a yield gave that program the core for a whole turn (2-3 ms, measured). Inlined:
+    after changing it, clear numba's cache of the kernels that call it (their cache is keyed by
+    their own files)."""
+    fetch_add(team, me * TEAM_WORDS + TEAM_ENDED, 1)
+    mine = me * TEAM_WORDS
+    if team[mine + TEAM_TID] <= 0:
+        return
+    for k in range(n_threads):
+        theirs = k * TEAM_WORDS
+        if k == me or team[theirs + TEAM_TID] <= 0:
+            continue
+        lent = False
+        while fetch_add(team, theirs + TEAM_BEGUN, 0) > fetch_add(team, theirs + TEAM_ENDED, 0):
+            if lent:
+                _sched_yield()
+                continue
+            clock = _thread_clock(team[theirs + TEAM_TID])
+            cpu0 = _clock_ns(team, me, clock)
+            wall0 = _clock_ns(team, me, _CLOCK_MONOTONIC)
+            wall = np.int64(0)
+            while wall < LEND_WINDOW_NS and fetch_add(team, theirs + TEAM_BEGUN, 0) > fetch_add(team, theirs + TEAM_ENDED, 0):
+                wall = _clock_ns(team, me, _CLOCK_MONOTONIC) - wall0  # no yield: the core may be shared
+            if wall >= LEND_WINDOW_NS and 2 * (_clock_ns(team, me, clock) - cpu0) < wall:
+                _sched_setaffinity(np.int32(team[theirs + TEAM_TID]), np.uint64(128),
+                                   team.ctypes.data + np.uint64(8 * (mine + TEAM_MASK)))
+                lent = True
+        if lent:  # back to its own CPU
+            _sched_setaffinity(np.int32(team[theirs + TEAM_TID]), np.uint64(128),
+                               team.ctypes.data + np.uint64(8 * (theirs + TEAM_MASK)))
+
+
 class _WholeStore(ir.StoreInstr):
     """``store volatile``: see :func:`store_whole`."""
 
@@ -144,10 +277,11 @@ def num_threads() -> int:
 
 
 BANDS_PER_THREAD = 4
-"""A pass split into bands of rows (the raster, the shadow map) makes this many a thread, handed
-out by :func:`chunk_size`: a thread that loses its core for a while leaves its other bands to
-the threads that run (measured in issue 16: with one band a thread, two threads beside one busy
-process were no faster than one)."""
+"""A pass split into bands of rows (the raster, the shadow map) makes this many a thread, dealt by
+:func:`try_band`: a thread that loses its core for a while leaves its other bands to the threads
+that run (measured in issue 16: with one band a thread, two threads beside one busy process were
+no faster than one), and the one band it holds is finished on another's CPU
+(:func:`end_share`)."""
 
 
 def bands() -> int:

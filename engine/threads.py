@@ -7,7 +7,10 @@ has the second core to itself: two threads then do one core's work (issue 16, me
 ``relief bench SOURCE --load 1`` and per-thread ``/proc/self/task/*/schedstat``). Pinning each
 of numba's threads to a CPU of its own, as OpenMP's ``OMP_PROC_BIND`` does, means a busy
 program shares a core with at most one of them, and the frame's pieces (handed out dynamically,
-:func:`relief.engine.jit.chunk_size`) go to whichever thread runs.
+:func:`relief.engine.jit.chunk_size`) go to whichever thread runs. While they are spread,
+:attr:`ThreadPlacement.team` holds each thread's id and CPU, so that a thread done with its
+share of the raster or the shadow map can lend its CPU to one that has lost its own
+(:func:`relief.engine.jit.end_share`), as :func:`run_on_threads` does for its workers.
 
 The placement is used only around frame loops (the window and ``relief demo`` after their
 first frame, the benchmarks) and only when numba's threads are exactly the CPUs this process
@@ -37,7 +40,7 @@ import numba
 import numpy as np
 from numba import prange, types
 
-from relief.engine.jit import chunk_size, parallel_kernel
+from relief.engine.jit import TEAM_MASK, TEAM_TID, TEAM_WORDS, chunk_size, new_team, parallel_kernel
 
 ENV = "RELIEF_SPREAD_THREADS"
 _gettid = types.ExternalFunction("gettid", types.int32())  # glibc >= 2.30
@@ -75,6 +78,9 @@ class ThreadPlacement:
         self.cpus: tuple[int, ...] | None = None  # the whole set, saved before any pinning
         self.tids: list[int] = []
         self.spread_now = False
+        # numba's threads for the kernels that lend a waiting thread's CPU to another
+        # (relief.engine.jit.end_share): their tids and masks while spread, no tid otherwise
+        self.team = new_team()
 
     def _find_threads(self, n: int) -> list[int] | None:
         tids = np.full(numba.config.NUMBA_NUM_THREADS, -1, np.int64)
@@ -111,6 +117,12 @@ class ThreadPlacement:
         except OSError:  # a thread has gone, or the mask is refused: back to where we were
             self.restore(force=True)
             return False
+        for k, (tid, cpu) in enumerate(zip(self.tids, cpus, strict=True)):
+            at = k * TEAM_WORDS
+            mask = np.zeros(16, np.uint64)  # a cpu_set_t
+            mask[cpu // 64] = np.uint64(1) << np.uint64(cpu % 64)
+            self.team[at + TEAM_MASK:at + TEAM_MASK + 16] = mask.view(np.int64)
+            self.team[at + TEAM_TID] = tid
         self.spread_now = True
         return True
 
@@ -127,12 +139,34 @@ class ThreadPlacement:
         """Give every thread pinned by :meth:`spread` the whole set of CPUs again."""
         if not (self.spread_now or force) or self.cpus is None:
             return
+        self.team[TEAM_TID::TEAM_WORDS] = 0  # nothing pinned: nothing to lend
         for tid in (*self.tids, *workers.tids):
             try:
                 os.sched_setaffinity(tid, set(self.cpus))
             except OSError:
                 pass  # the thread has ended
         self.spread_now = False
+
+    def lend(self, tids) -> list[int]:
+        """Let the threads ``tids`` (pinned by :meth:`spread`) run on this thread's CPU while it
+        waits for them (:func:`run_on_threads`); returns those lent, for :meth:`take_back`."""
+        if not self.spread_now or not self.cpus:
+            return []
+        mine = os.sched_getaffinity(0)
+        lent = []
+        for tid in tids:
+            try:
+                os.sched_setaffinity(tid, mine)
+                lent.append(tid)
+            except OSError:
+                pass  # the thread has ended
+        return lent
+
+    def take_back(self, lent) -> None:
+        """Pin the workers :meth:`lend` lent to their own CPUs again."""
+        for tid in lent:
+            if tid in workers.tids:
+                self.adopt(tid, workers.tids.index(tid) + 1)
 
     def free(self, pid: int) -> None:
         """Give a process started while the threads were spread the whole set of CPUs."""
@@ -212,15 +246,26 @@ def run_on_threads(fn, args: tuple, n: int | None = None) -> None:
     except BaseException as e:
         error = e
     waiting = n - 1
+    lent: list[int] | None = None
     while waiting:  # every worker's end, even through a Ctrl-C: none may still write when this returns
         try:
-            result = done.get()
+            try:
+                result = done.get_nowait() if lent is None else done.get()
+            except queue.Empty:
+                # A worker is still at its share. Beside another busy program it may have lost
+                # its core while holding a piece, and get it back only at the scheduler's next
+                # tick or later (4-8 ms, measured), the frame waiting with this thread's core
+                # idle: so it may run on this one meanwhile.
+                lent = placement.lend(workers.tids[: n - 1])
+                continue
         except BaseException as e:  # KeyboardInterrupt while waiting: raised once all are done
             error = error or e
             continue
         waiting -= 1
         if error is None and result is not None:
             error = result
+    if lent:
+        placement.take_back(lent)
     if error is not None:
         raise error
 

@@ -65,6 +65,7 @@ def compile_raster_kernel(parallel_loop: bool = False) -> None:
     or with ``parallel_loop`` numba's loop over it that every later launch calls
     (:func:`~relief.systems.raster.kernels.raster_bands`). The vertex stage's outputs are
     written by hand, so that no other kernel compiles here."""
+    from relief.engine.jit import reset_claims
     from relief.systems.raster.kernels import draw_bands, raster_bands
     from relief.systems.raster.primitives import SUBPIXEL
 
@@ -78,6 +79,7 @@ def compile_raster_kernel(parallel_loop: bool = False) -> None:
     color, depth = np.empty((8, 8, 3), np.uint8), np.full((8, 8), np.inf, np.float32)
     args = buffers.raster_args(tris, np.zeros(1, np.int32), colors, none, none, none, False, None, 0, float(np.inf),
                                np.zeros(3, np.int64), color, depth, False)
+    reset_claims(buffers.claims, 1)
     (raster_bands if parallel_loop else draw_bands)(*args)
 
 

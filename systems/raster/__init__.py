@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from relief.engine.jit import bands
+from relief.engine.jit import CLAIMS_HEAD, bands
+from relief.engine.threads import placement
 from relief.engine.transform import frustum_planes
 from relief.engine.world import World
 from relief.systems.generation.mesh import spans
@@ -54,7 +55,7 @@ class RasterBuffers:
     row_pixels: np.ndarray | None = None
     row_cost: np.ndarray | None = None
     poly: np.ndarray | None = None
-    claims: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))  # raster_kernel's bands claimed
+    claims: np.ndarray = field(default_factory=lambda: np.zeros(CLAIMS_HEAD, np.int64))  # raster_kernel's threads
     p_screen: np.ndarray | None = None
     p_inv_w: np.ndarray | None = None
     p_vary: np.ndarray | None = None
@@ -112,6 +113,7 @@ class RasterBuffers:
             self.p_screen = np.empty((parts, MAX_POLY, 2), np.int64)
             self.p_inv_w = np.empty((parts, MAX_POLY), np.float32)
             self.p_vary = np.zeros((parts, MAX_POLY, N_VARY), np.float32)
+            self.claims = np.zeros(CLAIMS_HEAD + parts, np.int64)
 
     def fit_gbuffer(self, height: int, width: int) -> None:
         if self.tri_id is None or self.tri_id.shape != (height, width):
@@ -169,7 +171,7 @@ class RasterBuffers:
                  self.mixed if chunk_light is None else chunk_light,
                  self.no_classes if tri_light is None else tri_light),
                 (far, color, depth, deferred, tri_id, bary, shade),
-                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims))
+                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims, placement.team))
 
 
 def ensure_targets(world: World) -> None:

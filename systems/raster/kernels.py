@@ -31,7 +31,20 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from relief.engine.jit import chunk_size, fetch_add, inline_kernel, kernel, parallel_kernel, uncounted_kernel, vector_kernel
+from relief.engine.jit import (
+    begin_share,
+    chunk_size,
+    claim_slot,
+    end_share,
+    inline_kernel,
+    kernel,
+    num_threads,
+    parallel_kernel,
+    reset_claims,
+    try_band,
+    uncounted_kernel,
+    vector_kernel,
+)
 from relief.engine.threads import run_on_threads
 
 from .primitives import (
@@ -797,14 +810,14 @@ def _clip_polygon(clip, lit, ambient, light_tex, i0, i1, i2, flat, shadows, widt
 
 def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch):
     """Draw the visible chunks' triangles into ``color`` and ``depth``, a band of rows at a time
-    (several a thread, :func:`relief.engine.jit.bands`, each to whichever thread is free): by
-    numba's threads (:func:`raster_bands`, a ``prange``), or while a first launch waits for
-    that to compile (:data:`DISPATCH`), by the threads of
-    :func:`relief.engine.threads.run_on_threads` running :func:`draw_bands` side by side, each
-    claiming the next band until none is left. numba's threads draw a grid cell's two triangles
-    in one pass where its chunk lies inside the view (:func:`_draw_band_pairs`), a first
-    launch's one by one (:func:`_draw_band`, quicker to compile), as numba's threads draw the
-    chunks at the view's edges: the same picture either way, to the bit.
+    (several a thread, :func:`relief.engine.jit.bands`), each thread drawing the bands it is
+    first to claim (:func:`relief.engine.jit.try_band`) until none is left: numba's threads
+    (:func:`raster_bands`), or while a first launch waits for that to compile (:data:`DISPATCH`),
+    the threads of :func:`relief.engine.threads.run_on_threads` (:func:`draw_bands`). numba's
+    threads draw a grid cell's two triangles in one pass where its chunk lies inside the view
+    (:func:`_draw_band_pairs`), a first launch's one by one (:func:`_draw_band`, quicker to
+    compile), as numba's threads draw the chunks at the view's edges: the same picture either
+    way, to the bit.
 
     Band p is rows ``bounds[p]`` to ``bounds[p + 1] - 1``: its thread counts the pixels the last
     frame covered in each row (``row_pixels``, for the next split), clears the rows to
@@ -846,13 +859,14 @@ def raster_kernel(work, vertices, colors, faces, shadow, target, frame, scratch)
         (:func:`_fill_triangle`), (H, W) int32, (H, W, 2) float32, (H, W) float32, out
     frame = (background, row_pixels)
         (3,) int64; (H,) int64, out: covered pixels per row of the frame these buffers held before
-    scratch = (poly, p_screen, p_inv_w, p_vary, claims)
+    scratch = (poly, p_screen, p_inv_w, p_vary, claims, team)
         per-band clipping scratch, (P, 2, MAX_POLY, N_CLIP) float64, (P, MAX_POLY, 2) int64,
-        (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32; (1,) int64, the bands claimed
-        so far by :func:`draw_bands` (set to 0 here)
+        (P, MAX_POLY) float32, (P, MAX_POLY, N_VARY) float32; (CLAIMS_HEAD + P,) int64, the
+        threads' claims (:func:`relief.engine.jit.reset_claims`, here); int64, numba's threads
+        as :mod:`relief.engine.threads` placed them (:func:`relief.engine.jit.end_share`)
     """
+    reset_claims(scratch[4], num_threads())
     if DISPATCH["threads"]:
-        scratch[4][0] = 0
         run_on_threads(draw_bands, (work, vertices, colors, faces, shadow, target, frame, scratch))
     else:
         raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch)
@@ -881,30 +895,50 @@ def may_compile(dispatcher) -> bool:
 
 @parallel_kernel
 def raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
-    """:func:`raster_kernel`'s bands by numba's threads: each band, to whichever thread is free."""
-    # Each band is drawn by a serial kernel (compiled once, without reference counts): numba's
+    """:func:`raster_kernel`'s bands by numba's threads, one share a thread (:func:`_draw_share`)."""
+    # Each share is drawn by a serial kernel (compiled once, without reference counts): numba's
     # passes over a parallel loop's body cost as much again as compiling the body itself.
-    bounds = work[6]  # the bands' first rows, then the row count
-    n_bands = bounds.shape[0] - 1
-    old = chunk_size(1)  # pieces go to whichever thread is free
-    for p in prange(n_bands):
-        _draw_band_pairs(np.int64(p), work, vertices, colors, faces, shadow, target, frame, scratch)
+    claims = scratch[4]
+    old = chunk_size(1)  # shares go to whichever thread is free
+    for _ in prange(claims[1]):
+        _draw_share(work, vertices, colors, faces, shadow, target, frame, scratch)
     chunk_size(old)
 
 
 @uncounted_kernel
+def _draw_share(work, vertices, colors, faces, shadow, target, frame, scratch):
+    """One numba thread's share of :func:`raster_bands`: the bands it is first to claim
+    (:func:`~relief.engine.jit.try_band`), each drawn whole, a grid cell's two triangles at a
+    time where its chunk lies inside the view (:func:`_draw_band_pairs`); then, until every
+    thread is done, its CPU lent to one that has lost its own (:func:`~relief.engine.jit.end_share`).
+    With one band a thread, and with numba's own split of the bands, two threads beside a busy
+    program were no faster than one: the pass waited at its end for a thread off its core."""
+    bounds = work[6]  # the bands' first rows, then the row count
+    n_bands = bounds.shape[0] - 1
+    claims, team = scratch[4], scratch[5]
+    me = begin_share(team)
+    slot = claim_slot(claims)
+    for j in range(n_bands):
+        p = try_band(claims, slot, n_bands, j)
+        if p >= 0:
+            _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, scratch)
+    end_share(team, me, claims[1])
+
+
+@uncounted_kernel
 def draw_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
-    """One thread's share of :func:`raster_kernel` dealt by :func:`run_on_threads`: the next
-    band not yet claimed (``scratch[4]``), drawn, until every band is. Every band is drawn by
-    one thread, whole; a kernel compiled once, without reference counts, called by every thread."""
+    """One thread's share of :func:`raster_kernel` dealt by :func:`run_on_threads`: the bands it
+    is first to claim (:func:`~relief.engine.jit.try_band`), each drawn whole, triangle by
+    triangle (:func:`_draw_band`). A kernel compiled once, without reference counts, called by
+    every thread."""
     bounds = work[6]  # the bands' first rows, then the row count
     n_bands = bounds.shape[0] - 1
     claims = scratch[4]
-    while True:
-        p = fetch_add(claims, 0, 1)
-        if p >= n_bands:
-            break
-        _draw_band(p, 0, work[3], True, work, vertices, colors, faces, shadow, target, frame, scratch)
+    slot = claim_slot(claims)
+    for j in range(n_bands):
+        p = try_band(claims, slot, n_bands, j)
+        if p >= 0:
+            _draw_band(p, 0, work[3], True, work, vertices, colors, faces, shadow, target, frame, scratch)
 
 
 @inline_kernel
@@ -963,7 +997,7 @@ def _draw_band(p, n_lo, n_hi, clear, work, vertices, colors, faces, shadow, targ
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    poly, p_screen, p_inv_w, p_vary, _ = scratch
+    poly, p_screen, p_inv_w, p_vary, _, _ = scratch
     height, width = depth.shape
     if clear:
         lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, False)

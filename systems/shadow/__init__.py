@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from relief.engine.components import LIGHT_POINT
-from relief.engine.jit import bands
+from relief.engine.jit import CLAIMS_HEAD, bands, num_threads, reset_claims
+from relief.engine.threads import placement
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import pixel_footprint, terrain_bounds
@@ -67,6 +68,7 @@ class ShadowMap:
     _cum: np.ndarray | None = None
     _chunks_of: np.ndarray | None = None  # the mesh's chunk_start the three above were made for
     _bounds: np.ndarray | None = None
+    _claims: np.ndarray | None = None  # the pass's threads' (relief.engine.jit.reset_claims)
     _row_texels: np.ndarray | None = None
     _row_cost: np.ndarray | None = None
     _receiver_scratch: tuple = ()
@@ -137,6 +139,12 @@ class ShadowMap:
         np.cumsum(mesh.chunk_end - mesh.chunk_start, out=self._cum[1:])
         if self._bounds is None or len(self._bounds) != parts + 1:
             self._bounds = np.zeros(parts + 1, np.int64)
+            self._claims = np.zeros(CLAIMS_HEAD + parts, np.int64)
+
+    def claims(self) -> np.ndarray:
+        """The pass's claims, ready for numba's threads now (:func:`relief.engine.jit.reset_claims`)."""
+        reset_claims(self._claims, num_threads())
+        return self._claims
 
 
 def orthographic(left: float, right: float, bottom: float, top: float, near: float, far: float) -> np.ndarray:
@@ -255,7 +263,7 @@ def shadow_system(world: World) -> None:
                       shadow._row_cost, shadow._bounds)
     shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._bounds,
                          shadow._screen, shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius),
-                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth)
+                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth, shadow.claims(), placement.team)
     shadow.retile()
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:

@@ -28,11 +28,15 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from relief.engine.jit import (
+    begin_share,
     chunk_size,
+    claim_slot,
+    end_share,
     inline_kernel,
     parallel_kernel,
     row_chunk,
     store_whole,
+    try_band,
     uncounted_kernel,
     vector_kernel,
 )
@@ -310,11 +314,11 @@ def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, scree
 
 @parallel_kernel
 def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
-                         slope_factor, constant, narrow, row_texels, target):
+                         slope_factor, constant, narrow, row_texels, target, claims, team):
     """Draw every triangle's biased light-space depth into ``target`` ((S, S) float32, cleared
     here to +inf).
 
-    The map is split into bands of rows (:func:`relief.engine.jit.bands`, handed out to the threads): band p is rows ``bounds[p]`` to
+    The map is split into bands of rows (:func:`relief.engine.jit.bands`, dealt to the threads): band p is rows ``bounds[p]`` to
     ``bounds[p + 1] - 1`` (split by :func:`~relief.systems.raster.primitives.band_split_kernel`, so that the
     bands' work is about equal). Each thread counts the texels the last pass covered in each of
     its rows (``row_texels``, for the next split), clears its band and draws every triangle that
@@ -324,13 +328,33 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     1 where the chunk's box lies inside the light's frustum: every vertex of it is usable, and
     the pass reads none of their flags (0.952-0.982x, one process, alternating, a moving light).
     ``narrow`` (True but in tests) draws cells at most four texels wide four texels a row
-    (:func:`_fill_depth_pair`): the same map.
+    (:func:`_fill_depth_pair`): the same map. ``claims`` ((CLAIMS_HEAD + P,) int64,
+    :func:`relief.engine.jit.reset_claims`) and ``team`` (:func:`relief.engine.jit.begin_share`)
+    deal the bands to the threads, as the main pass's (:func:`_shadow_share`).
     """
-    old = chunk_size(1)  # pieces go to whichever thread is free
-    for p in prange(bounds.shape[0] - 1):
-        _shadow_band(np.int64(p), triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
-                     slope_factor, constant, narrow, row_texels, target)
+    old = chunk_size(1)  # shares go to whichever thread is free
+    for _ in prange(claims[1]):
+        _shadow_share(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable, slope_factor,
+                      constant, narrow, row_texels, target, claims, team)
     chunk_size(old)
+
+
+@uncounted_kernel
+def _shadow_share(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable, slope_factor,
+                  constant, narrow, row_texels, target, claims, team):
+    """One thread's share of :func:`shadow_raster_kernel`: the bands it is first to claim
+    (:func:`~relief.engine.jit.try_band`), each drawn whole (:func:`_shadow_band`), then its CPU
+    lent to a thread that has lost its own until every thread is done
+    (:func:`~relief.engine.jit.end_share`)."""
+    n_bands = bounds.shape[0] - 1
+    me = begin_share(team)
+    slot = claim_slot(claims)
+    for j in range(n_bands):
+        p = try_band(claims, slot, n_bands, j)
+        if p >= 0:
+            _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
+                         slope_factor, constant, narrow, row_texels, target)
+    end_share(team, me, claims[1])
 
 
 @parallel_kernel

@@ -195,3 +195,128 @@ def test_a_forked_child_starts_its_own_workers():
     finally:
         os.close(read)
         os.waitpid(pid, 0)
+
+
+@needs_cpus
+def test_a_worker_still_at_its_share_when_the_caller_is_done_may_run_on_the_caller_s_cpu():
+    """Beside a busy program a worker can lose its core while it holds a piece: the caller,
+    done with its own share, lets it run on its CPU while it waits, and pins it back after."""
+    from relief.engine.threads import placement, run_on_threads, workers
+
+    cpus = sorted(os.sched_getaffinity(0))
+    seen = {}
+
+    def job():
+        if threading.get_native_id() in workers.tids:
+            threading.Event().wait(0.3)  # still at it when the caller is done
+            seen["worker"] = os.sched_getaffinity(0)
+
+    run_on_threads(lambda: None, (), len(cpus))
+    with spread_threads() as spread:
+        assert spread
+        caller = os.sched_getaffinity(0)
+        run_on_threads(job, (), 2)
+        assert seen["worker"] == caller == {cpus[0]}  # where the caller is pinned, not its own CPU
+        assert masks(workers.tids[:1]) == [{cpus[1]}]  # pinned back
+        assert placement.spread_now
+
+
+def test_workers_done_before_the_caller_are_left_where_they_are(monkeypatch):
+    from relief.engine.threads import placement, run_on_threads, workers
+
+    lent = []
+    monkeypatch.setattr(placement, "lend", lambda tids: lent.append(list(tids)) or list(tids))
+    monkeypatch.setattr(placement, "take_back", lambda tids: lent.append(("back", list(tids))))
+
+    def job(slow):
+        if (threading.get_native_id() in workers.tids) == slow:
+            threading.Event().wait(0.3)
+
+    run_on_threads(job, (False,), 2)  # the caller is the slow one: nobody to wait for
+    assert lent == []
+    run_on_threads(job, (True,), 2)  # the worker is: lent while the caller waits, then taken back
+    assert lent == [workers.tids[:1], ("back", workers.tids[:1])]
+
+
+def test_every_band_is_drawn_once_whoever_claims_it_and_each_thread_starts_on_its_own_run():
+    import numpy as np
+    from numba import njit
+
+    from relief.engine.jit import CLAIMS_HEAD, claim_slot, reset_claims, try_band
+
+    @njit
+    def slot_of(claims):
+        return claim_slot(claims)
+
+    @njit
+    def attempt(claims, slot, n_bands, j):
+        return try_band(claims, slot, n_bands, j)
+
+    rng = np.random.default_rng(5)
+    for n_slots in (1, 2, 3, 4):
+        for n_bands in (0, 1, 2, 3, 7, 8, 13):
+            for _ in range(20):
+                claims = np.full(CLAIMS_HEAD + n_bands, 7, np.int64)
+                reset_claims(claims, n_slots)
+                slots = [slot_of(claims) for _ in range(n_slots)]
+                assert sorted(slots) == list(range(n_slots))
+                tried = [0] * n_slots
+                drawn = [[] for _ in range(n_slots)]
+                while any(t < n_bands for t in tried):  # the threads' steps in a random interleaving
+                    s = int(rng.choice([s for s in range(n_slots) if tried[s] < n_bands]))
+                    band = attempt(claims, s, n_bands, tried[s])
+                    tried[s] += 1
+                    if band >= 0:
+                        drawn[s].append(int(band))
+                assert sorted(b for d in drawn for b in d) == list(range(n_bands))
+            for s in range(n_slots):  # alone, slot s takes its own run front to back, then the others' from their backs
+                claims = np.zeros(CLAIMS_HEAD + n_bands, np.int64)
+                reset_claims(claims, n_slots)
+                runs = [list(range(o * n_bands // n_slots, (o + 1) * n_bands // n_slots)) for o in range(n_slots)]
+                want = runs[s] + [b for m in range(1, n_slots) for b in reversed(runs[(s + m) % n_slots])]
+                assert [int(attempt(claims, s, n_bands, j)) for j in range(n_bands)] == want
+                assert [int(attempt(claims, s, n_bands, j)) for j in range(n_bands)] == [-1] * n_bands  # all taken
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+def test_a_thread_done_with_its_share_lends_its_cpu_to_one_off_its_core_and_takes_it_back():
+    """end_share: a thread still at its share whose CPU clock stands still (here: asleep) is
+    allowed on the waiting thread's CPU until it ends its share, then pinned back."""
+    import numpy as np
+    from numba import njit
+
+    from relief.engine.jit import LEND_WINDOW_NS, TEAM_BEGUN, TEAM_ENDED, TEAM_MASK, TEAM_TID, TEAM_WORDS, end_share
+
+    @njit(nogil=True)
+    def finish(team):
+        end_share(team, 0, 2)
+
+    cpu_a, cpu_b = sorted(os.sched_getaffinity(0))[:2]
+    team = np.zeros(2 * TEAM_WORDS, np.int64)
+    finish(np.zeros_like(team))  # compiled (no thread pinned: nothing to wait for)
+    ready, finished, seen = threading.Event(), threading.Event(), {}
+
+    def off_its_core():
+        team[TEAM_WORDS + TEAM_TID] = threading.get_native_id()
+        os.sched_setaffinity(0, {cpu_b})
+        ready.set()
+        threading.Event().wait(max(0.2, 100 * LEND_WINDOW_NS / 1e9))  # at its share, not running
+        seen["while waited for"] = os.sched_getaffinity(0)
+        team[TEAM_WORDS + TEAM_ENDED] += 1
+        finished.wait(10)
+        seen["after"] = os.sched_getaffinity(0)
+
+    for k, cpu in ((0, cpu_a), (1, cpu_b)):
+        team[k * TEAM_WORDS + TEAM_MASK + cpu // 64] = 1 << (cpu % 64)
+    team[TEAM_TID] = threading.get_native_id()
+    team[TEAM_BEGUN] = 1  # thread 0 (this one) began its share, ended by finish
+    team[TEAM_WORDS + TEAM_BEGUN] = 1  # thread 1 began its share
+    other = threading.Thread(target=off_its_core)
+    other.start()
+    ready.wait(10)
+    finish(team)
+    finished.set()
+    other.join()
+    assert seen["while waited for"] == {cpu_a}  # lent this thread's CPU
+    assert seen["after"] == {cpu_b}  # and pinned back once its share ended
+    assert team[TEAM_ENDED] == 1

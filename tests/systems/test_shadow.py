@@ -204,16 +204,21 @@ def _map_scene(*overrides):
 def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=True, row_texels=None, target=None):
     """The shadow pass's kernel on the scene's light-space vertices, into ``target`` (a new map
     by default), with its band ``bounds``, chunk ``rows`` and ``usable`` flags unless given."""
+    from relief.engine.jit import CLAIMS_HEAD, new_team, num_threads, reset_claims
     from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
     from relief.systems.shadow.kernels import shadow_raster_kernel
 
     target = np.empty_like(shadow.depth) if target is None else target
+    bounds = shadow._bounds if bounds is None else np.array(bounds, np.int64)
+    claims = np.zeros(CLAIMS_HEAD + len(bounds) - 1, np.int64)
+    reset_claims(claims, num_threads())
     shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end,
                          shadow._chunk_rows if rows is None else rows,
-                         shadow._bounds if bounds is None else np.array(bounds, np.int64), shadow._screen,
+                         bounds, shadow._screen,
                          shadow._depth_v, shadow._usable if usable is None else usable,
                          _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, narrow,
-                         np.zeros(shadow.size, np.int64) if row_texels is None else row_texels, target)
+                         np.zeros(shadow.size, np.int64) if row_texels is None else row_texels, target,
+                         claims, new_team())
     return target
 
 
