@@ -177,7 +177,7 @@ def begin_share(team):
     return me
 
 
-@inline_kernel
+@uncounted_kernel
 def end_share(team, me, n_threads):
     """This thread's share is drawn: wait here for the others still at theirs, and lend this
     thread's CPU to one that is not running (pinned by relief.engine.threads: its tid in
@@ -190,9 +190,11 @@ def end_share(team, me, n_threads):
     LEND_WINDOW_NS is waiting for its core: it is allowed on this thread's CPU only, which this
     thread then yields to it. One that runs is left where it is (moving it would cost its
     cache), and this thread does not yield while it watches: on a core it shares with a busy
-    program, a yield gave that program the core for a whole turn (2-3 ms, measured). Inlined:
-    after changing it, clear numba's cache of the kernels that call it (their cache is keyed by
-    their own files)."""
+    program, a yield gave that program the core for a whole turn (2-3 ms, measured).
+
+    A kernel of its own: inlined into the raster's band kernel it made that compile 2-4 s
+    longer. Its callers' cached code holds a copy of it, and their cache is keyed by their own
+    files: after changing it, clear numba's cache of the kernels that call it."""
     fetch_add(team, me * TEAM_WORDS + TEAM_ENDED, 1)
     mine = me * TEAM_WORDS
     if team[mine + TEAM_TID] <= 0:

@@ -895,34 +895,16 @@ def may_compile(dispatcher) -> bool:
 
 @parallel_kernel
 def raster_bands(work, vertices, colors, faces, shadow, target, frame, scratch):
-    """:func:`raster_kernel`'s bands by numba's threads, one share a thread (:func:`_draw_share`)."""
+    """:func:`raster_kernel`'s bands by numba's threads, one share a thread (:func:`_draw_band_pairs`).
+    With one band a thread, and with numba's own split of the bands, two threads beside a busy
+    program were no faster than one: the pass waited at its end for a thread off its core."""
     # Each share is drawn by a serial kernel (compiled once, without reference counts): numba's
     # passes over a parallel loop's body cost as much again as compiling the body itself.
     claims = scratch[4]
     old = chunk_size(1)  # shares go to whichever thread is free
     for _ in prange(claims[1]):
-        _draw_share(work, vertices, colors, faces, shadow, target, frame, scratch)
+        _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scratch)
     chunk_size(old)
-
-
-@uncounted_kernel
-def _draw_share(work, vertices, colors, faces, shadow, target, frame, scratch):
-    """One numba thread's share of :func:`raster_bands`: the bands it is first to claim
-    (:func:`~relief.engine.jit.try_band`), each drawn whole, a grid cell's two triangles at a
-    time where its chunk lies inside the view (:func:`_draw_band_pairs`); then, until every
-    thread is done, its CPU lent to one that has lost its own (:func:`~relief.engine.jit.end_share`).
-    With one band a thread, and with numba's own split of the bands, two threads beside a busy
-    program were no faster than one: the pass waited at its end for a thread off its core."""
-    bounds = work[6]  # the bands' first rows, then the row count
-    n_bands = bounds.shape[0] - 1
-    claims, team = scratch[4], scratch[5]
-    me = begin_share(team)
-    slot = claim_slot(claims)
-    for j in range(n_bands):
-        p = try_band(claims, slot, n_bands, j)
-        if p >= 0:
-            _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, scratch)
-    end_share(team, me, claims[1])
 
 
 @uncounted_kernel
@@ -1046,13 +1028,16 @@ def _draw_band(p, n_lo, n_hi, clear, work, vertices, colors, faces, shadow, targ
 
 
 @vector_kernel
-def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, scratch):
-    """Band ``p`` of :func:`raster_kernel` as every launch but a first draws it
-    (:func:`raster_bands`): :func:`_draw_band`'s picture, a chunk wholly inside the view (no
-    vertex to clip or cull: ``chunk_rows[k, 2]``, :func:`chunk_rows_kernel`) a grid cell's two
-    triangles in one pass over their pixels (:func:`_fill_pair`), any other chunk as a first
-    launch draws it (:func:`_draw_band`). A triangle (i0, i1, i2) followed by (i0, i3, i1) is a
-    cell, as the terrain's meshes list them; a triangle without its pair is drawn alone.
+def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scratch):
+    """One numba thread's share of :func:`raster_bands`: the bands it is first to claim
+    (:func:`~relief.engine.jit.try_band`), each drawn whole, then, until every thread is done,
+    its CPU lent to one that has lost its own (:func:`~relief.engine.jit.end_share`). Each band
+    as every launch but a first draws it: :func:`_draw_band`'s picture, a chunk wholly inside
+    the view (no vertex to clip or cull: ``chunk_rows[k, 2]``, :func:`chunk_rows_kernel`) a grid
+    cell's two triangles in one pass over their pixels (:func:`_fill_pair`), any other chunk as
+    a first launch draws it (:func:`_draw_band`). A triangle (i0, i1, i2) followed by
+    (i0, i3, i1) is a cell, as the terrain's meshes list them; a triangle without its pair is
+    drawn alone.
 
     With no clipping, no outcodes and both triangles' use known, the pair fill compiles to less
     (the raster 0.935-0.957x on topdown-300, 0.951-0.953x on the default scene, 0.936x on the
@@ -1070,30 +1055,39 @@ def _draw_band_pairs(p, work, vertices, colors, faces, shadow, target, frame, sc
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, True)
-    if lo >= hi:
-        return
-    for n in range(n_visible):
-        k = visible[n]
-        if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
+    claims, team = scratch[4], scratch[5]
+    n_bands = bounds.shape[0] - 1
+    me = begin_share(team)
+    slot = claim_slot(claims)
+    for j in range(n_bands):
+        p = try_band(claims, slot, n_bands, j)
+        if p < 0:
             continue
-        if chunk_rows[k, 2] == 0:  # some vertex of it may need clipping or be outside the view
-            _draw_band(p, n, n + 1, False, work, vertices, colors, faces, shadow, target, frame, scratch)
+        lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, True)
+        if lo >= hi:
             continue
-        fixed = chunk_light[k] if shadows else np.float32(-1.0)
-        t = chunk_start[k]
-        t_end = chunk_start[k] + cum[n + 1] - cum[n]
-        while t < t_end:
-            first = t
-            i0, i1, i2, i3, pair, y0, y1, y2, y3, t = next_cell(triangles, screen, t, t_end)
-            if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
-                continue  # misses this band
-            lit_t = fixed
-            if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
-                # the cell's pixels all get the same test result (or -1: each its own)
-                lit_t = tri_light[np.uint64(first)]
-                if pair and tri_light[np.uint64(first + 1)] != lit_t:
-                    lit_t = np.float32(-1.0)
-            _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, pair, first), tri_lit, tri_amb, flat, shadows,
-                       affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id,
-                       bary, shade, lo, hi)
+        for n in range(n_visible):
+            k = visible[n]
+            if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
+                continue
+            if chunk_rows[k, 2] == 0:  # some vertex of it may need clipping or be outside the view
+                _draw_band(p, n, n + 1, False, work, vertices, colors, faces, shadow, target, frame, scratch)
+                continue
+            fixed = chunk_light[k] if shadows else np.float32(-1.0)
+            t = chunk_start[k]
+            t_end = chunk_start[k] + cum[n + 1] - cum[n]
+            while t < t_end:
+                first = t
+                i0, i1, i2, i3, pair, y0, y1, y2, y3, t = next_cell(triangles, screen, t, t_end)
+                if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
+                    continue  # misses this band
+                lit_t = fixed
+                if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
+                    # the cell's pixels all get the same test result (or -1: each its own)
+                    lit_t = tri_light[np.uint64(first)]
+                    if pair and tri_light[np.uint64(first + 1)] != lit_t:
+                        lit_t = np.float32(-1.0)
+                _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, pair, first), tri_lit, tri_amb, flat, shadows,
+                           affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id,
+                           bary, shade, lo, hi)
+    end_share(team, me, claims[1])
