@@ -7,6 +7,8 @@ No ``fastmath``: the depth buffer is cleared to +inf and NaN checks must keep wo
 
 from __future__ import annotations
 
+import sys
+
 import numba
 import numpy as np
 from llvmlite import ir
@@ -221,6 +223,13 @@ def end_share(team, me, n_threads):
         if lent:  # back to its own CPU
             _sched_setaffinity(np.int32(team[theirs + TEAM_TID]), np.uint64(128),
                                team.ctypes.data + np.uint64(8 * (theirs + TEAM_MASK)))
+
+
+if not sys.platform.startswith("linux"):  # no sched_setaffinity to link: nothing is pinned there
+
+    @uncounted_kernel
+    def end_share(team, me, n_threads):  # noqa: F811
+        fetch_add(team, me * TEAM_WORDS + TEAM_ENDED, 1)
 
 
 class _WholeStore(ir.StoreInstr):
