@@ -34,6 +34,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
 from contextlib import contextmanager
 
 import numba
@@ -71,6 +72,28 @@ def _spreadable() -> tuple[int, ...] | None:
     return cpus if 2 <= n == len(cpus) else None
 
 
+LENDING_CHECK_S = 0.25
+
+
+def _runnable_tasks() -> int:
+    """The system's runnable tasks now (the fourth field of ``/proc/loadavg``: running/total);
+    0 when it cannot be read."""
+    try:
+        with open("/proc/loadavg") as f:
+            return int(f.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def _running(tid: int) -> bool:
+    """Whether thread ``tid`` of this process is running or runnable now."""
+    try:
+        with open(f"/proc/self/task/{tid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "R"
+    except (OSError, IndexError):
+        return False
+
+
 class ThreadPlacement:
     """Pins numba's threads one a CPU (:meth:`spread`) and puts their masks back (:meth:`restore`)."""
 
@@ -81,6 +104,8 @@ class ThreadPlacement:
         # numba's threads for the kernels that lend a waiting thread's CPU to another
         # (relief.engine.jit.end_share): their tids and masks while spread, no tid otherwise
         self.team = new_team()
+        self.lending = True
+        self._checked = -LENDING_CHECK_S
 
     def _find_threads(self, n: int) -> list[int] | None:
         tids = np.full(numba.config.NUMBA_NUM_THREADS, -1, np.int64)
@@ -124,6 +149,8 @@ class ThreadPlacement:
             self.team[at + TEAM_MASK:at + TEAM_MASK + 16] = mask.view(np.int64)
             self.team[at + TEAM_TID] = tid
         self.spread_now = True
+        self._checked = -LENDING_CHECK_S
+        self.check_lending()
         return True
 
     def adopt(self, tid: int, k: int) -> None:
@@ -146,6 +173,24 @@ class ThreadPlacement:
             except OSError:
                 pass  # the thread has ended
         self.spread_now = False
+
+    def check_lending(self, now: float | None = None) -> bool:
+        """Whether a thread done with its share may lend its CPU (:func:`relief.engine.jit.end_share`),
+        looked at again at most every LENDING_CHECK_S: only while other programs keep fewer CPUs
+        busy than there are, so that a CPU is left for a lent thread. With a busy program on every
+        core, lending moved a thread from one shared core to another: two busy processes beside
+        ``relief bench topdown-300``, the two-thread frame 20.4 and 19.3 ms against 17.3 without
+        lending. Counts the runnable tasks (``/proc/loadavg``) less this process's numba threads
+        that are running; returns the setting in force."""
+        now = time.monotonic() if now is None else now
+        if not self.spread_now or now - self._checked < LENDING_CHECK_S:
+            return self.lending
+        self._checked = now
+        others = _runnable_tasks() - sum(_running(tid) for tid in self.tids)
+        self.lending = others < len(self.cpus or ())
+        for k, tid in enumerate(self.tids):
+            self.team[k * TEAM_WORDS + TEAM_TID] = tid if self.lending else 0
+        return self.lending
 
     def lend(self, tids) -> list[int]:
         """Let the threads ``tids`` (pinned by :meth:`spread`) run on this thread's CPU while it

@@ -251,6 +251,7 @@ def raster_system(world: World) -> None:
     shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
     chunk_light = shadow.chunk_light_for(mesh) if shadow is not None and shadow.field else None
     tri_light = shadow.classes_for(mesh) if shadow is not None and not shadow.field else None
+    placement.check_lending()  # whether a thread may lend its CPU, looked at again now and then
     buffers.draw(mesh.triangles, mesh.chunk_start, mesh.work_spans(), lit, ambient, tri_lit, tri_amb, flat, shadow,
                  settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred, chunk_light,
                  tri_light)

@@ -320,3 +320,34 @@ def test_a_thread_done_with_its_share_lends_its_cpu_to_one_off_its_core_and_take
     assert seen["while waited for"] == {cpu_a}  # lent this thread's CPU
     assert seen["after"] == {cpu_b}  # and pinned back once its share ended
     assert team[TEAM_ENDED] == 1
+
+
+def test_threads_lend_their_cpu_only_while_a_cpu_is_left_for_it(monkeypatch):
+    """With another busy program on every CPU, lending moves a thread from one shared core to
+    another (slower: measured): the placement turns it off, from /proc/loadavg's runnable count
+    less this process's running threads, looked at again every LENDING_CHECK_S."""
+    from relief.engine.jit import TEAM_TID, TEAM_WORDS
+
+    p = ThreadPlacement()
+    p.spread_now, p.cpus, p.tids = True, (0, 1), [101, 102]
+    for k, tid in enumerate(p.tids):
+        p.team[k * TEAM_WORDS + TEAM_TID] = tid
+    runnable = {"n": 3}
+    monkeypatch.setattr(threads, "_runnable_tasks", lambda: runnable["n"])
+    monkeypatch.setattr(threads, "_running", lambda tid: True)  # both of ours running: 3 - 2 = one other program
+    assert p.check_lending(now=100.0)
+    assert [p.team[k * TEAM_WORDS + TEAM_TID] for k in range(2)] == [101, 102]
+    runnable["n"] = 4  # two other programs on two CPUs
+    assert p.check_lending(now=100.0 + threads.LENDING_CHECK_S / 2)  # not looked at again yet
+    assert not p.check_lending(now=100.0 + threads.LENDING_CHECK_S)
+    assert [p.team[k * TEAM_WORDS + TEAM_TID] for k in range(2)] == [0, 0]  # end_share lends nothing
+    runnable["n"] = 2
+    assert p.check_lending(now=100.0 + 2 * threads.LENDING_CHECK_S)
+    assert [p.team[k * TEAM_WORDS + TEAM_TID] for k in range(2)] == [101, 102]
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/loadavg"), reason="no /proc")
+def test_the_runnable_counts_read_this_thread_as_running():
+    assert threads._running(threading.get_native_id())
+    assert threads._runnable_tasks() >= 1  # this one
+    assert not threads._running(2**22 + 12345)  # no such thread
