@@ -142,15 +142,14 @@ class ThreadPlacement:
         except OSError:  # a thread has gone, or the mask is refused: back to where we were
             self.restore(force=True)
             return False
-        for k, (tid, cpu) in enumerate(zip(self.tids, cpus, strict=True)):
+        for k, cpu in enumerate(cpus):  # numba thread k's mask (its tid: check_lending)
             at = k * TEAM_WORDS
             mask = np.zeros(16, np.uint64)  # a cpu_set_t
             mask[cpu // 64] = np.uint64(1) << np.uint64(cpu % 64)
             self.team[at + TEAM_MASK:at + TEAM_MASK + 16] = mask.view(np.int64)
-            self.team[at + TEAM_TID] = tid
         self.spread_now = True
         self._checked = -LENDING_CHECK_S
-        self.check_lending()
+        self.check_lending()  # writes the tids, or none
         return True
 
     def adopt(self, tid: int, k: int) -> None:
@@ -192,10 +191,17 @@ class ThreadPlacement:
             self.team[k * TEAM_WORDS + TEAM_TID] = tid if self.lending else 0
         return self.lending
 
+    def team_now(self) -> np.ndarray:
+        """:attr:`team` for a band pass about to run, lending on or off as :meth:`check_lending`
+        finds it now."""
+        self.check_lending()
+        return self.team
+
     def lend(self, tids) -> list[int]:
         """Let the threads ``tids`` (pinned by :meth:`spread`) run on this thread's CPU while it
-        waits for them (:func:`run_on_threads`); returns those lent, for :meth:`take_back`."""
-        if not self.spread_now or not self.cpus:
+        waits for them (:func:`run_on_threads`), while :meth:`check_lending` allows it; returns
+        those lent, for :meth:`take_back`."""
+        if not self.spread_now or not self.cpus or not self.check_lending():
             return []
         mine = os.sched_getaffinity(0)
         lent = []

@@ -171,7 +171,7 @@ class RasterBuffers:
                  self.mixed if chunk_light is None else chunk_light,
                  self.no_classes if tri_light is None else tri_light),
                 (far, color, depth, deferred, tri_id, bary, shade),
-                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims, placement.team))
+                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims, placement.team_now()))
 
 
 def ensure_targets(world: World) -> None:
@@ -251,7 +251,6 @@ def raster_system(world: World) -> None:
     shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
     chunk_light = shadow.chunk_light_for(mesh) if shadow is not None and shadow.field else None
     tri_light = shadow.classes_for(mesh) if shadow is not None and not shadow.field else None
-    placement.check_lending()  # whether a thread may lend its CPU, looked at again now and then
     buffers.draw(mesh.triangles, mesh.chunk_start, mesh.work_spans(), lit, ambient, tri_lit, tri_amb, flat, shadow,
                  settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred, chunk_light,
                  tri_light)

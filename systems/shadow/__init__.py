@@ -263,7 +263,7 @@ def shadow_system(world: World) -> None:
                       shadow._row_cost, shadow._bounds)
     shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._bounds,
                          shadow._screen, shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius),
-                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth, shadow.claims(), placement.team)
+                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth, shadow.claims(), placement.team_now())
     shadow.retile()
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:

@@ -198,9 +198,10 @@ def test_a_forked_child_starts_its_own_workers():
 
 
 @needs_cpus
-def test_a_worker_still_at_its_share_when_the_caller_is_done_may_run_on_the_caller_s_cpu():
+def test_a_worker_still_at_its_share_when_the_caller_is_done_may_run_on_the_caller_s_cpu(monkeypatch):
     """Beside a busy program a worker can lose its core while it holds a piece: the caller,
-    done with its own share, lets it run on its CPU while it waits, and pins it back after."""
+    done with its own share, lets it run on its CPU while it waits, and pins it back after;
+    not while other programs keep every CPU busy (check_lending)."""
     from relief.engine.threads import placement, run_on_threads, workers
 
     cpus = sorted(os.sched_getaffinity(0))
@@ -212,6 +213,7 @@ def test_a_worker_still_at_its_share_when_the_caller_is_done_may_run_on_the_call
             seen["worker"] = os.sched_getaffinity(0)
 
     run_on_threads(lambda: None, (), len(cpus))
+    monkeypatch.setattr(threads, "_runnable_tasks", lambda: 0)  # no other program
     with spread_threads() as spread:
         assert spread
         caller = os.sched_getaffinity(0)
@@ -219,6 +221,11 @@ def test_a_worker_still_at_its_share_when_the_caller_is_done_may_run_on_the_call
         assert seen["worker"] == caller == {cpus[0]}  # where the caller is pinned, not its own CPU
         assert masks(workers.tids[:1]) == [{cpus[1]}]  # pinned back
         assert placement.spread_now
+    monkeypatch.setattr(threads, "_runnable_tasks", lambda: 100)  # a busy program on every CPU
+    with spread_threads() as spread:
+        assert spread
+        run_on_threads(job, (), 2)
+        assert seen["worker"] == {cpus[1]}  # left on its own CPU
 
 
 def test_workers_done_before_the_caller_are_left_where_they_are(monkeypatch):
