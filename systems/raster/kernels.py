@@ -29,7 +29,10 @@ their work is about equal), every triangle that reaches its band clipped to it.
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from llvmlite import ir
+from numba import prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from relief.engine.jit import (
     begin_share,
@@ -73,6 +76,9 @@ OUT_GUARD = 64
 OUT_FRUSTUM = OUT_LEFT | OUT_RIGHT | OUT_BOTTOM | OUT_TOP | OUT_NEAR | OUT_FAR
 NEEDS_CLIP = OUT_NEAR | OUT_GUARD
 
+# The main pass asks for the shadow-map texels of the cell this many cells ahead in its chunk
+# (_prefetch_cell), so that they are in the cache when that cell's pixels test them.
+PREFETCH_CELLS = 12
 MAX_POLY = 16  # a triangle clipped by 5 planes has at most 8 vertices
 
 # Per-vertex varyings, premultiplied by 1/w so that they interpolate linearly on screen.
@@ -253,6 +259,42 @@ def _texel(tiles, y, x):
     :func:`~.primitives.tile_address`)."""
     row, column = tile_address(y, x)
     return tiles[row, column]
+
+
+@intrinsic
+def _prefetch(typingctx, array, row, column):
+    """Ask the CPU to bring element (row, column) of a 2-D C array into its caches (a hint:
+    no load, no fault, whatever the indices)."""
+    if not (isinstance(array, types.Array) and array.ndim == 2 and array.layout == "C"):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        r, c = (context.cast(builder, a, t, types.intp) for a, t in zip(args[1:], signature.args[1:], strict=True))
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [r, c], wraparound=False)
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32]),
+                                            "llvm.prefetch.p0")
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.none(array, row, column), codegen
+
+
+@inline_kernel
+def _prefetch_cell(triangles, light_tex, tiles, t):
+    """Ask for the tiles of a directional light's map under the first and second corners of
+    triangle ``t`` (a grid cell's opposite corners: the cell's first and last rows of texels),
+    whose pixels will read them soon (:func:`_prefetch`; nothing for a corner off the map's
+    near sides or at a non-finite place)."""
+    tu = np.uint64(t)
+    for k in range(2):
+        w = np.uint64(triangles[tu, k])
+        u = light_tex[w, 0]
+        v = light_tex[w, 1]
+        if np.float32(0.0) <= u < np.float32(1 << 24) and np.float32(0.0) <= v < np.float32(1 << 24):
+            row, column = tile_address(np.int64(v), np.int64(u))
+            _prefetch(tiles, row, column)
 
 
 @inline_kernel
@@ -510,6 +552,15 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     fill is neither flat nor deferred, a leaner loop draws the cell: twelve corner colours, no
     shadow varyings (topdown-300's raster 0.87-0.88x; the band kernel's cold compile about 1 s
     longer, 19.4 → 20.5 s, medians of 4 alternating in one process).
+
+    Where every pixel tests a directional light's hard shadow map (no class known: the light
+    moves), a third loop also chooses rather than branches: it reads the texel under every
+    pixel of the box (clamped to the map; the uncovered pixels' are dropped) and takes each
+    corner's lit or ambient colour by the test. With :func:`_prefetch_cell` the moving light's
+    raster 0.934-0.938x on topdown-300 (two threads and one, one process, frame by frame
+    alternating with the branching loop), 0.981x at 1920 x 1080; the band kernel's cold compile
+    36-38 → 40-43 s (a slow host, two runs each), in the helper after a first launch's first
+    frame.
     """
     a, b, c, d, use2, t = cell
     # Unsigned indices: numba tests a signed index for being negative, at every load and store.
@@ -603,6 +654,72 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
                     color[jr, ir, 0] = np.uint8((wa * cra + wc * crc + wb * crb + wd * crd) * z + rounding)
                     color[jr, ir, 1] = np.uint8((wa * cga + wc * cgc + wb * cgb + wd * cgd) * z + rounding)
                     color[jr, ir, 2] = np.uint8((wa * cba + wc * cbc + wb * cbb + wd * cbd) * z + rounding)
+                f0 += f0_dx
+                f1 += f1_dx
+                f2 += f2_dx
+                g0 += g0_dx
+                g1 += g1_dx
+                g2 += g2_dx
+            f0_row += f0_dy
+            f1_row += f1_dy
+            f2_row += f2_dy
+            g0_row += g0_dy
+            g1_row += g1_dy
+            g2_row += g2_dy
+        return
+    if not (deferred or flat) and shadows and affine and radius == 0 and not field:
+        # A hard shadow map's test at every pixel (no class known): one loop that chooses rather
+        # than branches, as the one above — the texel read at the pixel's place clamped to the
+        # map (a pixel outside both triangles reads texel 0 and is dropped), then each corner's
+        # lit or ambient colour chosen by the test: the same sums as the loop below, which
+        # adds the chosen corners' colours, so the same picture to the bit.
+        last = np.float32(shadow_map.shape[0] * TILE - 1)  # the map's last texel (tiles past it hold +inf)
+        edge = last + one
+        ua, ub, uc, ud = vary[a, V_LIGHT], vary[b, V_LIGHT], vary[c, V_LIGHT], vary[d, V_LIGHT]
+        va, vb, vc, vd = vary[a, V_LIGHT + 1], vary[b, V_LIGHT + 1], vary[c, V_LIGHT + 1], vary[d, V_LIGHT + 1]
+        da, db, dc, dd = vary[a, V_LIGHT + 2], vary[b, V_LIGHT + 2], vary[c, V_LIGHT + 2], vary[d, V_LIGHT + 2]
+        lra, lrb, lrc, lrd = vary[a, V_LIT], vary[b, V_LIT], vary[c, V_LIT], vary[d, V_LIT]
+        lga, lgb, lgc, lgd = vary[a, V_LIT + 1], vary[b, V_LIT + 1], vary[c, V_LIT + 1], vary[d, V_LIT + 1]
+        lba, lbb, lbc, lbd = vary[a, V_LIT + 2], vary[b, V_LIT + 2], vary[c, V_LIT + 2], vary[d, V_LIT + 2]
+        ara, arb, arc, ard = vary[a, V_AMB], vary[b, V_AMB], vary[c, V_AMB], vary[d, V_AMB]
+        aga, agb, agc, agd = vary[a, V_AMB + 1], vary[b, V_AMB + 1], vary[c, V_AMB + 1], vary[d, V_AMB + 1]
+        aba, abb, abc, abd = vary[a, V_AMB + 2], vary[b, V_AMB + 2], vary[c, V_AMB + 2], vary[d, V_AMB + 2]
+        for j in range(j_lo, j_hi + 1):
+            jr = np.uint64(j)
+            f0 = f0_row
+            f1 = f1_row
+            f2 = f2_row
+            g0 = g0_row
+            g1 = g1_row
+            g2 = g2_row
+            for i in range(i_lo, i_hi + 1):
+                ir = np.uint64(i)
+                in1 = (f0 | f1 | f2) >= 0
+                in2 = (g0 | g1 | g2) >= 0
+                wa = np.float32(f0 - fb0 if in1 else g0 - gb0) * (inv1 if in1 else inv2)
+                wc = np.float32(f1 - fb1) * inv1 if in1 else zero
+                wb = np.float32(f2 - fb2 if in1 else g1 - gb1) * (inv1 if in1 else inv2)
+                wd = zero if in1 else np.float32(g2 - gb2) * inv2
+                z = one / (wa * iwa + wc * iwc + wb * iwb + wd * iwd)
+                # shadow_factor's test (radius 0, W = 1): lit outside the map, else d <= texel
+                u = (wa * ua + wc * uc + wb * ub + wd * ud) * z
+                v = (wa * va + wc * vc + wb * vb + wd * vd) * z
+                dl = (wa * da + wc * dc + wb * db + wd * dd) * z
+                inside = (u >= zero) & (u < edge) & (v >= zero) & (v < edge)
+                cu = u if u > zero else zero  # NaN and negatives to 0, then at most the last texel
+                cv = v if v > zero else zero
+                cu = cu if cu < last else last
+                cv = cv if cv < last else last
+                row, column = tile_address(np.int64(cv), np.int64(cu))
+                sun = (dl <= shadow_map[row, column]) | (not inside)
+                if (in1 | in2) & (z < depth[jr, ir]) & (z <= far32):
+                    depth[jr, ir] = z
+                    color[jr, ir, 0] = np.uint8((wa * (lra if sun else ara) + wc * (lrc if sun else arc)
+                                                 + wb * (lrb if sun else arb) + wd * (lrd if sun else ard)) * z + rounding)
+                    color[jr, ir, 1] = np.uint8((wa * (lga if sun else aga) + wc * (lgc if sun else agc)
+                                                 + wb * (lgb if sun else agb) + wd * (lgd if sun else agd)) * z + rounding)
+                    color[jr, ir, 2] = np.uint8((wa * (lba if sun else aba) + wc * (lbc if sun else abc)
+                                                 + wb * (lbb if sun else abb) + wd * (lbd if sun else abd)) * z + rounding)
                 f0 += f0_dx
                 f1 += f1_dx
                 f2 += f2_dx
@@ -1046,16 +1163,25 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
     a second copy of the fill (this band kernel's cold compile 20 -> 28.6 s with that kernel
     compiled afresh, medians of two; in the helper after a first launch's first frame).
 
+    While no triangle's class is known for a directional light's map (it moves), each cell asks
+    for the tiles of the map the cell PREFETCH_CELLS ahead will read (:func:`_prefetch_cell`):
+    its pixels' texel loads were a sixth of the moving light's raster (0.85x with a constant in
+    their place), and texels read ahead cut about a third of that; 2 MB pages for the map did
+    nothing (0.995x).
+
     Divides as IEEE does (:data:`vector_kernel`): the pair fill's known-colour loop computes a
     depth for each pixel of a cell's box, a quotient by zero possible outside both triangles,
     and keeps only the covered pixels'."""
     triangles, chunk_start, visible, n_visible, cum, chunk_rows, bounds = work
     _, screen, inv_w, _, vary = vertices  # no clipping, no outcodes here
     tri_lit, tri_amb, flat = faces
+    light_tex = colors[2]
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
     claims, team = scratch[4], scratch[5]
+    # every pixel tests a directional light's map (no triangle's class known yet)
+    prefetch = shadows and affine and not field and tri_light.shape[0] == 0
     n_bands = bounds.shape[0] - 1
     me = begin_share(team)
     slot = claim_slot(claims)
@@ -1081,6 +1207,8 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
                 i0, i1, i2, i3, pair, y0, y1, y2, y3, t = next_cell(triangles, screen, t, t_end)
                 if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
                     continue  # misses this band
+                if prefetch and t + 2 * PREFETCH_CELLS < t_end:
+                    _prefetch_cell(triangles, light_tex, shadow_map, t + 2 * PREFETCH_CELLS)
                 lit_t = fixed
                 if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
                     # the cell's pixels all get the same test result (or -1: each its own)

@@ -187,6 +187,59 @@ def test_a_grid_cell_drawn_as_a_pair_matches_its_triangles_drawn_one_by_one(monk
         assert len(np.unique(t1[drawn])) > 100
 
 
+@pytest.mark.parametrize("size", [8, 6])
+def test_a_cell_tested_against_a_hard_shadow_map_pixel_by_pixel_matches_its_triangles_one_by_one(monkeypatch, size):
+    """Cells whose pixels each test a directional light's map (no class known, radius 0): the
+    pair fill's loop that chooses each corner's lit or ambient colour draws what the triangles
+    drawn one by one draw with shadow_factor, to the bit — for points on the map, past each of
+    its edges (lit) and, with a size not a multiple of the tile's, in the tiles' padding."""
+    from relief.systems.generation.mesh import spans
+    from relief.systems.raster import RasterBuffers
+    from relief.systems.raster.kernels import vertex_kernel
+    from relief.systems.shadow import ShadowMap
+
+    rng = np.random.default_rng(size)
+    rows, cols, width, height = 9, 11, 64, 48
+    gx, gy = np.meshgrid(np.linspace(2, width - 2, cols), np.linspace(2, height - 2, rows))
+    pts = np.stack([(gx + rng.uniform(-1.5, 1.5, gx.shape)).ravel(), (gy + rng.uniform(-1.5, 1.5, gy.shape)).ravel()], 1)
+    pos = at_pixels(pts, depth=rng.uniform(1.0, 9.0, len(pts)), width=width, height=height)
+    tris = []
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
+            tris += [(a, e, b), (a, d, e)]
+    tris = np.ascontiguousarray(tris, np.int32)
+    shadow = ShadowMap(size, rng.uniform(0.3, 0.7, (size, size)).astype(np.float32))
+    shadow.retile()
+    shadow.block = np.zeros((size, size, 2), np.float32)  # read for soft shadows only
+    # the map's texel positions run from 2.5 texels before it to 2.5 past it, both ways
+    u = (pts[:, 0] / width * (size + 5) - 2.5).astype(np.float32)
+    v = (pts[:, 1] / height * (size + 5) - 2.5).astype(np.float32)
+    shadow.receiver_tex = np.stack([u, v, rng.uniform(0.0, 1.0, len(pts)), np.ones(len(pts))], 1).astype(np.float32)
+    lit = rng.uniform(100, 255, (len(pts), 3)).astype(np.float32)
+    ambient = rng.uniform(0, 90, (len(pts), 3)).astype(np.float32)
+
+    def draw():
+        buffers = RasterBuffers.one_chunk(len(pos), len(tris), height, 3)
+        buffers.chunk_rows[0, 2] = 1  # inside the view: numba's loop draws its cells in pairs
+        ranges = spans(len(pos))
+        vertex_kernel(ranges, pos, SCREEN, width, height, buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
+        color = np.zeros((height, width, 3), np.uint8)
+        depth = np.full((height, width), np.inf, np.float32)
+        none = buffers.no_colors
+        buffers.draw(tris, np.zeros(1, np.int32), ranges, lit, ambient, none, none, False, shadow, 0, np.inf,
+                     np.zeros(3, np.int64), color, depth)
+        return color, depth
+
+    (c1, d1), (c2, d2) = _both_dispatches(monkeypatch, draw)
+    assert np.isfinite(d1).mean() > 0.7
+    assert np.array_equal(d1, d2) and np.array_equal(c1, c2)
+    drawn = np.isfinite(d1)
+    dark = (c1.max(axis=2) < 95) & drawn  # ambient colours lie below 90, lit ones above 100
+    assert 0.1 < dark.sum() / drawn.sum() < 0.9  # both kinds of pixel, and lit ones past the map's edges:
+    assert not dark[:, :width // 8].any() and not dark[:, -width // 8:].any()
+
+
 def deferred_gbuffer(pos, tris, width, height):
     """What the rasterizer leaves for per-pixel shading: (H, W) triangle, (H, W, 2) weights of its
     vertices 0 and 1, (H, W) lit fraction."""
@@ -387,11 +440,12 @@ LOW = ["camera.position=[6, 9, 6]", "camera.target=[40, 2, 40]", "camera.near=0.
 @pytest.mark.parametrize("overrides", [
     ["render.shading=gouraud"],
     ["render.shading=flat", "render.shadow_method=map", "render.shadow_filter=none"],
+    ["render.shading=gouraud", "render.shadow_method=map", "render.shadow_filter=none"],  # no class known yet
     ["render.shading=phong", "render.shadow_filter=pcf5"],
     ["render.shading=gouraud", "render.lod.max_error_px=1", "terrain.size=513"],  # LOD nodes and their skirts
     ["render.shading=gouraud", "terrain.size=65", *LOW],  # triangles through the near plane and the guard band
     ["render.shading=phong", "render.shadow_method=map", "terrain.size=65", *LOW],
-], ids=["gouraud", "flat-map", "phong-soft", "lod", "near-gouraud", "near-phong-map"])
+], ids=["gouraud", "flat-map", "gouraud-map", "phong-soft", "lod", "near-gouraud", "near-phong-map"])
 def test_a_frame_is_the_same_whichever_threads_deal_the_bands(monkeypatch, overrides):
     """numba's parallel loop (every launch but a first, cells in pairs) and the process's own
     threads (a first launch, while the loop compiles in the helper; triangles alone) draw the
