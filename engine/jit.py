@@ -1,8 +1,9 @@
 """The house decorators for numba kernels.
 
 Kernels take arrays and scalars only, with explicit dtypes (float32 geometry and depth, int32
-indices, uint8 pixels), and are cached on disk so that a second launch does not recompile.
-No ``fastmath``: the depth buffer is cleared to +inf and NaN checks must keep working.
+indices, uint8 pixels), and are cached on disk so that a second launch does not recompile —
+keyed by their own file and every relief module it imports (:mod:`relief.engine.kernel_cache`),
+so that a helper inlined from another file is never stale. No ``fastmath``: the depth buffer is cleared to +inf and NaN checks must keep working.
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
+
+from relief.engine.kernel_cache import install as _follow_imports
+
+_follow_imports()  # before any kernel is made, this module's own included
 
 kernel = numba.njit(cache=True, nogil=True)
 """Decorator for a serial kernel."""
@@ -195,8 +200,8 @@ def end_share(team, me, n_threads):
     program, a yield gave that program the core for a whole turn (2-3 ms, measured).
 
     A kernel of its own: inlined into the raster's band kernel it made that compile 2-4 s
-    longer. Its callers' cached code holds a copy of it, and their cache is keyed by their own
-    files: after changing it, clear numba's cache of the kernels that call it."""
+    longer. Its callers' cached code holds a copy of it; their cache follows this file too
+    (:mod:`relief.engine.kernel_cache`), so a change here compiles them again."""
     fetch_add(team, me * TEAM_WORDS + TEAM_ENDED, 1)
     mine = me * TEAM_WORDS
     if team[mine + TEAM_TID] <= 0:
@@ -249,8 +254,8 @@ def store_whole(builder, value, ptr, align):
     masked store (``vmaskmovps``), which on this project's AMD machines cost the shadow pass
     more than the select saves (the pass 0.861x with a plain store, one process, alternating).
     A volatile store is stored as it is. (llvmlite's IR builder has no volatile flag.) This runs
-    while a kernel in another file compiles, and numba's disk cache is keyed by that kernel's
-    file: after changing it, clear the cache (as after editing ``relief.systems.raster.primitives``)."""
+    while a kernel in another file compiles; that kernel's cache follows this file too
+    (:mod:`relief.engine.kernel_cache`)."""
     store = _WholeStore(builder.block, value, ptr)
     store.align = align
     builder._insert(store)
@@ -301,12 +306,11 @@ def bands() -> int:
 
 
 def cache_is_warm(dispatcher) -> bool | None:
-    """Whether ``dispatcher`` (a cached kernel) has an on-disk cache index, i.e. whether this
-    launch will load compiled code rather than compile it; None when numba does not say (the
-    check reads numba internals, so it may stop answering in a later numba)."""
-    import os
-
+    """Whether ``dispatcher`` (a cached kernel) has a fresh on-disk cache index — one written
+    for its source and its imports as they are now (:mod:`relief.engine.kernel_cache`) — i.e.
+    whether this launch will load compiled code rather than compile it; None when numba does
+    not say (the check reads numba internals, so it may stop answering in a later numba)."""
     try:
-        return os.path.exists(dispatcher._cache._cache_file._index_path)
+        return bool(dispatcher._cache._cache_file._load_index())
     except AttributeError:
         return None

@@ -3,8 +3,8 @@
 bounds and exact integer edge functions with the top-left rule, and the banding of a target's
 rows (each chunk's row range, clearing rows, splitting rows into bands of equal work).
 
-numba's disk cache is keyed by each kernel's own file: after editing this module, clear the
-cache (``__pycache__/*.nbi``, ``*.nbc``) so that the kernels that inline these helpers recompile.
+The kernels that inline these helpers are compiled again after this module changes: their disk
+cache follows the modules their files import (:mod:`relief.engine.kernel_cache`).
 """
 
 from __future__ import annotations
