@@ -155,6 +155,23 @@ def _both_dispatches(monkeypatch, draw):
     return out
 
 
+def _jittered_grid(rng, rows, cols, margin, width, height, jitter):
+    """A rows x cols grid of points from ``margin`` pixels inside the screen's edges (outside
+    when negative), each moved by up to ``jitter`` pixels, at random depths: the points, their
+    world positions and each cell's two triangles in the terrain's order, (a, e, b) then
+    (a, d, e)."""
+    gx, gy = np.meshgrid(np.linspace(margin, width - margin, cols), np.linspace(margin, height - margin, rows))
+    pts = np.stack([(gx + rng.uniform(-jitter, jitter, gx.shape)).ravel(),
+                    (gy + rng.uniform(-jitter, jitter, gy.shape)).ravel()], axis=1)
+    pos = at_pixels(pts, depth=rng.uniform(1.0, 9.0, len(pts)), width=width, height=height)
+    tris = []
+    for r in range(rows - 1):
+        for c in range(cols - 1):
+            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
+            tris += [(a, e, b), (a, d, e)]
+    return pts, pos, np.ascontiguousarray(tris, np.int32)
+
+
 @pytest.mark.parametrize("flat", [False, True])
 @pytest.mark.parametrize("jitter", [1.0, 6.0])
 def test_a_grid_cell_drawn_as_a_pair_matches_its_triangles_drawn_one_by_one(monkeypatch, flat, jitter):
@@ -164,17 +181,8 @@ def test_a_grid_cell_drawn_as_a_pair_matches_its_triangles_drawn_one_by_one(monk
     top-left rule on the shared edge) and the same g-buffer for per-pixel shading. With a big
     jitter some cells fold over (back faces, overlapping cells) and corners fall off the screen."""
     rng = np.random.default_rng(int(jitter))
-    rows, cols, width, height = 13, 15, 64, 48
-    gx, gy = np.meshgrid(np.linspace(-3, width + 3, cols), np.linspace(-3, height + 3, rows))
-    pts = np.stack([(gx + rng.uniform(-jitter, jitter, gx.shape)).ravel(),
-                    (gy + rng.uniform(-jitter, jitter, gy.shape)).ravel()], axis=1)
-    pos = at_pixels(pts, depth=rng.uniform(1.0, 9.0, len(pts)), width=width, height=height)
-    tris = []
-    for r in range(rows - 1):
-        for c in range(cols - 1):
-            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
-            tris += [(a, e, b), (a, d, e)]
-    tris = np.array(tris)
+    width, height = 64, 48
+    pts, pos, tris = _jittered_grid(rng, 13, 15, -3, width, height, jitter)
     colors = rng.uniform(0, 255, (len(tris) if flat else len(pts), 3)).astype(np.float32)
     (c1, d1), (c2, d2) = _both_dispatches(
         monkeypatch, lambda: draw_triangles(pos, tris, colors, SCREEN, width, height, flat=flat, parts=3))
@@ -199,16 +207,8 @@ def test_a_cell_tested_against_a_hard_shadow_map_pixel_by_pixel_matches_its_tria
     from relief.systems.shadow import ShadowMap
 
     rng = np.random.default_rng(size)
-    rows, cols, width, height = 9, 11, 64, 48
-    gx, gy = np.meshgrid(np.linspace(2, width - 2, cols), np.linspace(2, height - 2, rows))
-    pts = np.stack([(gx + rng.uniform(-1.5, 1.5, gx.shape)).ravel(), (gy + rng.uniform(-1.5, 1.5, gy.shape)).ravel()], 1)
-    pos = at_pixels(pts, depth=rng.uniform(1.0, 9.0, len(pts)), width=width, height=height)
-    tris = []
-    for r in range(rows - 1):
-        for c in range(cols - 1):
-            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
-            tris += [(a, e, b), (a, d, e)]
-    tris = np.ascontiguousarray(tris, np.int32)
+    width, height = 64, 48
+    pts, pos, tris = _jittered_grid(rng, 9, 11, 2, width, height, 1.5)
     shadow = ShadowMap(size, rng.uniform(0.3, 0.7, (size, size)).astype(np.float32))
     shadow.retile()
     shadow.block = np.zeros((size, size, 2), np.float32)  # read for soft shadows only
