@@ -557,10 +557,11 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     moves), a third loop also chooses rather than branches: it reads the texel under every
     pixel of the box (clamped to the map; the uncovered pixels' are dropped) and takes each
     corner's lit or ambient colour by the test. With :func:`_prefetch_cell` the moving light's
-    raster 0.934-0.938x on topdown-300 (two threads and one, one process, frame by frame
-    alternating with the branching loop), 0.981x at 1920 x 1080; the band kernel's cold compile
-    36-38 → 40-43 s (a slow host, two runs each), in the helper after a first launch's first
-    frame.
+    raster 0.918-1.003x on topdown-300, median 0.957x of nine runs (two threads and one, one
+    process, frame by frame alternating with the branching loop without prefetch), 0.981x at
+    1920 x 1080; apart, this loop 0.974-0.997x and the prefetch 0.939-1.014x. The band kernel's
+    cold compile 36-38 → 40-43 s (a slow host, two runs each), in the helper after a first
+    launch's first frame.
     """
     a, b, c, d, use2, t = cell
     # Unsigned indices: numba tests a signed index for being negative, at every load and store.
@@ -1165,9 +1166,9 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
 
     While no triangle's class is known for a directional light's map (it moves), each cell asks
     for the tiles of the map the cell PREFETCH_CELLS ahead will read (:func:`_prefetch_cell`):
-    its pixels' texel loads were a sixth of the moving light's raster (0.85x with a constant in
-    their place), and texels read ahead cut about a third of that; 2 MB pages for the map did
-    nothing (0.995x).
+    its pixels' texel loads are a sixth of the moving light's raster (0.85x with a constant in
+    their place; with the choosing loop of :func:`_fill_pair`, see there); 2 MB pages for the
+    map did nothing (0.995x).
 
     Divides as IEEE does (:data:`vector_kernel`): the pair fill's known-colour loop computes a
     depth for each pixel of a cell's box, a quotient by zero possible outside both triangles,
