@@ -528,6 +528,23 @@ def _fill_triangle(screen, inv_w, vary, a, b, c, t, tri_lit, tri_amb, flat, shad
 
 
 @inline_kernel
+def _chosen_weights(f0, f1, f2, g0, g1, g2, fb0, fb1, fb2, gb0, gb1, gb2, inv1, inv2):
+    """A pixel's coverage by a cell's two triangles (edge functions ``f*`` of triangle 1 as
+    (a, c, b), ``g*`` of triangle 2 as (a, b, d), biases ``fb*``, ``gb*``, inverse areas) and
+    the weights of corners a, c, b, d, chosen rather than branched to, as :func:`_fill_pair`'s
+    branching loop computes them: triangle 1's where it covers the pixel, else triangle 2's
+    (whose weight of c, or triangle 1's of d, is 0). Returns (in1, in2, wa, wc, wb, wd)."""
+    zero = np.float32(0.0)
+    in1 = (f0 | f1 | f2) >= 0
+    in2 = (g0 | g1 | g2) >= 0
+    wa = np.float32(f0 - fb0 if in1 else g0 - gb0) * (inv1 if in1 else inv2)
+    wc = np.float32(f1 - fb1) * inv1 if in1 else zero
+    wb = np.float32(f2 - fb2 if in1 else g1 - gb1) * (inv1 if in1 else inv2)
+    wd = zero if in1 else np.float32(g2 - gb2) * inv2
+    return in1, in2, wa, wc, wb, wd
+
+
+@inline_kernel
 def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius,
                field, soft, fixed, far, color, depth, deferred, tri_id, bary, shade, row_lo, row_hi):
     """:func:`_fill_triangle` for a grid cell's two triangles in one pass over their pixels:
@@ -640,15 +657,10 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
             g2 = g2_row
             for i in range(i_lo, i_hi + 1):
                 ir = np.uint64(i)
-                # The weights of a, c, b, d as below, chosen rather than branched to, and the
-                # depth for pixels outside both triangles too, then dropped (a divisor there
-                # may be 0: this kernel divides as IEEE does, :data:`vector_kernel`).
-                in1 = (f0 | f1 | f2) >= 0
-                in2 = (g0 | g1 | g2) >= 0
-                wa = np.float32(f0 - fb0 if in1 else g0 - gb0) * (inv1 if in1 else inv2)
-                wc = np.float32(f1 - fb1) * inv1 if in1 else zero
-                wb = np.float32(f2 - fb2 if in1 else g1 - gb1) * (inv1 if in1 else inv2)
-                wd = zero if in1 else np.float32(g2 - gb2) * inv2
+                # the depth for pixels outside both triangles too, then dropped (a divisor there
+                # may be 0: this kernel divides as IEEE does, :data:`vector_kernel`)
+                in1, in2, wa, wc, wb, wd = _chosen_weights(f0, f1, f2, g0, g1, g2, fb0, fb1, fb2, gb0, gb1, gb2,
+                                                           inv1, inv2)
                 z = one / (wa * iwa + wc * iwc + wb * iwb + wd * iwd)
                 if (in1 | in2) & (z < depth[jr, ir]) & (z <= far32):
                     depth[jr, ir] = z
@@ -695,12 +707,8 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
             g2 = g2_row
             for i in range(i_lo, i_hi + 1):
                 ir = np.uint64(i)
-                in1 = (f0 | f1 | f2) >= 0
-                in2 = (g0 | g1 | g2) >= 0
-                wa = np.float32(f0 - fb0 if in1 else g0 - gb0) * (inv1 if in1 else inv2)
-                wc = np.float32(f1 - fb1) * inv1 if in1 else zero
-                wb = np.float32(f2 - fb2 if in1 else g1 - gb1) * (inv1 if in1 else inv2)
-                wd = zero if in1 else np.float32(g2 - gb2) * inv2
+                in1, in2, wa, wc, wb, wd = _chosen_weights(f0, f1, f2, g0, g1, g2, fb0, fb1, fb2, gb0, gb1, gb2,
+                                                           inv1, inv2)
                 z = one / (wa * iwa + wc * iwc + wb * iwb + wd * iwd)
                 # shadow_factor's test (radius 0, W = 1): lit outside the map, else d <= texel
                 u = (wa * ua + wc * uc + wb * ub + wd * ud) * z
