@@ -10,8 +10,8 @@ afresh on its next launch, and nothing else changes.
 
 :func:`install` (called by :mod:`relief.engine.jit`, which every kernel's module imports for
 its decorators, before any kernel exists) puts locators of its own before numba's for the
-modules of :data:`TRACKED`; they find the same cache files as numba's own and only add the
-dependencies to the stamp numba compares. Without numba's locator classes (another version's
+modules of :data:`TRACKED`; they find the same cache files as numba's own, and the stamp numba
+compares is the digest of the kernel's file and its dependencies. Without numba's locator classes (another version's
 internals) it leaves numba as it is.
 """
 
@@ -167,7 +167,8 @@ class _FollowsImports:
         return locator
 
     def get_source_stamp(self):
-        return super().get_source_stamp(), dependency_stamp(self._relief_module, self._py_file)
+        # the digest covers the kernel's own file too: numba's own stamp would add nothing
+        return dependency_stamp(self._relief_module, self._py_file)
 
 
 def install() -> bool:

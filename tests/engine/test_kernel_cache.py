@@ -33,7 +33,7 @@ def test_relief_kernels_find_their_cache_through_the_locators_that_follow_import
     locator = cache._impl.locator
     assert isinstance(locator, kernel_cache._FollowsImports)
     stamp = locator.get_source_stamp()
-    assert stamp[1] == kernel_cache.dependency_stamp("relief.systems.raster.kernels", raster_kernels.__file__)
+    assert stamp == kernel_cache.dependency_stamp("relief.systems.raster.kernels", raster_kernels.__file__)
 
 
 def _package(root: Path, helper_value: int) -> None:
