@@ -106,15 +106,14 @@ def _imported(module: str, path: Path, mtime_ns: int, size: int) -> frozenset[tu
 def dependencies(module: str, path: str | os.PathLike) -> list[Path]:
     """``path`` (module ``module``) and every tracked module it imports, directly or through
     the others, sorted."""
-    seen: dict[Path, str] = {}
+    seen: set[Path] = set()
     todo = [(module, Path(path).resolve())]
     while todo:
         name, file = todo.pop()
         if file in seen:
             continue
-        seen[file] = name
-        st = file.stat()
-        todo.extend(_imported(name, file, st.st_mtime_ns, st.st_size))
+        seen.add(file)
+        todo.extend(_imported(name, file, *_signature(file)))
     return sorted(seen)
 
 
