@@ -84,7 +84,7 @@ def _owns_zero(ax, ay, bx, by):
     # (horizontal, going right). Reversing the edge flips the answer, so of two triangles
     # sharing an edge exactly one owns the pixels on it.
     dy = by - ay
-    return dy < 0 or (dy == 0 and bx > ax)
+    return (dy < 0) | ((dy == 0) & (bx > ax))  # no branch: the shadow pass's setup vectorises
 
 
 @inline_kernel
@@ -127,9 +127,9 @@ def edge_setup(x0, y0, x1, y1, x2, y2, i_lo, j_lo):
     the edge opposite vertex 0 (1->2), so e0 / area is vertex 0's barycentric weight. Each
     biased value is >= 0 exactly where the pixel is covered.
     """
-    bias0 = 0 if _owns_zero(x1, y1, x2, y2) else -1
-    bias1 = 0 if _owns_zero(x2, y2, x0, y0) else -1
-    bias2 = 0 if _owns_zero(x0, y0, x1, y1) else -1
+    bias0 = np.int64(_owns_zero(x1, y1, x2, y2)) - 1  # 0 if it owns them, else -1
+    bias1 = np.int64(_owns_zero(x2, y2, x0, y0)) - 1
+    bias2 = np.int64(_owns_zero(x0, y0, x1, y1)) - 1
     px = np.int64(i_lo) * SUBPIXEL + HALF_PIXEL
     py = np.int64(j_lo) * SUBPIXEL + HALF_PIXEL
     e0 = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) + bias0

@@ -17,11 +17,12 @@ from relief.engine.threads import placement
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import pixel_footprint, terrain_bounds
+from relief.systems.generation.mesh import CHUNK
 from relief.systems.raster.kernels import may_compile
 from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel, tiles_shape
 
 from .heightfield import ShadowField
-from .kernels import BlockMinMax, light_classes_kernel, light_vertex_kernel, shadow_raster_kernel, tile_kernel
+from .kernels import FLOAT_FIELDS, INT_FIELDS, BlockMinMax, light_classes_kernel, light_vertex_kernel, shadow_raster_kernel, tile_kernel
 
 __all__ = ["SYSTEMS", "ShadowField", "ShadowMap", "directional_light_matrix", "install", "orthographic",
            "point_light_matrix", "shadow_system", "uses_field"]
@@ -69,6 +70,8 @@ class ShadowMap:
     _chunks_of: np.ndarray | None = None  # the mesh's chunk_start the three above were made for
     _bounds: np.ndarray | None = None
     _claims: np.ndarray | None = None  # the pass's threads' (relief.engine.jit.reset_claims)
+    _setup_ints: np.ndarray | None = None  # each band's row of grid cells set up (kernels._grid_setup)
+    _setup_floats: np.ndarray | None = None
     _row_texels: np.ndarray | None = None
     _row_cost: np.ndarray | None = None
     _receiver_scratch: tuple = ()
@@ -140,6 +143,8 @@ class ShadowMap:
         if self._bounds is None or len(self._bounds) != parts + 1:
             self._bounds = np.zeros(parts + 1, np.int64)
             self._claims = np.zeros(CLAIMS_HEAD + parts, np.int64)
+            self._setup_ints = np.empty((parts, INT_FIELDS * CHUNK), np.int64)  # a band's row of cells
+            self._setup_floats = np.empty((parts, FLOAT_FIELDS * CHUNK), np.float64)
 
     def claims(self) -> np.ndarray:
         """The pass's claims, ready for numba's threads now (:func:`relief.engine.jit.reset_claims`)."""
@@ -204,6 +209,14 @@ def _slope_factor(radius: int) -> float:
     return SLOPE_FACTOR * (1 + radius)
 
 
+def grid_shape(mesh) -> np.ndarray:
+    """(rows, cols) of a grid mesh's vertices, whose chunks the shadow pass sets up a row of cells
+    at a time; (0, 0) for a frame mesh of the level of detail (its chunks are its nodes)."""
+    grid = mesh.rows > 1 and mesh.cols > 1 and not mesh.vertex_group \
+        and mesh.n_triangles == 2 * (mesh.rows - 1) * (mesh.cols - 1)
+    return np.array([mesh.rows, mesh.cols] if grid else [0, 0], np.int64)
+
+
 def uses_field(settings) -> bool:
     """Whether the light's shadows are a heightfield's (shadow_method heightfield, either kind
     of light) rather than a shadow map's."""
@@ -263,7 +276,8 @@ def shadow_system(world: World) -> None:
                       shadow._row_cost, shadow._bounds)
     shadow_raster_kernel(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._chunk_rows, shadow._bounds,
                          shadow._screen, shadow._depth_v, shadow._usable, _slope_factor(settings.pcf_radius),
-                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth, shadow.claims(), placement.team_now())
+                         CONSTANT_BIAS, True, shadow._row_texels, shadow.depth, shadow.claims(), placement.team_now(),
+                         grid_shape(mesh), shadow._setup_ints, shadow._setup_floats)
     shadow.retile()
     if settings.pcf_radius > 0:
         if shadow._block_filter is None or shadow._block_filter.radius != settings.pcf_radius:

@@ -40,6 +40,7 @@ from relief.engine.jit import (
     uncounted_kernel,
     vector_kernel,
 )
+from relief.systems.generation.mesh import CHUNK
 from relief.systems.raster.primitives import (
     GUARD,
     HALF_PIXEL,
@@ -227,6 +228,19 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
                                                                constant, i_lo, j_lo)
         q_dx = np.float32(qx)
         g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+    _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy, g0_row,
+                g1_row, g2_row, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy, p_row, p_dx, p_dy, q_row, q_dx, q_dy, narrow,
+                target)
+
+
+@inline_kernel
+def _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy, g0_row,
+                g1_row, g2_row, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy, p_row, p_dx, p_dy, q_row, q_dx, q_dy, narrow,
+                target):
+    """The texels (i_lo..i_hi, j_lo..j_hi) of a cell's box, as :func:`_fill_depth_pair` draws
+    them: triangle 1's edge functions ``f*`` and depth ``p`` (float64 at the row's start,
+    ``p_dx`` float32 a texel, ``p_dy`` float64 a row), triangle 2's ``g*`` and ``q``."""
+    size_x = target.shape[1]
     four = narrow and i_hi - i_lo < 4 and i_lo + 3 < size_x  # four texels a row, the last ones maybe past the box
     for j in range(j_lo, j_hi + 1):
         f0 = f0_row
@@ -268,9 +282,153 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
         q_row += q_dy
 
 
+
+# A row of grid cells set up at once (:func:`_grid_setup`), CHUNK cells a field in a band's
+# scratch rows: the int64 fields, then the float64 ones.
+I_LO, I_HI, J_LO, J_HI, F0, F1, F2, F0_DX, F1_DX, F2_DX, F0_DY, F1_DY, F2_DY, G0, G1, G2, G0_DX, G1_DX, G2_DX, G0_DY, \
+    G1_DY, G2_DY = range(22)
+INT_FIELDS = 22
+P, P_DX, P_DY, Q, Q_DX, Q_DY = range(6)
+FLOAT_FIELDS = 6
+
+
+@vector_kernel
+def _grid_setup(screen, depth, first, n, cols, shift, size_x, size_y, slope_factor, constant, ints, floats):
+    """What :func:`_fill_depth_pair` computes before its texels, for the ``n`` (<= CHUNK) cells
+    of a grid mesh's row from vertex ``first`` (cell c's corners ``first + c``, the next, and
+    the two below them, ``cols`` vertices on), on a band ``shift`` fixed-point rows down the map
+    whose size is ``size_x`` x ``size_y``: each field f of cell c at ``f * CHUNK + c`` of
+    ``ints`` and ``floats``. Without a branch, over views from the row's start, so that LLVM
+    computes four cells an instruction; a cell with no triangle to draw gets ``J_HI`` -1."""
+    top = screen[first:first + n + 1].reshape(-1)
+    bottom = screen[first + cols:first + cols + n + 1].reshape(-1)
+    top_depth = depth[first:first + n + 1]
+    bottom_depth = depth[first + cols:first + cols + n + 1]
+    for c in range(n):
+        # the cell's triangles (a, e, b) and (a, d, e), as next_cell names their corners a, b, c, d
+        xa = top[2 * c]
+        ya = top[2 * c + 1] - shift
+        da = top_depth[c]
+        xc = top[2 * c + 2]
+        yc = top[2 * c + 3] - shift
+        dc = top_depth[c + 1]
+        xd = bottom[2 * c]
+        yd = bottom[2 * c + 1] - shift
+        dd = bottom_depth[c]
+        xb = bottom[2 * c + 2]
+        yb = bottom[2 * c + 3] - shift
+        db = bottom_depth[c + 1]
+        area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+        area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa)
+        i_lo, i_hi, j_lo, j_hi = pixel_bounds(min(xa, xb), min(ya, yb), xc, yc, xd, yd, size_x, size_y)
+        i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(max(xa, xb), max(ya, yb), xc, yc, xd, yd, size_x, size_y)
+        i_lo = min(i_lo, i_lo2)
+        i_hi = max(i_hi, i_hi2)
+        j_lo = min(j_lo, j_lo2)
+        j_hi = max(j_hi, j_hi2)
+        f0, f1, f2, p, p_dx, p_dy = _depth_plane(xa, ya, da, xc, yc, dc, xb, yb, db, slope_factor, constant, i_lo,
+                                                 j_lo)
+        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
+        g0, g1, g2, q, q_dx, q_dy = _depth_plane(xa, ya, da, xb, yb, db, xd, yd, dd, slope_factor, constant, i_lo,
+                                                 j_lo)
+        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+        one = np.int64(area1 < 0)  # triangle 1 is drawn (faces the light)
+        two = np.int64(area2 < 0)
+        # an undrawn triangle covers nothing: edge functions -1, steps 0 (its depths unread)
+        ints[I_LO * CHUNK + c] = i_lo
+        ints[I_HI * CHUNK + c] = i_hi
+        ints[J_LO * CHUNK + c] = j_lo
+        ints[J_HI * CHUNK + c] = (j_hi + 1) * (one | two) - 1
+        ints[F0 * CHUNK + c] = (f0 + 1) * one - 1
+        ints[F1 * CHUNK + c] = (f1 + 1) * one - 1
+        ints[F2 * CHUNK + c] = (f2 + 1) * one - 1
+        ints[F0_DX * CHUNK + c] = f0_dx * one
+        ints[F1_DX * CHUNK + c] = f1_dx * one
+        ints[F2_DX * CHUNK + c] = f2_dx * one
+        ints[F0_DY * CHUNK + c] = f0_dy * one
+        ints[F1_DY * CHUNK + c] = f1_dy * one
+        ints[F2_DY * CHUNK + c] = f2_dy * one
+        ints[G0 * CHUNK + c] = (g0 + 1) * two - 1
+        ints[G1 * CHUNK + c] = (g1 + 1) * two - 1
+        ints[G2 * CHUNK + c] = (g2 + 1) * two - 1
+        ints[G0_DX * CHUNK + c] = g0_dx * two
+        ints[G1_DX * CHUNK + c] = g1_dx * two
+        ints[G2_DX * CHUNK + c] = g2_dx * two
+        ints[G0_DY * CHUNK + c] = g0_dy * two
+        ints[G1_DY * CHUNK + c] = g1_dy * two
+        ints[G2_DY * CHUNK + c] = g2_dy * two
+        floats[P * CHUNK + c] = p
+        floats[P_DX * CHUNK + c] = np.float32(p_dx)
+        floats[P_DY * CHUNK + c] = p_dy
+        floats[Q * CHUNK + c] = q
+        floats[Q_DX * CHUNK + c] = np.float32(q_dx)
+        floats[Q_DY * CHUNK + c] = q_dy
+
+
+@inline_kernel
+def _row_span(screen, first, n):
+    """The lowest and highest fixed-point row of vertices ``first`` to ``first + n`` on ``screen``."""
+    lo = screen[np.uint64(first), 1]
+    hi = lo
+    for i in range(1, n + 1):
+        y = screen[np.uint64(first + i), 1]
+        lo = min(lo, y)
+        hi = max(hi, y)
+    return lo, hi
+
+
+@uncounted_kernel
+def _grid_chunk(k, grid_rows, grid_cols, screen, depth, shift, slope_factor, constant, narrow, ints, floats, band):
+    """Chunk k of a grid mesh of ``grid_rows`` x ``grid_cols`` vertices (its cells CHUNK x CHUNK
+    from the chunk's corner, as :func:`relief.systems.generation.mesh.build_mesh` lists them),
+    every vertex usable, into ``band``: a row of cells set up at once (:func:`_grid_setup`),
+    then each cell's texels (:func:`_depth_rows`); rows of cells whose corners all lie above or
+    below the band's rows are skipped. The same map as cell by cell (tests).
+
+    Cell by cell, the setup (two depth planes, six edge functions, the box; branches on which
+    triangles face the light) was about 45 % of the pass, the texels 30 %. Set up four cells
+    an instruction: the pass 0.66-0.76x on topdown-300 with a moving light (0.65x on one
+    thread; one process, every frame drawn by both, alternating; the same map), the row skip
+    0.95x of that. A kernel of its own rather than inlined into the band's: the same speed,
+    1-2 s less of cold compile (the pass's 6.8-7.1 -> 8.5-9.8 s)."""
+    size_y, size_x = band.shape
+    n_across = (grid_cols - 2) // CHUNK + 1
+    r_lo = (k // n_across) * CHUNK
+    c_lo = (k % n_across) * CHUNK
+    r_hi = min(r_lo + CHUNK, grid_rows - 1)
+    n = min(CHUNK, grid_cols - 1 - c_lo)
+    row_lo = shift + HALF_PIXEL  # centre of the band's first row
+    row_hi = shift + np.int64(size_y) * SUBPIXEL - HALF_PIXEL  # and of its last
+    y_lo, y_hi = _row_span(screen, r_lo * grid_cols + c_lo, n)
+    for r in range(r_lo, r_hi):
+        below_lo, below_hi = _row_span(screen, (r + 1) * grid_cols + c_lo, n)
+        if max(y_hi, below_hi) < row_lo or min(y_lo, below_lo) > row_hi:  # the row of cells misses the band
+            y_lo = below_lo
+            y_hi = below_hi
+            continue
+        y_lo = below_lo
+        y_hi = below_hi
+        _grid_setup(screen, depth, r * grid_cols + c_lo, n, grid_cols, shift, size_x, size_y, slope_factor, constant,
+                    ints, floats)
+        for c in range(n):
+            j_lo = ints[J_LO * CHUNK + c]
+            j_hi = ints[J_HI * CHUNK + c]
+            if j_hi < j_lo:
+                continue
+            _depth_rows(ints[I_LO * CHUNK + c], ints[I_HI * CHUNK + c], j_lo, j_hi, ints[F0 * CHUNK + c],
+                        ints[F1 * CHUNK + c], ints[F2 * CHUNK + c], ints[F0_DX * CHUNK + c], ints[F1_DX * CHUNK + c],
+                        ints[F2_DX * CHUNK + c], ints[F0_DY * CHUNK + c], ints[F1_DY * CHUNK + c],
+                        ints[F2_DY * CHUNK + c], ints[G0 * CHUNK + c], ints[G1 * CHUNK + c], ints[G2 * CHUNK + c],
+                        ints[G0_DX * CHUNK + c], ints[G1_DX * CHUNK + c], ints[G2_DX * CHUNK + c],
+                        ints[G0_DY * CHUNK + c], ints[G1_DY * CHUNK + c], ints[G2_DY * CHUNK + c],
+                        floats[P * CHUNK + c], np.float32(floats[P_DX * CHUNK + c]), floats[P_DY * CHUNK + c],
+                        floats[Q * CHUNK + c], np.float32(floats[Q_DX * CHUNK + c]), floats[Q_DY * CHUNK + c],
+                        narrow, band)
+
+
 @uncounted_kernel
 def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable, slope_factor,
-                 constant, narrow, row_texels, target):
+                 constant, narrow, row_texels, target, grid, ints, floats):
     """Band ``p`` of :func:`shadow_raster_kernel`, a serial kernel of its own (the house pattern,
     :data:`relief.engine.jit.uncounted_kernel`): the two compile from an empty cache in 5.3 s,
     against 10.9 s for the band inside the parallel loop (medians of 3); the pass as fast
@@ -288,6 +446,10 @@ def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, scree
         if chunk_rows[k, 1] < row_lo or chunk_rows[k, 0] > row_hi:
             continue
         inside = chunk_rows[k, 2] == 1  # every vertex usable: none of theirs to read
+        if inside and grid[1] > 0:
+            _grid_chunk(k, grid[0], grid[1], screen, depth, shift, slope_factor, constant, narrow, ints[p], floats[p],
+                        band)
+            continue
         t = chunk_start[k]
         t_end = chunk_end[k]
         while t < t_end:
@@ -314,7 +476,7 @@ def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, scree
 
 @parallel_kernel
 def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
-                         slope_factor, constant, narrow, row_texels, target, claims, team):
+                         slope_factor, constant, narrow, row_texels, target, claims, team, grid, ints, floats):
     """Draw every triangle's biased light-space depth into ``target`` ((S, S) float32, cleared
     here to +inf).
 
@@ -328,20 +490,24 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     1 where the chunk's box lies inside the light's frustum: every vertex of it is usable, and
     the pass reads none of their flags (0.952-0.982x, one process, alternating, a moving light).
     ``narrow`` (True but in tests) draws cells at most four texels wide four texels a row
-    (:func:`_fill_depth_pair`): the same map. ``claims`` ((CLAIMS_HEAD + P,) int64,
+    (:func:`_fill_depth_pair`): the same map. ``grid`` (2,) int64 is a grid mesh's vertex rows
+    and columns (:func:`relief.systems.shadow.grid_shape`; 0s for a frame mesh): its chunks
+    inside the light's view are set up a row of cells at a time (:func:`_grid_chunk`) in the
+    band's rows of ``ints`` ((P, INT_FIELDS CHUNK) int64) and ``floats`` ((P, FLOAT_FIELDS
+    CHUNK) float64). ``claims`` ((CLAIMS_HEAD + P,) int64,
     :func:`relief.engine.jit.reset_claims`) and ``team`` (:func:`relief.engine.jit.begin_share`)
     deal the bands to the threads, as the main pass's (:func:`_shadow_share`).
     """
     old = chunk_size(1)  # shares go to whichever thread is free
     for _ in prange(claims[1]):
         _shadow_share(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable, slope_factor,
-                      constant, narrow, row_texels, target, claims, team)
+                      constant, narrow, row_texels, target, claims, team, grid, ints, floats)
     chunk_size(old)
 
 
 @uncounted_kernel
 def _shadow_share(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable, slope_factor,
-                  constant, narrow, row_texels, target, claims, team):
+                  constant, narrow, row_texels, target, claims, team, grid, ints, floats):
     """One thread's share of :func:`shadow_raster_kernel`: the bands it is first to claim
     (:func:`~relief.engine.jit.try_band`), each drawn whole (:func:`_shadow_band`), then its CPU
     lent to a thread that has lost its own until every thread is done
@@ -353,7 +519,7 @@ def _shadow_share(triangles, chunk_start, chunk_end, chunk_rows, bounds, screen,
         p = try_band(claims, slot, n_bands, j)
         if p >= 0:
             _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, screen, depth, usable,
-                         slope_factor, constant, narrow, row_texels, target)
+                         slope_factor, constant, narrow, row_texels, target, grid, ints, floats)
     end_share(team, me, claims[1])
 
 

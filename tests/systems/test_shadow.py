@@ -201,12 +201,15 @@ def _map_scene(*overrides):
     return world, world.get(scene.terrain, "mesh"), world.get(scene.light, "shadow")
 
 
-def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=True, row_texels=None, target=None):
+def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=True, row_texels=None, target=None,
+              grid=True):
     """The shadow pass's kernel on the scene's light-space vertices, into ``target`` (a new map
-    by default), with its band ``bounds``, chunk ``rows`` and ``usable`` flags unless given."""
+    by default), with its band ``bounds``, chunk ``rows`` and ``usable`` flags unless given;
+    without ``grid``, every chunk drawn cell by cell (as a frame mesh's are)."""
     from relief.engine.jit import CLAIMS_HEAD, new_team, num_threads, reset_claims
-    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
-    from relief.systems.shadow.kernels import shadow_raster_kernel
+    from relief.systems.generation.mesh import CHUNK
+    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor, grid_shape
+    from relief.systems.shadow.kernels import FLOAT_FIELDS, INT_FIELDS, shadow_raster_kernel
 
     target = np.empty_like(shadow.depth) if target is None else target
     bounds = shadow._bounds if bounds is None else np.array(bounds, np.int64)
@@ -218,8 +221,32 @@ def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=T
                          shadow._depth_v, shadow._usable if usable is None else usable,
                          _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, narrow,
                          np.zeros(shadow.size, np.int64) if row_texels is None else row_texels, target,
-                         claims, new_team())
+                         claims, new_team(), grid_shape(mesh) if grid else np.zeros(2, np.int64),
+                         np.empty((len(bounds) - 1, INT_FIELDS * CHUNK), np.int64),
+                         np.empty((len(bounds) - 1, FLOAT_FIELDS * CHUNK), np.float64))
     return target
+
+
+@pytest.mark.parametrize("terrain, texels, light", [
+    (65, 1024, "light.direction=[-0.6, -0.5, 0.35]"),  # cells about 16 texels: drawn by the general loop
+    (257, 640, "light.direction=[-0.6, -0.5, 0.35]"),  # two or three texels: four a row
+    (100, 512, "light.direction=[0.3, -0.9, -0.2]"),  # chunks cut short at the far edges (99 cells a side)
+    (129, 256, "light.direction=[0.95, -0.2, 0.1]"),  # a low light: many cells turned away, some edge-on
+])
+def test_a_grid_meshs_rows_of_cells_set_up_at_once_draw_the_map_cell_by_cell_draws(terrain, texels, light):
+    """A grid mesh's chunks inside the light's view are set up a row of cells at a time
+    (kernels._grid_setup, vectorised) before their texels are drawn: the same map, to the bit,
+    as cell by cell (which frame meshes, and chunks cut by the light's frustum, still use), for
+    any split into bands, including bands that cut chunks and cells."""
+    from relief.systems.shadow import grid_shape
+
+    world, mesh, shadow = _map_scene(f"terrain.size={terrain}", f"render.shadow_map={texels}", light)
+    assert tuple(grid_shape(mesh)) == (mesh.rows, mesh.cols) and (shadow._chunk_rows[:, 2] == 1).all()
+    for bounds in ([0, texels], [0, 1, texels // 3, texels // 3 + 5, texels]):
+        want = _draw_map(world, mesh, shadow, bounds=bounds, grid=False, target=np.zeros((texels, texels), np.float32))
+        got = _draw_map(world, mesh, shadow, bounds=bounds, target=np.zeros((texels, texels), np.float32))
+        assert np.isfinite(want).mean() > 0.3
+        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), bounds
 
 
 def test_the_shadow_map_is_the_same_however_its_rows_are_split():
@@ -255,6 +282,26 @@ def test_narrow_cells_drawn_four_texels_a_row_give_the_map_the_general_loop_give
                       target=np.zeros((texels, texels), np.float32)) for narrow in (True, False)]
     assert np.isfinite(maps[0]).mean() > 0.3
     np.testing.assert_array_equal(maps[0], maps[1])
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="reads x86 code")
+def test_a_row_of_grid_cells_is_set_up_with_vector_arithmetic():
+    """kernels._grid_setup's loop compiles to packed (vector) code: its depth planes' divisions
+    four or more cells at once. Scalar (a branch, a 2-D view, an index numba tests for being
+    negative), the shadow pass lost what the batched setup gained."""
+    import numba
+
+    from relief.systems.generation.mesh import CHUNK
+    from relief.systems.shadow.kernels import FLOAT_FIELDS, INT_FIELDS, _grid_setup
+
+    cols = 40
+    rng = np.random.default_rng(3)
+    screen = rng.integers(0, 64 * 256, (3 * cols, 2)).astype(np.int64)
+    options = {k: v for k, v in _grid_setup.targetoptions.items() if k not in ("cache", "nopython")}  # cached: unreadable
+    fresh = numba.njit(**options)(_grid_setup.py_func)
+    fresh(screen, rng.random(3 * cols).astype(np.float32), 1, CHUNK, cols, 0, 64, 64, 2.0, 1e-4,
+          np.zeros(INT_FIELDS * CHUNK, np.int64), np.zeros(FLOAT_FIELDS * CHUNK, np.float64))
+    assert "vdivpd" in "".join(fresh.inspect_asm().values())
 
 
 def _four_texels_in_python(target, j, i, f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx, p, p_dx,
@@ -309,6 +356,7 @@ def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map(monkeypatc
     from relief.systems.shadow.kernels import _fill_depth_pair
 
     monkeypatch.setattr(kernels, "_four_texels", _four_texels_in_python)  # what the pure-Python fill calls
+    monkeypatch.setattr(kernels, "_depth_rows", kernels._depth_rows.py_func)
     fill = _fill_depth_pair.py_func
 
     def fx(v):
