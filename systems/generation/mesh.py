@@ -116,6 +116,15 @@ class Mesh:
         return int(self.chunk_start.shape[0])
 
 
+def grid_shape(mesh: Mesh) -> np.ndarray:
+    """(rows, cols) int64 of a grid mesh's vertices as :func:`build_mesh` lists its triangles
+    (cells CHUNK x CHUNK a chunk, row by row), which both passes set up a row of cells at a time;
+    (0, 0) for a frame mesh of the level of detail (its chunks are its nodes, ``rows`` 1)."""
+    grid = mesh.rows > 1 and mesh.cols > 1 and not mesh.vertex_group \
+        and mesh.n_triangles == 2 * (mesh.rows - 1) * (mesh.cols - 1)
+    return np.array([mesh.rows, mesh.cols] if grid else [0, 0], np.int64)
+
+
 @parallel_kernel
 def _positions_normals_kernel(h, spacing, max_height, world_pos, normals):
     rows, cols = h.shape

@@ -14,13 +14,15 @@ from relief.engine.jit import CLAIMS_HEAD, bands
 from relief.engine.threads import placement
 from relief.engine.transform import frustum_planes
 from relief.engine.world import World
-from relief.systems.generation.mesh import spans
+from relief.systems.generation.mesh import CHUNK, grid_shape, spans
 
 from .kernels import (
     MAX_POLY,
     N_CLIP,
     N_VARY,
     NEAR_BUCKETS,
+    PAIR_FLOAT_FIELDS,
+    PAIR_INT_FIELDS,
     cull_chunks_kernel,
     near_first_kernel,
     raster_kernel,
@@ -59,6 +61,9 @@ class RasterBuffers:
     p_screen: np.ndarray | None = None
     p_inv_w: np.ndarray | None = None
     p_vary: np.ndarray | None = None
+    grid: np.ndarray = field(default_factory=lambda: np.zeros(2, np.int64))  # the mesh's (generation.mesh.grid_shape)
+    setup_ints: np.ndarray | None = None  # each band's batch of cells set up (kernels._store_pair_setup)
+    setup_floats: np.ndarray | None = None
     # Per-pixel shading's inputs (``render.shading: phong``): each pixel's triangle, the
     # barycentric weights of its vertices 0 and 1, and its lit fraction (:meth:`fit_gbuffer`).
     tri_id: np.ndarray | None = None
@@ -114,6 +119,8 @@ class RasterBuffers:
             self.p_inv_w = np.empty((parts, MAX_POLY), np.float32)
             self.p_vary = np.zeros((parts, MAX_POLY, N_VARY), np.float32)
             self.claims = np.zeros(CLAIMS_HEAD + parts, np.int64)
+            self.setup_ints = np.empty((parts, PAIR_INT_FIELDS * CHUNK), np.int64)
+            self.setup_floats = np.empty((parts, PAIR_FLOAT_FIELDS * CHUNK), np.float32)
 
     def fit_gbuffer(self, height: int, width: int) -> None:
         if self.tri_id is None or self.tri_id.shape != (height, width):
@@ -171,7 +178,8 @@ class RasterBuffers:
                  self.mixed if chunk_light is None else chunk_light,
                  self.no_classes if tri_light is None else tri_light),
                 (far, color, depth, deferred, tri_id, bary, shade),
-                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims, placement.team_now()))
+                (background, self.row_pixels), (self.poly, self.p_screen, self.p_inv_w, self.p_vary, self.claims, placement.team_now(), self.grid,
+                 self.setup_ints, self.setup_floats))
 
 
 def ensure_targets(world: World) -> None:
@@ -251,6 +259,7 @@ def raster_system(world: World) -> None:
     shadow = world.get(lt, "shadow") if settings.shadows and world.has(lt, "shadow") else None
     chunk_light = shadow.chunk_light_for(mesh) if shadow is not None and shadow.field else None
     tri_light = shadow.classes_for(mesh) if shadow is not None and not shadow.field else None
+    buffers.grid = grid_shape(mesh)
     buffers.draw(mesh.triangles, mesh.chunk_start, mesh.work_spans(), lit, ambient, tri_lit, tri_amb, flat, shadow,
                  settings.pcf_radius, float(cam_row["far"]), background, framebuffer, depth, deferred, chunk_light,
                  tri_light)

@@ -49,6 +49,7 @@ from relief.engine.jit import (
     vector_kernel,
 )
 from relief.engine.threads import run_on_threads
+from relief.systems.generation.mesh import CHUNK
 
 from .primitives import (
     GUARD,
@@ -61,6 +62,7 @@ from .primitives import (
     edge_steps,
     next_cell,
     pixel_bounds,
+    row_span,
     tile_address,
     transform_point,
     viewport,
@@ -544,16 +546,126 @@ def _chosen_weights(f0, f1, f2, g0, g1, g2, fb0, fb1, fb2, gb0, gb1, gb2, inv1, 
     return in1, in2, wa, wc, wb, wd
 
 
+# A batch of cells set up at once for the pair fill (:func:`_pair_setup_row`,
+# :func:`_pair_setup_cells`), CHUNK cells a field in a band's scratch rows: the cell (its
+# corners as next_cell names them, whether it is a pair, its first triangle), then its setup, in
+# ``ints``; the triangles' inverse areas in ``floats``.
+(S_A, S_B, S_C, S_D, S_PAIR, S_T, S_I_LO, S_I_HI, S_J_LO, S_J_HI, S_F0, S_F1, S_F2, S_G0, S_G1, S_G2, S_FB0, S_FB1,
+ S_FB2, S_GB0, S_GB1, S_GB2, S_F0_DX, S_F1_DX, S_F2_DX, S_F0_DY, S_F1_DY, S_F2_DY, S_G0_DX, S_G1_DX, S_G2_DX, S_G0_DY,
+ S_G1_DY, S_G2_DY, S_XA, S_YA, S_XB, S_YB, S_XC, S_YC, S_XD, S_YD) = range(42)
+PAIR_INT_FIELDS = 42
+S_INV1, S_INV2 = range(2)
+PAIR_FLOAT_FIELDS = 2
+_FAR_AWAY = np.int64(1) << 40  # a pixel bound no triangle reaches
+
+
 @inline_kernel
-def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius,
-               field, soft, fixed, far, color, depth, deferred, tri_id, bary, shade, row_lo, row_hi):
+def _store_pair_setup(xa, ya, xb, yb, xc, yc, xd, yd, use2, width, height, row_lo, row_hi, ints, floats, c):
+    """Cell c's setup for :func:`_fill_pair`, triangle 1 (a, b, c) and, with ``use2``, triangle
+    2 (a, d, b), drawn where they face the camera, in rows ``row_lo`` to ``row_hi - 1``: the
+    box of the front triangles' pixels, clipped to those rows (``S_J_HI`` -1 when nothing is to
+    be drawn), their edge functions at its corner with the top-left rule's biases and steps,
+    their inverse areas; a triangle not drawn gets edge functions of -1, biases, steps and
+    inverse area 0. The values the cell-by-cell setup gave, chosen by integer products rather
+    than branches, so that a loop of these vectorises."""
+    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+    area2 = ((xd - xa) * (yb - ya) - (yd - ya) * (xb - xa)) * np.int64(use2)
+    one = np.int64(area1 < 0)  # front faces: triangle 1 as (a, c, b), 2 as (a, b, d), positive areas
+    two = np.int64(area2 < 0)
+    i_lo1, i_hi1, j_lo1, j_hi1 = pixel_bounds(xa, ya, xc, yc, xb, yb, width, height)
+    i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(xa, ya, xb, yb, xd, yd, width, height)
+    off1 = _FAR_AWAY * (1 - one)
+    off2 = _FAR_AWAY * (1 - two)
+    i_lo = min(i_lo1 * one + off1, i_lo2 * two + off2)
+    i_hi = max(i_hi1 * one - off1, i_hi2 * two - off2)
+    j_lo = max(min(j_lo1 * one + off1, j_lo2 * two + off2), row_lo)
+    j_hi = min(max(j_hi1 * one - off1, j_hi2 * two - off2), row_hi - 1)
+    drawn = np.int64(i_lo <= i_hi) & np.int64(j_lo <= j_hi)
+    i0 = i_lo * drawn  # the edge functions' corner (0 when nothing is drawn: no overflow)
+    j0 = j_lo * drawn
+    fb0, fb1, fb2, f0, f1, f2 = edge_setup(xa, ya, xc, yc, xb, yb, i0, j0)
+    f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
+    gb0, gb1, gb2, g0, g1, g2 = edge_setup(xa, ya, xb, yb, xd, yd, i0, j0)
+    g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+    cu = np.uint64(c)
+    ints[S_I_LO * CHUNK + cu] = i_lo
+    ints[S_I_HI * CHUNK + cu] = i_hi
+    ints[S_J_LO * CHUNK + cu] = j0
+    ints[S_J_HI * CHUNK + cu] = (j_hi + 1) * drawn - 1
+    ints[S_F0 * CHUNK + cu] = (f0 + 1) * one - 1
+    ints[S_F1 * CHUNK + cu] = (f1 + 1) * one - 1
+    ints[S_F2 * CHUNK + cu] = (f2 + 1) * one - 1
+    ints[S_G0 * CHUNK + cu] = (g0 + 1) * two - 1
+    ints[S_G1 * CHUNK + cu] = (g1 + 1) * two - 1
+    ints[S_G2 * CHUNK + cu] = (g2 + 1) * two - 1
+    ints[S_FB0 * CHUNK + cu] = fb0 * one
+    ints[S_FB1 * CHUNK + cu] = fb1 * one
+    ints[S_FB2 * CHUNK + cu] = fb2 * one
+    ints[S_GB0 * CHUNK + cu] = gb0 * two
+    ints[S_GB1 * CHUNK + cu] = gb1 * two
+    ints[S_GB2 * CHUNK + cu] = gb2 * two
+    ints[S_F0_DX * CHUNK + cu] = f0_dx * one
+    ints[S_F1_DX * CHUNK + cu] = f1_dx * one
+    ints[S_F2_DX * CHUNK + cu] = f2_dx * one
+    ints[S_F0_DY * CHUNK + cu] = f0_dy * one
+    ints[S_F1_DY * CHUNK + cu] = f1_dy * one
+    ints[S_F2_DY * CHUNK + cu] = f2_dy * one
+    ints[S_G0_DX * CHUNK + cu] = g0_dx * two
+    ints[S_G1_DX * CHUNK + cu] = g1_dx * two
+    ints[S_G2_DX * CHUNK + cu] = g2_dx * two
+    ints[S_G0_DY * CHUNK + cu] = g0_dy * two
+    ints[S_G1_DY * CHUNK + cu] = g1_dy * two
+    ints[S_G2_DY * CHUNK + cu] = g2_dy * two
+    # 1 / area as the cell-by-cell setup divided (float32), 0 for a triangle not drawn
+    floats[S_INV1 * CHUNK + cu] = np.float32(1.0) / np.float32(-area1 * one + (1 - one)) * np.float32(one)
+    floats[S_INV2 * CHUNK + cu] = np.float32(1.0) / np.float32(-area2 * two + (1 - two)) * np.float32(two)
+
+
+@vector_kernel
+def _pair_setup_row(screen, first, n, cols, t, width, height, row_lo, row_hi, ints, floats):
+    """:func:`_fill_pair`'s setup for the ``n`` (<= CHUNK) cells of a grid mesh's row from
+    vertex ``first`` (cell c's corners ``first + c``, the next, and the two below them, ``cols``
+    vertices on; its triangles ``t + 2 c`` and the next, as build_mesh lists them), into the
+    batch's fields (:func:`_store_pair_setup`). Without a branch, over views from the row's
+    start, so that LLVM sets up several cells an instruction."""
+    top = screen[first:first + n + 1].reshape(-1)
+    bottom = screen[first + cols:first + cols + n + 1].reshape(-1)
+    for c in range(n):
+        _store_pair_setup(top[2 * c], top[2 * c + 1], bottom[2 * c + 2], bottom[2 * c + 3], top[2 * c + 2],
+                          top[2 * c + 3], bottom[2 * c], bottom[2 * c + 1], True, width, height, row_lo, row_hi,
+                          ints, floats, c)
+        a = first + c
+        ints[S_A * CHUNK + c] = a
+        ints[S_B * CHUNK + c] = a + cols + 1
+        ints[S_C * CHUNK + c] = a + 1
+        ints[S_D * CHUNK + c] = a + cols
+        ints[S_PAIR * CHUNK + c] = 1
+        ints[S_T * CHUNK + c] = t + 2 * c
+
+
+@vector_kernel
+def _pair_setup_cells(n, width, height, row_lo, row_hi, ints, floats):
+    """:func:`_fill_pair`'s setup for the ``n`` cells of a batch whose corners' screen positions
+    are in its fields already (``S_XA`` ... ``S_YD``: any mesh's cells, gathered by the band's
+    walk over a chunk), as :func:`_pair_setup_row` does for a grid's row: a loop over
+    contiguous fields, which vectorises as that one does."""
+    for c in range(n):
+        _store_pair_setup(ints[S_XA * CHUNK + c], ints[S_YA * CHUNK + c], ints[S_XB * CHUNK + c],
+                          ints[S_YB * CHUNK + c], ints[S_XC * CHUNK + c], ints[S_YC * CHUNK + c],
+                          ints[S_XD * CHUNK + c], ints[S_YD * CHUNK + c], ints[S_PAIR * CHUNK + c] != 0, width, height,
+                          row_lo, row_hi, ints, floats, c)
+
+
+@inline_kernel
+def _fill_pair(ints, floats, n, inv_w, vary, tri_lit, tri_amb, flat, shadows, affine, shadow_map, block, radius,
+               field, soft, fixed, far, color, depth, deferred, tri_id, bary, shade):
     """:func:`_fill_triangle` for a grid cell's two triangles in one pass over their pixels:
-    triangle 1, (a, b, c), and triangle 2, (a, d, b), if ``use2``, which share the edge a-b and
-    are numbered ``t`` and ``t + 1``; a lone triangle passes ``use2`` False and d = c. ``cell``
-    is (a, b, c, d, use2, t), a tuple since a call of over 30 arguments reaches numba's inliner
-    as a call with ``*args``, which it refuses. The other arguments are :func:`_fill_triangle`'s
-    but ``clipped``: no clipped piece comes here, nor a triangle outside the view (their chunks
-    do not lie inside it, :func:`_draw_band_pairs`).
+    cell ``n`` of a batch set up at once (:func:`_pair_setup_row`, :func:`_pair_setup_cells`;
+    its fields in ``ints`` and ``floats``, :func:`_store_pair_setup`), triangle 1, (a, b, c),
+    and triangle 2, (a, d, b), of a pair, which share the edge a-b and are numbered ``t`` and
+    ``t + 1``; a lone triangle's cell has no triangle 2 (d = c). The other arguments are
+    :func:`_fill_triangle`'s but ``clipped``: no clipped piece comes here, nor a triangle
+    outside the view (their chunks do not lie inside it, :func:`_draw_band_pairs`).
 
     Each pixel is tested against both triangles (the top-left rule gives one on the shared edge
     to exactly one of them) and interpolates over the cell's four corners in the order a, c, b,
@@ -580,55 +692,44 @@ def _fill_pair(screen, inv_w, vary, cell, tri_lit, tri_amb, flat, shadows, affin
     cold compile 36-38 → 40-43 s (a slow host, two runs each), in the helper after a first
     launch's first frame.
     """
-    a, b, c, d, use2, t = cell
+    nu = np.uint64(n)
     # Unsigned indices: numba tests a signed index for being negative, at every load and store.
-    a = np.uint64(a)
-    b = np.uint64(b)
-    c = np.uint64(c)
-    d = np.uint64(d)
-    xa = screen[a, 0]
-    ya = screen[a, 1]
-    xb = screen[b, 0]
-    yb = screen[b, 1]
-    xc = screen[c, 0]
-    yc = screen[c, 1]
-    xd = screen[d, 0]
-    yd = screen[d, 1]
-    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
-    area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
-    front1 = area1 < 0
-    front2 = area2 < 0
-    if not (front1 or front2):
-        return
-    height, width = depth.shape
-    # the front triangles' pixels: triangle 1 as (a, c, b), triangle 2 as (a, b, d), positive areas
-    i_lo = j_lo = np.int64(1) << 40
-    i_hi = j_hi = -(np.int64(1) << 40)
-    if front1:
-        i_lo, i_hi, j_lo, j_hi = pixel_bounds(xa, ya, xc, yc, xb, yb, width, height)
-    if front2:
-        i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(xa, ya, xb, yb, xd, yd, width, height)
-        i_lo = min(i_lo, i_lo2)
-        i_hi = max(i_hi, i_hi2)
-        j_lo = min(j_lo, j_lo2)
-        j_hi = max(j_hi, j_hi2)
-    j_lo = max(j_lo, row_lo)
-    j_hi = min(j_hi, row_hi - 1)
-    if i_lo > i_hi or j_lo > j_hi:
-        return
-    f0_row = f1_row = f2_row = g0_row = g1_row = g2_row = np.int64(-1)  # -1: no pixel inside
-    fb0 = fb1 = fb2 = gb0 = gb1 = gb2 = np.int64(0)
-    f0_dx = f1_dx = f2_dx = f0_dy = f1_dy = f2_dy = np.int64(0)
-    g0_dx = g1_dx = g2_dx = g0_dy = g1_dy = g2_dy = np.int64(0)
-    inv1 = inv2 = np.float32(0.0)
-    if front1:
-        fb0, fb1, fb2, f0_row, f1_row, f2_row = edge_setup(xa, ya, xc, yc, xb, yb, i_lo, j_lo)
-        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
-        inv1 = np.float32(1.0) / np.float32(-area1)
-    if front2:
-        gb0, gb1, gb2, g0_row, g1_row, g2_row = edge_setup(xa, ya, xb, yb, xd, yd, i_lo, j_lo)
-        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
-        inv2 = np.float32(1.0) / np.float32(-area2)
+    a = np.uint64(ints[S_A * CHUNK + nu])
+    b = np.uint64(ints[S_B * CHUNK + nu])
+    c = np.uint64(ints[S_C * CHUNK + nu])
+    d = np.uint64(ints[S_D * CHUNK + nu])
+    t = ints[S_T * CHUNK + nu]
+    i_lo = ints[S_I_LO * CHUNK + nu]
+    i_hi = ints[S_I_HI * CHUNK + nu]
+    j_lo = ints[S_J_LO * CHUNK + nu]
+    j_hi = ints[S_J_HI * CHUNK + nu]
+    f0_row = ints[S_F0 * CHUNK + nu]
+    f1_row = ints[S_F1 * CHUNK + nu]
+    f2_row = ints[S_F2 * CHUNK + nu]
+    g0_row = ints[S_G0 * CHUNK + nu]
+    g1_row = ints[S_G1 * CHUNK + nu]
+    g2_row = ints[S_G2 * CHUNK + nu]
+    fb0 = ints[S_FB0 * CHUNK + nu]
+    fb1 = ints[S_FB1 * CHUNK + nu]
+    fb2 = ints[S_FB2 * CHUNK + nu]
+    gb0 = ints[S_GB0 * CHUNK + nu]
+    gb1 = ints[S_GB1 * CHUNK + nu]
+    gb2 = ints[S_GB2 * CHUNK + nu]
+    f0_dx = ints[S_F0_DX * CHUNK + nu]
+    f1_dx = ints[S_F1_DX * CHUNK + nu]
+    f2_dx = ints[S_F2_DX * CHUNK + nu]
+    f0_dy = ints[S_F0_DY * CHUNK + nu]
+    f1_dy = ints[S_F1_DY * CHUNK + nu]
+    f2_dy = ints[S_F2_DY * CHUNK + nu]
+    g0_dx = ints[S_G0_DX * CHUNK + nu]
+    g1_dx = ints[S_G1_DX * CHUNK + nu]
+    g2_dx = ints[S_G2_DX * CHUNK + nu]
+    g0_dy = ints[S_G0_DY * CHUNK + nu]
+    g1_dy = ints[S_G1_DY * CHUNK + nu]
+    g2_dy = ints[S_G2_DY * CHUNK + nu]
+    inv1 = floats[S_INV1 * CHUNK + nu]
+    inv2 = floats[S_INV2 * CHUNK + nu]
+    front2 = inv2 != np.float32(0.0)  # triangle 2 is drawn (1 / area, 0 when it is not)
     far32 = np.float32(far)
     iwa = inv_w[a]
     iwb = inv_w[b]
@@ -1105,7 +1206,7 @@ def _draw_band(p, n_lo, n_hi, clear, work, vertices, colors, faces, shadow, targ
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, _ = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    poly, p_screen, p_inv_w, p_vary, _, _ = scratch
+    poly, p_screen, p_inv_w, p_vary = scratch[0], scratch[1], scratch[2], scratch[3]
     height, width = depth.shape
     if clear:
         lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, False)
@@ -1165,6 +1266,18 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
     (i0, i3, i1) is a cell, as the terrain's meshes list them; a triangle without its pair is
     drawn alone.
 
+    A chunk's cells are set up in batches before they are drawn: a grid mesh's whole chunk a row
+    of cells at a time, straight from its vertices (:func:`_pair_setup_row`; rows of cells that
+    miss the band skipped whole), any other chunk's (a frame mesh's nodes) as the walk over its
+    triangles gathers up to CHUNK cells that reach the band and face the camera
+    (:func:`_pair_setup_cells`); both loops vectorise. Against the setup cell by cell (boxes, six
+    edge functions, biases and inverse areas, branching on which triangles face the camera): the
+    raster on topdown-300 0.87-0.93x with the light moving, 0.91-0.93x with it still, 0.86-0.87x
+    on the default scene, 0.82-0.84x on a 2049² map's frame mesh (one process, every frame drawn
+    both ways, alternating; the same pictures); the loop's cold compile the same (23 s against
+    21-30 s). Gathered by index inside the setup's loop instead, a frame mesh's cells set up one
+    lane at a time, and its raster took 1.1-1.4x as long.
+
     With no clipping, no outcodes and both triangles' use known, the pair fill compiles to less
     (the raster 0.935-0.957x on topdown-300, 0.951-0.953x on the default scene, 0.936x on the
     8193² flight, one process, alternating with a pair fill that tested each cell's outcodes
@@ -1188,9 +1301,11 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
     shadows, affine, shadow_map, block, radius, field, soft, chunk_light, tri_light = shadow
     far, color, depth, deferred, tri_id, bary, shade = target
     background, row_pixels = frame
-    claims, team = scratch[4], scratch[5]
+    claims, team, grid, setup_ints, setup_floats = scratch[4], scratch[5], scratch[6], scratch[7], scratch[8]
     # every pixel tests a directional light's map (no triangle's class known yet)
     prefetch = shadows and affine and not field and tri_light.shape[0] == 0
+    across = (grid[1] - 2) // CHUNK + 1 if grid[1] > 0 else 0  # a grid mesh's chunks a row
+    height, width = depth.shape
     n_bands = bounds.shape[0] - 1
     me = begin_share(team)
     slot = claim_slot(claims)
@@ -1201,6 +1316,8 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
         lo, hi, fx_lo, fx_hi = _begin_band(p, bounds, background, color, depth, row_pixels, True)
         if lo >= hi:
             continue
+        ints = setup_ints[p]  # this band's batch of cells
+        floats = setup_floats[p]
         for n in range(n_visible):
             k = visible[n]
             if chunk_rows[k, 1] < fx_lo or chunk_rows[k, 0] > fx_hi:
@@ -1211,20 +1328,70 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
             fixed = chunk_light[k] if shadows else np.float32(-1.0)
             t = chunk_start[k]
             t_end = chunk_start[k] + cum[n + 1] - cum[n]
-            while t < t_end:
-                first = t
-                i0, i1, i2, i3, pair, y0, y1, y2, y3, t = next_cell(triangles, screen, t, t_end)
-                if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
-                    continue  # misses this band
-                if prefetch and t + 2 * PREFETCH_CELLS < t_end:
-                    _prefetch_cell(triangles, light_tex, shadow_map, t + 2 * PREFETCH_CELLS)
-                lit_t = fixed
-                if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
-                    # the cell's pixels all get the same test result (or -1: each its own)
-                    lit_t = tri_light[np.uint64(first)]
-                    if pair and tri_light[np.uint64(first + 1)] != lit_t:
-                        lit_t = np.float32(-1.0)
-                _fill_pair(screen, inv_w, vary, (i0, i1, i2, i3, pair, first), tri_lit, tri_amb, flat, shadows,
-                           affine, shadow_map, block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id,
-                           bary, shade, lo, hi)
+            # a grid mesh's chunk, whole: its rows of cells are set up at once (_pair_setup_row)
+            r_lo = (k // across) * CHUNK if across > 0 else 0
+            c_lo = (k % across) * CHUNK if across > 0 else 0
+            r_hi = min(r_lo + CHUNK, grid[0] - 1)
+            n_c = min(CHUNK, grid[1] - 1 - c_lo)
+            whole = across > 0 and t_end - t == 2 * (r_hi - r_lo) * n_c
+            r = r_lo
+            y_lo, y_hi = row_span(screen, r_lo * grid[1] + c_lo, n_c) if whole else (np.int64(0), np.int64(0))
+            while (r < r_hi) if whole else (t < t_end):
+                # a batch of cells set up at once, then drawn one after another
+                m = 0
+                if whole:
+                    below_lo, below_hi = row_span(screen, (r + 1) * grid[1] + c_lo, n_c)
+                    if max(y_hi, below_hi) >= fx_lo and min(y_lo, below_lo) <= fx_hi:  # the row reaches the band
+                        _pair_setup_row(screen, r * grid[1] + c_lo, n_c, grid[1], t + 2 * (r - r_lo) * n_c, width,
+                                        height, lo, hi, ints, floats)
+                        m = n_c
+                    y_lo = below_lo
+                    y_hi = below_hi
+                    r += 1
+                else:
+                    while t < t_end and m < CHUNK:
+                        first = t
+                        i0, i1, i2, i3, pair, y0, y1, y2, y3, t = next_cell(triangles, screen, t, t_end)
+                        if max(max(y0, y1), max(y2, y3)) < fx_lo or min(min(y0, y1), min(y2, y3)) > fx_hi:
+                            continue  # misses this band
+                        xa = screen[np.uint64(i0), 0]
+                        xb = screen[np.uint64(i1), 0]
+                        xc = screen[np.uint64(i2), 0]
+                        xd = screen[np.uint64(i3), 0]
+                        if ((xb - xa) * (y2 - y0) - (y1 - y0) * (xc - xa) >= 0
+                                and not (pair and (xd - xa) * (y1 - y0) - (y3 - y0) * (xb - xa) < 0)):
+                            continue  # turned away: neither triangle is drawn
+                        mu = np.uint64(m)
+                        ints[S_XA * CHUNK + mu] = xa
+                        ints[S_YA * CHUNK + mu] = y0
+                        ints[S_XB * CHUNK + mu] = xb
+                        ints[S_YB * CHUNK + mu] = y1
+                        ints[S_XC * CHUNK + mu] = xc
+                        ints[S_YC * CHUNK + mu] = y2
+                        ints[S_XD * CHUNK + mu] = xd
+                        ints[S_YD * CHUNK + mu] = y3
+                        ints[S_A * CHUNK + mu] = i0
+                        ints[S_B * CHUNK + mu] = i1
+                        ints[S_C * CHUNK + mu] = i2
+                        ints[S_D * CHUNK + mu] = i3
+                        ints[S_PAIR * CHUNK + mu] = pair
+                        ints[S_T * CHUNK + mu] = first
+                        m += 1
+                    _pair_setup_cells(m, width, height, lo, hi, ints, floats)
+                for c in range(m):
+                    cu = np.uint64(c)
+                    if ints[S_J_HI * CHUNK + cu] < ints[S_J_LO * CHUNK + cu]:
+                        continue  # no front triangle, or none of its pixels in this band
+                    first = ints[S_T * CHUNK + cu]
+                    ahead = first + 2 + 2 * PREFETCH_CELLS
+                    if prefetch and ahead < t_end:
+                        _prefetch_cell(triangles, light_tex, shadow_map, ahead)
+                    lit_t = fixed
+                    if lit_t < np.float32(0.0) and first < tri_light.shape[0]:
+                        # the cell's pixels all get the same test result (or -1: each its own)
+                        lit_t = tri_light[np.uint64(first)]
+                        if ints[S_PAIR * CHUNK + cu] != 0 and tri_light[np.uint64(first + 1)] != lit_t:
+                            lit_t = np.float32(-1.0)
+                    _fill_pair(ints, floats, c, inv_w, vary, tri_lit, tri_amb, flat, shadows, affine, shadow_map,
+                               block, radius, field, soft, lit_t, far, color, depth, deferred, tri_id, bary, shade)
     end_share(team, me, claims[1])

@@ -109,6 +109,19 @@ def next_cell(triangles, screen, t, t_end):
 
 
 @inline_kernel
+def row_span(screen, first, n):
+    """The lowest and highest fixed-point row of vertices ``first`` to ``first + n`` on ``screen``
+    (a grid row's, both passes' batched setups: rows of cells that miss a band are skipped)."""
+    lo = screen[np.uint64(first), 1]
+    hi = lo
+    for i in range(1, n + 1):
+        y = screen[np.uint64(first + i), 1]
+        lo = min(lo, y)
+        hi = max(hi, y)
+    return lo, hi
+
+
+@inline_kernel
 def pixel_bounds(x0, y0, x1, y1, x2, y2, width, height):
     """The pixels (i_lo..i_hi, j_lo..j_hi) whose centres (i * SUBPIXEL + HALF_PIXEL) lie in the
     fixed-point triangle's bounding box, clipped to the target; empty when lo > hi."""

@@ -17,7 +17,7 @@ from relief.engine.threads import placement
 from relief.engine.transform import look_at, perspective
 from relief.engine.world import World
 from relief.systems.camera import pixel_footprint, terrain_bounds
-from relief.systems.generation.mesh import CHUNK
+from relief.systems.generation.mesh import CHUNK, grid_shape
 from relief.systems.raster.kernels import may_compile
 from relief.systems.raster.primitives import band_split_kernel, chunk_rows_kernel, tiles_shape
 
@@ -207,14 +207,6 @@ def _slope_factor(radius: int) -> float:
     # A PCF tap `radius` texels away reads a depth up to `radius` texel-slopes nearer on a lit
     # slope; the offset must cover it.
     return SLOPE_FACTOR * (1 + radius)
-
-
-def grid_shape(mesh) -> np.ndarray:
-    """(rows, cols) of a grid mesh's vertices, whose chunks the shadow pass sets up a row of cells
-    at a time; (0, 0) for a frame mesh of the level of detail (its chunks are its nodes)."""
-    grid = mesh.rows > 1 and mesh.cols > 1 and not mesh.vertex_group \
-        and mesh.n_triangles == 2 * (mesh.rows - 1) * (mesh.cols - 1)
-    return np.array([mesh.rows, mesh.cols] if grid else [0, 0], np.int64)
 
 
 def uses_field(settings) -> bool:

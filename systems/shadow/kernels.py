@@ -51,6 +51,7 @@ from relief.systems.raster.primitives import (
     edge_steps,
     next_cell,
     pixel_bounds,
+    row_span,
     tile_address,
     transform_point,
     viewport,
@@ -365,18 +366,6 @@ def _grid_setup(screen, depth, first, n, cols, shift, size_x, size_y, slope_fact
         floats[Q_DY * CHUNK + c] = q_dy
 
 
-@inline_kernel
-def _row_span(screen, first, n):
-    """The lowest and highest fixed-point row of vertices ``first`` to ``first + n`` on ``screen``."""
-    lo = screen[np.uint64(first), 1]
-    hi = lo
-    for i in range(1, n + 1):
-        y = screen[np.uint64(first + i), 1]
-        lo = min(lo, y)
-        hi = max(hi, y)
-    return lo, hi
-
-
 @uncounted_kernel
 def _grid_chunk(k, grid_rows, grid_cols, screen, depth, shift, slope_factor, constant, narrow, ints, floats, band):
     """Chunk k of a grid mesh of ``grid_rows`` x ``grid_cols`` vertices (its cells CHUNK x CHUNK
@@ -399,9 +388,9 @@ def _grid_chunk(k, grid_rows, grid_cols, screen, depth, shift, slope_factor, con
     n = min(CHUNK, grid_cols - 1 - c_lo)
     row_lo = shift + HALF_PIXEL  # centre of the band's first row
     row_hi = shift + np.int64(size_y) * SUBPIXEL - HALF_PIXEL  # and of its last
-    y_lo, y_hi = _row_span(screen, r_lo * grid_cols + c_lo, n)
+    y_lo, y_hi = row_span(screen, r_lo * grid_cols + c_lo, n)
     for r in range(r_lo, r_hi):
-        below_lo, below_hi = _row_span(screen, (r + 1) * grid_cols + c_lo, n)
+        below_lo, below_hi = row_span(screen, (r + 1) * grid_cols + c_lo, n)
         if max(y_hi, below_hi) < row_lo or min(y_lo, below_lo) > row_hi:  # the row of cells misses the band
             y_lo = below_lo
             y_hi = below_hi

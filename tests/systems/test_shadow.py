@@ -207,8 +207,8 @@ def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=T
     by default), with its band ``bounds``, chunk ``rows`` and ``usable`` flags unless given;
     without ``grid``, every chunk drawn cell by cell (as a frame mesh's are)."""
     from relief.engine.jit import CLAIMS_HEAD, new_team, num_threads, reset_claims
-    from relief.systems.generation.mesh import CHUNK
-    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor, grid_shape
+    from relief.systems.generation.mesh import CHUNK, grid_shape
+    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
     from relief.systems.shadow.kernels import FLOAT_FIELDS, INT_FIELDS, shadow_raster_kernel
 
     target = np.empty_like(shadow.depth) if target is None else target
@@ -238,7 +238,7 @@ def test_a_grid_meshs_rows_of_cells_set_up_at_once_draw_the_map_cell_by_cell_dra
     (kernels._grid_setup, vectorised) before their texels are drawn: the same map, to the bit,
     as cell by cell (which frame meshes, and chunks cut by the light's frustum, still use), for
     any split into bands, including bands that cut chunks and cells."""
-    from relief.systems.shadow import grid_shape
+    from relief.systems.generation.mesh import grid_shape
 
     world, mesh, shadow = _map_scene(f"terrain.size={terrain}", f"render.shadow_map={texels}", light)
     assert tuple(grid_shape(mesh)) == (mesh.rows, mesh.cols) and (shadow._chunk_rows[:, 2] == 1).all()

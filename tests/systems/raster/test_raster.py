@@ -195,6 +195,54 @@ def test_a_grid_cell_drawn_as_a_pair_matches_its_triangles_drawn_one_by_one(monk
         assert len(np.unique(t1[drawn])) > 100
 
 
+@pytest.mark.parametrize("shading", ["gouraud", "flat", "phong"])
+@pytest.mark.parametrize("jitter", [1.0, 6.0])
+def test_a_grid_meshs_cells_set_up_a_row_at_a_time_draw_what_cell_by_cell_and_one_by_one_draw(
+        monkeypatch, shading, jitter):
+    """The pair fill sets up a batch of cells at once: a grid mesh's row of a chunk read
+    straight from the vertices (kernels._pair_setup_row), any other chunk's cells as its walk
+    gathers them (_pair_setup_cells). Both give the picture (and per-pixel shading's g-buffer)
+    the triangles drawn one by one give, to the bit, in every band split; with a big jitter
+    cells fold over (back faces, overlaps) and some lie wholly above or below a band."""
+    from relief.systems.generation.mesh import spans
+    from relief.systems.raster import RasterBuffers
+    from relief.systems.raster.kernels import DISPATCH, vertex_kernel
+
+    rng = np.random.default_rng(int(jitter) + len(shading))
+    width, height = 64, 48
+    rows, cols = 13, 15  # 12 x 14 cells: one chunk, listed as build_mesh lists a chunk's cells
+    pts, pos, tris = _jittered_grid(rng, rows, cols, 2, width, height, jitter)
+    flat, deferred = shading == "flat", shading == "phong"
+    colors = rng.uniform(0, 255, (len(tris) if flat else len(pts), 3)).astype(np.float32)
+
+    def draw(grid, parts):
+        buffers = RasterBuffers.one_chunk(len(pos), len(tris), height, parts)
+        buffers.chunk_rows[0, 2] = 1  # inside the view: numba's loop draws its cells in pairs
+        buffers.grid = np.array(grid, np.int64)
+        buffers.fit_gbuffer(height, width)
+        ranges = spans(len(pos))
+        vertex_kernel(ranges, pos, SCREEN, width, height, buffers.clip, buffers.screen, buffers.inv_w, buffers.outcode)
+        none = buffers.no_colors
+        color = np.zeros((height, width, 3), np.uint8)
+        depth = np.full((height, width), np.inf, np.float32)
+        buffers.draw(tris, np.zeros(1, np.int32), ranges, none if flat else colors, none, colors if flat else none,
+                     none, flat, None, 0, np.inf, np.zeros(3, np.int64), color, depth, deferred=deferred)
+        return (color, depth, *(a.copy() for a in buffers.gbuffer)) if deferred else (color, depth)
+
+    monkeypatch.setitem(DISPATCH, "threads", True)
+    want = draw((0, 0), 1)  # one by one, by the first launch's band kernel
+    monkeypatch.setitem(DISPATCH, "threads", False)
+    assert np.isfinite(want[1]).mean() > 0.5
+    drawn = np.isfinite(want[1])
+    for grid in ((rows, cols), (0, 0)):
+        for parts in (1, 3, 7):
+            got = draw(grid, parts)
+            for a, b in zip(got[:2], want[:2], strict=True):
+                assert np.array_equal(a, b), (grid, parts)
+            for a, b in zip(got[2:], want[2:], strict=True):  # the g-buffer where a triangle was drawn
+                assert np.array_equal(a[drawn], b[drawn]), (grid, parts)
+
+
 @pytest.mark.parametrize("size", [8, 6])
 def test_a_cell_tested_against_a_hard_shadow_map_pixel_by_pixel_matches_its_triangles_one_by_one(monkeypatch, size):
     """Cells whose pixels each test a directional light's map (no class known, radius 0): the
