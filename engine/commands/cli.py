@@ -257,7 +257,9 @@ def _scene(args: argparse.Namespace):
 COLD_RENDER_S = "13-20 s"
 COLD_GENERATION_S = "5-10 s"
 COLD_LOD_S = "5-15 s"  # measured 15 s from an empty cache with the machine five times slow
-COLD_SHADOW_MAP_S = "8-12 s"  # topdown-300 rendered after the default scene had filled the cache: 10.2 s
+# topdown-300 rendered after the default scene had filled the cache: 10.6 s on a quiet host (7.6-7.9 s
+# before the batched setups of the shadow pass, whose kernels compile 3 s longer)
+COLD_SHADOW_MAP_S = "10-14 s"
 
 
 def _generation_kernel(args: argparse.Namespace):

@@ -302,7 +302,7 @@ def test_a_first_use_of_the_shadow_map_says_it_compiles(monkeypatch, capsys, tmp
     monkeypatch.setattr("relief.engine.jit.cache_is_warm", lambda kernel: kernel is not shadow_raster_kernel)
     small = ["--set", "terrain.size=17", "--size", "16x12"]
     assert main(["render", *small, "--set", "render.shadow_method=map", "-o", str(tmp_path / "a.png")]) == 0
-    assert capsys.readouterr().err.startswith("relief: compiling the shadow map (its first use only: about 8-12 s")
+    assert capsys.readouterr().err.startswith("relief: compiling the shadow map (its first use only: about 10-14 s")
     assert main(["render", *small, "-o", str(tmp_path / "b.png")]) == 0
     assert "compiling" not in capsys.readouterr().err  # heightfield shadows: nothing to say
     assert main(["render", *small, "--set", "render.shadow_method=map", "--set", "render.shadows=false",
