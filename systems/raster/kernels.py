@@ -673,7 +673,7 @@ def _fill_pair(ints, floats, n, inv_w, vary, tri_lit, tri_amb, flat, shadows, af
     :func:`_fill_triangle`'s (plus exact zeros), so the same picture to the bit, for one loop
     over the cell's pixels and one load of each corner, where triangles of a pixel or two spent
     most of their time on the loop and the loads (as the shadow pass found:
-    ``relief.systems.shadow.kernels._fill_depth_pair``). It compiles for 3 s longer than
+    ``relief.systems.shadow.kernels._depth_rows``). It compiles for 3 s longer than
     :func:`_fill_triangle`, so a first launch, which waits for the band kernel, draws one by one.
 
     Where every pixel's colour is known to be its corners' lit colours (no shadows, or the

@@ -111,7 +111,7 @@ def _light_vertex_span(start, end, world_pos, light_from_world, size, light_tex,
 def _four_texels(typingctx, target, j, i, f0, f1, f2, f0_dx, f1_dx, f2_dx, g0, g1, g2, g0_dx, g1_dx, g2_dx, p, p_dx, q,
                  q_dx):
     """Texels (j, i) to (j, i + 3) of ``target`` ((H, W) float32, C order, i + 3 < W) as
-    :func:`_fill_depth_pair`'s four-texel loop draws them, in one vector step: texel k is covered
+    :func:`_depth_rows`'s four-texel loop draws them, in one vector step: texel k is covered
     by triangle 1 where ``(f0 | f1 | f2) + k * step >= 0`` (its three edge functions, stepped
     by ``f*_dx`` a texel), else by triangle 2 (``g*``), and takes that triangle's depth, ``p``
     (float32) plus ``p_dx`` k times (or ``q``, ``q_dx``), where nearer than the texel's; else it
@@ -179,14 +179,17 @@ def _depth_plane(x0, y0, d0, x1, y1, d1, x2, y2, d2, slope_factor, constant, i_l
 
 
 @inline_kernel
-def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2, slope_factor, constant, narrow,
-                     target):
-    """Triangles (a, b, c) if ``use1`` and (a, d, b) if ``use2`` — a grid cell's two triangles,
-    sharing edge a-b — in one pass over their common bounding box: each texel is tested against
-    both (the top-left rule gives a texel on the shared edge to exactly one), and each writes its
-    own biased depth plane. A lone triangle passes ``use2`` False. One pass per cell instead of
-    two tiny ones halves the loop overhead, which dominates with triangles of a few texels:
-    topdown-300's 1024² map, 2 threads, 5.2 -> 4.0 ms; the map is the same.
+def _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy, g0_row,
+                g1_row, g2_row, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy, p_row, p_dx, p_dy, q_row, q_dx, q_dy, narrow,
+                target):
+    """The texels (i_lo..i_hi, j_lo..j_hi) of a grid cell's box, a cell's two triangles sharing
+    an edge in one pass: triangle 1's edge functions ``f*`` and depth ``p`` (float64 at the row's
+    start, ``p_dx`` float32 a texel, ``p_dy`` float64 a row), triangle 2's ``g*`` and ``q``
+    (edge functions -1, steps 0 for a triangle not drawn). Each texel is tested against both
+    (the top-left rule gives a texel on the shared edge to exactly one), and each writes its own
+    biased depth plane where nearer. One pass per cell instead of two tiny ones halves the loop
+    overhead, which dominates with triangles of a few texels: topdown-300's 1024² map, 2
+    threads, 5.2 -> 4.0 ms; the map is the same.
 
     With ``narrow``, a cell at most four texels wide (every one of topdown-300's, at every light
     direction of its orbit; the default scene's with a 1024² map) is drawn four texels a row
@@ -199,48 +202,6 @@ def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2,
     step, 0.760x against that loop. (The same loop in the main pass's known-colour fill, four
     pixels a row for cells two or three wide, ran 1.083x, and as a vector step 1.06-1.19x: its
     pixels cost a division and three colours each.)"""
-    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
-    area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
-    if area1 >= 0 and area2 >= 0:
-        return
-    size_y, size_x = target.shape
-    i_lo, i_hi, j_lo, j_hi = pixel_bounds(min(xa, xb), min(ya, yb), xc, yc, xd, yd, size_x, size_y)
-    i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(max(xa, xb), max(ya, yb), xc, yc, xd, yd, size_x, size_y)
-    i_lo = min(i_lo, i_lo2)
-    i_hi = max(i_hi, i_hi2)
-    j_lo = min(j_lo, j_lo2)
-    j_hi = max(j_hi, j_hi2)
-    if i_lo > i_hi or j_lo > j_hi:
-        return
-    # Triangle 1 as (a, c, b), triangle 2 as (a, b, d): positive areas.
-    f0_row = f1_row = f2_row = g0_row = g1_row = g2_row = np.int64(-1)
-    f0_dx = f1_dx = f2_dx = f0_dy = f1_dy = f2_dy = np.int64(0)
-    g0_dx = g1_dx = g2_dx = g0_dy = g1_dy = g2_dy = np.int64(0)
-    p_row = q_row = 0.0
-    p_dx = q_dx = np.float32(0.0)
-    p_dy = q_dy = 0.0
-    if area1 < 0:
-        f0_row, f1_row, f2_row, p_row, px, p_dy = _depth_plane(xa, ya, da, xc, yc, dc, xb, yb, db, slope_factor,
-                                                               constant, i_lo, j_lo)
-        p_dx = np.float32(px)
-        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
-    if area2 < 0:
-        g0_row, g1_row, g2_row, q_row, qx, q_dy = _depth_plane(xa, ya, da, xb, yb, db, xd, yd, dd, slope_factor,
-                                                               constant, i_lo, j_lo)
-        q_dx = np.float32(qx)
-        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
-    _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy, g0_row,
-                g1_row, g2_row, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy, p_row, p_dx, p_dy, q_row, q_dx, q_dy, narrow,
-                target)
-
-
-@inline_kernel
-def _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy, g0_row,
-                g1_row, g2_row, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy, p_row, p_dx, p_dy, q_row, q_dx, q_dy, narrow,
-                target):
-    """The texels (i_lo..i_hi, j_lo..j_hi) of a cell's box, as :func:`_fill_depth_pair` draws
-    them: triangle 1's edge functions ``f*`` and depth ``p`` (float64 at the row's start,
-    ``p_dx`` float32 a texel, ``p_dy`` float64 a row), triangle 2's ``g*`` and ``q``."""
     size_x = target.shape[1]
     four = narrow and i_hi - i_lo < 4 and i_lo + 3 < size_x  # four texels a row, the last ones maybe past the box
     for j in range(j_lo, j_hi + 1):
@@ -287,132 +248,201 @@ def _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2
 # A row of grid cells set up at once (:func:`_grid_setup`), CHUNK cells a field in a band's
 # scratch rows: the int64 fields, then the float64 ones.
 I_LO, I_HI, J_LO, J_HI, F0, F1, F2, F0_DX, F1_DX, F2_DX, F0_DY, F1_DY, F2_DY, G0, G1, G2, G0_DX, G1_DX, G2_DX, G0_DY, \
-    G1_DY, G2_DY = range(22)
-INT_FIELDS = 22
-P, P_DX, P_DY, Q, Q_DX, Q_DY = range(6)
-FLOAT_FIELDS = 6
+    G1_DY, G2_DY, USE, XA, YA, XB, YB, XC, YC, XD, YD = range(31)
+INT_FIELDS = 31
+P, P_DX, P_DY, Q, Q_DX, Q_DY, DA, DB, DC, DD = range(10)
+FLOAT_FIELDS = 10
+
+
+@inline_kernel
+def _store_depth_setup(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2, size_x, size_y, slope_factor,
+                       constant, ints, floats, c):
+    """Field c of a batch (``f * CHUNK + c`` of ``ints`` and ``floats``): what :func:`_depth_rows`
+    needs for the cell of triangle (a, b, c) if ``use1`` and (a, d, b) if ``use2`` (a lone
+    triangle passes False), each drawn where it faces the light, on a band of ``size_x`` x
+    ``size_y`` texels (``y*`` from the band's first row): the box of the four corners' texels,
+    each triangle's edge functions at its corner (as (a, c, b) and (a, b, d): positive areas) and
+    biased depth plane (:func:`_depth_plane`). Chosen by integer products rather than branches, so that a loop of
+    these vectorises; a cell with no triangle to draw gets ``J_HI`` -1."""
+    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+    area2 = ((xd - xa) * (yb - ya) - (yd - ya) * (xb - xa)) * np.int64(use2)
+    i_lo, i_hi, j_lo, j_hi = pixel_bounds(min(xa, xb), min(ya, yb), xc, yc, xd, yd, size_x, size_y)
+    i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(max(xa, xb), max(ya, yb), xc, yc, xd, yd, size_x, size_y)
+    i_lo = min(i_lo, i_lo2)
+    i_hi = max(i_hi, i_hi2)
+    j_lo = min(j_lo, j_lo2)
+    j_hi = max(j_hi, j_hi2)
+    f0, f1, f2, p, p_dx, p_dy = _depth_plane(xa, ya, da, xc, yc, dc, xb, yb, db, slope_factor, constant, i_lo,
+                                             j_lo)
+    f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
+    g0, g1, g2, q, q_dx, q_dy = _depth_plane(xa, ya, da, xb, yb, db, xd, yd, dd, slope_factor, constant, i_lo,
+                                             j_lo)
+    g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+    one = np.int64(area1 < 0) * np.int64(use1)  # triangle 1 is drawn (usable, it faces the light)
+    two = np.int64(area2 < 0)
+    # an undrawn triangle covers nothing: edge functions -1, steps 0 (its depths unread)
+    ints[I_LO * CHUNK + c] = i_lo
+    ints[I_HI * CHUNK + c] = i_hi
+    ints[J_LO * CHUNK + c] = j_lo
+    ints[J_HI * CHUNK + c] = (j_hi + 1) * (one | two) - 1
+    ints[F0 * CHUNK + c] = (f0 + 1) * one - 1
+    ints[F1 * CHUNK + c] = (f1 + 1) * one - 1
+    ints[F2 * CHUNK + c] = (f2 + 1) * one - 1
+    ints[F0_DX * CHUNK + c] = f0_dx * one
+    ints[F1_DX * CHUNK + c] = f1_dx * one
+    ints[F2_DX * CHUNK + c] = f2_dx * one
+    ints[F0_DY * CHUNK + c] = f0_dy * one
+    ints[F1_DY * CHUNK + c] = f1_dy * one
+    ints[F2_DY * CHUNK + c] = f2_dy * one
+    ints[G0 * CHUNK + c] = (g0 + 1) * two - 1
+    ints[G1 * CHUNK + c] = (g1 + 1) * two - 1
+    ints[G2 * CHUNK + c] = (g2 + 1) * two - 1
+    ints[G0_DX * CHUNK + c] = g0_dx * two
+    ints[G1_DX * CHUNK + c] = g1_dx * two
+    ints[G2_DX * CHUNK + c] = g2_dx * two
+    ints[G0_DY * CHUNK + c] = g0_dy * two
+    ints[G1_DY * CHUNK + c] = g1_dy * two
+    ints[G2_DY * CHUNK + c] = g2_dy * two
+    floats[P * CHUNK + c] = p
+    floats[P_DX * CHUNK + c] = np.float32(p_dx)
+    floats[P_DY * CHUNK + c] = p_dy
+    floats[Q * CHUNK + c] = q
+    floats[Q_DX * CHUNK + c] = np.float32(q_dx)
+    floats[Q_DY * CHUNK + c] = q_dy
 
 
 @vector_kernel
 def _grid_setup(screen, depth, first, n, cols, shift, size_x, size_y, slope_factor, constant, ints, floats):
-    """What :func:`_fill_depth_pair` computes before its texels, for the ``n`` (<= CHUNK) cells
-    of a grid mesh's row from vertex ``first`` (cell c's corners ``first + c``, the next, and
-    the two below them, ``cols`` vertices on), on a band ``shift`` fixed-point rows down the map
-    whose size is ``size_x`` x ``size_y``: each field f of cell c at ``f * CHUNK + c`` of
-    ``ints`` and ``floats``. Without a branch, over views from the row's start, so that LLVM
-    computes four cells an instruction; a cell with no triangle to draw gets ``J_HI`` -1."""
+    """:func:`_store_depth_setup` for the ``n`` (<= CHUNK) cells of a grid mesh's row from vertex
+    ``first`` (cell c's corners ``first + c``, the next, and the two below them, ``cols``
+    vertices on), on a band ``shift`` fixed-point rows down the map whose size is ``size_x`` x
+    ``size_y``. Without a branch, over views from the row's start, so that LLVM computes four
+    cells an instruction or more."""
     top = screen[first:first + n + 1].reshape(-1)
     bottom = screen[first + cols:first + cols + n + 1].reshape(-1)
     top_depth = depth[first:first + n + 1]
     bottom_depth = depth[first + cols:first + cols + n + 1]
     for c in range(n):
         # the cell's triangles (a, e, b) and (a, d, e), as next_cell names their corners a, b, c, d
-        xa = top[2 * c]
-        ya = top[2 * c + 1] - shift
-        da = top_depth[c]
-        xc = top[2 * c + 2]
-        yc = top[2 * c + 3] - shift
-        dc = top_depth[c + 1]
-        xd = bottom[2 * c]
-        yd = bottom[2 * c + 1] - shift
-        dd = bottom_depth[c]
-        xb = bottom[2 * c + 2]
-        yb = bottom[2 * c + 3] - shift
-        db = bottom_depth[c + 1]
-        area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
-        area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa)
-        i_lo, i_hi, j_lo, j_hi = pixel_bounds(min(xa, xb), min(ya, yb), xc, yc, xd, yd, size_x, size_y)
-        i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(max(xa, xb), max(ya, yb), xc, yc, xd, yd, size_x, size_y)
-        i_lo = min(i_lo, i_lo2)
-        i_hi = max(i_hi, i_hi2)
-        j_lo = min(j_lo, j_lo2)
-        j_hi = max(j_hi, j_hi2)
-        f0, f1, f2, p, p_dx, p_dy = _depth_plane(xa, ya, da, xc, yc, dc, xb, yb, db, slope_factor, constant, i_lo,
-                                                 j_lo)
-        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
-        g0, g1, g2, q, q_dx, q_dy = _depth_plane(xa, ya, da, xb, yb, db, xd, yd, dd, slope_factor, constant, i_lo,
-                                                 j_lo)
-        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
-        one = np.int64(area1 < 0)  # triangle 1 is drawn (faces the light)
-        two = np.int64(area2 < 0)
-        # an undrawn triangle covers nothing: edge functions -1, steps 0 (its depths unread)
-        ints[I_LO * CHUNK + c] = i_lo
-        ints[I_HI * CHUNK + c] = i_hi
-        ints[J_LO * CHUNK + c] = j_lo
-        ints[J_HI * CHUNK + c] = (j_hi + 1) * (one | two) - 1
-        ints[F0 * CHUNK + c] = (f0 + 1) * one - 1
-        ints[F1 * CHUNK + c] = (f1 + 1) * one - 1
-        ints[F2 * CHUNK + c] = (f2 + 1) * one - 1
-        ints[F0_DX * CHUNK + c] = f0_dx * one
-        ints[F1_DX * CHUNK + c] = f1_dx * one
-        ints[F2_DX * CHUNK + c] = f2_dx * one
-        ints[F0_DY * CHUNK + c] = f0_dy * one
-        ints[F1_DY * CHUNK + c] = f1_dy * one
-        ints[F2_DY * CHUNK + c] = f2_dy * one
-        ints[G0 * CHUNK + c] = (g0 + 1) * two - 1
-        ints[G1 * CHUNK + c] = (g1 + 1) * two - 1
-        ints[G2 * CHUNK + c] = (g2 + 1) * two - 1
-        ints[G0_DX * CHUNK + c] = g0_dx * two
-        ints[G1_DX * CHUNK + c] = g1_dx * two
-        ints[G2_DX * CHUNK + c] = g2_dx * two
-        ints[G0_DY * CHUNK + c] = g0_dy * two
-        ints[G1_DY * CHUNK + c] = g1_dy * two
-        ints[G2_DY * CHUNK + c] = g2_dy * two
-        floats[P * CHUNK + c] = p
-        floats[P_DX * CHUNK + c] = np.float32(p_dx)
-        floats[P_DY * CHUNK + c] = p_dy
-        floats[Q * CHUNK + c] = q
-        floats[Q_DX * CHUNK + c] = np.float32(q_dx)
-        floats[Q_DY * CHUNK + c] = q_dy
+        _store_depth_setup(top[2 * c], top[2 * c + 1] - shift, top_depth[c], bottom[2 * c + 2],
+                           bottom[2 * c + 3] - shift, bottom_depth[c + 1], top[2 * c + 2], top[2 * c + 3] - shift,
+                           top_depth[c + 1], bottom[2 * c], bottom[2 * c + 1] - shift, bottom_depth[c], True, True,
+                           size_x, size_y, slope_factor, constant, ints, floats, c)
+
+
+@vector_kernel
+def _cells_setup(n, size_x, size_y, slope_factor, constant, ints, floats):
+    """:func:`_store_depth_setup` for the ``n`` cells of a batch whose corners' texel positions
+    (from the band's first row) and depths are in its fields already (``XA`` ... ``YD``,
+    ``DA`` ... ``DD``, ``USE``: 1 if triangle 1 is usable, + 2 if triangle 2 is: any mesh's
+    cells, gathered by the band's walk over a chunk): a
+    loop over contiguous fields, which vectorises as :func:`_grid_setup`'s does."""
+    for c in range(n):
+        # the depths are float32 (held in float64 fields, exactly): the setup subtracts them in float32
+        _store_depth_setup(ints[XA * CHUNK + c], ints[YA * CHUNK + c], np.float32(floats[DA * CHUNK + c]),
+                           ints[XB * CHUNK + c], ints[YB * CHUNK + c], np.float32(floats[DB * CHUNK + c]),
+                           ints[XC * CHUNK + c], ints[YC * CHUNK + c], np.float32(floats[DC * CHUNK + c]),
+                           ints[XD * CHUNK + c], ints[YD * CHUNK + c], np.float32(floats[DD * CHUNK + c]),
+                           (ints[USE * CHUNK + c] & 1) != 0, (ints[USE * CHUNK + c] & 2) != 0, size_x, size_y,
+                           slope_factor, constant, ints, floats, c)
+
+
+@inline_kernel
+def _draw_cell(ints, floats, c, narrow, band):
+    """Cell c of a batch (:func:`_store_depth_setup`) into ``band`` (:func:`_depth_rows`)."""
+    j_lo = ints[J_LO * CHUNK + c]
+    j_hi = ints[J_HI * CHUNK + c]
+    if j_hi < j_lo:
+        return
+    _depth_rows(ints[I_LO * CHUNK + c], ints[I_HI * CHUNK + c], j_lo, j_hi, ints[F0 * CHUNK + c], ints[F1 * CHUNK + c],
+                ints[F2 * CHUNK + c], ints[F0_DX * CHUNK + c], ints[F1_DX * CHUNK + c], ints[F2_DX * CHUNK + c],
+                ints[F0_DY * CHUNK + c], ints[F1_DY * CHUNK + c], ints[F2_DY * CHUNK + c], ints[G0 * CHUNK + c],
+                ints[G1 * CHUNK + c], ints[G2 * CHUNK + c], ints[G0_DX * CHUNK + c], ints[G1_DX * CHUNK + c],
+                ints[G2_DX * CHUNK + c], ints[G0_DY * CHUNK + c], ints[G1_DY * CHUNK + c], ints[G2_DY * CHUNK + c],
+                floats[P * CHUNK + c], np.float32(floats[P_DX * CHUNK + c]), floats[P_DY * CHUNK + c],
+                floats[Q * CHUNK + c], np.float32(floats[Q_DX * CHUNK + c]), floats[Q_DY * CHUNK + c], narrow,
+                band)
 
 
 @uncounted_kernel
-def _grid_chunk(k, grid_rows, grid_cols, screen, depth, shift, slope_factor, constant, narrow, ints, floats, band):
-    """Chunk k of a grid mesh of ``grid_rows`` x ``grid_cols`` vertices (its cells CHUNK x CHUNK
-    from the chunk's corner, as :func:`relief.systems.generation.mesh.build_mesh` lists them),
-    every vertex usable, into ``band``: a row of cells set up at once (:func:`_grid_setup`),
-    then each cell's texels (:func:`_depth_rows`); rows of cells whose corners all lie above or
-    below the band's rows are skipped. The same map as cell by cell (tests).
+def _chunk_cells(k, grid_rows, grid_cols, triangles, t, t_end, screen, depth, usable, inside, shift, slope_factor,
+                 constant, narrow, ints, floats, band):
+    """Chunk k, its triangles ``t`` to ``t_end - 1``, every vertex usable, into ``band``, in
+    batches of cells set up at once before their texels are drawn (:func:`_depth_rows`): a grid
+    mesh's (``grid_cols`` > 0: ``grid_rows`` x ``grid_cols`` vertices, the chunk's cells CHUNK
+    x CHUNK from its corner, as :func:`relief.systems.generation.mesh.build_mesh` lists them) a
+    row of cells at a time, straight from the vertices (:func:`_grid_setup`), rows of cells
+    whose corners all lie above or below the band's rows skipped; any other chunk's (a frame
+    mesh's node) as the walk over its triangles gathers up to CHUNK cells that reach the band
+    and face the light (:func:`_cells_setup`). The same map as cell by cell (tests).
 
     Cell by cell, the setup (two depth planes, six edge functions, the box; branches on which
     triangles face the light) was about 45 % of the pass, the texels 30 %. Set up four cells
     an instruction: the pass 0.66-0.76x on topdown-300 with a moving light (0.65x on one
     thread; one process, every frame drawn by both, alternating; the same map), the row skip
-    0.95x of that. A kernel of its own rather than inlined into the band's: the same speed,
-    1-2 s less of cold compile (the pass's 6.8-7.1 -> 8.5-9.8 s)."""
+    0.95x of that; a 2049² map's frame mesh, gathered, 0.70x, a point light's map (the default
+    scene, chunks cut by its frustum) 0.89x. A kernel of its own rather than inlined into the
+    band's: the same speed, 1-2 s less of cold compile; with the cell-by-cell fill gone from the
+    band, the pass compiles in 7.2-7.4 s (4.1-4.3 s cell by cell, the same host)."""
     size_y, size_x = band.shape
-    n_across = (grid_cols - 2) // CHUNK + 1
+    row_lo = shift + HALF_PIXEL  # centre of the band's first row
+    row_hi = shift + np.int64(size_y) * SUBPIXEL - HALF_PIXEL  # and of its last
+    n_across = (grid_cols - 2) // CHUNK + 1 if grid_cols > 0 else 1
     r_lo = (k // n_across) * CHUNK
     c_lo = (k % n_across) * CHUNK
     r_hi = min(r_lo + CHUNK, grid_rows - 1)
-    n = min(CHUNK, grid_cols - 1 - c_lo)
-    row_lo = shift + HALF_PIXEL  # centre of the band's first row
-    row_hi = shift + np.int64(size_y) * SUBPIXEL - HALF_PIXEL  # and of its last
-    y_lo, y_hi = row_span(screen, r_lo * grid_cols + c_lo, n)
-    for r in range(r_lo, r_hi):
-        below_lo, below_hi = row_span(screen, (r + 1) * grid_cols + c_lo, n)
-        if max(y_hi, below_hi) < row_lo or min(y_lo, below_lo) > row_hi:  # the row of cells misses the band
+    n_c = min(CHUNK, grid_cols - 1 - c_lo)
+    grid = grid_cols > 0
+    r = r_lo
+    y_lo, y_hi = row_span(screen, r_lo * grid_cols + c_lo, n_c) if grid else (np.int64(0), np.int64(0))
+    while (r < r_hi) if grid else (t < t_end):
+        m = 0
+        if grid:
+            below_lo, below_hi = row_span(screen, (r + 1) * grid_cols + c_lo, n_c)
+            if max(y_hi, below_hi) >= row_lo and min(y_lo, below_lo) <= row_hi:  # the row of cells reaches the band
+                _grid_setup(screen, depth, r * grid_cols + c_lo, n_c, grid_cols, shift, size_x, size_y, slope_factor,
+                            constant, ints, floats)
+                m = n_c
             y_lo = below_lo
             y_hi = below_hi
-            continue
-        y_lo = below_lo
-        y_hi = below_hi
-        _grid_setup(screen, depth, r * grid_cols + c_lo, n, grid_cols, shift, size_x, size_y, slope_factor, constant,
-                    ints, floats)
-        for c in range(n):
-            j_lo = ints[J_LO * CHUNK + c]
-            j_hi = ints[J_HI * CHUNK + c]
-            if j_hi < j_lo:
-                continue
-            _depth_rows(ints[I_LO * CHUNK + c], ints[I_HI * CHUNK + c], j_lo, j_hi, ints[F0 * CHUNK + c],
-                        ints[F1 * CHUNK + c], ints[F2 * CHUNK + c], ints[F0_DX * CHUNK + c], ints[F1_DX * CHUNK + c],
-                        ints[F2_DX * CHUNK + c], ints[F0_DY * CHUNK + c], ints[F1_DY * CHUNK + c],
-                        ints[F2_DY * CHUNK + c], ints[G0 * CHUNK + c], ints[G1 * CHUNK + c], ints[G2 * CHUNK + c],
-                        ints[G0_DX * CHUNK + c], ints[G1_DX * CHUNK + c], ints[G2_DX * CHUNK + c],
-                        ints[G0_DY * CHUNK + c], ints[G1_DY * CHUNK + c], ints[G2_DY * CHUNK + c],
-                        floats[P * CHUNK + c], np.float32(floats[P_DX * CHUNK + c]), floats[P_DY * CHUNK + c],
-                        floats[Q * CHUNK + c], np.float32(floats[Q_DX * CHUNK + c]), floats[Q_DY * CHUNK + c],
-                        narrow, band)
+            r += 1
+        else:
+            while t < t_end and m < CHUNK:
+                a, b, c, d, pair, ya, yb, yc, yd, t = next_cell(triangles, screen, t, t_end)
+                if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
+                    continue  # misses this band
+                au = np.uint64(a)  # unsigned indices: numba tests a signed one for being negative
+                bu = np.uint64(b)
+                cu = np.uint64(c)
+                du = np.uint64(d)
+                # A triangle with a vertex behind a point light cannot cast onto what the map covers.
+                use1 = inside or (usable[au] and usable[bu] and usable[cu])
+                use2 = pair and (inside or (usable[au] and usable[du] and usable[bu]))
+                xa = screen[au, 0]
+                xb = screen[bu, 0]
+                xc = screen[cu, 0]
+                xd = screen[du, 0]
+                if (not (use1 and (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) < 0)
+                        and not (use2 and (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) < 0)):
+                    continue  # neither triangle is drawn: unusable, or turned away from the light
+                mu = np.uint64(m)
+                ints[XA * CHUNK + mu] = xa
+                ints[YA * CHUNK + mu] = ya - shift
+                ints[XB * CHUNK + mu] = xb
+                ints[YB * CHUNK + mu] = yb - shift
+                ints[XC * CHUNK + mu] = xc
+                ints[YC * CHUNK + mu] = yc - shift
+                ints[XD * CHUNK + mu] = xd
+                ints[YD * CHUNK + mu] = yd - shift
+                ints[USE * CHUNK + mu] = np.int64(use1) + 2 * np.int64(use2)
+                floats[DA * CHUNK + mu] = depth[au]
+                floats[DB * CHUNK + mu] = depth[bu]
+                floats[DC * CHUNK + mu] = depth[cu]
+                floats[DD * CHUNK + mu] = depth[du]
+                m += 1
+            _cells_setup(m, size_x, size_y, slope_factor, constant, ints, floats)
+        for c in range(m):
+            _draw_cell(ints, floats, c, narrow, band)
 
 
 @uncounted_kernel
@@ -434,33 +464,10 @@ def _shadow_band(p, triangles, chunk_start, chunk_end, chunk_rows, bounds, scree
     for k in range(chunk_start.shape[0]):
         if chunk_rows[k, 1] < row_lo or chunk_rows[k, 0] > row_hi:
             continue
-        inside = chunk_rows[k, 2] == 1  # every vertex usable: none of theirs to read
-        if inside and grid[1] > 0:
-            _grid_chunk(k, grid[0], grid[1], screen, depth, shift, slope_factor, constant, narrow, ints[p], floats[p],
-                        band)
-            continue
-        t = chunk_start[k]
-        t_end = chunk_end[k]
-        while t < t_end:
-            # a grid cell: triangle (a, b, c) and, with `pair`, the next, (a, d, b)
-            a, b, c, d, pair, ya, yb, yc, yd, t = next_cell(triangles, screen, t, t_end)
-            au = np.uint64(a)  # unsigned indices: numba tests a signed one for being negative
-            bu = np.uint64(b)
-            cu = np.uint64(c)
-            du = np.uint64(d)
-            if max(max(ya, yb), max(yc, yd)) < row_lo or min(min(ya, yb), min(yc, yd)) > row_hi:
-                continue  # misses this band
-            # A triangle with a vertex behind a point light cannot cast onto what the map covers.
-            if inside:
-                use1 = True
-                use2 = pair
-            else:
-                use1 = usable[au] and usable[bu] and usable[cu]
-                use2 = pair and usable[au] and usable[du] and usable[bu]
-            if use1 or use2:
-                _fill_depth_pair(screen[au, 0], ya - shift, depth[au], screen[bu, 0], yb - shift, depth[bu],
-                                 screen[cu, 0], yc - shift, depth[cu], screen[du, 0], yd - shift, depth[du],
-                                 use1, use2, slope_factor, constant, narrow, band)
+        # every vertex usable (none of their flags to read) where the chunk lies inside the light's view
+        inside = chunk_rows[k, 2] == 1
+        _chunk_cells(k, grid[0] if inside else 0, grid[1] if inside else 0, triangles, chunk_start[k], chunk_end[k],
+                     screen, depth, usable, inside, shift, slope_factor, constant, narrow, ints[p], floats[p], band)
 
 
 @parallel_kernel
@@ -479,11 +486,12 @@ def shadow_raster_kernel(triangles, chunk_start, chunk_end, chunk_rows, bounds, 
     1 where the chunk's box lies inside the light's frustum: every vertex of it is usable, and
     the pass reads none of their flags (0.952-0.982x, one process, alternating, a moving light).
     ``narrow`` (True but in tests) draws cells at most four texels wide four texels a row
-    (:func:`_fill_depth_pair`): the same map. ``grid`` (2,) int64 is a grid mesh's vertex rows
-    and columns (:func:`relief.systems.shadow.grid_shape`; 0s for a frame mesh): its chunks
-    inside the light's view are set up a row of cells at a time (:func:`_grid_chunk`) in the
-    band's rows of ``ints`` ((P, INT_FIELDS CHUNK) int64) and ``floats`` ((P, FLOAT_FIELDS
-    CHUNK) float64). ``claims`` ((CLAIMS_HEAD + P,) int64,
+    (:func:`_depth_rows`): the same map. The chunks are drawn in batches of cells set up at once
+    (:func:`_chunk_cells`), a grid mesh's inside the light's view a row of cells at a time
+    (``grid`` (2,) int64, its vertex rows and columns,
+    :func:`relief.systems.generation.mesh.grid_shape`; 0s for a frame mesh), in the band's
+    rows of ``ints`` ((P, INT_FIELDS CHUNK) int64) and ``floats`` ((P, FLOAT_FIELDS CHUNK)
+    float64). ``claims`` ((CLAIMS_HEAD + P,) int64,
     :func:`relief.engine.jit.reset_claims`) and ``team`` (:func:`relief.engine.jit.begin_share`)
     deal the bands to the threads, as the main pass's (:func:`_shadow_share`).
     """

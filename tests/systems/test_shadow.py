@@ -2,6 +2,7 @@
 
 import platform
 
+import numba
 import numpy as np
 import pytest
 
@@ -9,7 +10,9 @@ from relief.engine.app import build_world, core_schedule
 from relief.engine.heightmaps import save_heightmap
 from relief.engine.preset import apply_overrides, defaults, validate
 from relief.engine.sources import resolve
+from relief.systems.raster.primitives import edge_steps, next_cell, pixel_bounds
 from relief.systems.shadow import directional_light_matrix, point_light_matrix
+from relief.systems.shadow.kernels import _depth_plane, _depth_rows
 
 SIZE = 101  # samples: x and z from 0 to 100
 BOX = (40, 50)  # the box covers samples 40..50 in rows and columns
@@ -227,25 +230,131 @@ def _draw_map(world, mesh, shadow, bounds=None, rows=None, usable=None, narrow=T
     return target
 
 
+@numba.njit(inline="always")
+def _fill_depth_pair(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use2, slope_factor, constant, narrow,
+                     target):
+    """The shadow pass's cell as it drew it before its batches (the tests' reference, with
+    :func:`_cell_by_cell`). Triangles (a, b, c) if ``use1`` and (a, d, b) if ``use2`` — a grid cell's two triangles,
+    sharing edge a-b — in one pass over their common bounding box: each texel is tested against
+    both (the top-left rule gives a texel on the shared edge to exactly one), and each writes its
+    own biased depth plane. A lone triangle passes ``use2`` False. One pass per cell instead of
+    two tiny ones halves the loop overhead, which dominates with triangles of a few texels:
+    topdown-300's 1024² map, 2 threads, 5.2 -> 4.0 ms; the map is the same.
+    """
+    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) if use1 else np.int64(0)
+    area2 = (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) if use2 else np.int64(0)
+    if area1 >= 0 and area2 >= 0:
+        return
+    size_y, size_x = target.shape
+    i_lo, i_hi, j_lo, j_hi = pixel_bounds(min(xa, xb), min(ya, yb), xc, yc, xd, yd, size_x, size_y)
+    i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(max(xa, xb), max(ya, yb), xc, yc, xd, yd, size_x, size_y)
+    i_lo = min(i_lo, i_lo2)
+    i_hi = max(i_hi, i_hi2)
+    j_lo = min(j_lo, j_lo2)
+    j_hi = max(j_hi, j_hi2)
+    if i_lo > i_hi or j_lo > j_hi:
+        return
+    # Triangle 1 as (a, c, b), triangle 2 as (a, b, d): positive areas.
+    f0_row = f1_row = f2_row = g0_row = g1_row = g2_row = np.int64(-1)
+    f0_dx = f1_dx = f2_dx = f0_dy = f1_dy = f2_dy = np.int64(0)
+    g0_dx = g1_dx = g2_dx = g0_dy = g1_dy = g2_dy = np.int64(0)
+    p_row = q_row = 0.0
+    p_dx = q_dx = np.float32(0.0)
+    p_dy = q_dy = 0.0
+    if area1 < 0:
+        f0_row, f1_row, f2_row, p_row, px, p_dy = _depth_plane(xa, ya, da, xc, yc, dc, xb, yb, db, slope_factor,
+                                                               constant, i_lo, j_lo)
+        p_dx = np.float32(px)
+        f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy = edge_steps(xa, ya, xc, yc, xb, yb)
+    if area2 < 0:
+        g0_row, g1_row, g2_row, q_row, qx, q_dy = _depth_plane(xa, ya, da, xb, yb, db, xd, yd, dd, slope_factor,
+                                                               constant, i_lo, j_lo)
+        q_dx = np.float32(qx)
+        g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy = edge_steps(xa, ya, xb, yb, xd, yd)
+    _depth_rows(i_lo, i_hi, j_lo, j_hi, f0_row, f1_row, f2_row, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy, g0_row,
+                g1_row, g2_row, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy, p_row, p_dx, p_dy, q_row, q_dx, q_dy, narrow,
+                target)
+
+
+@numba.njit
+def _cell_by_cell(triangles, chunk_start, chunk_end, screen, depth, usable, slope_factor, constant, target):
+    """The whole map drawn cell by cell, as the pass drew every chunk before its batches (and
+    the chunks the light's frustum cuts until they joined them): each cell's usable triangles
+    facing the light, over their box's texels by the general loop (no four-texel step)."""
+    for k in range(chunk_start.shape[0]):
+        t = chunk_start[k]
+        while t < chunk_end[k]:
+            a, b, c, d, pair, ya, yb, yc, yd, t = next_cell(triangles, screen, t, chunk_end[k])
+            use1 = usable[a] and usable[b] and usable[c]
+            use2 = pair and usable[a] and usable[d] and usable[b]
+            if use1 or use2:
+                _fill_depth_pair(screen[a, 0], ya, depth[a], screen[b, 0], yb, depth[b], screen[c, 0], yc, depth[c],
+                                 screen[d, 0], yd, depth[d], use1, use2, slope_factor, constant, False, target)
+
+
+def _reference_map(world, mesh, shadow):
+    """The scene's map as :func:`_cell_by_cell` draws it."""
+    from relief.systems.shadow import CONSTANT_BIAS, _slope_factor
+
+    target = np.full(shadow.depth.shape, np.inf, np.float32)
+    _cell_by_cell(mesh.triangles, mesh.chunk_start, mesh.chunk_end, shadow._screen, shadow._depth_v, shadow._usable,
+                  _slope_factor(world.resource("settings").pcf_radius), CONSTANT_BIAS, target)
+    return target
+
+
 @pytest.mark.parametrize("terrain, texels, light", [
     (65, 1024, "light.direction=[-0.6, -0.5, 0.35]"),  # cells about 16 texels: drawn by the general loop
     (257, 640, "light.direction=[-0.6, -0.5, 0.35]"),  # two or three texels: four a row
     (100, 512, "light.direction=[0.3, -0.9, -0.2]"),  # chunks cut short at the far edges (99 cells a side)
     (129, 256, "light.direction=[0.95, -0.2, 0.1]"),  # a low light: many cells turned away, some edge-on
 ])
-def test_a_grid_meshs_rows_of_cells_set_up_at_once_draw_the_map_cell_by_cell_draws(terrain, texels, light):
-    """A grid mesh's chunks inside the light's view are set up a row of cells at a time
-    (kernels._grid_setup, vectorised) before their texels are drawn: the same map, to the bit,
-    as cell by cell (which frame meshes, and chunks cut by the light's frustum, still use), for
-    any split into bands, including bands that cut chunks and cells."""
+def test_cells_set_up_in_batches_draw_the_map_cell_by_cell_draws(terrain, texels, light):
+    """The pass sets up batches of cells before it draws their texels: a grid mesh's chunk inside
+    the light's view a row of cells at a time (kernels._grid_setup), any other chunk's as the
+    walk gathers them (_cells_setup; here with the grid unsaid, or every chunk marked as cut by
+    the light's frustum, its vertices' flags read). Each gives the map, to the bit, that the
+    pass drew cell by cell before (the reference above), for any split into bands, including
+    bands that cut chunks and cells."""
     from relief.systems.generation.mesh import grid_shape
 
     world, mesh, shadow = _map_scene(f"terrain.size={terrain}", f"render.shadow_map={texels}", light)
     assert tuple(grid_shape(mesh)) == (mesh.rows, mesh.cols) and (shadow._chunk_rows[:, 2] == 1).all()
+    want = _reference_map(world, mesh, shadow)
+    assert np.isfinite(want).mean() > 0.3
+    cut = shadow._chunk_rows.copy()
+    cut[:, 2] = 0  # as if the light's frustum cut every chunk: each vertex's flag read
     for bounds in ([0, texels], [0, 1, texels // 3, texels // 3 + 5, texels]):
-        want = _draw_map(world, mesh, shadow, bounds=bounds, grid=False, target=np.zeros((texels, texels), np.float32))
-        got = _draw_map(world, mesh, shadow, bounds=bounds, target=np.zeros((texels, texels), np.float32))
-        assert np.isfinite(want).mean() > 0.3
+        for kw in ({}, {"grid": False}, {"rows": cut}):
+            got = _draw_map(world, mesh, shadow, bounds=bounds, target=np.zeros((texels, texels), np.float32), **kw)
+            assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), (bounds, kw)
+
+
+def test_a_point_lights_map_drawn_in_batches_is_the_one_cell_by_cell_draws():
+    """A point light low over the terrain: its frustum cuts some chunks, whose cells the walk
+    gathers by their vertices' usable flags (a triangle with a vertex behind the light is not
+    drawn); the map the cell-by-cell pass drew."""
+    world, mesh, shadow = _map_scene("terrain.size=129", "render.shadow_map=256", "light.type=point",
+                                     "light.position=[20, 6, 30]")
+    assert not shadow._usable.all() and (shadow._chunk_rows[:, 2] == 0).any()
+    want = _reference_map(world, mesh, shadow)
+    assert np.isfinite(want).mean() > 0.03  # the light's wide frustum: the terrain is a small part of it
+    for bounds in ([0, shadow.size], [0, 5, 100, shadow.size]):
+        got = _draw_map(world, mesh, shadow, bounds=bounds, target=np.zeros_like(want))
+        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), bounds
+
+
+def test_a_frame_meshs_shadow_map_drawn_in_gathered_batches_is_the_one_cell_by_cell_draws():
+    """With the level of detail, the map is drawn from its caster mesh, a frame mesh whose
+    chunks are nodes (skirts and all): gathered in batches, the map the cell-by-cell fill gives."""
+    world, _, shadow = _map_scene("terrain.size=257", "render.lod.max_error_px=2", "render.shadow_map=512",
+                                  "light.direction=[-0.6, -0.5, 0.35]")
+    caster = world.get(world.resource("scene").terrain, "shadow_caster")
+    assert caster.vertex_group and (shadow._chunk_rows[:caster.n_chunks, 2] == 1).any()
+    size = shadow.size
+    want = _reference_map(world, caster, shadow)
+    assert np.isfinite(want).mean() > 0.2
+    for bounds in ([0, size], [0, 3, size // 2, size]):
+        got = _draw_map(world, caster, shadow, bounds=bounds, target=np.zeros((size, size), np.float32))
         assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), bounds
 
 
@@ -351,23 +460,26 @@ def test_a_narrow_cell_at_the_maps_right_edge_is_drawn_inside_the_map(monkeypatc
     loop: four texels a row from its first column would reach past the row (numba does not
     check; the pure-Python fill, with the scalar loop for the vector step, raises IndexError
     there)."""
+    from relief.systems.generation.mesh import CHUNK
     from relief.systems.raster.primitives import SUBPIXEL
     from relief.systems.shadow import kernels
-    from relief.systems.shadow.kernels import _fill_depth_pair
 
     monkeypatch.setattr(kernels, "_four_texels", _four_texels_in_python)  # what the pure-Python fill calls
     monkeypatch.setattr(kernels, "_depth_rows", kernels._depth_rows.py_func)
-    fill = _fill_depth_pair.py_func
 
     def fx(v):
         return int(round(v * SUBPIXEL))
 
     a, b, c, d = (6.1, 0.1), (7.9, 3.9), (7.9, 0.1), (6.1, 3.9)  # texel columns 6 and 7 of 8
+    ints = np.zeros(kernels.INT_FIELDS * CHUNK, np.int64)
+    floats = np.zeros(kernels.FLOAT_FIELDS * CHUNK, np.float64)
+    kernels._store_depth_setup.py_func(fx(a[0]), fx(a[1]), np.float32(0.3), fx(b[0]), fx(b[1]), np.float32(0.5),
+                                       fx(c[0]), fx(c[1]), np.float32(0.4), fx(d[0]), fx(d[1]), np.float32(0.4), True,
+                                       True, 8, 4, 2.0, 2e-4, ints, floats, 0)
     maps = []
     for narrow in (True, False):
         target = np.full((4, 8), np.inf, np.float32)
-        fill(fx(a[0]), fx(a[1]), np.float32(0.3), fx(b[0]), fx(b[1]), np.float32(0.5), fx(c[0]), fx(c[1]),
-             np.float32(0.4), fx(d[0]), fx(d[1]), np.float32(0.4), True, True, 2.0, 2e-4, narrow, target)
+        kernels._draw_cell.py_func(ints, floats, 0, narrow, target)
         maps.append(target)
     assert np.isfinite(maps[0][:, 6:]).all() and np.isinf(maps[0][:, :6]).all()
     np.testing.assert_array_equal(maps[0], maps[1])
