@@ -63,6 +63,7 @@ from .primitives import (
     next_cell,
     pixel_bounds,
     row_span,
+    store_edges,
     tile_address,
     transform_point,
     viewport,
@@ -592,30 +593,14 @@ def _store_pair_setup(xa, ya, xb, yb, xc, yc, xd, yd, use2, width, height, row_l
     ints[S_I_HI * CHUNK + cu] = i_hi
     ints[S_J_LO * CHUNK + cu] = j0
     ints[S_J_HI * CHUNK + cu] = (j_hi + 1) * drawn - 1
-    ints[S_F0 * CHUNK + cu] = (f0 + 1) * one - 1
-    ints[S_F1 * CHUNK + cu] = (f1 + 1) * one - 1
-    ints[S_F2 * CHUNK + cu] = (f2 + 1) * one - 1
-    ints[S_G0 * CHUNK + cu] = (g0 + 1) * two - 1
-    ints[S_G1 * CHUNK + cu] = (g1 + 1) * two - 1
-    ints[S_G2 * CHUNK + cu] = (g2 + 1) * two - 1
+    store_edges(ints, cu, one, S_F0, S_F0_DX, S_F0_DY, f0, f1, f2, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy)
+    store_edges(ints, cu, two, S_G0, S_G0_DX, S_G0_DY, g0, g1, g2, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy)
     ints[S_FB0 * CHUNK + cu] = fb0 * one
     ints[S_FB1 * CHUNK + cu] = fb1 * one
     ints[S_FB2 * CHUNK + cu] = fb2 * one
     ints[S_GB0 * CHUNK + cu] = gb0 * two
     ints[S_GB1 * CHUNK + cu] = gb1 * two
     ints[S_GB2 * CHUNK + cu] = gb2 * two
-    ints[S_F0_DX * CHUNK + cu] = f0_dx * one
-    ints[S_F1_DX * CHUNK + cu] = f1_dx * one
-    ints[S_F2_DX * CHUNK + cu] = f2_dx * one
-    ints[S_F0_DY * CHUNK + cu] = f0_dy * one
-    ints[S_F1_DY * CHUNK + cu] = f1_dy * one
-    ints[S_F2_DY * CHUNK + cu] = f2_dy * one
-    ints[S_G0_DX * CHUNK + cu] = g0_dx * two
-    ints[S_G1_DX * CHUNK + cu] = g1_dx * two
-    ints[S_G2_DX * CHUNK + cu] = g2_dx * two
-    ints[S_G0_DY * CHUNK + cu] = g0_dy * two
-    ints[S_G1_DY * CHUNK + cu] = g1_dy * two
-    ints[S_G2_DY * CHUNK + cu] = g2_dy * two
     # 1 / area as the cell-by-cell setup divided (float32), 0 for a triangle not drawn
     floats[S_INV1 * CHUNK + cu] = np.float32(1.0) / np.float32(-area1 * one + (1 - one)) * np.float32(one)
     floats[S_INV2 * CHUNK + cu] = np.float32(1.0) / np.float32(-area2 * two + (1 - two)) * np.float32(two)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from relief.engine.jit import inline_kernel, kernel
+from relief.systems.generation.mesh import CHUNK
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS
@@ -157,6 +158,23 @@ def edge_steps(x0, y0, x1, y1, x2, y2):
     ``_dx``) and per row down (the three ``_dy``)."""
     return ((y1 - y2) * SUBPIXEL, (y2 - y0) * SUBPIXEL, (y0 - y1) * SUBPIXEL,
             (x2 - x1) * SUBPIXEL, (x0 - x2) * SUBPIXEL, (x1 - x0) * SUBPIXEL)
+
+
+@inline_kernel
+def store_edges(ints, c, drawn, row, dx, dy, e0, e1, e2, e0_dx, e1_dx, e2_dx, e0_dy, e1_dy, e2_dy):
+    """A triangle's three edge functions at its box's corner and their steps into cell c of a
+    batch set up at once (both passes: a field f of cell c at ``f * CHUNK + c`` of ``ints``), in
+    fields ``row`` to ``row + 2``, ``dx`` to ``dx + 2`` and ``dy`` to ``dy + 2``; with ``drawn``
+    0 (the triangle is not drawn) edge functions of -1, which cover nothing, and steps of 0."""
+    ints[row * CHUNK + c] = (e0 + 1) * drawn - 1
+    ints[(row + 1) * CHUNK + c] = (e1 + 1) * drawn - 1
+    ints[(row + 2) * CHUNK + c] = (e2 + 1) * drawn - 1
+    ints[dx * CHUNK + c] = e0_dx * drawn
+    ints[(dx + 1) * CHUNK + c] = e1_dx * drawn
+    ints[(dx + 2) * CHUNK + c] = e2_dx * drawn
+    ints[dy * CHUNK + c] = e0_dy * drawn
+    ints[(dy + 1) * CHUNK + c] = e1_dy * drawn
+    ints[(dy + 2) * CHUNK + c] = e2_dy * drawn
 
 
 @kernel

@@ -52,6 +52,7 @@ from relief.systems.raster.primitives import (
     next_cell,
     pixel_bounds,
     row_span,
+    store_edges,
     tile_address,
     transform_point,
     viewport,
@@ -285,24 +286,8 @@ def _store_depth_setup(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use
     ints[I_HI * CHUNK + c] = i_hi
     ints[J_LO * CHUNK + c] = j_lo
     ints[J_HI * CHUNK + c] = (j_hi + 1) * (one | two) - 1
-    ints[F0 * CHUNK + c] = (f0 + 1) * one - 1
-    ints[F1 * CHUNK + c] = (f1 + 1) * one - 1
-    ints[F2 * CHUNK + c] = (f2 + 1) * one - 1
-    ints[F0_DX * CHUNK + c] = f0_dx * one
-    ints[F1_DX * CHUNK + c] = f1_dx * one
-    ints[F2_DX * CHUNK + c] = f2_dx * one
-    ints[F0_DY * CHUNK + c] = f0_dy * one
-    ints[F1_DY * CHUNK + c] = f1_dy * one
-    ints[F2_DY * CHUNK + c] = f2_dy * one
-    ints[G0 * CHUNK + c] = (g0 + 1) * two - 1
-    ints[G1 * CHUNK + c] = (g1 + 1) * two - 1
-    ints[G2 * CHUNK + c] = (g2 + 1) * two - 1
-    ints[G0_DX * CHUNK + c] = g0_dx * two
-    ints[G1_DX * CHUNK + c] = g1_dx * two
-    ints[G2_DX * CHUNK + c] = g2_dx * two
-    ints[G0_DY * CHUNK + c] = g0_dy * two
-    ints[G1_DY * CHUNK + c] = g1_dy * two
-    ints[G2_DY * CHUNK + c] = g2_dy * two
+    store_edges(ints, c, one, F0, F0_DX, F0_DY, f0, f1, f2, f0_dx, f1_dx, f2_dx, f0_dy, f1_dy, f2_dy)
+    store_edges(ints, c, two, G0, G0_DX, G0_DY, g0, g1, g2, g0_dx, g1_dx, g2_dx, g0_dy, g1_dy, g2_dy)
     floats[P * CHUNK + c] = p
     floats[P_DX * CHUNK + c] = np.float32(p_dx)
     floats[P_DY * CHUNK + c] = p_dy

@@ -536,6 +536,27 @@ def test_a_chunk_marked_inside_the_view_has_no_vertex_to_clip_or_cull(overrides,
 
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="reads x86 code")
+def test_the_pair_fills_batches_of_cells_are_set_up_with_vector_arithmetic():
+    """The pair fill's setups of a grid row and of a gathered batch compile to packed (vector)
+    code, the inverse areas divided several cells at once: read by index inside the loop (a
+    gather), the batch's setup stayed scalar and a frame mesh's raster took 1.1-1.4x as long."""
+    import numba
+
+    from relief.systems.generation.mesh import CHUNK
+    from relief.systems.raster.kernels import PAIR_FLOAT_FIELDS, PAIR_INT_FIELDS, _pair_setup_cells, _pair_setup_row
+
+    cols = 40
+    rng = np.random.default_rng(5)
+    screen = rng.integers(0, 64 * 256, (3 * cols, 2)).astype(np.int64)
+    for kernel, args in ((_pair_setup_row, (screen, 1, CHUNK, cols, 0, 64, 48, 0, 48)), (_pair_setup_cells, (CHUNK, 64, 48, 0, 48))):
+        ints = rng.integers(0, 64 * 256, PAIR_INT_FIELDS * CHUNK).astype(np.int64)
+        options = {k: v for k, v in kernel.targetoptions.items() if k not in ("cache", "nopython")}  # cached: unreadable
+        fresh = numba.njit(**options)(kernel.py_func)
+        fresh(*args, ints, np.zeros(PAIR_FLOAT_FIELDS * CHUNK, np.float32))
+        assert "vdivps" in "".join(fresh.inspect_asm().values()), kernel.__name__
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="reads x86 code")
 def test_the_vertex_stages_loops_compile_to_vector_arithmetic():
     """The camera's and the light's vertex spans compile to packed (vector) float64 arithmetic:
     written over 2-D views, or with ``sx if keep else 0``, their loops stayed scalar and the
