@@ -57,9 +57,11 @@ from .primitives import (
     SUBPIXEL,
     TILE,
     box_distance,
+    cell_areas,
     clear_rows,
     edge_setup,
     edge_steps,
+    grid_chunk,
     next_cell,
     pixel_bounds,
     row_span,
@@ -569,8 +571,8 @@ def _store_pair_setup(xa, ya, xb, yb, xc, yc, xd, yd, use2, width, height, row_l
     their inverse areas; a triangle not drawn gets edge functions of -1, biases, steps and
     inverse area 0. The values the cell-by-cell setup gave, chosen by integer products rather
     than branches, so that a loop of these vectorises."""
-    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
-    area2 = ((xd - xa) * (yb - ya) - (yd - ya) * (xb - xa)) * np.int64(use2)
+    area1, area2 = cell_areas(xa, ya, xb, yb, xc, yc, xd, yd)
+    area2 *= np.int64(use2)
     one = np.int64(area1 < 0)  # front faces: triangle 1 as (a, c, b), 2 as (a, b, d), positive areas
     two = np.int64(area2 < 0)
     i_lo1, i_hi1, j_lo1, j_hi1 = pixel_bounds(xa, ya, xc, yc, xb, yb, width, height)
@@ -1289,7 +1291,6 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
     claims, team, grid, setup_ints, setup_floats = scratch[4], scratch[5], scratch[6], scratch[7], scratch[8]
     # every pixel tests a directional light's map (no triangle's class known yet)
     prefetch = shadows and affine and not field and tri_light.shape[0] == 0
-    across = (grid[1] - 2) // CHUNK + 1 if grid[1] > 0 else 0  # a grid mesh's chunks a row
     height, width = depth.shape
     n_bands = bounds.shape[0] - 1
     me = begin_share(team)
@@ -1314,11 +1315,8 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
             t = chunk_start[k]
             t_end = chunk_start[k] + cum[n + 1] - cum[n]
             # a grid mesh's chunk, whole: its rows of cells are set up at once (_pair_setup_row)
-            r_lo = (k // across) * CHUNK if across > 0 else 0
-            c_lo = (k % across) * CHUNK if across > 0 else 0
-            r_hi = min(r_lo + CHUNK, grid[0] - 1)
-            n_c = min(CHUNK, grid[1] - 1 - c_lo)
-            whole = across > 0 and t_end - t == 2 * (r_hi - r_lo) * n_c
+            r_lo, r_hi, c_lo, n_c = grid_chunk(k, grid[0], grid[1]) if grid[1] > 0 else (0, 0, 0, 0)
+            whole = grid[1] > 0 and t_end - t == 2 * (r_hi - r_lo) * n_c
             r = r_lo
             y_lo, y_hi = row_span(screen, r_lo * grid[1] + c_lo, n_c) if whole else (np.int64(0), np.int64(0))
             while (r < r_hi) if whole else (t < t_end):
@@ -1343,8 +1341,8 @@ def _draw_band_pairs(work, vertices, colors, faces, shadow, target, frame, scrat
                         xb = screen[np.uint64(i1), 0]
                         xc = screen[np.uint64(i2), 0]
                         xd = screen[np.uint64(i3), 0]
-                        if ((xb - xa) * (y2 - y0) - (y1 - y0) * (xc - xa) >= 0
-                                and not (pair and (xd - xa) * (y1 - y0) - (y3 - y0) * (xb - xa) < 0)):
+                        area1, area2 = cell_areas(xa, y0, xb, y1, xc, y2, xd, y3)
+                        if area1 >= 0 and not (pair and area2 < 0):
                             continue  # turned away: neither triangle is drawn
                         mu = np.uint64(m)
                         ints[S_XA * CHUNK + mu] = xa

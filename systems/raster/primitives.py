@@ -110,6 +110,25 @@ def next_cell(triangles, screen, t, t_end):
 
 
 @inline_kernel
+def cell_areas(xa, ya, xb, yb, xc, yc, xd, yd):
+    """Twice the signed areas of a grid cell's two triangles as next_cell names their corners,
+    (a, b, c) and (a, d, b), in fixed point: negative where a triangle faces the viewer (the
+    camera, or the light), as both passes draw them (as (a, c, b) and (a, b, d))."""
+    return ((xb - xa) * (yc - ya) - (yb - ya) * (xc - xa), (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa))
+
+
+@inline_kernel
+def grid_chunk(k, grid_rows, grid_cols):
+    """The cells of chunk k of a grid mesh of ``grid_rows`` x ``grid_cols`` vertices, as
+    build_mesh lists them (CHUNK x CHUNK cells a chunk from its corner, chunks row by row):
+    its rows ``r_lo`` to ``r_hi - 1``, and ``n`` cells a row from column ``c_lo``."""
+    across = (grid_cols - 2) // CHUNK + 1  # chunks a row
+    r_lo = (k // across) * CHUNK
+    c_lo = (k % across) * CHUNK
+    return r_lo, min(r_lo + CHUNK, grid_rows - 1), c_lo, min(CHUNK, grid_cols - 1 - c_lo)
+
+
+@inline_kernel
 def row_span(screen, first, n):
     """The lowest and highest fixed-point row of vertices ``first`` to ``first + n`` on ``screen``
     (a grid row's, both passes' batched setups: rows of cells that miss a band are skipped)."""

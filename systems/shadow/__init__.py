@@ -70,7 +70,7 @@ class ShadowMap:
     _chunks_of: np.ndarray | None = None  # the mesh's chunk_start the three above were made for
     _bounds: np.ndarray | None = None
     _claims: np.ndarray | None = None  # the pass's threads' (relief.engine.jit.reset_claims)
-    _setup_ints: np.ndarray | None = None  # each band's row of grid cells set up (kernels._grid_setup)
+    _setup_ints: np.ndarray | None = None  # each band's batch of cells set up (kernels._store_depth_setup)
     _setup_floats: np.ndarray | None = None
     _row_texels: np.ndarray | None = None
     _row_cost: np.ndarray | None = None
@@ -143,7 +143,7 @@ class ShadowMap:
         if self._bounds is None or len(self._bounds) != parts + 1:
             self._bounds = np.zeros(parts + 1, np.int64)
             self._claims = np.zeros(CLAIMS_HEAD + parts, np.int64)
-            self._setup_ints = np.empty((parts, INT_FIELDS * CHUNK), np.int64)  # a band's row of cells
+            self._setup_ints = np.empty((parts, INT_FIELDS * CHUNK), np.int64)  # a band's batch of cells
             self._setup_floats = np.empty((parts, FLOAT_FIELDS * CHUNK), np.float64)
 
     def claims(self) -> np.ndarray:

@@ -46,9 +46,11 @@ from relief.systems.raster.primitives import (
     HALF_PIXEL,
     SUBPIXEL,
     TILE,
+    cell_areas,
     clear_rows,
     edge_setup,
     edge_steps,
+    grid_chunk,
     next_cell,
     pixel_bounds,
     row_span,
@@ -265,8 +267,8 @@ def _store_depth_setup(xa, ya, da, xb, yb, db, xc, yc, dc, xd, yd, dd, use1, use
     each triangle's edge functions at its corner (as (a, c, b) and (a, b, d): positive areas) and
     biased depth plane (:func:`_depth_plane`). Chosen by integer products rather than branches, so that a loop of
     these vectorises; a cell with no triangle to draw gets ``J_HI`` -1."""
-    area1 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
-    area2 = ((xd - xa) * (yb - ya) - (yd - ya) * (xb - xa)) * np.int64(use2)
+    area1, area2 = cell_areas(xa, ya, xb, yb, xc, yc, xd, yd)
+    area2 *= np.int64(use2)
     i_lo, i_hi, j_lo, j_hi = pixel_bounds(min(xa, xb), min(ya, yb), xc, yc, xd, yd, size_x, size_y)
     i_lo2, i_hi2, j_lo2, j_hi2 = pixel_bounds(max(xa, xb), max(ya, yb), xc, yc, xd, yd, size_x, size_y)
     i_lo = min(i_lo, i_lo2)
@@ -352,8 +354,10 @@ def _draw_cell(ints, floats, c, narrow, band):
 @uncounted_kernel
 def _chunk_cells(k, grid_rows, grid_cols, triangles, t, t_end, screen, depth, usable, inside, shift, slope_factor,
                  constant, narrow, ints, floats, band):
-    """Chunk k, its triangles ``t`` to ``t_end - 1``, every vertex usable, into ``band``, in
-    batches of cells set up at once before their texels are drawn (:func:`_depth_rows`): a grid
+    """Chunk k, its triangles ``t`` to ``t_end - 1``, into ``band``, in batches of cells set up
+    at once before their texels are drawn (:func:`_depth_rows`); with ``inside`` every vertex is
+    usable, else the walk reads their ``usable`` flags (a grid mesh's chunk then passes
+    ``grid_cols`` 0). A grid
     mesh's (``grid_cols`` > 0: ``grid_rows`` x ``grid_cols`` vertices, the chunk's cells CHUNK
     x CHUNK from its corner, as :func:`relief.systems.generation.mesh.build_mesh` lists them) a
     row of cells at a time, straight from the vertices (:func:`_grid_setup`), rows of cells
@@ -372,12 +376,8 @@ def _chunk_cells(k, grid_rows, grid_cols, triangles, t, t_end, screen, depth, us
     size_y, size_x = band.shape
     row_lo = shift + HALF_PIXEL  # centre of the band's first row
     row_hi = shift + np.int64(size_y) * SUBPIXEL - HALF_PIXEL  # and of its last
-    n_across = (grid_cols - 2) // CHUNK + 1 if grid_cols > 0 else 1
-    r_lo = (k // n_across) * CHUNK
-    c_lo = (k % n_across) * CHUNK
-    r_hi = min(r_lo + CHUNK, grid_rows - 1)
-    n_c = min(CHUNK, grid_cols - 1 - c_lo)
     grid = grid_cols > 0
+    r_lo, r_hi, c_lo, n_c = grid_chunk(k, grid_rows, grid_cols) if grid else (0, 0, 0, 0)
     r = r_lo
     y_lo, y_hi = row_span(screen, r_lo * grid_cols + c_lo, n_c) if grid else (np.int64(0), np.int64(0))
     while (r < r_hi) if grid else (t < t_end):
@@ -407,6 +407,8 @@ def _chunk_cells(k, grid_rows, grid_cols, triangles, t, t_end, screen, depth, us
                 xb = screen[bu, 0]
                 xc = screen[cu, 0]
                 xd = screen[du, 0]
+                # cell_areas' two areas, each only where its triangle is usable: with both always
+                # computed (the helper) a frame mesh's pass ran 1.03-1.045x (three runs)
                 if (not (use1 and (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) < 0)
                         and not (use2 and (xd - xa) * (yb - ya) - (yd - ya) * (xb - xa) < 0)):
                     continue  # neither triangle is drawn: unusable, or turned away from the light
